@@ -1,0 +1,1 @@
+"""mdp/domains."""
