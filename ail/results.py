@@ -1,0 +1,228 @@
+"""The results folder (DESIGN.md §4): games.csv, events.jsonl, ledger.jsonl, summary.json.
+
+Rows are appended and flushed at the end of every game, so a crashed run keeps every
+finished game and its ledger. Nothing time-dependent goes into ``games.csv`` or
+``events.jsonl``: the same config and seed give byte-identical files, whichever
+transport ran them.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import statistics
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from world_server.game import AgentGame
+from world_server.ledger import Entry, entry_json
+
+GAME_COLUMNS = (
+    "condition", "seed", "game", "agent", "role", "steps", "env_return", "paid", "received",
+    "net", "offers", "accepted", "honored", "cheated", "demonstrated", "start_state",
+    "end_state", "terminal", "noops", "cum_net", "balance",
+)  # fmt: skip
+RESULT_FILES = (
+    "games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "states.csv", "summary.json",
+    "config.toml",
+)  # fmt: skip
+METRIC_COLUMNS = ("condition", "seed", "game", "agent", "metric", "value")
+STATE_COLUMNS = ("condition", "seed", "game", "agent", "state", "row", "col", "aux")
+
+
+def fmt_float(x: float) -> str:
+    """Floats as text: 12 significant digits, stable across runs and transports."""
+    if math.isnan(x) or math.isinf(x):
+        return repr(x)
+    text = f"{x:.12g}"
+    return "0" if text == "-0" else text
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, float):
+        return float(fmt_float(v)) if math.isfinite(v) else repr(v)
+    if isinstance(v, Mapping):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if hasattr(v, "item"):  # numpy scalar
+        return _jsonable(v.item())
+    return v
+
+
+@dataclass
+class _RunTotals:
+    """Per (condition, seed, agent) running totals for the summary."""
+
+    cum_net: float = 0.0
+    env_return: float = 0.0
+    paid: float = 0.0
+    received: float = 0.0
+    offers: int = 0
+    accepted: int = 0
+    honored: int = 0
+    cheated: int = 0
+    games: int = 0
+    terminal_states: dict[int, int] = field(default_factory=dict)
+
+
+class ResultsWriter:
+    """Owns the results folder of one experiment invocation."""
+
+    def __init__(self, out: Path, config_toml: str, meta: Mapping[str, Any]) -> None:
+        self.out = out
+        out.mkdir(parents=True, exist_ok=True)
+        for name in RESULT_FILES:
+            (out / name).unlink(missing_ok=True)
+        (out / "config.toml").write_text(config_toml, encoding="utf-8")
+        self.meta = dict(meta)
+        self._games: IO[str] = (out / "games.csv").open("w", encoding="utf-8", newline="")
+        self._csv = csv.writer(self._games, lineterminator="\n")
+        self._csv.writerow(GAME_COLUMNS)
+        self._events: IO[str] = (out / "events.jsonl").open("w", encoding="utf-8")
+        self._ledger: IO[str] = (out / "ledger.jsonl").open("w", encoding="utf-8")
+        self._metrics: IO[str] = (out / "metrics.csv").open("w", encoding="utf-8", newline="")
+        self._metrics_csv = csv.writer(self._metrics, lineterminator="\n")
+        self._metrics_csv.writerow(METRIC_COLUMNS)
+        self._states: IO[str] | None = None
+        self._state_keys: tuple[str, ...] = ()
+        self.cells: tuple[tuple[int, int], ...] = ()
+        self._totals: dict[tuple[str, int, str], _RunTotals] = {}
+        self._roles: dict[str, str] = {}
+        self.extra: dict[str, Any] = {}
+        self.flush()
+
+    # -- sinks for one (condition, seed) run ---------------------------------------
+
+    def event(self, condition: str, seed: int, event: Mapping[str, Any]) -> None:
+        line = {"condition": condition, "seed": seed, **_jsonable(dict(event))}
+        self._events.write(json.dumps(line, separators=(",", ":")) + "\n")
+
+    def ledger_entry(self, condition: str, seed: int, entry: Entry) -> None:
+        self._ledger.write(entry_json(entry, condition=condition, seed=seed) + "\n")
+
+    def games(self, condition: str, seed: int, game: int, records: Iterable[AgentGame]) -> None:
+        """Append one game's rows and make them durable."""
+        for r in records:
+            tot = self._totals.setdefault((condition, seed, r.agent), _RunTotals())
+            self._roles[r.agent] = r.kind
+            tot.cum_net += r.net
+            tot.env_return += r.env_return
+            tot.paid += r.paid
+            tot.received += r.received
+            tot.offers += r.offers
+            tot.accepted += r.accepted
+            tot.honored += r.honored
+            tot.cheated += r.cheated
+            tot.games += 1
+            if r.terminal:
+                tot.terminal_states[r.end_state] = tot.terminal_states.get(r.end_state, 0) + 1
+            self._csv.writerow(
+                (
+                    condition, seed, game, r.agent, r.kind, r.steps, fmt_float(r.env_return),
+                    fmt_float(r.paid), fmt_float(r.received), fmt_float(r.net), r.offers,
+                    r.accepted, r.honored, r.cheated, r.demonstrated, r.start_state,
+                    r.end_state, int(r.terminal), r.noops, fmt_float(tot.cum_net),
+                    fmt_float(r.balance),
+                )
+            )  # fmt: skip
+            for key in sorted(r.metrics):
+                self._metrics_csv.writerow(
+                    (condition, seed, game, r.agent, key, fmt_float(r.metrics[key]))
+                )
+            if r.maps:
+                self._write_maps(condition, seed, game, r.agent, r.maps)
+        self.flush()
+
+    def _write_maps(
+        self, condition: str, seed: int, game: int, agent: str, maps: Mapping[str, Sequence[float]]
+    ) -> None:
+        """Per-state values (fig3) as long rows: one per state, one column per map."""
+        if self._states is None:
+            self._state_keys = tuple(sorted(maps))
+            self._states = (self.out / "states.csv").open("w", encoding="utf-8", newline="")
+            csv.writer(self._states, lineterminator="\n").writerow(STATE_COLUMNS + self._state_keys)
+        w = csv.writer(self._states, lineterminator="\n")
+        n_cells = len(self.cells) or 1
+        n = len(next(iter(maps.values())))
+        for s in range(n):
+            cell = self.cells[s % n_cells] if self.cells else (-1, -1)
+            vals = [fmt_float(float(maps[k][s])) if k in maps else "" for k in self._state_keys]
+            w.writerow((condition, seed, game, agent, s, cell[0], cell[1], s // n_cells, *vals))
+
+    def _files(self) -> list[IO[str]]:
+        files = [self._games, self._events, self._ledger, self._metrics]
+        return files + ([self._states] if self._states is not None else [])
+
+    def flush(self) -> None:
+        for f in self._files():
+            f.flush()
+            os.fsync(f.fileno())
+
+    # -- summary -------------------------------------------------------------------
+
+    def summary(self) -> dict[str, Any]:
+        """Per condition and agent: final cumulative net reward, mean ± s.d. over seeds."""
+        out: dict[str, Any] = {**self.meta, "conditions": {}}
+        conds: dict[str, dict[str, list[_RunTotals]]] = {}
+        for (cond, _seed, agent), tot in sorted(self._totals.items()):
+            conds.setdefault(cond, {}).setdefault(agent, []).append(tot)
+        for cond, agents in conds.items():
+            block: dict[str, Any] = {}
+            combined: list[float] = []
+            for agent, runs in agents.items():
+                finals = [t.cum_net for t in runs]
+                block[agent] = {
+                    "role": self._roles.get(agent, ""),
+                    "seeds": len(runs),
+                    "games": runs[0].games,
+                    "cum_net_mean": _mean(finals),
+                    "cum_net_sd": _sd(finals),
+                    "env_return_mean": _mean([t.env_return for t in runs]),
+                    "paid_mean": _mean([t.paid for t in runs]),
+                    "received_mean": _mean([t.received for t in runs]),
+                    "offers": sum(t.offers for t in runs),
+                    "accepted": sum(t.accepted for t in runs),
+                    "honored": sum(t.honored for t in runs),
+                    "cheated": sum(t.cheated for t in runs),
+                    "terminal_states": _merge_counts([t.terminal_states for t in runs]),
+                }
+                combined = (
+                    [a + b for a, b in zip(combined, finals, strict=True)] if combined else finals
+                )
+            block["_combined"] = {"cum_net_mean": _mean(combined), "cum_net_sd": _sd(combined)}
+            out["conditions"][cond] = block
+        out.update(self.extra)
+        return out
+
+    def write_summary(self) -> dict[str, Any]:
+        summary = _jsonable(self.summary())
+        tmp = self.out / "summary.json.tmp"
+        tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        tmp.replace(self.out / "summary.json")
+        return dict(summary)
+
+    def close(self) -> None:
+        self.flush()
+        for f in self._files():
+            f.close()
+
+
+def _mean(xs: Sequence[float]) -> float:
+    return statistics.fmean(xs) if xs else float("nan")
+
+
+def _sd(xs: Sequence[float]) -> float:
+    return statistics.stdev(xs) if len(xs) > 1 else 0.0
+
+
+def _merge_counts(counts: Iterable[Mapping[int, int]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in counts:
+        for k, v in c.items():
+            out[str(k)] = out.get(str(k), 0) + v
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))

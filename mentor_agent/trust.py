@@ -1,0 +1,298 @@
+"""The mentor's trust: whether to negotiate with an observer, given how it paid before.
+
+The paper: "very simple, deterministic strategies (such as refusing to interact in the
+future) discourage cheating on iterative Prisoner's Dilemma problems (Axelrod 2006)".
+A trust strategy is asked, for every offer from an observer, :meth:`~TrustStrategy.
+will_negotiate` ``(history, rng) -> bool``; ``False`` declines outright (the contract is
+REJECTED with ``reason=DISTRUST``) before Alg. 2 is even consulted.
+
+**The history** with one observer is a sequence of :class:`Move`, oldest first:
+
+* ``HONORED`` / ``CHEATED`` — the outcome of a *settled* contract (the observer's move);
+* ``REFUSED`` — an offer this strategy declined for distrust (the mentor's own move, as
+  Axelrod's history holds both players' moves).
+
+Contracts that end EXPIRED (the mentor never reached s: nothing was owed), REJECTED by
+Alg. 2 or TIMED_OUT leave no mark: they are neither cooperation nor defection
+(:func:`move_of`). A refused offer produces no contract, so without the REFUSED marks a
+tit-for-tat could never tell a punishment already served from one still due; with
+them, TFT is "refuse exactly one offer after each cheat". :class:`TrustBook` keeps one
+history per observer and appends the marks.
+
+Decision table (refuse the offer iff ...; ``h`` is the history, ``h[-1]`` the latest):
+
+=======================  ======================================================  ======  ==========
+name                     refuses iff                                             memory  stochastic
+=======================  ======================================================  ======  ==========
+always_trust             never                                                   0       no
+grim_trigger             CHEATED occurs anywhere in ``h``                        inf     no
+tit_for_tat              ``h[-1]`` is CHEATED (one refusal per cheat)            1       no
+suspicious_tit_for_tat   ``h`` is empty (a stranger), or ``h[-1]`` is CHEATED    1       no
+tit_for_two_tats         ``h[-2:]`` is CHEATED, CHEATED (a refusal breaks        2       no
+                         the run, so one refusal per two consecutive cheats)
+forgiving_tit_for_tat g  ``h[-1]`` is CHEATED and a uniform draw u ≥ g, i.e.     1       iff 0<g<1
+                         after a cheat it still trusts with probability g
+                         (generous TFT; one draw per offer that follows a cheat)
+forgetful_grudger k      the latest non-REFUSED move is CHEATED and fewer than   k       no
+                         k REFUSED follow it: k refusals per cheat, then forget
+                         (Axelrod's ForgetfulGrudger; k = 1 is tit_for_tat)
+=======================  ======================================================  ======  ==========
+
+Classifier keys: ``memory_depth`` (the decision depends only on ``h[-memory_depth:]``),
+``stochastic`` (uses the rng), ``retaliates`` (refuses some offer after cheating),
+``forgives`` (trusts again after a cheat, given enough refusals served). The shared test
+harness checks each claim against behaviour.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections.abc import Sequence
+from enum import StrEnum
+from typing import ClassVar, TypedDict
+
+import numpy as np
+
+from mdp.registry import REGISTRY
+from protocol.errors import LocalProtocolError, check_int, check_name, check_probability
+from protocol.negotiation import TERMINAL_STATES, State, Strategy, make_strategy
+
+__all__ = [
+    "AlwaysTrust",
+    "ForgetfulGrudger",
+    "ForgivingTitForTat",
+    "GrimTrigger",
+    "Move",
+    "SuspiciousTitForTat",
+    "TitForTat",
+    "TitForTwoTats",
+    "TrustBook",
+    "TrustClassifier",
+    "TrustStrategy",
+    "make",
+    "move_of",
+]
+
+KIND = "trust"
+
+
+class Move(StrEnum):
+    """One mark in the history with an observer."""
+
+    HONORED = "honored"
+    CHEATED = "cheated"
+    REFUSED = "refused"
+
+
+def move_of(state: State) -> Move | None:
+    """The mark a finished contract leaves: HONORED / CHEATED, or none (see module doc)."""
+    if state not in TERMINAL_STATES:
+        raise LocalProtocolError(
+            "only a finished contract has an outcome",
+            field="state",
+            expected="a terminal state ("
+            + ", ".join(sorted(s.name for s in TERMINAL_STATES))
+            + ")",
+            got=state,
+        )
+    if state is State.HONORED:
+        return Move.HONORED
+    if state is State.CHEATED:
+        return Move.CHEATED
+    return None
+
+
+class TrustClassifier(TypedDict):
+    memory_depth: float
+    stochastic: bool
+    retaliates: bool
+    forgives: bool
+
+
+class TrustStrategy(Strategy):
+    """Decides per offer whether to negotiate with an observer at all."""
+
+    kind: ClassVar[str] = KIND
+    CLASSIFIER: ClassVar[TrustClassifier]
+
+    @property
+    def classifier(self) -> TrustClassifier:
+        return self.CLASSIFIER.copy()
+
+    @abc.abstractmethod
+    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+        """``False`` declines the offer outright (reason ``DISTRUST``)."""
+
+
+def _punishment_due(history: Sequence[Move], k: int) -> bool:
+    """The latest non-REFUSED move is CHEATED and fewer than ``k`` refusals follow it."""
+    for served, move in enumerate(reversed(history)):
+        if served >= k:
+            return False
+        if move is not Move.REFUSED:
+            return move is Move.CHEATED
+    return False
+
+
+@REGISTRY.register(KIND, "always_trust")
+class AlwaysTrust(TrustStrategy):
+    """Always negotiates: the control, and the sucker of the iterated game."""
+
+    name = "always_trust"
+    CLASSIFIER = TrustClassifier(memory_depth=0, stochastic=False, retaliates=False, forgives=True)
+
+    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+        return True
+
+
+@REGISTRY.register(KIND, "grim_trigger")
+class GrimTrigger(TrustStrategy):
+    """Never negotiates again with an observer that cheated once."""
+
+    name = "grim_trigger"
+    CLASSIFIER = TrustClassifier(
+        memory_depth=math.inf, stochastic=False, retaliates=True, forgives=False
+    )
+
+    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+        return Move.CHEATED not in history
+
+
+@REGISTRY.register(KIND, "tit_for_tat")
+class TitForTat(TrustStrategy):
+    """Refuses exactly one offer after each cheat, then trusts again."""
+
+    name = "tit_for_tat"
+    CLASSIFIER = TrustClassifier(memory_depth=1, stochastic=False, retaliates=True, forgives=True)
+
+    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+        return not _punishment_due(history, 1)
+
+
+@REGISTRY.register(KIND, "suspicious_tit_for_tat")
+class SuspiciousTitForTat(TrustStrategy):
+    """Refuses a stranger's first offer, then plays tit-for-tat."""
+
+    name = "suspicious_tit_for_tat"
+    CLASSIFIER = TrustClassifier(memory_depth=1, stochastic=False, retaliates=True, forgives=True)
+
+    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+        return bool(history) and not _punishment_due(history, 1)
+
+
+@REGISTRY.register(KIND, "tit_for_two_tats")
+class TitForTwoTats(TrustStrategy):
+    """Refuses one offer only after two consecutive cheats."""
+
+    name = "tit_for_two_tats"
+    CLASSIFIER = TrustClassifier(memory_depth=2, stochastic=False, retaliates=True, forgives=True)
+
+    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+        return list(history[-2:]) != [Move.CHEATED, Move.CHEATED]
+
+
+@REGISTRY.register(KIND, "forgiving_tit_for_tat")
+class ForgivingTitForTat(TrustStrategy):
+    """Tit-for-tat that, after a cheat, still trusts with probability ``g`` (generous TFT)."""
+
+    name = "forgiving_tit_for_tat"
+    CLASSIFIER = TrustClassifier(memory_depth=1, stochastic=True, retaliates=True, forgives=True)
+
+    def __init__(self, *, g: float = 0.1) -> None:
+        self.g = check_probability(self.name, "g", g)
+
+    @property
+    def classifier(self) -> TrustClassifier:
+        c = self.CLASSIFIER.copy()
+        c["stochastic"] = 0.0 < self.g < 1.0
+        c["retaliates"] = self.g < 1.0
+        return c
+
+    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+        if not _punishment_due(history, 1):
+            return True
+        return bool(rng.random() < self.g)
+
+
+@REGISTRY.register(KIND, "forgetful_grudger")
+class ForgetfulGrudger(TrustStrategy):
+    """Refuses ``k`` offers after each cheat, then forgets it."""
+
+    name = "forgetful_grudger"
+    CLASSIFIER = TrustClassifier(memory_depth=3, stochastic=False, retaliates=True, forgives=True)
+
+    def __init__(self, *, k: int = 3) -> None:
+        self.k = check_int(self.name, "k", k, minimum=1)
+
+    @property
+    def classifier(self) -> TrustClassifier:
+        c = self.CLASSIFIER.copy()
+        c["memory_depth"] = self.k
+        return c
+
+    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+        return not _punishment_due(history, self.k)
+
+
+def make(name: str, **params: object) -> TrustStrategy:
+    """``make("forgiving_tit_for_tat", g=0.2)``: a validated trust strategy by name."""
+    strategy = make_strategy(KIND, name, **params)
+    if not isinstance(strategy, TrustStrategy):
+        raise TypeError(f"{KIND} {name!r} built {strategy!r}, not a TrustStrategy")
+    return strategy
+
+
+class TrustBook:
+    """The mentor's memory of every observer: one history and one strategy copy each.
+
+    Each observer gets its own :meth:`~TrustStrategy.clone` of the prototype, as each
+    Axelrod match gets a fresh player, so a strategy with internal state cannot leak
+    what one observer did into the treatment of another.
+    """
+
+    def __init__(self, strategy: TrustStrategy) -> None:
+        if not isinstance(strategy, TrustStrategy):
+            raise TypeError(f"TrustBook needs a TrustStrategy, got {strategy!r}")
+        self.strategy = strategy
+        self._histories: dict[str, list[Move]] = {}
+        self._players: dict[str, TrustStrategy] = {}
+
+    def _player(self, observer: str) -> TrustStrategy:
+        check_name("TrustBook", "observer", observer)
+        if observer not in self._players:
+            self._players[observer] = self.strategy.clone()
+            self._histories[observer] = []
+        return self._players[observer]
+
+    def will_negotiate(self, observer: str, rng: np.random.Generator) -> bool:
+        """Ask the strategy about an offer from ``observer``; a refusal is recorded."""
+        player = self._player(observer)
+        history = self._histories[observer]
+        yes = player.will_negotiate(tuple(history), rng)
+        if not yes:
+            history.append(Move.REFUSED)
+        return yes
+
+    def record(self, observer: str, state: State) -> Move | None:
+        """Note how a contract with ``observer`` ended; only settled ones leave a mark."""
+        move = move_of(state)
+        self._player(observer)
+        if move is not None:
+            self._histories[observer].append(move)
+        return move
+
+    def history(self, observer: str) -> tuple[Move, ...]:
+        return tuple(self._histories.get(observer, ()))
+
+    def refusals(self, observer: str) -> int:
+        """How many offers from ``observer`` were declined for distrust."""
+        return self.history(observer).count(Move.REFUSED)
+
+    def observers(self) -> list[str]:
+        return sorted(self._histories)
+
+    def reset(self) -> None:
+        """Forget every observer (a new experiment condition)."""
+        self._histories.clear()
+        self._players.clear()
