@@ -1,0 +1,151 @@
+"""The ``ail`` command (DESIGN.md §4).
+
+``ail sim EXPERIMENT`` runs an experiment in this process; ``ail demo`` is the README's
+main job; ``ail list`` shows what the registry holds. Every failure a user can cause
+(a bad file, an unknown name, a bad flag) ends with one precise line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ail.config import ExperimentConfig, load_experiment, parse_seeds
+from ail.schema import ConfigError
+from mdp.domain import MapError
+from mdp.registry import REGISTRY, UnknownNameError
+
+EXIT_USAGE = 2
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {n}")
+    return n
+
+
+def _add_run_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("experiment", help="a shipped experiment (see `ail list`) or a TOML file path")
+    p.add_argument(
+        "--seeds",
+        type=parse_seeds,
+        default=None,
+        help="N (seeds 1..N), a,b,c or a-b; default: the experiment's seeds",
+    )
+    p.add_argument(
+        "--games",
+        type=_positive_int,
+        default=None,
+        help="games per condition and seed; default: the experiment's",
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="results folder (default: results/<experiment>)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ail", description="Active imitation learning (Shon, Verma & Rao 2007) over Zenoh."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser("sim", help="run an experiment in this process")
+    _add_run_flags(p)
+    p = sub.add_parser("demo", help="a short fig2b run, then a summary table")
+    p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
+    p.add_argument("--games", type=_positive_int, default=60, help="games per condition")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p = sub.add_parser("list", help="list registered domains, experiments and strategies")
+    p.add_argument(
+        "kind", nargs="?", default=None, help="domain | experiment | honesty | trust (default: all)"
+    )
+    return parser
+
+
+def _load(args: argparse.Namespace) -> ExperimentConfig:
+    cfg = load_experiment(args.experiment)
+    return cfg.with_overrides(seeds=args.seeds, games=args.games)
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    """Final cumulative net reward (mean ± s.d. over seeds) per condition and agent."""
+    rows = [("condition", "agent", "role", "cum. net reward", "offers", "accepted", "honored")]
+    for cond, block in summary.get("conditions", {}).items():
+        for agent, s in block.items():
+            if agent.startswith("_"):
+                continue
+            rows.append(
+                (
+                    cond,
+                    agent,
+                    s["role"],
+                    f"{s['cum_net_mean']:9.2f} ± {s['cum_net_sd']:.2f}",
+                    str(s["offers"]),
+                    str(s["accepted"]),
+                    str(s["honored"]),
+                )
+            )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from ail.session import run_experiment
+
+    cfg = _load(args)
+    out = args.out or Path("results") / cfg.name
+    info = run_experiment(cfg, out, show_progress=not args.quiet)
+    print(summary_table(info.summary))
+    print(f"\n{cfg.name}: {info.seconds:.1f} s; results in {out}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from ail.session import run_experiment
+
+    cfg = load_experiment("fig2b").with_overrides(seeds=(1,), games=args.games)
+    print(f"ail demo: fig2b ({cfg.domain}), {args.games} games per condition, seed 1")
+    t0 = time.perf_counter()
+    info = run_experiment(cfg, args.out, show_progress=not args.quiet)
+    print(summary_table(info.summary))
+    print(f"\n{time.perf_counter() - t0:.1f} s; results in {args.out}")
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    kinds = [args.kind] if args.kind else ["domain", "experiment", "honesty", "trust"]
+    for kind in kinds:
+        print(f"{kind}:")
+        for e in REGISTRY.entries(kind):
+            print(f"  {e.name:<22} {e.description}")
+    return 0
+
+
+COMMANDS = {"sim": cmd_sim, "demo": cmd_demo, "list": cmd_list}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (ConfigError, MapError, UnknownNameError) as err:
+        print(f"ail {args.command}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"ail {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

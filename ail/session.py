@@ -1,0 +1,151 @@
+"""Running an experiment: the same sequence for every transport.
+
+For each condition and seed: seat the agents, welcome them with their public model and
+derived seed, play the games through the world's loop, write rows per game. ``ail sim``
+passes an in-process hub; ``ail run`` a Zenoh hub whose agents are other processes.
+Nothing else differs, which is why their results are identical row for row.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ail.agents import build_agent
+from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment
+from ail.progress import Progress
+from ail.results import ResultsWriter
+from mdp.domain import Domain, load_domain
+from protocol.messages import Welcome
+from world_server.game import Seat, World
+from world_server.join import derive_seed, public_model
+from world_server.ledger import Ledger
+from world_server.ports import AgentHub, InProcessHub
+
+HubFactory = Callable[[ExperimentConfig, ConditionConfig, int, tuple[AgentConfig, ...]], AgentHub]
+
+
+@dataclass(frozen=True, slots=True)
+class RunInfo:
+    """What an invocation produced."""
+
+    out: Path
+    summary: dict[str, Any]
+    seconds: float
+
+
+def run_id(cfg: ExperimentConfig, condition: str, seed: int) -> str:
+    """A run's name carries its experiment, condition and seed (cleanrl's habit)."""
+    return f"{cfg.name}__{condition}__seed{seed}"
+
+
+def in_process_hub(
+    cfg: ExperimentConfig, cond: ConditionConfig, seed: int, agents: tuple[AgentConfig, ...]
+) -> AgentHub:
+    return InProcessHub({a.name: build_agent(a) for a in agents})
+
+
+def welcomes(
+    cfg: ExperimentConfig, domain: Domain, agents: tuple[AgentConfig, ...], rid: str, seed: int
+) -> dict[str, Welcome]:
+    """Each agent's join message: its public model and its derived seed."""
+    return {
+        a.name: Welcome(
+            rid,
+            a.name,
+            derive_seed(seed, a.name),
+            public_model(
+                domain,
+                a.domain_role,
+                gamma=cfg.gamma,
+                max_steps=cfg.max_steps,
+                start_role=a.start_role,
+            ),
+            cfg.games,
+            {b.name: b.kind for b in agents if b.name != a.name},
+        )
+        for a in agents
+    }
+
+
+def play_run(
+    cfg: ExperimentConfig,
+    domain: Domain,
+    cond: ConditionConfig,
+    seed: int,
+    hub: AgentHub,
+    writer: ResultsWriter,
+    progress: Progress,
+) -> None:
+    """One (condition, seed): every game through the world's loop, rows written per game."""
+    agents = cfg.agents_for(cond)
+    rid = run_id(cfg, cond.name, seed)
+    ledger = Ledger(
+        [a.name for a in agents], sink=lambda e: writer.ledger_entry(cond.name, seed, e)
+    )
+    world = World(
+        domain,
+        [Seat(a.name, a.domain_role, a.kind, a.start_role) for a in agents],
+        hub,
+        np.random.default_rng(derive_seed(seed, "world")),
+        gamma=cfg.gamma,
+        max_steps=cfg.max_steps,
+        ledger=ledger,
+        endowment=cfg.endowment,
+        on_event=lambda ev: writer.event(cond.name, seed, ev),
+    )
+    hub.welcome(welcomes(cfg, domain, agents, rid, seed))
+    try:
+        for g in range(cfg.games):
+            records = world.play(g, record=g in cfg.record_games)
+            writer.games(cond.name, seed, g, records)
+            progress.advance(status=f"{cond.name} seed {seed}")
+    finally:
+        hub.close()
+    writer.extra.setdefault("world", {})[rid] = {
+        "noops": world.stats.noops,
+        "bad_reports": world.stats.bad_reports,
+        "refused_transfers": world.stats.refused_transfers,
+        "ledger_total": ledger.total(),
+    }
+
+
+def run_experiment(
+    cfg: ExperimentConfig,
+    out: Path,
+    *,
+    hub_factory: HubFactory = in_process_hub,
+    transport: str = "in-process",
+    show_progress: bool = True,
+) -> RunInfo:
+    """Run every condition × seed of ``cfg`` and write the results folder ``out``."""
+    t0 = time.perf_counter()
+    domain = load_domain(cfg.domain, failure=cfg.failure)
+    meta = {
+        "experiment": cfg.name,
+        "domain": domain.name,
+        "transport": transport,
+        "games": cfg.games,
+        "seeds": list(cfg.seeds),
+    }
+    writer = ResultsWriter(out, dump_experiment(cfg), meta)
+    writer.cells = tuple((int(r), int(c)) for r, c in domain.cells)
+    progress = Progress(
+        cfg.games * len(cfg.seeds) * len(cfg.conditions), cfg.name, enabled=show_progress
+    )
+    try:
+        for cond in cfg.conditions:
+            for seed in cfg.seeds:
+                hub = hub_factory(cfg, cond, seed, cfg.agents_for(cond))
+                play_run(cfg, domain, cond, seed, hub, writer, progress)
+                writer.write_summary()
+    finally:
+        progress.close()
+        writer.close()
+    summary = writer.write_summary()
+    return RunInfo(out, summary, time.perf_counter() - t0)

@@ -1,0 +1,102 @@
+"""The model-based learner every agent plans with.
+
+An agent's knowledge of τ is a set of sparse Dirichlet counts (a small prior on every
+geometrically possible successor, strong counts on the rows it knows a priori, its own
+observed transitions on top). Its policy is policy iteration on the mean model τ̂,
+recomputed at the end of every game (the paper's "Results" section). A mentor that knows
+τ everywhere is this learner with nothing left to learn; an observer adds imitation
+(``observer_agent.imitation``) by planning on an augmented model instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mdp.dirichlet import SparseDirichlet
+from mdp.model import BoolArray, FloatArray, IntArray, Transitions
+from mdp.solve import q_values, solve_policy_iteration
+
+TIE_TOL = 1e-9  # actions whose Q is this close (relative) to the best are equally good
+
+
+class ModelLearner:
+    """Dirichlet counts → τ̂ → policy iteration, with ε-greedy action selection."""
+
+    def __init__(
+        self,
+        *,
+        support: Transitions,
+        R: FloatArray,
+        terminal: BoolArray,
+        gamma: float,
+        prior: float = 0.1,
+        known: Transitions | None = None,
+        known_rows: BoolArray | None = None,
+        known_strength: float = 1000.0,
+        epsilon: float = 0.05,
+    ) -> None:
+        if not 0.0 <= epsilon <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
+        self.R = np.asarray(R, dtype=np.float64)
+        self.terminal = np.asarray(terminal, dtype=bool)
+        self.gamma = float(gamma)
+        self.epsilon = float(epsilon)
+        self.n_states = int(self.R.shape[0])
+        self.n_actions = int(support.shape[0] // self.n_states)
+        self.counts = SparseDirichlet(support, prior=prior)
+        if known is not None and known_rows is not None and np.any(known_rows):
+            self.counts.set_known(known, np.asarray(known_rows, dtype=bool), known_strength)
+        self.policy: IntArray = np.zeros(self.n_states, dtype=np.int64)
+        self.V: FloatArray = np.zeros(self.n_states)
+        # per state, the equally good greedy actions (more than one where τ̂ cannot tell
+        # actions apart, as in unexplored states): the agent picks among them at random
+        self.choices: BoolArray = np.zeros((self.n_states, self.n_actions), dtype=bool)
+        self.replan()
+
+    def mean_model(self) -> Transitions:
+        """τ̂: the mean of the Dirichlet counts."""
+        return self.counts.mean()
+
+    def observe(self, states: Sequence[int], actions: Sequence[int]) -> None:
+        """Count this agent's own transitions s_t --a_t--> s_{t+1} of one game."""
+        n = min(len(actions), len(states) - 1)
+        if n <= 0:
+            return
+        s = np.asarray(states[:n], dtype=np.int64)
+        a = np.asarray(actions[:n], dtype=np.int64)
+        s2 = np.asarray(states[1 : n + 1], dtype=np.int64)
+        self.counts.observe_many(s, a, s2)
+
+    def replan(self) -> None:
+        """Policy iteration on τ̂, warm-started from the current policy."""
+        T = self.mean_model()
+        self.policy, self.V = solve_policy_iteration(T, self.R, self.gamma, policy0=self.policy)
+        self.set_choices(tied_actions(q_values(T, self.R, self.gamma, self.V)))
+
+    def set_choices(self, choices: BoolArray) -> None:
+        """The equally good actions per state, shape (S, A); the policy's own always in."""
+        choices = np.asarray(choices, dtype=bool).copy()
+        choices[np.arange(self.n_states), self.policy] = True
+        self.choices = choices
+
+    def greedy_action(self, s: int, rng: np.random.Generator) -> int:
+        """The policy's action, or a uniform pick among equally good ones."""
+        row = self.choices[s]
+        if row.sum() <= 1:
+            return int(self.policy[s])
+        return int(rng.choice(np.flatnonzero(row)))
+
+    def act(self, s: int, rng: np.random.Generator) -> int:
+        """ε-greedy on the current policy (the paper: ε = 0.05), ties broken at random."""
+        if self.epsilon > 0.0 and rng.random() < self.epsilon:
+            return int(rng.integers(self.n_actions))
+        return self.greedy_action(s, rng)
+
+
+def tied_actions(Q: FloatArray) -> BoolArray:
+    """(S, A) mask of the actions within TIE_TOL (relative) of each state's best Q (A, S)."""
+    best = Q.max(axis=0)
+    tol = TIE_TOL * np.maximum(1.0, np.abs(best))
+    return np.asarray((best - tol <= Q).T, dtype=bool)

@@ -1,0 +1,258 @@
+"""The observer part of an agent: imitate, price, offer, honor or cheat.
+
+At the start of a game the observer prices a demonstration from its state s by the
+Bayesian VOD (Eq. 7) or the policy regret (Eq. 3), picks a mentor (Eq. 14) and offers
+p = min(VOD(s), E[pay | accept]) (Alg. 1, bisection in ``OfferBook``). At the end of a
+game it updates, from its own transitions and every mentor's state history, its
+Dirichlet counts, the mentor chain and the normal-gamma posteriors (Eqs. 8–13),
+re-plans with the augmented backup (Eq. 2), and pays or cheats on each attested contract
+as its honesty strategy says.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from mdp.chain import hitting_probability
+from mdp.learner import ModelLearner, tied_actions
+from mdp.model import FloatArray, IntArray
+from mdp.solve import evaluate_many, q_values
+from observer_agent.honesty import HonestyStrategy, PaymentContext
+from observer_agent.imitation import (
+    MentorChain,
+    augmented_policy_iteration,
+    closest_actions,
+    infer_actions_from,
+    kl_divergences,
+)
+from observer_agent.pricing import OfferBook, PricingConfig
+from observer_agent.vod import (
+    NormalGamma,
+    StateValuePosteriors,
+    bayesian_vod,
+    bayesian_vod_exact,
+    policy_regret,
+    relevance,
+    select_mentor,
+)
+from protocol.messages import (
+    GameEnd,
+    Offer,
+    OfferReply,
+    PublicModel,
+    Reason,
+    Transfer,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class ObserverSettings:
+    """The observer's knobs (a slice of the agent config)."""
+
+    imitate: bool = True
+    offers: bool = True
+    pricing: Literal["bayes", "regret"] = "bayes"
+    delta: float = 0.9
+    vod_samples: int = 2000
+    regret_models: int = 20
+    probes: int = 1
+    prior: NormalGamma = field(default_factory=lambda: NormalGamma(0.0, 1.0, 2.0, 1.0))
+
+
+class ObserverRole:
+    """Everything an observer decides besides its moves (which its learner makes)."""
+
+    def __init__(
+        self,
+        name: str,
+        model: PublicModel,
+        learner: ModelLearner,
+        honesty: HonestyStrategy,
+        settings: ObserverSettings,
+        mentors: Sequence[str],
+        n_games: int,
+    ) -> None:
+        self.name = name
+        self.model = model
+        self.learner = learner
+        self.honesty = honesty
+        self.settings = settings
+        self.mentors = tuple(mentors)
+        self.n_games = n_games
+        self.chain = MentorChain(model)
+        self.posteriors = {m: StateValuePosteriors(model.n_states, settings.prior) for m in mentors}
+        self.books = {m: OfferBook(PricingConfig(pricing=settings.pricing)) for m in mentors}
+        self.paid_history: dict[str, list[bool]] = {m: [] for m in mentors}
+        self._aug_policy: IntArray | None = None
+        self.inferred: IntArray = np.full(model.n_states, -1, dtype=np.int64)
+        self.metrics: dict[str, float] = {}
+        self.game = -1
+        self.state = -1
+        self._last_ceiling = 0.0
+
+    # -- pricing (Alg. 1, Eqs. 3, 7, 14) -------------------------------------------
+
+    def observer_values(self, rng: np.random.Generator) -> FloatArray:
+        """V̂_o under K models sampled from the Dirichlet counts: shape (K, S) (Eq. 3)."""
+        models = self.learner.counts.sample(rng, self.settings.regret_models)
+        return evaluate_many(models, self.model.R, self.model.gamma, self.learner.policy)
+
+    def _ceiling(self, mentor: str, s: int, values: FloatArray, rng: np.random.Generator) -> float:
+        post = self.posteriors[mentor].posterior(s)
+        d = self.settings.delta
+        if self.settings.pricing == "regret":
+            return max(0.0, float(policy_regret(post, values[:, s], d)))
+        return bayesian_vod(post, d, self.settings.vod_samples, rng)
+
+    def game_start(
+        self, game: int, states: Mapping[str, int], rng: np.random.Generator
+    ) -> tuple[Offer, ...]:
+        self.game = game
+        s = states[self.name]
+        self.state = s
+        present = [m for m in self.mentors if m in states]
+        if not present:
+            self.metrics = {}
+            return ()
+        values = self.observer_values(rng)
+        regrets = {
+            m: float(
+                policy_regret(self.posteriors[m].posterior(s), values[:, s], self.settings.delta)
+            )
+            for m in present
+        }
+        mentor = select_mentor(regrets) if len(present) > 1 else present[0]
+        assert mentor is not None  # present is non-empty
+        post = self.posteriors[mentor].posterior(s)
+        ceiling = self._ceiling(mentor, s, values, rng)
+        self.metrics = {
+            "vod": bayesian_vod(post, self.settings.delta, self.settings.vod_samples, rng),
+            "vod_exact": bayesian_vod_exact(post, self.settings.delta),
+            "regret": regrets[mentor],
+            "ceiling": ceiling,
+            "demos_at_start": float(self.posteriors[mentor].counts[s]),
+        }
+        if not self.settings.offers:
+            return ()
+        return self._offer(mentor, s, states[mentor], ceiling, probe=0)
+
+    def _offer(
+        self, mentor: str, s: int, s_m: int, ceiling: float, probe: int
+    ) -> tuple[Offer, ...]:
+        price = self.books[mentor].propose(s, s_m, ceiling)
+        if price is None:
+            return ()
+        self._last_ceiling = ceiling
+        cid = f"{self.name}-g{self.game}-{mentor}-p{probe}"
+        cell = self.model.cell_of(s)
+        return (Offer(cid, self.game, self.name, mentor, s, cell, s_m, float(price), probe),)
+
+    def offer_answered(self, offer: Offer, reply: OfferReply) -> tuple[Offer, ...]:
+        book = self.books.get(offer.mentor)
+        if book is None:
+            return ()
+        if reply.accepted:
+            book.record(offer.s, offer.s_m, offer.price, True)
+            return ()
+        if reply.reason is not Reason.PRICE_TOO_LOW:
+            return ()  # distrust, busy, a timeout: nothing learnt about the price
+        book.record(offer.s, offer.s_m, offer.price, False)
+        if offer.probe + 1 >= self.settings.probes:
+            return ()
+        return self._offer(offer.mentor, offer.s, offer.s_m, self._last_ceiling, offer.probe + 1)
+
+    # -- learning at the end of a game ------------------------------------------------
+
+    def learn(self, msg: GameEnd) -> None:
+        """Imitation data and VOD posteriors from every mentor's state history."""
+        m = self.model
+        for mentor in self.mentors:
+            h = msg.histories.get(mentor)
+            if not h:
+                continue
+            self.chain.observe(h)
+            own_path = self._lift_path(h)
+            self.posteriors[mentor].update_from_history(own_path, m.R, m.gamma)
+
+    def _lift_path(self, mentor_states: Sequence[int]) -> IntArray:
+        """A mentor's path as the states the observer would have been in along it."""
+        m = self.model
+        cells = np.asarray(mentor_states, dtype=np.int64) % m.n_cells
+        out = np.empty(cells.size, dtype=np.int64)
+        s = m.lift(0, int(cells[0]))  # state 0 holds no flags
+        out[0] = s
+        for i in range(1, cells.size):
+            s = m.lift(s, int(cells[i]))
+            out[i] = s
+        return out
+
+    def replan(self) -> None:
+        """Policy iteration with the augmented backup (Eq. 2) where the mentor was seen."""
+        learner = self.learner
+        if not (self.settings.imitate and self.chain.histories):
+            learner.replan()
+            return
+        tau_hat = learner.mean_model()
+        P_m = self.chain.chain()
+        seen = self.chain.seen()
+        policy, V = augmented_policy_iteration(
+            tau_hat, P_m, seen, learner.R, learner.gamma, policy0=self._aug_policy
+        )
+        self._aug_policy = policy
+        kl = kl_divergences(P_m, tau_hat)
+        self.inferred = inferred = infer_actions_from(kl, seen)
+        follow = policy == learner.n_actions
+        learner.policy = np.where(follow, inferred, policy).astype(np.int64)
+        learner.V = V
+        # equally good choices: among own actions where acting alone, among the actions
+        # that explain the mentor equally well (KL ties) where following
+        own = tied_actions(q_values(tau_hat, learner.R, learner.gamma, V))
+        learner.set_choices(np.where(follow[:, None], closest_actions(kl), own))
+        self.metrics["follow_states"] = float(follow.sum())
+
+    # -- honor or cheat ---------------------------------------------------------------
+
+    def payments(self, msg: GameEnd, rng: np.random.Generator) -> tuple[Transfer, ...]:
+        due = {a.contract_id for a in msg.attested}
+        out = []
+        for c in msg.contracts:
+            if c.observer != self.name or c.contract_id not in due:
+                continue
+            post = self.posteriors[c.mentor].posterior(c.s) if c.mentor in self.posteriors else None
+            value = bayesian_vod_exact(post, self.settings.delta) if post else 0.0
+            history = self.paid_history.setdefault(c.mentor, [])
+            ctx = PaymentContext(msg.game, self.n_games, c.price, value, tuple(history))
+            pay = self.honesty.will_pay(ctx, rng)
+            history.append(pay)
+            if pay:
+                out.append(Transfer(c.contract_id, self.name, c.mentor, c.price))
+        return tuple(out)
+
+    # -- per-state maps (fig3) --------------------------------------------------------
+
+    def state_maps(self, rng: np.random.Generator, start: int) -> dict[str, FloatArray]:
+        """VOD, policy regret, relevance (Eq. 15) and the inferred mentor action per state."""
+        m = self.model
+        mentor = self.mentors[0]
+        post = self.posteriors[mentor]
+        vod = post.vod_exact_all(self.settings.delta)
+        values = self.observer_values(rng)
+        means = post.means()
+        regret = np.asarray(policy_regret(means, values, self.settings.delta), dtype=np.float64)
+        P_m = self.chain.chain()
+        reach = np.zeros(m.n_states)
+        seen_any = np.flatnonzero(np.asarray(self.chain.counts().sum(axis=0)).ravel() > 0)
+        for s in np.union1d(seen_any, [start]):
+            reach[s] = hitting_probability(P_m, int(s))[start]
+        return {
+            "vod": vod,
+            "regret": regret,
+            "relevance": relevance(reach, vod),
+            "mentor_reach": reach,
+            "demos": np.asarray(post.counts, dtype=np.float64),
+            "mentor_action": self.inferred.astype(np.float64),
+        }

@@ -1,0 +1,143 @@
+"""Implicit imitation (Price & Boutilier): learning from a mentor's states alone.
+
+The observer sees mentors' state histories, never their actions. From them it builds
+the mentor's Markov chain P_m(s'|s) (maximum likelihood over every observed mentor
+transition, in the observer's own state space), plans with the augmented backup of
+Eq. 2 — policy iteration over A ∪ {follow-mentor}, where the extra action exists only
+at states the mentor was seen in — and, where following is best, executes the inferred
+mentor action â(s) = argmin_a KL(P_m(·|s) ‖ τ̂(·|s, a)).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from mdp.model import FloatArray, IntArray, Transitions
+from mdp.solve import solve_policy_iteration
+from protocol.messages import PublicModel
+
+KL_FLOOR = 1e-12  # τ̂ probability assumed for a successor τ̂ deems impossible
+
+
+class MentorChain:
+    """Counts of observed mentor transitions, lifted into the observer's state space."""
+
+    def __init__(self, model: PublicModel) -> None:
+        self.model = model
+        self.n_states = model.n_states
+        self._rows: list[IntArray] = []
+        self._cols: list[IntArray] = []
+        self._counts: Transitions = sp.csr_array((self.n_states, self.n_states))
+        self._dirty = False
+        self.histories = 0
+
+    def observe(self, mentor_states: Sequence[int]) -> None:
+        """Add one mentor history (the mentor's own state indices, any role).
+
+        A mentor transition between cells c → c' says, for every flag combination the
+        observer could hold, that (c, aux) leads to lift((c, aux), c'): flags do not
+        change how the grid moves, only the observer's rewards.
+        """
+        m = self.model
+        cells = np.asarray(mentor_states, dtype=np.int64) % m.n_cells
+        if cells.size < 2:
+            return
+        src, dst = cells[:-1], cells[1:]
+        n_aux = m.n_states // m.n_cells
+        rows, cols = [], []
+        for aux in range(n_aux):
+            s = aux * m.n_cells + src
+            new_aux = aux | m.cell_bit[dst]
+            rows.append(s)
+            cols.append(new_aux * m.n_cells + dst)
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        live = ~m.terminal[r]
+        self._rows.append(r[live])
+        self._cols.append(c[live])
+        self._dirty = True
+        self.histories += 1
+
+    def counts(self) -> Transitions:
+        if self._dirty:
+            r = np.concatenate(self._rows)
+            c = np.concatenate(self._cols)
+            new = sp.csr_array((np.ones(r.size), (r, c)), shape=(self.n_states, self.n_states))
+            self._counts = sp.csr_array(self._counts + new)
+            self._rows, self._cols = [], []
+            self._dirty = False
+        return self._counts
+
+    def seen(self) -> np.ndarray:
+        """States where the mentor was observed leaving (where follow-mentor exists)."""
+        return np.asarray(self.counts().sum(axis=1)).ravel() > 0
+
+    def chain(self) -> Transitions:
+        """P_m(s'|s), the ML estimate; rows of unseen states are empty."""
+        C = self.counts()
+        tot = np.asarray(C.sum(axis=1)).ravel()
+        inv = np.divide(1.0, tot, out=np.zeros_like(tot), where=tot > 0)
+        return sp.csr_array(sp.diags_array(inv) @ C)
+
+
+def kl_divergences(P_m: Transitions, tau_hat: Transitions) -> FloatArray:
+    """KL(P_m(·|s) ‖ τ̂(·|s,a)) for every action and state, shape (A, S).
+
+    KL is summed over the support of P_m only, where it is defined; a successor τ̂ deems
+    impossible costs log(1/KL_FLOOR), so an action that cannot explain the mentor loses.
+    Rows the mentor never left are all zero.
+    """
+    S = P_m.shape[0]
+    A = tau_hat.shape[0] // S
+    coo = sp.coo_array(P_m)
+    r, c, p = coo.row, coo.col, coo.data
+    kl = np.zeros((A, S))
+    entropy = np.zeros(S)
+    np.add.at(entropy, r, p * np.log(p))
+    for a in range(A):
+        q = np.asarray(tau_hat[a * S + r, c]).ravel()
+        np.add.at(kl[a], r, -p * np.log(np.maximum(q, KL_FLOOR)))
+        kl[a] += entropy
+    return kl
+
+
+def infer_actions(P_m: Transitions, tau_hat: Transitions, seen: np.ndarray) -> IntArray:
+    """â(s) = argmin_a KL(P_m(·|s) ‖ τ̂(·|s,a)) for every state (−1 where unseen)."""
+    return infer_actions_from(kl_divergences(P_m, tau_hat), seen)
+
+
+def infer_actions_from(kl: FloatArray, seen: np.ndarray) -> IntArray:
+    """The argmin over actions of precomputed KL divergences (−1 where unseen)."""
+    best: IntArray = np.argmin(kl, axis=0).astype(np.int64)
+    best[~seen] = -1
+    return best
+
+
+def closest_actions(kl: FloatArray, tol: float = 1e-9) -> np.ndarray:
+    """(S, A) mask of the actions whose KL is within ``tol`` of the smallest (ties)."""
+    best = kl.min(axis=0)
+    return np.asarray((kl <= best + tol * np.maximum(1.0, np.abs(best))).T, dtype=bool)
+
+
+def augmented_policy_iteration(
+    tau_hat: Transitions,
+    P_m: Transitions,
+    seen: np.ndarray,
+    R: FloatArray,
+    gamma: float,
+    policy0: IntArray | None = None,
+) -> tuple[IntArray, FloatArray]:
+    """Eq. 2 as policy iteration over A ∪ {follow}: action index A is follow-mentor.
+
+    Where the mentor was never seen, the follow row copies action 0's row; ties break
+    toward the lowest index, so follow is never chosen there.
+    """
+    S = P_m.shape[0]
+    follow = sp.csr_array(P_m)
+    if not np.all(seen):
+        fill = sp.csr_array(sp.diags_array((~seen).astype(np.float64)) @ tau_hat[:S])
+        follow = sp.csr_array(follow + fill)
+    T_aug = sp.csr_array(sp.vstack([tau_hat, follow], format="csr"))
+    return solve_policy_iteration(T_aug, R, gamma, policy0=policy0)

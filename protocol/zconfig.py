@@ -1,0 +1,269 @@
+"""One Zenoh configuration and one set of CLI flags for every process (zenoh-python's
+``examples/common/common.py`` style; STYLE.md §8).
+
+Defaults are for one machine and are safe there: multicast scouting is off (it would
+join whatever else scouts on the LAN), a peer listens on an ephemeral loopback port, a
+router on ``tcp/127.0.0.1:7447``, a client connects to that router. Across hosts, give
+``--listen`` / ``--connect`` explicitly or a ``--config`` file; flags override the file.
+
+Sessions must always be closed — a process that declared a callback and never closed
+its session hangs at exit (ZENOH.md) — hence :func:`open_session`. :func:`wait_for_tokens`
+waits for liveliness tokens with a deadline: readiness is never a fixed sleep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ipaddress
+import json
+import re
+import socket
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from typing import Final, Literal, get_args
+
+import zenoh
+
+from protocol.errors import InvalidValueError
+
+__all__ = [
+    "DEFAULT_PEER_LISTEN",
+    "DEFAULT_ROUTER",
+    "IP_PROTOCOLS",
+    "Mode",
+    "add_zenoh_args",
+    "check_endpoint",
+    "config_from_args",
+    "free_tcp_endpoint",
+    "open_session",
+    "wait_for_tokens",
+    "zenoh_config",
+]
+
+Mode = Literal["peer", "client", "router"]
+MODES: Final[tuple[str, ...]] = get_args(Mode)
+DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
+DEFAULT_PEER_LISTEN: Final = "tcp/127.0.0.1:0"
+IP_PROTOCOLS: Final = ("tcp", "udp", "tls", "quic", "ws")
+UNIX_PROTOCOL: Final = "unixsock-stream"
+MAX_PORT: Final = 65535
+_HOST: Final = re.compile(r"[A-Za-z0-9]([A-Za-z0-9._-]*[A-Za-z0-9])?")  # "_": compose names
+_EXPECTED_ENDPOINT: Final = (
+    "PROTOCOL/HOST:PORT (PROTOCOL one of tcp, udp, tls, quic, ws; HOST a name, an IPv4 "
+    "address or [IPv6]) or unixsock-stream/PATH"
+)
+
+
+def check_endpoint(text: object, *, field: str = "endpoint", listen: bool = False) -> str:
+    """``text`` if it is a Zenoh endpoint we accept, else InvalidValueError.
+
+    ``tcp/127.0.0.1:7447``, ``udp/[::1]:7447``, ``tls/host.example:7447``,
+    ``unixsock-stream//tmp/x.sock``; an optional ``?metadata`` / ``#config`` suffix is
+    passed through to Zenoh. Port 0 (an ephemeral port) only makes sense to listen on.
+    """
+    if not isinstance(text, str):
+        raise InvalidValueError("zenoh endpoint", field, _EXPECTED_ENDPOINT, text)
+    proto, sep, rest = text.partition("/")
+    address = re.split(r"[?#]", rest, maxsplit=1)[0]
+    if not sep or not address:
+        raise InvalidValueError("zenoh endpoint", field, _EXPECTED_ENDPOINT, text)
+    if proto == UNIX_PROTOCOL:
+        return text
+    if proto not in IP_PROTOCOLS:
+        raise InvalidValueError(
+            "zenoh endpoint", field, f"a protocol of {(*IP_PROTOCOLS, UNIX_PROTOCOL)}", proto
+        )
+    host, colon, port = address.rpartition(":")
+    if not colon or not host:
+        raise InvalidValueError("zenoh endpoint", field, f"{proto}/HOST:PORT", text)
+    if host.startswith("[") and host.endswith("]"):
+        try:
+            ipaddress.IPv6Address(host[1:-1])
+        except ValueError:
+            raise InvalidValueError(
+                "zenoh endpoint", field, "an IPv6 address in [ ]", host
+            ) from None
+    elif _HOST.fullmatch(host) is None:
+        raise InvalidValueError("zenoh endpoint", field, "a host name or IPv4 address", host)
+    lowest = 0 if listen else 1
+    if not port.isdigit() or not lowest <= int(port) <= MAX_PORT:
+        raise InvalidValueError("zenoh endpoint", field, f"a port in [{lowest}, {MAX_PORT}]", port)
+    return text
+
+
+def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
+    """``tcp/HOST:PORT`` with a port that was free a moment ago (bound to port 0).
+
+    A tiny race remains (another process may take the port before Zenoh binds it); on
+    one test machine that is rare, and ``unixsock-stream`` endpoints avoid it entirely.
+    """
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        port = int(sock.getsockname()[1])
+    shown = f"[{host}]" if family == socket.AF_INET6 else host
+    return f"tcp/{shown}:{port}"
+
+
+def _insert(conf: zenoh.Config, key: str, value: object, field: str) -> None:
+    try:
+        conf.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as err:
+        raise InvalidValueError("zenoh config", field, f"a valid value for {key}", value) from err
+
+
+def zenoh_config(
+    *,
+    mode: Mode | None = None,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+    multicast: bool = False,
+    lease_ms: int | None = None,
+) -> zenoh.Config:
+    """The Zenoh configuration of one process; explicit arguments override the file.
+
+    Without a file, ``mode`` defaults to peer and the endpoints to loopback (a peer
+    listens on an ephemeral loopback port, a router on :data:`DEFAULT_ROUTER`, a client
+    connects to it). Multicast scouting is off unless ``multicast``. ``lease_ms`` sets
+    how soon a silent (e.g. SIGSTOPped) peer is declared gone (Zenoh's default 10 s).
+    """
+    if mode is not None and mode not in MODES:
+        raise InvalidValueError("zenoh config", "mode", f"one of {MODES}", mode)
+    listen = [check_endpoint(e, field="listen", listen=True) for e in listen]
+    connect = [check_endpoint(e, field="connect") for e in connect]
+    if config_file is None:
+        conf = zenoh.Config()
+        mode = mode or "peer"
+        if not listen and mode != "client":
+            listen = [DEFAULT_PEER_LISTEN if mode == "peer" else DEFAULT_ROUTER]
+        if not connect and mode == "client":
+            connect = [DEFAULT_ROUTER]
+    else:
+        try:
+            conf = zenoh.Config.from_file(config_file)
+        except zenoh.ZError as err:
+            raise InvalidValueError(
+                "zenoh config", "config", "a readable Zenoh JSON5 config file", config_file
+            ) from err
+    if mode is not None:
+        _insert(conf, "mode", mode, "mode")
+    if listen:
+        _insert(conf, "listen/endpoints", listen, "listen")
+    if connect:
+        _insert(conf, "connect/endpoints", connect, "connect")
+    _insert(conf, "scouting/multicast/enabled", multicast, "multicast")
+    if lease_ms is not None:
+        if isinstance(lease_ms, bool) or not isinstance(lease_ms, int) or lease_ms < 1:
+            raise InvalidValueError("zenoh config", "lease_ms", "an int >= 1", lease_ms)
+        _insert(conf, "transport/link/tx/lease", lease_ms, "lease_ms")
+    return conf
+
+
+def _endpoint_arg(listen: bool) -> Callable[[str], str]:
+    def parse(text: str) -> str:
+        try:
+            return check_endpoint(text, field="--listen" if listen else "--connect", listen=listen)
+        except InvalidValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+
+    parse.__name__ = "endpoint"
+    return parse
+
+
+def _lease_arg(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a lease in ms (an int >= 1), got {text!r}")
+    return int(text)
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
+    """The Zenoh flags every process takes (``ail world`` / ``observer`` / ``mentor``)."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument(
+        "--mode", choices=MODES, default=None, help="session mode (default: peer, or the file's)"
+    )
+    g.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        action="append",
+        default=[],
+        type=_endpoint_arg(listen=True),
+        help=f"endpoint to listen on, repeatable (default for a peer: {DEFAULT_PEER_LISTEN})",
+    )
+    g.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        default=[],
+        type=_endpoint_arg(listen=False),
+        help="endpoint to connect to, repeatable (e.g. tcp/127.0.0.1:7447)",
+    )
+    g.add_argument("--config", metavar="FILE", default=None, help="a Zenoh JSON5 config file")
+    g.add_argument(
+        "--multicast",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="multicast scouting (default: off; --no-multicast is the default)",
+    )
+    g.add_argument(
+        "--lease-ms",
+        type=_lease_arg,
+        default=None,
+        help="link lease in ms: how soon a silent peer is declared gone (Zenoh: 10000)",
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+    """:func:`zenoh_config` from the flags of :func:`add_zenoh_args`."""
+    return zenoh_config(
+        mode=args.mode,
+        listen=args.listen,
+        connect=args.connect,
+        config_file=args.config,
+        multicast=args.multicast,
+        lease_ms=args.lease_ms,
+    )
+
+
+@contextlib.contextmanager
+def open_session(conf: zenoh.Config) -> Iterator[zenoh.Session]:
+    """A Zenoh session that is closed however the block ends (``zenoh.ZError`` if it
+    cannot open, e.g. a client with no reachable router)."""
+    with zenoh.open(conf) as session:  # Session.__exit__ closes it
+        yield session
+
+
+def wait_for_tokens(
+    session: zenoh.Session, selector: str, count: int = 1, timeout: float = 10.0
+) -> frozenset[str]:
+    """The keys of the live tokens matching ``selector``, once at least ``count`` exist.
+
+    Event-driven (a liveliness subscriber with history), so it returns as soon as the
+    tokens are seen; raises TimeoutError naming what was seen if the deadline passes.
+    """
+    alive: set[str] = set()
+    lock = threading.Lock()
+    enough = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        with lock:
+            key = str(sample.key_expr)
+            if sample.kind == zenoh.SampleKind.PUT:
+                alive.add(key)
+            else:
+                alive.discard(key)
+            if len(alive) >= count:
+                enough.set()
+
+    with session.liveliness().declare_subscriber(selector, on_sample, history=True):
+        ready = enough.wait(timeout)
+        with lock:
+            seen = frozenset(alive)
+    if not ready:
+        raise TimeoutError(
+            f"{count} liveliness token(s) on {selector!r} expected within {timeout:g} s, "
+            f"saw {sorted(seen)}"
+        )
+    return seen

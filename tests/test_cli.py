@@ -1,0 +1,117 @@
+"""`ail sim` end to end: the results folder's contract and byte-identical reruns."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from ail.cli import main
+from world_server.ledger import replay
+
+CONTRACT_COLUMNS = [
+    "condition", "seed", "game", "agent", "role", "steps", "env_return", "paid",
+    "received", "net", "offers", "accepted", "honored",
+]  # fmt: skip
+
+
+def run(args: list[str]) -> int:
+    return main(args)
+
+
+@pytest.fixture(scope="module")
+def fig2b_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    a = tmp_path_factory.mktemp("a")
+    b = tmp_path_factory.mktemp("b")
+    for out in (a, b):
+        assert (
+            run(["sim", "fig2b", "--seeds", "1", "--games", "30", "--out", str(out), "--quiet"])
+            == 0
+        )
+    return a, b
+
+
+def test_results_folder_has_the_contract_files(fig2b_runs: tuple[Path, Path]) -> None:
+    out, _ = fig2b_runs
+    for name in ("games.csv", "events.jsonl", "summary.json", "config.toml", "ledger.jsonl"):
+        assert (out / name).is_file(), name
+    with (out / "games.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[: len(CONTRACT_COLUMNS)] == CONTRACT_COLUMNS
+    # one row per (condition, seed, game, agent): 2 conditions × 30 games × 2 agents
+    keys = {(r["condition"], r["seed"], r["game"], r["agent"]) for r in rows}
+    assert len(rows) == len(keys) == 2 * 30 * 2
+    assert {r["condition"] for r in rows} == {"side_payments", "control"}
+    for r in rows:
+        net = float(r["env_return"]) - float(r["paid"]) + float(r["received"])
+        assert float(r["net"]) == pytest.approx(net, abs=1e-9)
+        assert 0 <= int(r["steps"]) <= 150
+    cfg = tomllib.loads((out / "config.toml").read_text())
+    assert (cfg["name"], cfg["games"], cfg["seeds"]) == ("fig2b", 30, [1])
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["conditions"]) == {"side_payments", "control"}
+
+
+def test_control_mentor_accepts_nothing(fig2b_runs: tuple[Path, Path]) -> None:
+    out, _ = fig2b_runs
+    with (out / "games.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r["condition"] == "control"]
+    assert sum(int(r["accepted"]) for r in rows) == 0
+    assert sum(float(r["paid"]) for r in rows) == 0.0
+    events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
+    control = [e for e in events if e["condition"] == "control"]
+    assert control and {e["type"] for e in control} <= {"offer", "reject"}
+    assert {e["reason"] for e in control if e["type"] == "reject"} == {"ignores_offers"}
+
+
+def test_ledger_file_matches_the_rows(fig2b_runs: tuple[Path, Path]) -> None:
+    out, _ = fig2b_runs
+    with (out / "games.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    for cond in ("side_payments", "control"):
+        balances = replay(out / "ledger.jsonl", condition=cond, seed=1)
+        assert sum(balances.values()) == pytest.approx(0.0, abs=1e-9)
+        last = [r for r in rows if r["condition"] == cond and r["game"] == "29"]
+        for r in last:
+            assert balances[r["agent"]] == pytest.approx(float(r["balance"]), abs=1e-6)
+
+
+def test_rerun_is_byte_identical(fig2b_runs: tuple[Path, Path]) -> None:
+    a, b = fig2b_runs
+    for name in ("games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def test_bad_experiment_file_is_one_precise_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\ndomain = "open10"\ngames = "lots"\nagents = []\n')
+    assert run(["sim", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "experiment.games: expected int, got str 'lots'" in err
+
+
+def test_unknown_experiment_and_bad_flags(capsys: pytest.CaptureFixture[str]) -> None:
+    assert run(["sim", "fig9"]) == 2
+    assert "unknown experiment 'fig9'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        run(["sim", "fig2b", "--games", "0"])
+    assert exc.value.code == 2
+
+
+def test_console_script_lists_the_registry() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "ail.cli", "list"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    ).stdout
+    for name in ("maze12", "fig2b", "grim_trigger", "honest"):
+        assert name in out
