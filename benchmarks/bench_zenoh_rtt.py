@@ -33,6 +33,7 @@ from protocol.zconfig import free_tcp_endpoint, open_session, wait_for_tokens, z
 ECHO: Final = "echo"
 START_TIMEOUT_S: Final = 20.0  # a cold start imports numpy, scipy and zenoh
 STOP_TIMEOUT_S: Final = 5.0
+SIGNAL_POLL_S: Final = 0.05
 
 Measurement = Callable[[int], dict[str, float]]
 
@@ -89,7 +90,11 @@ def serve(conf: zenoh.Config, run: str) -> None:
             session.declare_queryable(key, on_query),
             session.liveliness().declare_token(keys.alive(run, "bench", ECHO)),
         ):
-            stop.wait()
+            # Poll: the OS may deliver SIGTERM to one of Zenoh's threads, and Python runs
+            # the handler only when the main thread next runs bytecode; a bare wait()
+            # could then sleep through it.
+            while not stop.wait(SIGNAL_POLL_S):
+                pass
 
 
 # --------------------------------------------------------------------- the measuring side

@@ -16,8 +16,8 @@ from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
-from mdp.chain import hitting_probability
 
+from mdp.chain import hitting_probability
 from mdp.model import BoolArray, FloatArray, IntArray, Transitions
 from mdp.solve import solve_policy_iteration
 
