@@ -695,7 +695,7 @@ def _envelope(data: bytes) -> dict[str, tuple[Any, bytes]]:
             key = unpacker.unpack()
             if type(key) is not str or key not in _ENVELOPE_KEYS:
                 raise _SchemaError(
-                    str(key), "an envelope key: v, t, b or auth", key, "unknown field"
+                    str(key)[:40], "an envelope key: v, t, b or auth", key, "unknown field"
                 )
             if key in entries:
                 raise _SchemaError(key, "each envelope key once", key, "duplicate key")
@@ -744,7 +744,9 @@ def decode(
     With ``secret`` (bytes, or a :data:`SecretLookup` of the signer's secret from the
     decoded message), the ``auth`` tag must be present and valid. Every problem raises
     :class:`RemoteProtocolError` naming the field (``"v"``, ``"t"``, ``"b.offer.price"``,
-    ``"auth"``), what was expected and what arrived; nothing else escapes.
+    ``"auth"``), what was expected and what arrived; nothing else escapes (a
+    :class:`LocalProtocolError` only for our misuse: ``expected`` not a message type,
+    ``data`` not bytes).
     """
     allowed = _expected_names(expected)
     if not isinstance(data, bytes | bytearray | memoryview):

@@ -313,10 +313,12 @@ def test_flags_domain_transitions_by_hand() -> None:
 
 def test_machine_shop_start_weights_and_expertise() -> None:
     d = load_domain("machine_shop")
-    for role in ("alpha", "beta"):
+    # each agent starts on the machines the other one knows (the map's start weights)
+    expected = {"alpha": ([(7, 1), (10, 1)], [0.4, 0.6]), "beta": ([(1, 1), (4, 1)], [0.6, 0.4])}
+    for role, (cells, weights) in expected.items():
         states, probs = d.starts(role)
-        assert [d.cell_of(role, int(s)) for s in states] == [(1, 1), (4, 1), (7, 1), (10, 1)]
-        np.testing.assert_allclose(probs, [0.4, 0.1, 0.2, 0.3])
+        assert [d.cell_of(role, int(s)) for s in states] == cells
+        np.testing.assert_allclose(probs, weights)
     s = d.state_of("alpha", (7, 5))
     assert d.partition_of("alpha", s) == "m3"
     known = d.known_rows("alpha")
