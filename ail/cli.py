@@ -52,6 +52,13 @@ def _add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_node_flags(p: argparse.ArgumentParser) -> None:
+    from protocol.zconfig import add_zenoh_args
+
+    p.add_argument("--run", required=True, help="the run id: isolates this run's keys")
+    add_zenoh_args(p)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ail", description="Active imitation learning (Shon, Verma & Rao 2007) over Zenoh."
@@ -59,6 +66,51 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("sim", help="run an experiment in this process")
     _add_run_flags(p)
+    p = sub.add_parser("run", help="an experiment with every agent its own process over Zenoh")
+    _add_run_flags(p)
+    p.add_argument(
+        "--listen",
+        default=None,
+        metavar="ENDPOINT",
+        help="where the world listens (default: a free loopback TCP port)",
+    )
+    p = sub.add_parser("world", help="the world process of a distributed run")
+    _add_run_flags(p)
+    _add_node_flags(p)
+    p.add_argument(
+        "--join-timeout",
+        type=float,
+        default=120.0,
+        help="seconds to wait for every agent to join (default 120)",
+    )
+    p.add_argument(
+        "--step-timeout",
+        type=float,
+        default=5.0,
+        help="per-step deadline in seconds; a late action is a no-op (default 5)",
+    )
+    p.add_argument(
+        "--phase-timeout",
+        type=float,
+        default=60.0,
+        help="deadline of game start/end phases in seconds (default 60)",
+    )
+    for kind in ("observer", "mentor"):
+        p = sub.add_parser(kind, help=f"one {kind} agent process of a distributed run")
+        p.add_argument("--name", required=True, help="the agent's name in the experiment")
+        _add_node_flags(p)
+        p.add_argument(
+            "--join-timeout",
+            type=float,
+            default=120.0,
+            help="seconds to keep trying to join the world (default 120)",
+        )
+        p.add_argument(
+            "--offer-timeout",
+            type=float,
+            default=5.0,
+            help="seconds an offer waits for its answer (default 5)",
+        )
     p = sub.add_parser("demo", help="a short fig2b run, then a summary table")
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
     p.add_argument("--games", type=_positive_int, default=60, help="games per condition")
@@ -110,6 +162,58 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _out_of(args: argparse.Namespace, cfg: ExperimentConfig) -> Path:
+    return Path(args.out) if args.out else Path("results") / cfg.name
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    import json
+
+    from ail.launcher import LaunchError, launch
+
+    cfg = _load(args)
+    out = _out_of(args, cfg)
+    t0 = time.perf_counter()
+    try:
+        code = launch(_experiment_arg(args.experiment), cfg, out, listen=args.listen,
+                      seeds=cfg.seeds, games=cfg.games, quiet=args.quiet)  # fmt: skip
+    except LaunchError as err:
+        print(f"ail run: error: {err}", file=sys.stderr)
+        return 1
+    if code != 0:
+        print(f"ail run: the world exited with code {code}", file=sys.stderr)
+        return 1
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    print(summary_table(summary))
+    print(f"\n{cfg.name}: {time.perf_counter() - t0:.1f} s over Zenoh; results in {out}")
+    return 0
+
+
+def _experiment_arg(text: str) -> str:
+    """A path stays a path for the child processes (made absolute); a name stays a name."""
+    p = Path(text)
+    return str(p.resolve()) if p.suffix == ".toml" or p.exists() else text
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from ail.processes import world_main
+
+    cfg = _load(args)
+    return world_main(args, cfg, _out_of(args, cfg))
+
+
+def cmd_observer(args: argparse.Namespace) -> int:
+    from ail.processes import agent_main
+
+    return agent_main(args, "observer")
+
+
+def cmd_mentor(args: argparse.Namespace) -> int:
+    from ail.processes import agent_main
+
+    return agent_main(args, "mentor")
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from ail.session import run_experiment
 
@@ -131,7 +235,10 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"sim": cmd_sim, "demo": cmd_demo, "list": cmd_list}
+COMMANDS = {
+    "sim": cmd_sim, "run": cmd_run, "world": cmd_world, "observer": cmd_observer,
+    "mentor": cmd_mentor, "demo": cmd_demo, "list": cmd_list,
+}  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> int:

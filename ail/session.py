@@ -122,6 +122,7 @@ def run_experiment(
     hub_factory: HubFactory = in_process_hub,
     transport: str = "in-process",
     show_progress: bool = True,
+    extra: Callable[[], dict[str, Any]] | None = None,
 ) -> RunInfo:
     """Run every condition × seed of ``cfg`` and write the results folder ``out``."""
     t0 = time.perf_counter()
@@ -147,5 +148,7 @@ def run_experiment(
     finally:
         progress.close()
         writer.close()
+    if extra is not None:
+        writer.extra.update(extra())
     summary = writer.write_summary()
     return RunInfo(out, summary, time.perf_counter() - t0)

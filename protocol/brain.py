@@ -64,16 +64,16 @@ MAX_OFFERS_PER_GAME = 64  # a runaway prober is cut off, whatever its configurat
 
 
 def negotiate(
-    observer: Brain,
     first: tuple[Offer, ...],
     deliver: Callable[[Offer], OfferReply],
+    answered: Callable[[Offer, OfferReply], tuple[Offer, ...]],
 ) -> tuple[Negotiated, ...]:
     """Run one game's negotiation of an observer: offer, answer, maybe probe again.
 
     ``deliver`` carries one offer to its mentor and returns the answer (a direct call in
     process; a Zenoh query between processes, where a timeout becomes a rejection with
-    ``Reason.TIMEOUT``). The order of offers is the observer's, so both transports see
-    the same sequence.
+    ``Reason.TIMEOUT``); ``answered`` is the observer's ``offer_answered``. The order of
+    offers is the observer's, so both transports see the same sequence.
     """
     done: list[Negotiated] = []
     pending = list(first)
@@ -81,5 +81,5 @@ def negotiate(
         offer = pending.pop(0)
         reply = deliver(offer)
         done.append(Negotiated(offer, reply))
-        pending.extend(observer.offer_answered(offer, reply))
+        pending.extend(answered(offer, reply))
     return tuple(done)

@@ -98,6 +98,8 @@ class Welcome:
     model: PublicModel
     n_games: int
     peers: dict[str, str] = field(default_factory=dict)  # every other agent: its kind
+    config: str = ""  # the agent's settings as TOML (an AgentConfig table)
+    secret: bytes = b""  # HMAC key: the agent signs its actions and payments with it
 
 
 @dataclass(frozen=True, slots=True)
@@ -214,6 +216,16 @@ class GameEndReply:
 
 
 @dataclass(frozen=True, slots=True)
+class TransferReceipt:
+    """The ledger's answer to one transfer: made, or refused with a reason code."""
+
+    contract_id: str
+    payer: str
+    accepted: bool
+    reason: str = ""  # e.g. not_due, unknown_contract, insufficient_balance
+
+
+@dataclass(frozen=True, slots=True)
 class Settled:
     """The ledger's verdict on one contract."""
 
@@ -228,6 +240,40 @@ class Settlement:
 
     game: int
     settled: tuple[Settled, ...] = field(default_factory=tuple)
+    receipts: tuple[TransferReceipt, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    """Agent → world: the action for one step (signed with the agent's secret)."""
+
+    agent: str
+    game: int
+    t: int
+    action: int
+
+
+@dataclass(frozen=True, slots=True)
+class JoinRequest:
+    """Agent → world: announce a process for one agent name of the run."""
+
+    agent: str
+    kind: str  # "observer" | "mentor" | "both": what the process is willing to be
+
+
+@dataclass(frozen=True, slots=True)
+class Ack:
+    """A plain acknowledgement (of a Welcome, a Settlement, a Shutdown, a JoinRequest)."""
+
+    agent: str
+    note: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Shutdown:
+    """World → agents: the run is over; close the session and exit."""
+
+    reason: str = "done"
 
 
 def empty_transitions(n_rows: int, n_states: int) -> Transitions:

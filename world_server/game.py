@@ -28,6 +28,7 @@ from protocol.messages import (
     Settled,
     Settlement,
     StepRequest,
+    TransferReceipt,
 )
 from world_server.ledger import Ledger, TransferRefusedError
 from world_server.ports import AgentHub
@@ -362,6 +363,7 @@ class World:
     ) -> Settlement:
         by_id = {c.contract_id: c for c in contracts}
         paid = dict.fromkeys(by_id, 0.0)
+        receipts: list[TransferReceipt] = []
         for seat in self.seats:
             reply = replies.get(seat.name)
             for tr in reply.transfers if reply else ():
@@ -383,6 +385,7 @@ class World:
                         raise TransferRefusedError("overpayment", f"price is {c.price:.6g}")
                     self.ledger.transfer(tr.payer, tr.payee, float(tr.amount), game, c.contract_id)
                 except TransferRefusedError as err:
+                    receipts.append(TransferReceipt(tr.contract_id, tr.payer, False, err.reason))
                     self.stats.refused_transfers += 1
                     self._emit(
                         game,
@@ -393,6 +396,7 @@ class World:
                         detail=err.detail,
                     )
                     continue
+                receipts.append(TransferReceipt(c.contract_id, tr.payer, True))
                 paid[c.contract_id] += float(tr.amount)
                 rec[c.observer].paid += float(tr.amount)
                 rec[c.mentor].received += float(tr.amount)
@@ -426,4 +430,4 @@ class World:
                 outcome=str(outcome),
                 paid=paid[c.contract_id],
             )
-        return Settlement(game, tuple(settled))
+        return Settlement(game, tuple(settled), tuple(receipts))

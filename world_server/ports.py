@@ -70,7 +70,9 @@ class InProcessHub:
         # mentor answers offers knowing its own start (the Zenoh mentor waits likewise).
         first = {name: brain.game_start(msg) for name, brain in self.brains.items()}
         return {
-            name: GameReady(name, negotiate(self.brains[name], offers, self._deliver))
+            name: GameReady(
+                name, negotiate(offers, self._deliver, self.brains[name].offer_answered)
+            )
             for name, offers in first.items()
         }
 
