@@ -215,14 +215,32 @@ def cmd_mentor(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from ail.session import run_experiment
+    """The README's main job: a short fig2b, every agent its own process over Zenoh."""
+    import json
+
+    from ail.launcher import LaunchError, launch
 
     cfg = load_experiment("fig2b").with_overrides(seeds=(1,), games=args.games)
-    print(f"ail demo: fig2b ({cfg.domain}), {args.games} games per condition, seed 1")
+    print(f"ail demo: fig2b on {cfg.domain}, {args.games} games per condition, seed 1;")
+    print("  one world and two agent processes over Zenoh (loopback, peer to peer)")
     t0 = time.perf_counter()
-    info = run_experiment(cfg, args.out, show_progress=not args.quiet)
-    print(summary_table(info.summary))
-    print(f"\n{time.perf_counter() - t0:.1f} s; results in {args.out}")
+    try:
+        code = launch("fig2b", cfg, args.out, seeds=cfg.seeds, games=cfg.games, quiet=args.quiet)
+    except LaunchError as err:
+        print(f"ail demo: error: {err}", file=sys.stderr)
+        return 1
+    if code != 0:
+        print(f"ail demo: the world exited with code {code}", file=sys.stderr)
+        return 1
+    summary = json.loads((args.out / "summary.json").read_text(encoding="utf-8"))
+    print(summary_table(summary))
+    blocks = summary["conditions"]
+    gain = (
+        blocks["side_payments"]["observer"]["cum_net_mean"]
+        - blocks["control"]["observer"]["cum_net_mean"]
+    )
+    print(f"\nthe paid observer ends {gain:+.2f} ahead of the control (payments subtracted)")
+    print(f"{time.perf_counter() - t0:.1f} s; results in {args.out}")
     return 0
 
 

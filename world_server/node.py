@@ -149,8 +149,10 @@ class ZenohHub:
                 timeout=self.deadlines.welcome,
             )  # fmt: skip
             got = self._collect(replies, Ack, keys.parse_agent_control)
-            if name not in got:
-                raise RuntimeError(f"agent {name!r} did not acknowledge its Welcome")
+            if name not in got:  # gone or broken: it plays no-ops, the run goes on
+                self.stats.missing_replies += 1
+                self.stats.count("missing_Welcome")
+                log.warning("world: agent %s did not acknowledge its Welcome", name)
 
     def game_start(self, msg: GameStart) -> dict[str, GameReady]:
         self._game.put(codec.encode(msg))
