@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
     p.add_argument("--games", type=_positive_int, default=60, help="games per condition")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from ail.plot import add_plot_parser
+
+    add_plot_parser(sub)
     p = sub.add_parser("list", help="list registered domains, experiments and strategies")
     p.add_argument(
         "kind", nargs="?", default=None, help="domain | experiment | honesty | trust (default: all)"
@@ -240,8 +243,21 @@ def cmd_demo(args: argparse.Namespace) -> int:
         - blocks["control"]["observer"]["cum_net_mean"]
     )
     print(f"\nthe paid observer ends {gain:+.2f} ahead of the control (payments subtracted)")
+    from ail.plot import PlotDependencyError, plot_results
+
+    try:
+        for path in plot_results(args.out):
+            print(f"figure: {path}")
+    except PlotDependencyError as err:
+        print(f"(no figures: {err})")
     print(f"{time.perf_counter() - t0:.1f} s; results in {args.out}")
     return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from ail.plot import cmd_plot as plot
+
+    return plot(args)
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -255,7 +271,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 COMMANDS = {
     "sim": cmd_sim, "run": cmd_run, "world": cmd_world, "observer": cmd_observer,
-    "mentor": cmd_mentor, "demo": cmd_demo, "list": cmd_list,
+    "mentor": cmd_mentor, "demo": cmd_demo, "list": cmd_list, "plot": cmd_plot,
 }  # fmt: skip
 
 

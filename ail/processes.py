@@ -24,7 +24,7 @@ from ail.schema import ConfigError, build, to_table
 from protocol.agent_node import AgentNode
 from protocol.brain import Brain
 from protocol.errors import RemoteProtocolError
-from protocol.messages import Welcome
+from protocol.messages import RunStart, Welcome
 from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session
 
 READY = "READY"  # the world's first stdout line: "READY <run> <endpoint>"
@@ -56,8 +56,11 @@ def agent_config_from_welcome(msg: Welcome) -> AgentConfig:
 
 def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> int:
     """Seat the experiment's agents, then play every condition × seed over Zenoh."""
-    from ail.session import run_experiment
+    from ail.session import run_experiment, run_id
+    from mdp.domain import load_domain
     from world_server.node import Deadlines, HubStats, WorldNode, ZenohHub
+
+    domain = load_domain(cfg.domain, failure=cfg.failure)
 
     if not args.listen and not args.connect and args.mode == "peer":
         args.listen = [free_tcp_endpoint()]
@@ -82,6 +85,10 @@ def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> in
                     agents: tuple[AgentConfig, ...],
                 ) -> ZenohHub:  # fmt: skip
                     live_hub.configs = {a.name: agent_config_toml(a) for a in agents}
+                    live_hub.run_start = RunStart(
+                        run_id(c, cond.name, seed), c.name, cond.name, seed, domain.name,
+                        domain.grid, {a.name: a.kind for a in agents}, c.games,
+                    )  # fmt: skip
                     return live_hub
 
                 info = run_experiment(

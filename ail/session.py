@@ -85,6 +85,11 @@ def play_run(
     """One (condition, seed): every game through the world's loop, rows written per game."""
     agents = cfg.agents_for(cond)
     rid = run_id(cfg, cond.name, seed)
+
+    def on_event(event: dict[str, Any]) -> None:
+        writer.event(cond.name, seed, event)
+        hub.monitor(cond.name, seed, event)
+
     ledger = Ledger(
         [a.name for a in agents], sink=lambda e: writer.ledger_entry(cond.name, seed, e)
     )
@@ -97,7 +102,7 @@ def play_run(
         max_steps=cfg.max_steps,
         ledger=ledger,
         endowment=cfg.endowment,
-        on_event=lambda ev: writer.event(cond.name, seed, ev),
+        on_event=on_event,
     )
     hub.welcome(welcomes(cfg, domain, agents, rid, seed))
     try:

@@ -121,6 +121,12 @@ def ledger(run: str) -> str:
     return f"{_run(run)}/world/ledger/transfer"
 
 
+def events(run: str) -> str:
+    """Every world event (offers, answers, contracts, attestations, transfers,
+    settlements) as it happens, published by the world for monitors (``ail watch``)."""
+    return f"{_run(run)}/world/events"
+
+
 def ledger_events(run: str) -> str:
     """Ledger events (transfers, refusals, settlements), published by the world."""
     return f"{_run(run)}/world/ledger/events"
@@ -207,6 +213,7 @@ _FIXED: Final = {
     ("world", "join"): "join",
     ("world", "game"): "game",
     ("world", "states"): "states",
+    ("world", "events"): "events",
     ("world", "ledger", "transfer"): "ledger",
     ("world", "ledger", "events"): "ledger_events",
     ("world", "contracts"): "contracts",

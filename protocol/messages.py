@@ -281,3 +281,27 @@ def empty_transitions(n_rows: int, n_states: int) -> Transitions:
     import scipy.sparse as sp
 
     return sp.csr_array((n_rows, n_states), dtype=np.float64)
+
+
+@dataclass(frozen=True, slots=True)
+class RunStart:
+    """World → monitors (on ``world/game``): a (condition, seed) run begins."""
+
+    run_id: str
+    experiment: str
+    condition: str
+    seed: int
+    domain: str
+    grid: tuple[str, ...]  # the map's grid rows (symbols as in the .map file)
+    agents: dict[str, str]  # name -> kind
+    n_games: int
+
+
+@dataclass(frozen=True, slots=True)
+class WorldEvent:
+    """World → monitors (on ``world/events``): one line of events.jsonl as it happens."""
+
+    run_id: str
+    game: int
+    kind: str  # offer, accept, reject, contract, attest, transfer, settle, ...
+    detail: str  # the event's fields as a JSON object

@@ -10,6 +10,7 @@ process: the join queryable, the liveliness token, the record of who joined.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import os
 import threading
@@ -30,10 +31,12 @@ from protocol.messages import (
     GameReady,
     GameStart,
     JoinRequest,
+    RunStart,
     Settlement,
     Shutdown,
     StepRequest,
     Welcome,
+    WorldEvent,
 )
 
 log = logging.getLogger("ail.world")
@@ -92,6 +95,9 @@ class ZenohHub:
         )  # fmt: skip
         self._states = session.declare_publisher(keys.states(run))
         self._game = session.declare_publisher(keys.game(run))
+        self._events = session.declare_publisher(keys.events(run))
+        self.run_start: RunStart | None = None  # set by the launcher before each welcome
+        self._run_id = ""
 
     # -- wire helpers --------------------------------------------------------------
 
@@ -140,6 +146,9 @@ class ZenohHub:
 
     def welcome(self, msgs: Mapping[str, Welcome]) -> None:
         """Each agent its own Welcome: its public model, config and a fresh secret."""
+        if self.run_start is not None:
+            self._run_id = self.run_start.run_id
+            self._game.put(codec.encode(self.run_start))
         for name in self.agents:
             secret = os.urandom(16)
             self.secrets[name] = secret
@@ -181,12 +190,19 @@ class ZenohHub:
     def close(self) -> None:
         """Nothing per run: the agents stay for the next condition or seed."""
 
+    def monitor(self, condition: str, seed: int, event: Mapping[str, object]) -> None:
+        detail = json.dumps({k: v for k, v in event.items() if k not in ("game", "type")})
+        game = event.get("game", -1)
+        kind = str(event.get("type", ""))
+        msg = WorldEvent(self._run_id, game if isinstance(game, int) else -1, kind, detail)
+        self._events.put(codec.encode(msg))
+
     def shutdown(self) -> None:
         """Tell every agent the run is over (they close their sessions and exit)."""
         self._control.get(payload=codec.encode(Shutdown()))
 
     def undeclare(self) -> None:
-        for e in (self._act, self._control, self._states, self._game):
+        for e in (self._act, self._control, self._states, self._game, self._events):
             e.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
 
 

@@ -48,6 +48,9 @@ class AgentHub(Protocol):
     def close(self) -> None:
         """Release the agents."""
 
+    def monitor(self, condition: str, seed: int, event: Mapping[str, object]) -> None:
+        """See a world event as it happens (a networked hub publishes it for watchers)."""
+
 
 class InProcessHub:
     """Agents as brains in this process: every call is a direct method call."""
@@ -88,3 +91,6 @@ class InProcessHub:
 
     def close(self) -> None:
         self.brains.clear()
+
+    def monitor(self, condition: str, seed: int, event: Mapping[str, object]) -> None:
+        """Nobody watches an in-process run live: its events go to events.jsonl only."""

@@ -1,0 +1,441 @@
+"""`ail plot`: aggregation against hand-computed values, figures from real and synthetic
+results folders, precise errors, and matplotlib staying an optional, lazy import."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import statistics
+import struct
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+pytest.importorskip("matplotlib", reason="ail plot needs the optional extra 'plot' (matplotlib)")
+
+from ail import plot
+from ail.cli import main
+from ail.results import GAME_COLUMNS, METRIC_COLUMNS
+from mdp.domain import load_domain
+
+R2 = math.sqrt(2.0)
+
+# ----------------------------------------------------------------------------------------
+# Synthetic results folders
+# ----------------------------------------------------------------------------------------
+
+# (condition, seed, game, agent, role, net, cum_net, paid, accepted, end_state, terminal),
+# written out of order on purpose: aggregation must go by the game column, not file order.
+GAMES: list[tuple[Any, ...]] = [
+    ("A", 1, 2, "obs", "observer", 3.0, 6.0, 0.5, 1, 3, 0),
+    ("A", 1, 0, "obs", "observer", 1.0, 1.0, 0.5, 1, 5, 1),
+    ("A", 1, 1, "obs", "observer", 2.0, 3.0, 0.0, 0, 7, 1),
+    ("A", 2, 0, "obs", "observer", 3.0, 3.0, 1.0, 1, 5, 1),
+    ("A", 2, 1, "obs", "observer", 0.0, 3.0, 1.0, 1, 5, 1),
+    ("A", 2, 2, "obs", "observer", -1.0, 2.0, 0.0, 0, 7, 1),
+    ("A", 1, 0, "men", "mentor", 2.0, 2.0, 0.0, 0, 9, 1),
+    ("A", 1, 1, "men", "mentor", 2.0, 4.0, 0.0, 0, 9, 1),
+    ("A", 1, 2, "men", "mentor", 2.0, 6.0, 0.0, 0, 9, 1),
+    ("A", 2, 0, "men", "mentor", 1.0, 1.0, 0.0, 0, 9, 1),
+    ("A", 2, 1, "men", "mentor", 1.0, 2.0, 0.0, 0, 9, 1),
+    ("A", 2, 2, "men", "mentor", 1.0, 3.0, 0.0, 0, 9, 1),
+    ("B", 1, 0, "obs", "observer", 0.0, 0.0, 0.0, 0, 3, 0),
+    ("B", 1, 1, "obs", "observer", -1.0, -1.0, 0.0, 0, 3, 0),
+    ("B", 1, 2, "obs", "observer", -1.0, -2.0, 0.0, 0, 3, 0),
+]
+
+
+def write_games(path: Path, games: Sequence[tuple[Any, ...]] = GAMES) -> None:
+    with path.open("w", encoding="utf-8", newline="") as f:
+        w = csv.DictWriter(f, GAME_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for cond, seed, game, agent, role, net, cum, paid, acc, end, term in games:
+            row = dict.fromkeys(GAME_COLUMNS, "0")
+            row.update(
+                condition=cond, seed=str(seed), game=str(game), agent=agent, role=role,
+                net=repr(net), cum_net=repr(cum), paid=repr(paid), accepted=str(acc),
+                end_state=str(end), terminal=str(term), env_return=repr(net + paid),
+            )  # fmt: skip
+            w.writerow(row)
+
+
+def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    with path.open("w", encoding="utf-8", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def synthetic_folder(
+    root: Path, name: str, domain: str = "maze12", games: Sequence[tuple[Any, ...]] = GAMES
+) -> Path:
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "config.toml").write_text(f'name = "{name}"\ndomain = "{domain}"\n', encoding="utf-8")
+    write_games(root / "games.csv", games)
+    return root
+
+
+@pytest.fixture
+def games(tmp_path: Path) -> tuple[plot.GameRow, ...]:
+    write_games(tmp_path / "games.csv")
+    return plot.read_games(tmp_path / "games.csv")
+
+
+def close(a: Sequence[float] | np.ndarray, b: Sequence[float]) -> bool:
+    return bool(np.allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float)))
+
+
+# ----------------------------------------------------------------------------------------
+# Aggregation, by hand
+# ----------------------------------------------------------------------------------------
+
+
+def test_cumulative_by_condition_mean_and_sample_sd(games: tuple[plot.GameRow, ...]) -> None:
+    got = plot.cumulative_by_condition(games, "obs")
+    assert list(got) == ["A", "B"]
+    mean, sd = got["A"]
+    # seeds 1 and 2: cum_net (1, 3), (3, 3), (6, 2)
+    assert close(mean, [2.0, 3.0, 4.0])
+    assert close(sd, [R2, 0.0, math.sqrt(8.0)])
+    mean_b, sd_b = got["B"]  # one seed: s.d. 0
+    assert close(mean_b, [0.0, -1.0, -2.0])
+    assert close(sd_b, [0.0, 0.0, 0.0])
+    assert "B" not in plot.cumulative_by_condition(games, "men")
+
+
+def test_combined_and_totals(games: tuple[plot.GameRow, ...]) -> None:
+    # combined per seed: seed 1 (1+2, 3+4, 6+6) = (3, 7, 12); seed 2 (4, 5, 5)
+    mean, sd = plot.combined_cumulative(games, "A")
+    assert close(mean, [3.5, 6.0, 8.5])
+    assert close(sd, [math.sqrt(0.5), R2, math.sqrt(24.5)])
+    assert close(plot.combined_final(games, "A"), [8.5, math.sqrt(24.5)])
+    paid = plot.run_totals(games, "obs", "paid")  # per run: 1.0 and 2.0
+    assert close(paid["A"], [1.5, math.sqrt(0.5)])
+    assert close(paid["B"], [0.0, 0.0])
+    assert close(plot.final_cumulative(games, "obs")["A"], [4.0, math.sqrt(8.0)])
+    per_agent = plot.cumulative_by_agent(games, "A")
+    assert list(per_agent) == ["obs", "men"]
+    assert close(per_agent["men"][0], [1.5, 3.0, 4.5])
+
+
+def test_mean_net_per_game(games: tuple[plot.GameRow, ...]) -> None:
+    table = plot.mean_net_per_game(games)
+    # obs in A: seed 1 mean (1+2+3)/3 = 2, seed 2 mean (3+0-1)/3 = 2/3
+    m, s = table["A"]["obs"]
+    assert m == pytest.approx(4.0 / 3.0)
+    assert s == pytest.approx((4.0 / 3.0) / R2)
+    assert table["A"]["men"] == pytest.approx((1.5, math.sqrt(0.5)))
+    assert table["B"]["obs"] == pytest.approx((-2.0 / 3.0, 0.0))
+
+
+def test_end_state_shares_of_the_last_games(games: tuple[plot.GameRow, ...]) -> None:
+    # last 2 games: seed 1 -> 7, no terminal; seed 2 -> 5, 7
+    assert plot.end_state_shares(games, "obs", last=2)["A"] == pytest.approx(
+        {7: 0.5, 5: 0.25, None: 0.25}
+    )
+    # all 3 games: seed 1 -> 5, 7, none; seed 2 -> 5, 5, 7
+    assert plot.end_state_shares(games, "obs", last=3)["A"] == pytest.approx(
+        {5: 0.5, 7: 1 / 3, None: 1 / 6}
+    )
+    assert plot.end_state_shares(games, "obs", last=3)["B"] == {None: 1.0}
+
+
+def test_end_state_labels_name_the_terminal_and_its_reward() -> None:
+    d = load_domain("maze12")  # T (+3) at the top, t (+0.5) at lower right
+    high = d.state_of("observer", (0, 5))
+    low = d.state_of("observer", (11, 11))
+    assert plot.end_state_label(d, high).startswith("T (+3)")
+    assert plot.end_state_label(d, low).startswith("t (+0.5)")
+    assert "step limit" in plot.end_state_label(d, None)
+    assert plot.end_state_label(None, 17) == "state 17"
+
+
+def test_metric_by_demos_takes_the_first_game_with_n_demonstrations() -> None:
+    rows = []
+    for seed, demos, vod in ((1, [0, 1, 1, 2], [4.0, 3.0, 2.5, 1.0]),
+                             (2, [0, 1, 2, 3], [5.0, 2.0, 1.5, 0.5])):  # fmt: skip
+        for g, (n, v) in enumerate(zip(demos, vod, strict=True)):
+            rows.append(plot.MetricRow("c", seed, g, "obs", "demos_at_start", float(n)))
+            rows.append(plot.MetricRow("c", seed, g, "obs", "vod", v))
+    rows.append(plot.MetricRow("other", 1, 0, "obs", "vod", 99.0))
+    x, mean, sd = plot.metric_by_demos(rows, "obs", "vod", "c")
+    assert close(x, [0, 1, 2, 3])
+    assert close(mean, [4.5, 2.5, 1.25, 0.5])
+    assert close(sd, [math.sqrt(0.5), math.sqrt(0.5), math.sqrt(0.125), 0.0])
+    # without demos_at_start, x is the game index
+    no_demos = [m for m in rows if m.metric == "vod" and m.condition == "c"]
+    x2, mean2, _ = plot.metric_by_demos(no_demos, "obs", "vod", "c")
+    assert close(x2, [0, 1, 2, 3])
+    assert close(mean2, [4.5, 2.5, 2.0, 0.75])
+
+
+def test_condition_value_prefers_the_condition_override() -> None:
+    import tomllib
+
+    cfg = tomllib.loads(
+        """
+        [[agents]]
+        name = "observer"
+        delta = 0.9
+        [[conditions]]
+        name = "low"
+        [conditions.agents.observer]
+        delta = 0.1
+        [[conditions]]
+        name = "base"
+        """
+    )
+    assert plot.condition_value(cfg, "low", "observer", "delta") == 0.1
+    assert plot.condition_value(cfg, "base", "observer", "delta") == 0.9
+    assert plot.condition_value(cfg, "low", "observer", "pricing") is None
+    assert plot.condition_value(cfg, "low", "nobody", "delta") is None
+
+
+def test_state_grid_places_values_and_leaves_nan_elsewhere() -> None:
+    rows = [
+        plot.StateRow("c", 1, 0, "obs", 0, 0, 0, {"vod": 1.0}),
+        plot.StateRow("c", 1, 0, "obs", 1, 2, 0, {"vod": 2.0}),
+        plot.StateRow("c", 1, 0, "obs", 1, 1, 1, {"vod": 9.0}),  # another aux layer
+        plot.StateRow("c", 1, 5, "obs", 0, 1, 0, {"vod": 9.0}),  # another game
+    ]
+    g = plot.state_grid(rows, (2, 3), "vod", condition="c", seed=1, agent="obs", game=0)
+    assert g[0, 0] == 1.0 and g[1, 2] == 2.0
+    assert np.isnan(g).sum() == 4
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=0, max_size=6),
+        min_size=1,
+        max_size=5,
+    )
+)
+def test_mean_sd_matches_statistics_per_index(runs: list[list[float]]) -> None:
+    mean, sd = plot.mean_sd(runs)
+    width = max(len(r) for r in runs)
+    assert mean.shape == sd.shape == (width,)
+    for i in range(width):
+        vals = [r[i] for r in runs if len(r) > i]
+        assert mean[i] == pytest.approx(statistics.fmean(vals), abs=1e-9)
+        ref = statistics.stdev(vals) if len(vals) > 1 else 0.0
+        assert sd[i] == pytest.approx(ref, rel=1e-9, abs=1e-7)
+
+
+# ----------------------------------------------------------------------------------------
+# Reading errors
+# ----------------------------------------------------------------------------------------
+
+
+def test_missing_column_names_the_file_and_the_column(tmp_path: Path) -> None:
+    path = tmp_path / "games.csv"
+    write_csv(path, [c for c in GAME_COLUMNS if c != "cum_net"], [])
+    with pytest.raises(plot.PlotError, match=r"games\.csv: missing column\(s\) cum_net"):
+        plot.read_games(path)
+
+
+def test_bad_number_names_line_and_column(tmp_path: Path) -> None:
+    write_games(tmp_path / "games.csv", GAMES[:3])
+    text = (tmp_path / "games.csv").read_text().splitlines()
+    header = text[0].split(",")
+    fields = text[2].split(",")
+    fields[header.index("net")] = "lots"
+    text[2] = ",".join(fields)
+    (tmp_path / "games.csv").write_text("\n".join(text) + "\n")
+    with pytest.raises(plot.PlotError, match=r"games\.csv:3: column 'net': expected a number"):
+        plot.read_games(tmp_path / "games.csv")
+
+
+def test_negative_game_is_rejected(tmp_path: Path) -> None:
+    write_csv(tmp_path / "metrics.csv", METRIC_COLUMNS, [("c", 1, -2, "obs", "vod", 1.0)])
+    with pytest.raises(plot.PlotError, match=r"metrics\.csv:2: column 'game'.*>= 0"):
+        plot.read_metrics(tmp_path / "metrics.csv")
+
+
+def test_not_a_results_folder(tmp_path: Path) -> None:
+    with pytest.raises(plot.PlotError, match=r"no games\.csv"):
+        plot.plot_results(tmp_path)
+    with pytest.raises(plot.PlotError, match="no such directory"):
+        plot.plot_results(tmp_path / "nope")
+
+
+# ----------------------------------------------------------------------------------------
+# Figures
+# ----------------------------------------------------------------------------------------
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """Width and height from the PNG header (signature, then the IHDR chunk)."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n", f"{path.name} is not a PNG"
+    assert head[12:16] == b"IHDR"
+    w, h = struct.unpack(">II", head[16:24])
+    return int(w), int(h)
+
+
+def colours(path: Path) -> int:
+    import matplotlib.image
+
+    img = np.round(matplotlib.image.imread(path) * 255).astype(np.uint32)
+    packed = img[..., 0] << 16 | img[..., 1] << 8 | img[..., 2]  # RGB as one integer
+    return len(np.unique(packed))
+
+
+@pytest.fixture(scope="module")
+def fig2b_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("fig2b")
+    args = ["sim", "fig2b", "--seeds", "2", "--games", "6", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    return out
+
+
+def test_plot_results_on_a_real_fig2b_run(fig2b_run: Path) -> None:
+    paths = plot.plot_results(fig2b_run)
+    assert [p.name for p in paths] == ["fig2b_cumulative.png", "fig2b_end_states.png"]
+    assert all(p.parent == fig2b_run for p in paths)
+    # figsize × dpi: 8 × 5 in and 6 × 4 in at 120 dpi
+    assert png_size(paths[0]) == (8 * plot.DPI, 5 * plot.DPI)
+    assert png_size(paths[1]) == (6 * plot.DPI, 4 * plot.DPI)
+    assert all(colours(p) > 20 for p in paths)  # drawn lines and text, not a blank canvas
+
+
+def test_cmd_plot_writes_into_out(fig2b_run: Path, tmp_path: Path) -> None:
+    parser = argparse.ArgumentParser(prog="ail")
+    plot.add_plot_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["plot", str(fig2b_run), "--out", str(tmp_path / "figs")])
+    assert plot.cmd_plot(args) == 0
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
+        "fig2b_cumulative.png",
+        "fig2b_end_states.png",
+    ]
+
+
+def test_cmd_plot_reports_a_bad_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    args = argparse.Namespace(results=tmp_path / "missing", out=None)
+    assert plot.cmd_plot(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ail plot: error: ") and "missing" in err
+
+
+def maze12_states(games: Sequence[int]) -> list[tuple[Any, ...]]:
+    """Per-state rows on maze12's cells: vod = row + col, the mentor going north."""
+    d = load_domain("maze12")
+    rows = []
+    for g in games:
+        for s, (r, c) in enumerate(d.cells):
+            action = 0 if c == 0 else -1
+            rows.append(
+                (
+                    "demo",
+                    1,
+                    g,
+                    "obs",
+                    s,
+                    int(r),
+                    int(c),
+                    0,
+                    g + 1,
+                    action,
+                    1.0,
+                    float(r - c),
+                    float(r * c),
+                    float(r + c),
+                )
+            )
+    return rows
+
+
+STATE_HEADER = (
+    "condition", "seed", "game", "agent", "state", "row", "col", "aux", "demos",
+    "mentor_action", "mentor_reach", "regret", "relevance", "vod",
+)  # fmt: skip
+
+
+def test_fig3_heatmaps_from_a_synthetic_states_csv(tmp_path: Path) -> None:
+    folder = synthetic_folder(tmp_path / "r", "fig3")
+    write_csv(folder / "states.csv", STATE_HEADER, maze12_states([0, 19]))
+    paths = plot.plot_results(folder)
+    assert [p.name for p in paths] == ["fig3_maps.png"]
+    w, h = png_size(paths[0])
+    # 3 maps × 2 games on a square grid: (3.6·3 + 0.8) × (3.2·2 + 0.9) in
+    assert (w, h) == (round(11.6 * plot.DPI), round(7.3 * plot.DPI))
+    assert colours(paths[0]) > 50
+
+
+def test_fig3_without_states_csv_writes_nothing(tmp_path: Path) -> None:
+    folder = synthetic_folder(tmp_path / "r", "fig3")
+    assert plot.plot_results(folder) == []
+
+
+def test_fig4_single_seed_and_unknown_domain(tmp_path: Path) -> None:
+    rows = [
+        (cond, 1, g, agent, "both", net, (g + 1) * net, 0.0, 0, 0, 1)
+        for cond, scale in (("control", 1.0), ("side_payments", 2.0))
+        for agent, net in (("alpha", 1.0 * scale), ("beta", 0.5 * scale))
+        for g in range(4)
+    ]
+    folder = synthetic_folder(tmp_path / "r", "fig4", domain="no_such_map", games=rows)
+    res = plot.load_results(folder)
+    assert res.domain is None
+    # combined after 4 games: control 4·1.5 = 6, side payments 4·3 = 12
+    assert plot.combined_final(res.games, "control") == (6.0, 0.0)
+    assert plot.combined_final(res.games, "side_payments") == (12.0, 0.0)
+    paths = plot.plot_results(folder, tmp_path / "out")
+    assert [p.name for p in paths] == ["fig4_cumulative.png"]
+    assert png_size(paths[0]) == (10 * plot.DPI, 5 * plot.DPI)
+
+
+def test_unknown_experiment_gets_the_generic_plot(tmp_path: Path) -> None:
+    folder = synthetic_folder(tmp_path / "r", "my_study")
+    assert [p.name for p in plot.plot_results(folder)] == ["my_study_cumulative.png"]
+
+
+def test_flags_and_fig2c_and_fig2d_on_synthetic_data(tmp_path: Path) -> None:
+    folder = synthetic_folder(tmp_path / "flags", "flags", domain="flags")
+    assert [p.name for p in plot.plot_results(folder)] == [
+        "flags_cumulative.png",
+        "flags_payoffs.png",
+    ]
+    folder = synthetic_folder(tmp_path / "fig2c", "fig2c", domain="open10")
+    assert [p.name for p in plot.plot_results(folder)] == [
+        "fig2c_delta.png",
+        "fig2c_cumulative.png",
+    ]
+    folder = synthetic_folder(tmp_path / "fig2d", "fig2d")
+    assert plot.plot_results(folder) == []  # no metrics.csv: nothing to draw
+    write_csv(
+        folder / "metrics.csv",
+        METRIC_COLUMNS,
+        [("A", s, g, "obs", m, v) for s in (1, 2) for g in range(3)
+         for m, v in (("vod", 3.0 - g), ("regret", g * s), ("demos_at_start", g))],
+    )  # fmt: skip
+    assert [p.name for p in plot.plot_results(folder)] == ["fig2d_vod_regret.png"]
+
+
+# ----------------------------------------------------------------------------------------
+# matplotlib is optional and lazy
+# ----------------------------------------------------------------------------------------
+
+
+def test_missing_matplotlib_is_a_precise_error(
+    fig2b_run: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)  # import raises ImportError
+    with pytest.raises(plot.PlotDependencyError, match=r"active-imitation\[plot\]"):
+        plot.plot_results(fig2b_run)
+    assert plot.cmd_plot(argparse.Namespace(results=fig2b_run, out=None)) == 2
+    assert "needs matplotlib" in capsys.readouterr().err
+
+
+def test_importing_ail_plot_does_not_import_matplotlib() -> None:
+    code = "import sys, ail.plot, ail.cli; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
