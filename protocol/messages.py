@@ -15,6 +15,13 @@ from enum import StrEnum
 import numpy as np
 
 from mdp.model import BoolArray, FloatArray, IntArray, Transitions
+from protocol.errors import (
+    InvalidValueError,
+    LocalProtocolError,
+    check_int,
+    check_name,
+    check_real,
+)
 
 
 class Reason(StrEnum):
@@ -136,16 +143,41 @@ class OfferReply:
 
 @dataclass(frozen=True, slots=True)
 class Contract:
-    """An accepted offer, as the world records it."""
+    """An accepted offer's terms, as the world records them and the FSM tracks them.
+
+    The observer pays ``price`` once the mentor, then at ``s_m``, passes ``cell`` (the
+    cell of the observer's state ``s``). Invalid terms raise ``LocalProtocolError``
+    naming the field (a decoder turns that into a ``RemoteProtocolError``).
+    """
 
     contract_id: str
-    game: int
     observer: str
     mentor: str
+    game: int
     s: int
-    cell: int
     s_m: int
     price: float
+    cell: int
+
+    def __post_init__(self) -> None:
+        owner = "Contract"
+        try:
+            for name in ("contract_id", "observer", "mentor"):
+                check_name(owner, name, getattr(self, name))
+            for name in ("game", "s", "s_m", "cell"):
+                value = check_int(owner, name, getattr(self, name), minimum=0)
+                object.__setattr__(self, name, value)
+            object.__setattr__(self, "price", check_real(owner, "price", self.price, minimum=0.0))
+        except InvalidValueError as err:
+            raise LocalProtocolError(
+                "invalid Contract", field=err.field, expected=err.expected, got=err.got
+            ) from None
+
+    @classmethod
+    def of(cls, offer: Offer) -> Contract:
+        """The terms of an offer."""
+        return cls(offer.contract_id, offer.observer, offer.mentor, offer.game, offer.s,
+                   offer.s_m, offer.price, offer.cell)  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)

@@ -45,7 +45,6 @@ from __future__ import annotations
 import abc
 import inspect
 from collections.abc import Mapping
-from dataclasses import dataclass
 from enum import StrEnum
 from types import MappingProxyType
 from typing import Any, ClassVar, Final, NamedTuple, Self
@@ -54,10 +53,9 @@ from mdp.registry import REGISTRY
 from protocol.errors import (
     InvalidValueError,
     LocalProtocolError,
-    check_int,
-    check_name,
     check_real,
 )
+from protocol.messages import Contract
 
 __all__ = [
     "ACCEPTED_STATES",
@@ -180,38 +178,6 @@ class IllegalTransitionError(LocalProtocolError):
             ),
             got=event.name,
         )
-
-
-@dataclass(frozen=True, slots=True)
-class Contract:
-    """The terms: the observer pays ``price`` once the mentor, now at ``s_m``, passes ``s``.
-
-    Invalid terms raise :class:`LocalProtocolError` naming the field; a decoder of a
-    peer's message re-raises that with ``as_remote()``.
-    """
-
-    contract_id: str
-    observer: str
-    mentor: str
-    game: int
-    s: int
-    s_m: int
-    price: float
-
-    def __post_init__(self) -> None:
-        owner = "Contract"
-        try:
-            for name in ("contract_id", "observer", "mentor"):
-                check_name(owner, name, getattr(self, name))
-            for name in ("game", "s", "s_m"):
-                object.__setattr__(
-                    self, name, check_int(owner, name, getattr(self, name), minimum=0)
-                )
-            object.__setattr__(self, "price", check_real(owner, "price", self.price, minimum=0.0))
-        except InvalidValueError as err:
-            raise LocalProtocolError(
-                "invalid Contract", field=err.field, expected=err.expected, got=err.got
-            ) from None
 
 
 class HistoryEntry(NamedTuple):

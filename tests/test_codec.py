@@ -114,7 +114,14 @@ def strategy_for(tp: Any, where: str) -> st.SearchStrategy[Any]:
     raise TypeError(f"{where}: the test has no strategy for {tp!r}; add one")
 
 
+NAMES = st.text("abcxyz_.-0123456789", min_size=1, max_size=12).filter(lambda t: set(t) != {"."})
+
+
 def message_strategy(cls: type) -> st.SearchStrategy[Any]:
+    if cls is Contract:  # validates its terms on construction: draw valid ones
+        count = st.integers(0, 2**40)
+        return st.builds(Contract, NAMES, NAMES, NAMES, count, count, count,
+                         st.floats(0, 1e9), count)  # fmt: skip
     hints = typing.get_type_hints(cls)
     fields = {
         f.name: strategy_for(hints[f.name], f"{cls.__name__}.{f.name}")
@@ -241,7 +248,7 @@ def test_numpy_scalars_and_sequences_are_encoded_as_plain_values() -> None:
 
 
 def _contract() -> Contract:
-    return Contract("c", 0, "o", "m", 2, 3, 4, 1.5)
+    return Contract("c", "o", "m", 0, 2, 4, 1.5, 3)
 
 
 def _offer_body(**changes: Any) -> dict[str, Any]:

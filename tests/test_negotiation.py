@@ -44,7 +44,7 @@ from protocol.negotiation import (
 )
 
 PRICE = 0.75
-CONTRACT = Contract("c1", "obs", "men", game=4, s=17, s_m=3, price=PRICE)
+CONTRACT = Contract("c1", "obs", "men", game=4, s=17, s_m=3, price=PRICE, cell=17)
 
 # Written from DESIGN.md §2 and the task, not read off TRANSITIONS.
 HAND_LEGAL: Mapping[tuple[State, Event], State] = {
@@ -318,7 +318,7 @@ def test_a_malformed_amount_is_refused(bad: Any) -> None:
 
 
 def test_a_free_contract_is_honored_by_paying_nothing_and_cannot_be_cheated() -> None:
-    free = Contract("c0", "obs", "men", game=0, s=1, s_m=2, price=0.0)
+    free = Contract("c0", "obs", "men", game=0, s=1, s_m=2, price=0.0, cell=1)
     n = drive(State.ATTESTED, free)
     with pytest.raises(LocalProtocolError):
         n.handle(Event.SETTLE_UNPAID)
@@ -359,6 +359,7 @@ def test_contract_validation_names_the_field(field: str, bad: object) -> None:
         "s": 1,
         "s_m": 2,
         "price": 1.0,
+        "cell": 1,
     }
     terms[field] = bad
     with pytest.raises(LocalProtocolError) as info:
@@ -372,7 +373,7 @@ def test_contract_validation_names_the_field(field: str, bad: object) -> None:
 
 
 def test_contract_normalises_numbers() -> None:
-    c = Contract("c", "o", "m", game=np.int64(3), s=np.int32(5), s_m=0, price=2)  # type: ignore[arg-type]
+    c = Contract("c", "o", "m", game=np.int64(3), s=np.int32(5), s_m=0, price=2, cell=5)  # type: ignore[arg-type]
     assert (type(c.game), type(c.s), type(c.price)) == (int, int, float)
     assert (c.game, c.s, c.price) == (3, 5, 2.0)
 

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from mdp.model import BoolArray, FloatArray, IntArray, SparseMDP
+from protocol.errors import LocalProtocolError
 from protocol.messages import (
     Attestation,
     Contract,
@@ -24,17 +25,26 @@ from protocol.messages import (
     GameEndReply,
     GameReady,
     GameStart,
+    OfferReply,
     Outcome,
+    Reason,
     Settled,
     Settlement,
     StepRequest,
     TransferReceipt,
 )
+from protocol.negotiation import PAY_TOL, Event, Negotiation
 from world_server.ledger import Ledger, TransferRefusedError
 from world_server.ports import AgentHub
 
 EventSink = Callable[[dict[str, Any]], None]
-PAID_TOLERANCE = 1e-9
+
+
+def _answer_event(reply: OfferReply) -> Event:
+    """The negotiation event of a mentor's answer (a timeout is its own event)."""
+    if reply.accepted:
+        return Event.ACCEPT
+    return Event.TIMEOUT if reply.reason is Reason.TIMEOUT else Event.REJECT
 
 
 class WorldDomain(Protocol):
@@ -179,6 +189,8 @@ class World:
         self.ledger = ledger
         self.on_event = on_event
         self.stats = WorldStats()
+        # every contract of the current game, as the negotiation state machine tracks it
+        self.negotiations: dict[str, Negotiation] = {}
         self._dyn = {
             (s.role, s.start_role): _RoleDynamics.build(domain, s.role, s.start_role) for s in seats
         }
@@ -206,6 +218,7 @@ class World:
         states = {s.name: self.dynamics(s.name).sample_start(self.rng) for s in self.seats}
         rec = {s.name: AgentGame(s.name, s.kind, states[s.name]) for s in self.seats}
         ready = self.hub.game_start(GameStart(game, dict(states)))
+        self.negotiations = {}
         contracts = self._record_contracts(game, states, ready, rec)
 
         histories = {a: [s] for a, s in states.items()}
@@ -277,11 +290,18 @@ class World:
             for n in report.negotiated:
                 o, reply = n.offer, n.reply
                 problem = self._offer_problem(game, seat.name, states, o, seen)
-                if problem:
+                terms: Contract | None = None
+                if not problem:
+                    try:
+                        terms = Contract.of(o)
+                    except LocalProtocolError as err:
+                        problem = str(err)
+                if problem or terms is None:
                     self.stats.bad_reports += 1
                     self._emit(game, "bad_report", agent=seat.name, reason=problem)
                     continue
                 seen.add(o.contract_id)
+                negotiation = Negotiation.open(terms)
                 self._emit(
                     game,
                     "offer",
@@ -298,12 +318,12 @@ class World:
                 rec[o.mentor].offers += 1
                 kind = "accept" if reply.accepted else "reject"
                 self._emit(game, kind, contract_id=o.contract_id, reason=str(reply.reason))
+                negotiation.handle(_answer_event(reply), reason=str(reply.reason))
                 if reply.accepted:
                     rec[o.observer].accepted += 1
                     rec[o.mentor].accepted += 1
-                    c = Contract(
-                        o.contract_id, game, o.observer, o.mentor, o.s, o.cell, o.s_m, o.price
-                    )
+                    c = terms
+                    self.negotiations[c.contract_id] = negotiation
                     contracts.append(c)
                     self._emit(
                         game,
@@ -351,6 +371,7 @@ class World:
                 continue
             if int(self.dynamics(c.mentor).cell_of[states[c.mentor]]) == c.cell:
                 attested[c.contract_id] = t
+                self.negotiations[c.contract_id].handle(Event.ATTEST, t=t)
                 self._emit(game, "attest", contract_id=c.contract_id, mentor=c.mentor, t=t)
 
     def _settle(
@@ -381,7 +402,7 @@ class World:
                         )
                     if c.contract_id not in attested:
                         raise TransferRefusedError("not_due", "the mentor never passed the cell")
-                    if paid[c.contract_id] + tr.amount > c.price + PAID_TOLERANCE:
+                    if paid[c.contract_id] + tr.amount > c.price + PAY_TOL:
                         raise TransferRefusedError("overpayment", f"price is {c.price:.6g}")
                     self.ledger.transfer(tr.payer, tr.payee, float(tr.amount), game, c.contract_id)
                 except TransferRefusedError as err:
@@ -410,18 +431,19 @@ class World:
                 )
         settled = []
         for c in contracts:
-            if c.contract_id not in attested:
-                outcome = Outcome.EXPIRED
-            elif paid[c.contract_id] >= c.price - PAID_TOLERANCE:
-                outcome = Outcome.HONORED
+            negotiation = self.negotiations[c.contract_id]
+            if c.contract_id in attested:  # due: PAY if paid in full, else SETTLE_UNPAID
+                state = negotiation.settle(paid[c.contract_id])
+                rec[c.mentor].demonstrated += 1
+            else:
+                state = negotiation.handle(Event.EXPIRE)
+            outcome = Outcome(state.value)
+            if outcome is Outcome.HONORED:
                 rec[c.observer].honored += 1
                 rec[c.mentor].honored += 1
-            else:
-                outcome = Outcome.CHEATED
+            elif outcome is Outcome.CHEATED:
                 rec[c.observer].cheated += 1
                 rec[c.mentor].cheated += 1
-            if outcome is not Outcome.EXPIRED:
-                rec[c.mentor].demonstrated += 1
             settled.append(Settled(c, outcome, paid[c.contract_id]))
             self._emit(
                 game,
