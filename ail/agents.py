@@ -98,6 +98,8 @@ class Agent(Brain):
             known_strength=cfg.known_strength,
             # a pure mentor follows its optimal policy; anyone who learns explores
             epsilon=cfg.epsilon if cfg.observes else 0.0,
+            tie_rank=self.rng.random((m.n_states, m.n_actions)),
+            prior_stay=cfg.prior_stay,
         )
         if cfg.observes:
             mentors = [p for p, kind in sorted(msg.peers.items()) if kind in ("mentor", "both")]

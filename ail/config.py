@@ -42,6 +42,9 @@ class AgentConfig:
     epsilon: float = 0.05
     #: Dirichlet pseudo-count for each geometrically possible successor of (s, a)
     prior: float = 0.1
+    #: extra pseudo-count on "stays in place" for every (s, a): a prior belief that an
+    #: untried move most likely does nothing
+    prior_stay: float = 0.0
     #: pseudo-count mass of the τ rows the agent knows a priori (its expertise)
     known_strength: float = 1000.0
     #: learn from mentors' state histories with the augmented backup (Eq. 2)

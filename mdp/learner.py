@@ -36,6 +36,8 @@ class ModelLearner:
         known_rows: BoolArray | None = None,
         known_strength: float = 1000.0,
         epsilon: float = 0.05,
+        tie_rank: FloatArray | None = None,
+        prior_stay: float = 0.0,
     ) -> None:
         if not 0.0 <= epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
@@ -46,13 +48,29 @@ class ModelLearner:
         self.n_states = int(self.R.shape[0])
         self.n_actions = int(support.shape[0] // self.n_states)
         self.counts = SparseDirichlet(support, prior=prior)
+        if prior_stay > 0:  # a priori an untried move most likely leaves the agent in place
+            live = np.flatnonzero(~self.terminal)
+            S = self.n_states
+            s_all = np.tile(live, self.n_actions)
+            a_all = np.repeat(np.arange(self.n_actions), live.size)
+            self.counts.observe_many(s_all, a_all, s_all, prior_stay)
+            _ = S
         if known is not None and known_rows is not None and np.any(known_rows):
             self.counts.set_known(known, np.asarray(known_rows, dtype=bool), known_strength)
         self.policy: IntArray = np.zeros(self.n_states, dtype=np.int64)
         self.V: FloatArray = np.zeros(self.n_states)
         # per state, the equally good greedy actions (more than one where τ̂ cannot tell
-        # actions apart, as in unexplored states): the agent picks among them at random
+        # actions apart, as in unexplored states); among them the agent takes the one it
+        # ranks first, a fixed random order per state drawn once from its own generator:
+        # an unexplored region is then crossed in a consistent, arbitrary direction
+        # rather than by a diffusing random walk
         self.choices: BoolArray = np.zeros((self.n_states, self.n_actions), dtype=bool)
+        shape = (self.n_states, self.n_actions)
+        self.tie_rank: FloatArray = (
+            np.zeros(shape) if tie_rank is None else np.asarray(tie_rank, dtype=np.float64)
+        )
+        if self.tie_rank.shape != shape:
+            raise ValueError(f"tie_rank must have shape {shape}, got {self.tie_rank.shape}")
         self.replan()
 
     def mean_model(self) -> Transitions:
@@ -81,18 +99,18 @@ class ModelLearner:
         choices[np.arange(self.n_states), self.policy] = True
         self.choices = choices
 
-    def greedy_action(self, s: int, rng: np.random.Generator) -> int:
-        """The policy's action, or a uniform pick among equally good ones."""
+    def greedy_action(self, s: int) -> int:
+        """The policy's action, or the first-ranked of equally good ones."""
         row = self.choices[s]
         if row.sum() <= 1:
             return int(self.policy[s])
-        return int(rng.choice(np.flatnonzero(row)))
+        return int(np.argmax(np.where(row, self.tie_rank[s], -np.inf)))
 
     def act(self, s: int, rng: np.random.Generator) -> int:
-        """ε-greedy on the current policy (the paper: ε = 0.05), ties broken at random."""
+        """ε-greedy on the current policy (the paper: ε = 0.05)."""
         if self.epsilon > 0.0 and rng.random() < self.epsilon:
             return int(rng.integers(self.n_actions))
-        return self.greedy_action(s, rng)
+        return self.greedy_action(s)
 
 
 def tied_actions(Q: FloatArray) -> BoolArray:

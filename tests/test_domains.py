@@ -337,8 +337,8 @@ def test_maze12_is_laid_out_as_the_paper_says() -> None:
     assert d.cell_of("mentor", int(m)) == (5, 11)  # midway at right
     R, term = d.mdp("observer").R, d.mdp("observer").terminal
     top = [d.cell_of("observer", int(s)) for s in np.flatnonzero(term)]
-    assert sorted(top) == [(0, 5), (11, 11)]
-    assert R[d.state_of("observer", (0, 5))] > R[d.state_of("observer", (11, 11))] > 0
+    assert sorted(top) == [(0, 5), (11, 7)]  # high at the top, low at the bottom right
+    assert R[d.state_of("observer", (0, 5))] > R[d.state_of("observer", (11, 7))] > 0
     # every warp goes back to the observer's start
     for r, row in enumerate(d.grid):
         for c, ch in enumerate(row):

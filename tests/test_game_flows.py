@@ -8,6 +8,7 @@ definitions (DESIGN.md §2), not from this code's output.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from pathlib import Path
 from typing import Any
@@ -37,8 +38,11 @@ trust = "{trust}"
 """
 
 
+Run = tuple[list[dict[str, Any]], list[dict[str, str]]]
+
+
 def run(tmp: Path, *, games: int = 12, honesty: str = "honest", trust: str = "always_trust",
-        probes: int = 1, honesty_params: str = "") -> tuple[list[dict[str, Any]], list[dict[str, str]]]:  # fmt: skip
+        probes: int = 1, honesty_params: str = "") -> Run:  # fmt: skip
     path = tmp / "flow.toml"
     path.write_text(BASE.format(games=games, honesty=honesty, trust=trust, probes=probes,
                                 honesty_params=honesty_params))  # fmt: skip
@@ -114,7 +118,7 @@ def test_probes_bisect_upward_within_a_game_and_never_exceed_the_ceiling(tmp_pat
     for g in probed:
         seq = by_game[g]
         assert [o["probe"] for o in seq] == list(range(len(seq)))
-        for a, b in zip(seq, seq[1:], strict=False):
+        for a, b in itertools.pairwise(seq):
             assert replies[a["contract_id"]]["reason"] == "price_too_low"
             assert b["price"] > a["price"]  # a rejection moves the offer up
 

@@ -151,7 +151,7 @@ def test_end_state_shares_of_the_last_games(games: tuple[plot.GameRow, ...]) -> 
 def test_end_state_labels_name_the_terminal_and_its_reward() -> None:
     d = load_domain("maze12")  # T (+3) at the top, t (+0.5) at lower right
     high = d.state_of("observer", (0, 5))
-    low = d.state_of("observer", (11, 11))
+    low = d.state_of("observer", (11, 7))
     assert plot.end_state_label(d, high).startswith("T (+3)")
     assert plot.end_state_label(d, low).startswith("t (+0.5)")
     assert "step limit" in plot.end_state_label(d, None)
