@@ -116,8 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--games", type=_positive_int, default=60, help="games per condition")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     from ail.plot import add_plot_parser
+    from ail.watch import add_watch_parser
 
     add_plot_parser(sub)
+    add_watch_parser(sub)
     p = sub.add_parser("list", help="list registered domains, experiments and strategies")
     p.add_argument(
         "kind", nargs="?", default=None, help="domain | experiment | honesty | trust (default: all)"
@@ -260,6 +262,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return plot(args)
 
 
+def cmd_watch(args: argparse.Namespace) -> int:
+    from ail.watch import cmd_watch as watch
+
+    return watch(args)
+
+
 def cmd_list(args: argparse.Namespace) -> int:
     kinds = [args.kind] if args.kind else ["domain", "experiment", "honesty", "trust"]
     for kind in kinds:
@@ -272,6 +280,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 COMMANDS = {
     "sim": cmd_sim, "run": cmd_run, "world": cmd_world, "observer": cmd_observer,
     "mentor": cmd_mentor, "demo": cmd_demo, "list": cmd_list, "plot": cmd_plot,
+    "watch": cmd_watch,
 }  # fmt: skip
 
 

@@ -107,6 +107,8 @@ def launch(
     try:
         procs.world = subprocess.Popen(world_cmd, stdout=subprocess.PIPE, text=True)
         _read_ready(procs.world, READY_TIMEOUT_S)
+        # for `ail watch --run RUN --connect ENDPOINT`: the run id is the launcher's
+        print(f"run {run} world {endpoint}", file=sys.stderr, flush=True)
         for a in cfg.agents:
             cmd = "mentor" if a.kind == "mentor" else "observer"
             procs.agents[a.name] = subprocess.Popen(

@@ -537,8 +537,15 @@ class _Screen:
         self._size = (0, 0)
 
     def size(self) -> tuple[int, int]:
+        """(columns, lines) to draw in. On a terminal, the terminal's own size (a static
+        ``COLUMNS`` / ``LINES`` in the environment would defeat resizing), one line
+        short so that the last newline does not scroll; else ``shutil``'s answer."""
         cols, lines = shutil.get_terminal_size(_FALLBACK_SIZE)
-        return max(1, cols), max(1, lines - 1 if self.ansi else lines)
+        if self.ansi:
+            with contextlib.suppress(OSError, ValueError):
+                cols, lines = os.get_terminal_size(self.out.fileno())
+            lines -= 1
+        return max(1, cols), max(1, lines)
 
     def resized(self) -> bool:
         return self.ansi and self.size() != self._size

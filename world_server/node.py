@@ -164,6 +164,8 @@ class ZenohHub:
                 log.warning("world: agent %s did not acknowledge its Welcome", name)
 
     def game_start(self, msg: GameStart) -> dict[str, GameReady]:
+        if self.run_start is not None:  # again every game, so a late watcher can draw
+            self._game.put(codec.encode(self.run_start))
         self._game.put(codec.encode(msg))
         return self._broadcast(msg, GameReady)
 
