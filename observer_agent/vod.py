@@ -28,7 +28,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.signal
 import scipy.special
 
 from mdp.model import FloatArray, IntArray
@@ -351,7 +350,11 @@ def first_visit_returns(
     if h.size == 0:
         return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.float64)
     rewards = r_all[h]
-    rtg = scipy.signal.lfilter([1.0], [1.0, -g], rewards[::-1])[::-1]
+    rtg = np.empty(rewards.size)
+    acc = 0.0
+    for i in range(rewards.size - 1, -1, -1):  # G_t = R(s_t) + γ G_{t+1}, backwards
+        acc = float(rewards[i]) + g * acc
+        rtg[i] = acc
     states, first = np.unique(h, return_index=True)
     return states.astype(np.int64), np.asarray(rtg[first], dtype=np.float64)
 

@@ -38,6 +38,7 @@ from protocol.messages import (
     StepRequest,
     Welcome,
 )
+from protocol.zconfig import query_payload
 
 log = logging.getLogger("ail.agent")
 
@@ -159,7 +160,7 @@ class AgentNode:
     def _on_control(self, query: zenoh.Query) -> None:
         with query:
             try:
-                data = query.payload.to_bytes() if query.payload is not None else b""
+                data = query_payload(query)
                 msg = codec.decode(data, (Welcome, GameStart, GameEnd, Settlement, Shutdown))
                 self._count(type(msg).__name__)
                 out = self._control(msg)
@@ -206,7 +207,7 @@ class AgentNode:
     def _on_act(self, query: zenoh.Query) -> None:
         with query:
             try:
-                data = query.payload.to_bytes() if query.payload is not None else b""
+                data = query_payload(query)
                 msg = codec.decode(data, StepRequest)
                 if self.name not in msg.active:
                     return  # finished without a reply: the world expects none from us
@@ -221,7 +222,7 @@ class AgentNode:
     def _on_offer(self, query: zenoh.Query) -> None:
         with query:
             try:
-                data = query.payload.to_bytes() if query.payload is not None else b""
+                data = query_payload(query)
                 offer = codec.decode(data, Offer)
                 deadline = time.monotonic() + self.offer_timeout
                 with self.lock:

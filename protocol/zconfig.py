@@ -267,3 +267,8 @@ def wait_for_tokens(
             f"saw {sorted(seen)}"
         )
     return seen
+
+
+def query_payload(query: zenoh.Query) -> bytes:
+    """The bytes a query carries (none is an empty payload, which no message decodes)."""
+    return query.payload.to_bytes() if query.payload is not None else b""

@@ -38,6 +38,7 @@ from protocol.messages import (
     Welcome,
     WorldEvent,
 )
+from protocol.zconfig import query_payload
 
 log = logging.getLogger("ail.world")
 M = TypeVar("M")
@@ -171,7 +172,9 @@ class ZenohHub:
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         payload = codec.encode(msg)
-        self._states.put(payload)
+        status = self._states.matching_status  # a MatchingStatus (the stub says bool)
+        if getattr(status, "matching", True):  # publish only when someone watches
+            self._states.put(payload)
         got = self._collect(self._act.get(payload=payload), Action, keys.parse_act, signed=True)
         actions: dict[str, int] = {}
         for agent in msg.active:
@@ -237,7 +240,7 @@ class WorldNode:
     def _on_join(self, query: zenoh.Query) -> None:
         with query:
             try:
-                data = query.payload.to_bytes() if query.payload is not None else b""
+                data = query_payload(query)
                 req = codec.decode(data, JoinRequest)
                 kind = self.expected.get(req.agent)
                 if kind is None:

@@ -1,0 +1,301 @@
+"""The distributed service end to end: real ``ail`` processes over loopback Zenoh.
+
+- ``ail run`` writes exactly what ``ail sim`` writes (fig2b, flags), byte for byte;
+- a world, an observer and a mentor started by hand play a whole run and all exit 0;
+- over the wire, a mentor refuses an offer on price, and a grim-trigger mentor refuses
+  every offer of an observer once it cheated — the same events as in process;
+- a SIGKILLed mentor: the world finishes, its offers time out and its actions are
+  counted missing (no-ops); under ``ail run`` the launcher stops everything instead.
+
+Every process is started through the ``procs`` fixture (or by ``ail run``, whose
+children are found in /proc), and none may outlive its test.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import (
+    CLI,
+    EXIT_TIMEOUT_S,
+    ProcessGroup,
+    alive,
+    assert_same_results,
+    children_of,
+    cmdline,
+    games_done,
+    process_group,
+    processes_matching,
+    read_csv,
+    run_sim,
+    wait_until,
+    write_experiment,
+)
+
+from ail.cli import main
+from ail.config import load_experiment
+
+pytestmark = pytest.mark.usefixtures("no_stray_children")
+
+MAX_STEPS = 150
+MAZE = """\
+seeds = [1]
+max_steps = 150
+"""
+AGENTS = """
+
+[[agents]]
+name = "observer"
+kind = "observer"
+pricing = "bayes"
+delta = 0.7
+
+[[agents]]
+name = "mentor"
+kind = "mentor"
+"""
+
+
+def events(out: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+
+
+def summary(out: Path) -> dict[str, Any]:
+    result: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    return result
+
+
+def negotiations(evs: list[dict[str, Any]]) -> list[tuple[int, str, str]]:
+    """(game, contract id, reply reason) of every offer, in event order."""
+    offers = {e["contract_id"]: e["game"] for e in evs if e["type"] == "offer"}
+    return [
+        (offers[e["contract_id"]], e["contract_id"], e["reason"])
+        for e in evs
+        if e["type"] in ("accept", "reject")
+    ]
+
+
+# ------------------------------------------------------------------ 1. equivalence
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize(("experiment", "games"), [("fig2b", 15), ("flags", 8)])
+def test_run_writes_what_sim_writes(tmp_path: Path, experiment: str, games: int) -> None:
+    """Same experiment, same seeds: the Zenoh run's files equal the in-process run's."""
+    zen, sim = tmp_path / "run", tmp_path / "sim"
+    flags = ["--seeds", "1", "--games", str(games), "--quiet"]
+    assert main(["run", experiment, "--out", str(zen), *flags]) == 0
+    # the launcher's run id is "<experiment>-<our pid>-..."; its world got --out zen
+    for marker in (f"{experiment}-{os.getpid()}-", str(zen)):
+        assert processes_matching(marker) == [], f"ail run left processes behind ({marker})"
+    run_sim(experiment, sim, "--seeds", "1", "--games", str(games))
+    assert_same_results(zen, sim)
+    rows = read_csv(zen / "games.csv")
+    cfg = load_experiment(experiment)
+    assert len(rows) == len(cfg.conditions) * games * len(cfg.agents)
+    info = summary(zen)
+    assert info["transport"] == "zenoh"
+    wire = info["wire"]
+    assert (wire["missing_actions"], wire["bad_replies"], wire["missing_replies"]) == (0, 0, 0)
+    assert (wire["bad_joins"], wire["agents_left"]) == (0, [])
+    assert all(r["noops"] == "0" for r in rows)
+
+
+# --------------------------------------- 2-4. a run started by hand: refusals over Zenoh
+
+NEGOTIATION = (
+    MAZE
+    + "games = 50\n"
+    + AGENTS
+    + """
+
+[[conditions]]
+name = "refused"
+description = "A tiny VOD ceiling (ng_beta): every offer is below the mentor's price."
+[conditions.agents.observer]
+ng_beta = 0.0001
+
+[[conditions]]
+name = "cheater"
+description = "The observer never pays; the mentor plays grim trigger."
+[conditions.agents.observer]
+honesty = "always_cheat"
+[conditions.agents.mentor]
+trust = "grim_trigger"
+"""
+)
+NEG_GAMES = 6  # --games on the command line overrides the file's 50
+
+
+class HandRun:
+    """A world, an observer and a mentor started by hand, run to the end."""
+
+    def __init__(self, group: ProcessGroup, experiment: Path, out: Path, *flags: str) -> None:
+        self.world = group.world(experiment, out, *flags)
+        w = self.world
+        self.observer = group.agent("observer", w.run, "observer", w.endpoint)
+        self.mentor = group.agent("mentor", w.run, "mentor", w.endpoint)
+        self.out = out
+
+    def finish(self) -> tuple[int, int, int]:
+        """Exit codes of world, observer, mentor (the agents exit after the Shutdown)."""
+        code = self.world.wait(EXIT_TIMEOUT_S)
+        return code, self.observer.wait(), self.mentor.wait()
+
+
+@pytest.fixture(scope="module")
+def negotiation_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Path]]:
+    """The negotiation experiment by hand over Zenoh and in process (shared by 2-4)."""
+    base = tmp_path_factory.mktemp("negotiation")
+    exp = write_experiment(base, "negotiation", NEGOTIATION, domain="maze12")
+    flags = ("--games", str(NEG_GAMES), "--seeds", "1")
+    (base / "logs").mkdir()
+    with process_group(base / "logs") as group:
+        run = HandRun(group, exp, base / "zenoh", *flags)
+        codes = run.finish()
+        assert codes == (0, 0, 0), (
+            f"exit codes world/observer/mentor {codes}; world stderr:\n{run.world.stderr()}"
+        )
+        assert not alive(run.world.pid)
+    run_sim(exp, base / "sim", *flags)
+    yield base / "zenoh", base / "sim"
+
+
+def test_hand_started_processes_complete_the_run(negotiation_run: tuple[Path, Path]) -> None:
+    """All three exit 0; the results folder is complete: 2 conditions x 6 games x 2 agents."""
+    zen, sim = negotiation_run
+    for name in ("games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "summary.json",
+                 "config.toml"):  # fmt: skip
+        assert (zen / name).is_file(), name
+    rows = read_csv(zen / "games.csv")
+    keys = [(r["condition"], int(r["game"]), r["agent"]) for r in rows]
+    expected = [
+        (c, g, a) for c in ("refused", "cheater") for g in range(NEG_GAMES)
+        for a in ("observer", "mentor")
+    ]  # fmt: skip
+    assert keys == expected
+    info = summary(zen)
+    assert info["games"] == NEG_GAMES and info["seeds"] == [1]
+    assert info["wire"]["missing_actions"] == 0 and info["wire"]["bad_joins"] == 0
+    assert_same_results(zen, sim)
+
+
+def test_refused_offer_on_price_over_zenoh(negotiation_run: tuple[Path, Path]) -> None:
+    """With a tiny VOD ceiling every offer is rejected as price_too_low; no contract."""
+    zen, _ = negotiation_run
+    evs = [e for e in events(zen) if e["condition"] == "refused"]
+    offers = [e for e in evs if e["type"] == "offer"]
+    assert offers, "the observer made no offer: nothing was tested"
+    assert {r for _, _, r in negotiations(evs)} == {"price_too_low"}
+    assert len(negotiations(evs)) == len(offers)
+    assert not [e for e in evs if e["type"] in ("accept", "contract", "attest", "transfer")]
+    rows = [r for r in read_csv(zen / "games.csv") if r["condition"] == "refused"]
+    assert sum(int(r["offers"]) for r in rows if r["agent"] == "mentor") == len(offers)
+    assert all(r["accepted"] == "0" and float(r["paid"]) == 0.0 for r in rows)
+
+
+def test_grim_trigger_refuses_a_cheater_over_zenoh(negotiation_run: tuple[Path, Path]) -> None:
+    """After the first contract settled as cheated, every later offer gets 'distrust'."""
+    zen, sim = negotiation_run
+    evs = [e for e in events(zen) if e["condition"] == "cheater"]
+    cheats = [e for e in evs if e["type"] == "settle" and e["outcome"] == "cheated"]
+    assert cheats, "no contract was cheated: nothing was tested"
+    first_cheat = cheats[0]["game"]
+    assert not [e for e in evs if e["type"] == "transfer"]  # always_cheat never pays
+    before = [(g, r) for g, _, r in negotiations(evs) if g <= first_cheat]
+    after = [(g, r) for g, _, r in negotiations(evs) if g > first_cheat]
+    assert "distrust" not in {r for _, r in before}
+    assert after, "no offer after the cheat: nothing was tested"
+    assert {r for _, r in after} == {"distrust"}
+    assert not [e for e in evs if e["type"] == "contract" and e["game"] > first_cheat]
+    sim_evs = [e for e in events(sim) if e["condition"] == "cheater"]
+    assert evs == sim_evs
+
+
+# ------------------------------------------------------------ 5. a mentor SIGKILLed
+
+KILL = (
+    MAZE
+    + "games = 40\n"
+    + AGENTS
+    + """
+[[conditions]]
+name = "ignored"
+description = "The mentor ignores offers, so the observer offers every game."
+[conditions.agents.mentor]
+responds = false
+"""
+)
+KILL_GAMES = 40
+KILL_AFTER = 3
+
+
+@pytest.mark.timeout(180)
+def test_world_survives_a_sigkilled_mentor(procs: ProcessGroup, tmp_path: Path) -> None:
+    """The world plays on: the dead mentor's offers time out, its actions are no-ops."""
+    exp = write_experiment(tmp_path, "kill", KILL, domain="maze12")
+    out = tmp_path / "zenoh"
+    run = HandRun(procs, exp, out)
+    wait_until(lambda: games_done(out) >= KILL_AFTER or run.world.proc.poll() is not None,
+               EXIT_TIMEOUT_S, f"{KILL_AFTER} finished games")  # fmt: skip
+    # games before `done_before` ended before the kill; games after `done_after` began
+    # after it (the game in progress at the kill lies between the two, 0-based)
+    done_before = games_done(out)
+    os.kill(run.mentor.pid, signal.SIGKILL)
+    done_after = games_done(out)
+    assert done_after < KILL_GAMES - 5, "the run ended before the kill: nothing tested"
+    world_code, observer_code, mentor_code = run.finish()
+    assert (world_code, observer_code, mentor_code) == (0, 0, -signal.SIGKILL), run.world.stderr()
+    rows = read_csv(out / "games.csv")
+    assert len(rows) == KILL_GAMES * 2
+    mentor = {int(r["game"]): r for r in rows if r["agent"] == "mentor"}
+    for g in range(done_before):
+        assert mentor[g]["noops"] == "0", g
+    for g in range(done_after + 1, KILL_GAMES):
+        # dead from the first step on: every step a no-op, so it never reaches a terminal
+        assert (mentor[g]["noops"], mentor[g]["steps"]) == (str(MAX_STEPS), str(MAX_STEPS)), g
+        assert mentor[g]["start_state"] == mentor[g]["end_state"]
+    info = summary(out)
+    total_noops = sum(int(r["noops"]) for r in rows)
+    assert info["wire"]["missing_actions"] == total_noops
+    assert total_noops >= (KILL_GAMES - done_after - 1) * MAX_STEPS
+    assert info["wire"]["agents_left"] == ["mentor"]
+    replies = negotiations(events(out))
+    assert {r for g, _, r in replies if g < done_before} == {"ignores_offers"}
+    late = {r for g, _, r in replies if g > done_after}
+    assert late == {"timeout"}, late
+
+
+@pytest.mark.timeout(180)
+def test_ail_run_stops_everything_when_an_agent_dies(procs: ProcessGroup, tmp_path: Path) -> None:
+    """SIGKILL one agent of ``ail run``: it exits non-zero and leaves no process behind."""
+    out = tmp_path / "run"
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--seeds", "1", "--games", "40",
+                                       "--out", str(out), "--quiet"])  # fmt: skip
+    kids: dict[str, int] = {}
+
+    def seated() -> bool:
+        for pid in children_of(launcher.pid):
+            cmd = cmdline(pid).split()
+            if len(cmd) > 3:
+                kids[cmd[3]] = pid  # python -m ail.cli <command> ...
+        return len(kids) == 3 or launcher.proc.poll() is not None
+
+    wait_until(seated, EXIT_TIMEOUT_S, "the world and both agents of ail run")
+    assert sorted(kids) == ["mentor", "observer", "world"], kids
+    wait_until(lambda: games_done(out) >= 1 or launcher.proc.poll() is not None,
+               EXIT_TIMEOUT_S, "a finished game")  # fmt: skip
+    assert launcher.proc.poll() is None, "ail run ended before the kill"
+    os.kill(kids["mentor"], signal.SIGKILL)
+    assert launcher.wait(EXIT_TIMEOUT_S) == 1
+    assert "agent 'mentor' exited with code -9" in launcher.stderr()
+    for name, pid in kids.items():
+        assert not alive(pid), f"ail run left its {name} (pid {pid}) running"
+    assert processes_matching(f"fig2b-{launcher.pid}-") == []
+    assert games_done(out) < 2 * 40  # it was stopped, not finished

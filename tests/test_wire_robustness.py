@@ -1,0 +1,306 @@
+"""Malformed bytes on every key a live process serves: an error reply, never a crash.
+
+Against a real ``ail world`` waiting for its agents (``world/join``) and a real
+``ail mentor`` (``agent/<name>/control``, ``agent/<name>/act``, ``mentor/<name>/offer``)
+before its Welcome and between phases of a run, every ``session.get`` with garbage —
+no payload, empty, random, truncated, trailing bytes, not a map, a wrong protocol
+version, an unknown or unexpected message type, a wrong field type, a missing or
+unknown field, an oversize payload — comes back as exactly one error reply whose
+:class:`protocol.codec.ErrorReply` names the offending field. Afterwards the process
+still serves the run, whose results equal ``ail sim``'s byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+from conftest import (
+    EXIT_TIMEOUT_S,
+    READY_TIMEOUT_S,
+    ProcessGroup,
+    assert_same_results,
+    run_sim,
+    write_experiment,
+)
+
+from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, load_experiment
+from ail.processes import agent_config_toml
+from ail.session import run_experiment, welcomes
+from mdp.domain import load_domain
+from protocol import codec, keys
+from protocol.codec import PROTOCOL_VERSION, ErrorReply
+from protocol.messages import (
+    GameEnd,
+    GameReady,
+    GameStart,
+    JoinRequest,
+    Offer,
+    Settlement,
+    Shutdown,
+    StepRequest,
+    Welcome,
+)
+from protocol.zconfig import free_tcp_endpoint, open_session, wait_for_tokens, zenoh_config
+from world_server.node import Deadlines, WorldNode, ZenohHub
+
+pytestmark = pytest.mark.usefixtures("no_stray_children")
+
+GET_TIMEOUT_S: Final = 10.0
+ANY: Final = "<any field>"
+EXPERIMENT: Final = """\
+games = 3
+seeds = [1]
+max_steps = 150
+
+[[agents]]
+name = "observer"
+kind = "observer"
+pricing = "bayes"
+delta = 0.7
+
+[[agents]]
+name = "mentor"
+kind = "mentor"
+"""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One malformed request and the field its error reply must name (None: none)."""
+
+    label: str
+    payload: bytes | None
+    field: str | None
+    code: str = "bad_message"  # "unauthenticated" for a complaint about the auth tag
+
+
+def _pack(obj: object) -> bytes:
+    return bytes(msgpack.packb(obj, use_bin_type=True))
+
+
+def garbage(valid: bytes, field: str, bad: object, cap: int, seed: int) -> list[Case]:
+    """Every kind of malformed request derived from one ``valid`` message.
+
+    ``field`` of its body gets the ill-typed value ``bad``; ``cap`` is the receiver's
+    size limit for what it accepts on this key (one byte more is oversize).
+    """
+    env = msgpack.unpackb(valid, raw=False)
+    body = env["b"]
+    assert field in body, f"{field} is not a field of {env['t']}"
+    rng = np.random.default_rng(seed)
+    return [
+        Case("no payload", None, None),
+        Case("empty payload", b"", None),
+        Case("random bytes", rng.bytes(64), ANY),
+        Case("truncated msgpack", valid[: len(valid) // 2], None),
+        Case("trailing bytes", valid + b"\xc0", None),
+        Case("not a map", _pack([1, 2, 3]), None),
+        Case("wrong protocol version", _pack({**env, "v": PROTOCOL_VERSION + 1}), "v"),
+        Case("unknown message type", _pack({**env, "t": "NoSuchMessage"}), "t"),
+        Case("unexpected message type", _pack({**env, "t": "Ack"}), "t"),
+        Case("wrong field type", _pack({**env, "b": {**body, field: bad}}), f"b.{field}"),
+        Case(
+            "missing field",
+            _pack({**env, "b": {k: v for k, v in body.items() if k != field}}),
+            f"b.{field}",
+        ),
+        Case("unknown field", _pack({**env, "b": {**body, "zzz": 1}}), "b.zzz"),
+        Case("body not a map", _pack({**env, "b": 5}), "b"),
+        Case("malformed auth tag", _pack({**env, "auth": b"short"}), "auth", "unauthenticated"),
+        Case("oversize payload", b"\x80" * (cap + 1), None),
+    ]
+
+
+def cap_of(*types: type) -> int:
+    return max(codec.limit_of(codec.type_name(t)) for t in types)
+
+
+def ask(session: zenoh.Session, key: str, payload: bytes | None) -> list[Any]:
+    if payload is None:
+        return list(session.get(key, timeout=GET_TIMEOUT_S))
+    return list(session.get(key, payload=payload, timeout=GET_TIMEOUT_S))
+
+
+def error_reply(session: zenoh.Session, key: str, payload: bytes | None) -> ErrorReply:
+    """The one error reply to a request (AssertionError if it is anything else)."""
+    replies = ask(session, key, payload)
+    assert len(replies) == 1, f"{key}: expected one reply, got {len(replies)}"
+    (r,) = replies
+    assert r.ok is None and r.err is not None, f"{key}: an ok reply to garbage"
+    return codec.decode_error(r.err.payload.to_bytes())
+
+
+def assert_refused(session: zenoh.Session, key: str, cases: list[Case]) -> int:
+    """Each case gets an error reply with its code, naming its field; returns the count."""
+    for case in cases:
+        err = error_reply(session, key, case.payload)
+        what = f"{key} / {case.label}: {err}"
+        assert err.code == case.code, what
+        if case.field != ANY:
+            assert err.field == case.field, what
+        if case.label == "oversize payload":
+            assert "too large" in err.message and err.got == repr(len(case.payload or b"")), what
+        if case.label == "wrong protocol version":
+            assert (err.expected, err.got) == (str(PROTOCOL_VERSION), repr(PROTOCOL_VERSION + 1))
+    return len(cases)
+
+
+def summary(out: Path) -> dict[str, Any]:
+    result: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    return result
+
+
+# ----------------------------------------------------------------- the world's join
+
+
+@pytest.mark.timeout(180)
+def test_world_join_refuses_garbage_and_still_runs(procs: ProcessGroup, tmp_path: Path) -> None:
+    """Garbage and bad JoinRequests on world/join: error replies, counted; then the real
+    agents join and the run equals ail sim."""
+    exp = write_experiment(tmp_path, "robust_world", EXPERIMENT, domain="maze12")
+    out = tmp_path / "zenoh"
+    world = procs.world(exp, out)
+    key = keys.join(world.run)
+    valid = codec.encode(JoinRequest("mentor", "mentor"))
+    with open_session(zenoh_config(connect=[world.endpoint])) as s:
+        wait_for_tokens(s, keys.alive(world.run, "world", "world"), 1, READY_TIMEOUT_S)
+        sent = assert_refused(s, key, garbage(valid, "agent", 7, cap_of(JoinRequest), 1))
+        err = error_reply(s, key, codec.encode(JoinRequest("mallory", "observer")))
+        assert (err.field, err.expected, err.got) == ("b.agent", "mentor | observer", "'mallory'")
+        err = error_reply(s, key, codec.encode(JoinRequest("mentor", "observer")))
+        assert (err.field, err.expected, err.got) == ("b.kind", "mentor", "'observer'")
+        sent += 2
+        assert world.proc.poll() is None, "the world died of garbage"
+    observer = procs.agent("observer", world.run, "observer", world.endpoint)
+    mentor = procs.agent("mentor", world.run, "mentor", world.endpoint)
+    assert (world.wait(), observer.wait(), mentor.wait()) == (0, 0, 0), world.stderr()
+    assert summary(out)["wire"]["bad_joins"] == sent
+    sim = tmp_path / "sim"
+    run_sim(exp, sim)
+    assert_same_results(out, sim)
+
+
+# ------------------------------------------------------------ a live mentor agent
+
+
+def agent_cases(name: str, cap_control: int, seed: int) -> dict[str, list[Case]]:
+    """Garbage for each of one agent's three queryables, keyed by its key builder."""
+    start = codec.encode(GameStart(0, {name: 5}))
+    step = codec.encode(StepRequest(0, 0, {name: 5}, (name,)))
+    offer = codec.encode(Offer("observer-g0-x", 0, "observer", name, 1, 1, 1, 1.0))
+    return {
+        "control": garbage(start, "game", "zero", cap_control, seed),
+        "act": garbage(step, "t", 1.5, cap_of(StepRequest), seed + 1),
+        "offer": garbage(offer, "price", "cheap", cap_of(Offer), seed + 2),
+    }
+
+
+def agent_keys(run: str, name: str) -> dict[str, str]:
+    return {
+        "control": keys.agent_control(run, name),
+        "act": keys.act(run, name),
+        "offer": keys.offer(run, name),
+    }
+
+
+class ProbingHub(ZenohHub):
+    """The real Zenoh hub; after every Welcome, and before game 1 (between phases), it
+    fires every garbage request at one agent and checks each error reply."""
+
+    def __init__(self, *args: Any, target: str, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.target = target
+        self.probes = 0
+        control = (Welcome, GameStart, GameEnd, Settlement, Shutdown)
+        self.cases = agent_cases(target, cap_of(*control), seed=3)
+
+    def probe(self) -> None:
+        for kind, key in agent_keys(self.run, self.target).items():
+            self.probes += assert_refused(self.session, key, self.cases[kind])
+
+    def welcome(self, msgs: Mapping[str, Welcome]) -> None:
+        super().welcome(msgs)
+        self.probe()
+
+    def game_start(self, msg: GameStart) -> dict[str, GameReady]:
+        if msg.game == 1:
+            self.probe()
+        return super().game_start(msg)
+
+
+@pytest.mark.timeout(180)
+def test_agent_queryables_refuse_garbage_and_the_run_is_unchanged(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """This process plays the world; a real observer and mentor join. The mentor's three
+    keys get garbage before its Welcome and between phases; the run equals ail sim."""
+    exp = write_experiment(tmp_path, "robust_agent", EXPERIMENT, domain="maze12")
+    cfg = load_experiment(exp)
+    out = tmp_path / "zenoh"
+    run = procs.run_id("agent")
+    endpoint = free_tcp_endpoint()
+    hub: ProbingHub | None = None
+    with open_session(zenoh_config(listen=[endpoint])) as session:
+        node = WorldNode(session, run, {a.name: a.kind for a in cfg.agents})
+        observer = procs.agent("observer", run, "observer", endpoint)
+        mentor = procs.agent("mentor", run, "mentor", endpoint)
+        try:
+            node.wait_for_agents(READY_TIMEOUT_S)
+            before = probe_before_welcome(session, run, cfg)
+            hub = ProbingHub(session, run, [a.name for a in cfg.agents], {}, target="mentor",
+                             deadlines=Deadlines(step=5.0, phase=30.0, welcome=30.0))  # fmt: skip
+            live = hub
+
+            def factory(
+                c: ExperimentConfig, cond: ConditionConfig, seed: int,
+                agents: tuple[AgentConfig, ...],
+            ) -> ZenohHub:  # fmt: skip
+                live.configs = {a.name: agent_config_toml(a) for a in agents}
+                return live
+
+            run_experiment(cfg, out, hub_factory=factory, transport="zenoh", show_progress=False)
+            assert mentor.proc.poll() is None and observer.proc.poll() is None
+        finally:
+            if hub is not None:
+                hub.shutdown()
+                hub.undeclare()
+            node.close()
+    assert (observer.wait(EXIT_TIMEOUT_S), mentor.wait(EXIT_TIMEOUT_S)) == (0, 0)
+    per_probe = sum(len(c) for c in agent_cases("mentor", 1, 0).values())
+    assert before > 0
+    assert hub is not None and hub.probes == 2 * per_probe  # after the Welcome, before game 1
+    assert hub.stats.bad_replies == 0 and hub.stats.missing_actions == 0
+    sim = tmp_path / "sim"
+    run_sim(exp, sim)
+    assert_same_results(out, sim)
+    answers = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    answers = [e for e in answers if e["type"] in ("accept", "reject")]
+    assert answers, "no offer reached the mentor: its offer key was not tested afterwards"
+    assert all(e["reason"] != "timeout" for e in answers)
+
+
+def probe_before_welcome(session: zenoh.Session, run: str, cfg: ExperimentConfig) -> int:
+    """Joined but not welcomed: garbage, and valid messages it cannot take yet."""
+    control = (Welcome, GameStart, GameEnd, Settlement, Shutdown)
+    cases = agent_cases("mentor", cap_of(*control), seed=11)
+    sent = 0
+    for kind, key in agent_keys(run, "mentor").items():
+        sent += assert_refused(session, key, cases[kind])
+    # well-formed, but before the Welcome: refused, naming what is missing
+    step = codec.encode(StepRequest(0, 0, {"mentor": 5}, ("mentor",)))
+    err = error_reply(session, keys.act(run, "mentor"), step)
+    assert (err.code, err.field, err.expected) == ("bad_message", "t", "Welcome first")
+    # a Welcome meant for another agent
+    domain = load_domain(cfg.domain, failure=cfg.failure)
+    other = welcomes(cfg, domain, cfg.agents, "probe", 1)["observer"]
+    err = error_reply(session, keys.agent_control(run, "mentor"), codec.encode(other))
+    assert (err.field, err.expected, err.got) == ("b.agent", "mentor", "'observer'")
+    return sent + 2
