@@ -183,7 +183,7 @@ class ExperimentConfig:
     def agents_for(self, condition: ConditionConfig) -> tuple[AgentConfig, ...]:
         """The agents with this condition's overrides applied (validated like the file)."""
         out = []
-        for i, a in enumerate(self.agents):
+        for a in self.agents:
             over = condition.agents.get(a.name, {})
             if not over:
                 out.append(a)
@@ -191,7 +191,6 @@ class ExperimentConfig:
             ci = self.conditions.index(condition)
             merged = {**to_table(a), **over}
             out.append(build(AgentConfig, merged, f"experiment.conditions[{ci}].agents.{a.name}"))
-            _ = i
         return tuple(out)
 
     def condition(self, name: str) -> ConditionConfig:

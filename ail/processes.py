@@ -91,7 +91,7 @@ def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> in
                     )  # fmt: skip
                     return live_hub
 
-                info = run_experiment(
+                run_experiment(
                     cfg, out, hub_factory=factory, transport="zenoh",
                     show_progress=not args.quiet,
                     extra=lambda: {"wire": {"missing_actions": stats.missing_actions,
@@ -100,7 +100,6 @@ def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> in
                                             "bad_joins": node.bad_joins,
                                             "agents_left": sorted(node.left)}},
                 )  # fmt: skip
-                _ = info
             finally:
                 if hub is not None:
                     hub.shutdown()

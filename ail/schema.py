@@ -1,7 +1,7 @@
 """Typed dataclasses as file schemas: build one from parsed TOML with precise errors.
 
 A config dataclass (cleanrl's ``Args`` idea) is the schema of its TOML table and the
-documentation of its keys (one docstring comment per field). ``build(cls, data, path)``
+documentation of its keys (one ``#:`` comment per field). ``build(cls, data, path)``
 checks every key against the field types and reports the first mismatch with its dotted
 path, the expected type and what was found, e.g. ``experiment.agents[1].epsilon: expected
 float, got str 'high'``.
@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import types
-import typing
 from collections.abc import Mapping
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
@@ -61,12 +60,11 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
             raise ConfigError(path, f"expected one of {_type_name(tp)}, got {_describe(value)}")
         return value
     if origin in (Union, types.UnionType):
-        errors = []
         for arg in get_args(tp):
             try:
                 return _convert(arg, value, path)
-            except ConfigError as err:
-                errors.append(err)
+            except ConfigError:
+                continue
         raise ConfigError(path, f"expected {_type_name(tp)}, got {_describe(value)}")
     if tp is type(None):
         if value is not None:
@@ -148,26 +146,4 @@ def to_table(obj: Any) -> Any:
     return obj
 
 
-def field_docs(cls: type) -> dict[str, str]:
-    """The ``#:`` comments above fields, for ``--help`` and docs."""
-    import inspect
-
-    docs: dict[str, str] = {}
-    try:
-        lines = inspect.getsource(cls).splitlines()
-    except (OSError, TypeError):
-        return docs
-    pending: list[str] = []
-    for line in lines:
-        s = line.strip()
-        if s.startswith("#:"):
-            pending.append(s[2:].strip())
-            continue
-        if pending and ":" in s and not s.startswith("#"):
-            docs[s.split(":", 1)[0].strip()] = " ".join(pending)
-        pending = []
-    return docs
-
-
-__all__ = ["ConfigError", "build", "field_docs", "to_table"]
-_ = typing  # keep the import for get_type_hints on forward references
+__all__ = ["ConfigError", "build", "to_table"]

@@ -50,11 +50,9 @@ class ModelLearner:
         self.counts = SparseDirichlet(support, prior=prior)
         if prior_stay > 0:  # a priori an untried move most likely leaves the agent in place
             live = np.flatnonzero(~self.terminal)
-            S = self.n_states
             s_all = np.tile(live, self.n_actions)
             a_all = np.repeat(np.arange(self.n_actions), live.size)
             self.counts.observe_many(s_all, a_all, s_all, prior_stay)
-            _ = S
         if known is not None and known_rows is not None and np.any(known_rows):
             self.counts.set_known(known, np.asarray(known_rows, dtype=bool), known_strength)
         self.policy: IntArray = np.zeros(self.n_states, dtype=np.int64)
