@@ -82,6 +82,10 @@ class AgentNode:
         self.secret = b""
         self.game = -1
         self._entities: list[Any] = []
+        # our three keys, built (and validated) once: replies reuse them on the hot path
+        self._control_key = keys.agent_control(self.run, self.name)
+        self._act_key = zenoh.KeyExpr(keys.act(self.run, self.name))
+        self._offer_key = keys.offer(self.run, self.name)
 
     # -- lifecycle -----------------------------------------------------------------
 
@@ -89,9 +93,9 @@ class AgentNode:
         """Declare the queryables and the liveliness token, join, serve until stopped."""
         s = self.session
         self._entities = [
-            s.declare_queryable(keys.agent_control(self.run, self.name), self._on_control),
-            s.declare_queryable(keys.act(self.run, self.name), self._on_act),
-            s.declare_queryable(keys.offer(self.run, self.name), self._on_offer),
+            s.declare_queryable(self._control_key, self._on_control),
+            s.declare_queryable(self._act_key, self._on_act),
+            s.declare_queryable(self._offer_key, self._on_offer),
         ]
         # the token comes after the queryables: seeing it means they are routable
         self._entities.append(
@@ -167,7 +171,7 @@ class AgentNode:
             except ProtocolError as err:
                 self._bad(query, err)
                 return
-            query.reply(keys.agent_control(self.run, self.name), out)
+            query.reply(self._control_key, out)
 
     def _control(self, msg: object) -> bytes:
         if isinstance(msg, Welcome):
@@ -217,7 +221,7 @@ class AgentNode:
             except ProtocolError as err:
                 self._bad(query, err)
                 return
-            query.reply(keys.act(self.run, self.name), out)
+            query.reply(self._act_key, out)
 
     def _on_offer(self, query: zenoh.Query) -> None:
         with query:
@@ -240,7 +244,7 @@ class AgentNode:
             except ProtocolError as err:
                 self._bad(query, err)
                 return
-            query.reply(keys.offer(self.run, self.name), out)
+            query.reply(self._offer_key, out)
 
     # -- the observer's side of a negotiation ----------------------------------------
 

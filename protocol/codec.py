@@ -636,7 +636,9 @@ def encode(msg: object, *, secret: bytes | None = None) -> bytes:
     """
     name = type_name(type(msg))
     try:
-        body = _NODES[type(msg)].encode(msg, "b")
+        body = _fast_body(msg)
+        if body is None:
+            body = _NODES[type(msg)].encode(msg, "b")
     except _SchemaError as err:
         raise LocalProtocolError(
             f"cannot encode {name}" + (f": {err.note}" if err.note else ""),
@@ -757,6 +759,9 @@ def decode(
         raise RemoteProtocolError(
             "message too large", expected=f"at most {cap} bytes", got=len(data)
         )
+    fast = _fast_decode(data, allowed, secret)
+    if fast is not None:
+        return fast
     entries = _envelope(data)
     for key in ("v", "t", "b"):
         if key not in entries:
@@ -791,6 +796,97 @@ def decode(
         raise _remote(err, f"bad {t} message") from None
     if secret is not None:
         _check_auth(msg, auth, v_bytes + t_bytes + b_bytes, secret)
+    return msg
+
+
+# ------------------------------------------------------------ the lockstep step's fast path
+#
+# StepRequest and Action cross the wire every step, so they skip the schema tree when
+# they are exactly well formed. The fast path produces the very bytes of the generic
+# encoder and accepts only what the generic decoder accepts, in canonical form; anything
+# else falls back to the generic path (which then gives the precise error).
+
+
+def _is_int(x: object) -> bool:
+    return type(x) is int and INT_MIN <= x <= INT_MAX
+
+
+def _fast_body(msg: object) -> dict[str, Any] | None:
+    """The body of a hot message, or None to take the generic path."""
+    if type(msg) is messages.Action:
+        if type(msg.agent) is str and _is_int(msg.game) and _is_int(msg.t) and _is_int(msg.action):
+            return {"agent": msg.agent, "game": msg.game, "t": msg.t, "action": msg.action}
+        return None
+    if type(msg) is messages.StepRequest and not msg.contracts:
+        states, active = msg.states, msg.active
+        if (
+            _is_int(msg.game) and _is_int(msg.t) and type(states) is dict
+            and all(type(k) is str and _is_int(v) for k, v in states.items())
+            and type(active) is tuple and all(type(a) is str for a in active)
+        ):  # fmt: skip
+            return {"game": msg.game, "t": msg.t, "states": dict(states),
+                    "active": list(active), "contracts": []}  # fmt: skip
+    return None
+
+
+_STEP_KEYS: Final = frozenset({"game", "t", "states", "active", "contracts"})
+_ACTION_KEYS: Final = frozenset({"agent", "game", "t", "action"})
+
+
+def _fast_message(t: str, b: Any) -> object | None:
+    if type(b) is not dict:
+        return None
+    if t == "Action" and b.keys() == _ACTION_KEYS:
+        if type(b["agent"]) is str and all(_is_int(b[k]) for k in ("game", "t", "action")):
+            return messages.Action(b["agent"], b["game"], b["t"], b["action"])
+        return None
+    if t == "StepRequest" and b.keys() == _STEP_KEYS:
+        states, active = b["states"], b["active"]
+        if (
+            _is_int(b["game"]) and _is_int(b["t"]) and b["contracts"] == []
+            and type(states) is dict
+            and all(type(k) is str and _is_int(v) for k, v in states.items())
+            and type(active) is list and all(type(a) is str for a in active)
+        ):  # fmt: skip
+            return messages.StepRequest(b["game"], b["t"], states, tuple(active), ())
+    return None
+
+
+def _fast_decode(
+    data: bytes, allowed: frozenset[str], secret: bytes | SecretLookup | None
+) -> object | None:
+    """A StepRequest or Action in canonical form, or None (then the generic path runs)."""
+    if len(data) > DEFAULT_LIMIT or not data or data[0] not in (0x83, 0x84):
+        return None
+    try:
+        env = msgpack.unpackb(data, raw=False, strict_map_key=False)
+    except Exception:  # malformed: the generic path says precisely how
+        return None
+    if type(env) is not dict or len(env) != (data[0] & 0x0F):  # duplicates: generic path
+        return None
+    t = env.get("t")
+    if env.get("v") != PROTOCOL_VERSION or type(env.get("v")) is not int:
+        return None
+    if t not in ("StepRequest", "Action") or (allowed and t not in allowed):
+        return None
+    msg = _fast_message(str(t), env.get("b"))
+    if msg is None:
+        return None
+    auth = env.get("auth")
+    if list(env) != (["v", "t", "b"] if auth is None else ["v", "t", "b", "auth"]):
+        return None
+    v, tb = _packb(PROTOCOL_VERSION), _packb(t)
+    prefix = _packb_map_header(len(env)) + b"\xa1v" + v + b"\xa1t" + tb + b"\xa1b"
+    if not data.startswith(prefix):
+        return None
+    end = len(data)
+    if auth is not None:  # the signed bytes are the body exactly as sent: slice them out
+        tail = b"\xa4auth\xc4\x20" + auth if type(auth) is bytes else b""
+        if len(auth) != AUTH_BYTES or not data.endswith(tail):
+            return None
+        end -= len(tail)
+    if secret is not None:
+        _check_auth(msg, auth, v + tb + data[len(prefix) : end], secret)
     return msg
 
 

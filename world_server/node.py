@@ -95,6 +95,10 @@ class ZenohHub:
             consolidation=zenoh.ConsolidationMode.NONE, timeout=deadlines.phase,
         )  # fmt: skip
         self._states = session.declare_publisher(keys.states(run))
+        self._watched = threading.Event()  # a subscriber matches the states key
+        self._watching = self._states.declare_matching_listener(
+            lambda st: self._watched.set() if st.matching else self._watched.clear()
+        )
         self._game = session.declare_publisher(keys.game(run))
         self._events = session.declare_publisher(keys.events(run))
         self.run_start: RunStart | None = None  # set by the launcher before each welcome
@@ -172,8 +176,7 @@ class ZenohHub:
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         payload = codec.encode(msg)
-        status = self._states.matching_status  # a MatchingStatus (the stub says bool)
-        if getattr(status, "matching", True):  # publish only when someone watches
+        if self._watched.is_set():  # publish only when someone watches
             self._states.put(payload)
         got = self._collect(self._act.get(payload=payload), Action, keys.parse_act, signed=True)
         actions: dict[str, int] = {}
@@ -207,6 +210,7 @@ class ZenohHub:
         self._control.get(payload=codec.encode(Shutdown()))
 
     def undeclare(self) -> None:
+        self._watching.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks a hint
         for e in (self._act, self._control, self._states, self._game, self._events):
             e.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
 
