@@ -94,6 +94,8 @@ class ZenohHub:
             keys.control_all(run), target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE, timeout=deadlines.phase,
         )  # fmt: skip
+        # reply key -> agent, for the step's hot path (any other key is parsed and refused)
+        self._act_keys = {keys.act(run, a): (run, a) for a in self.agents}
         self._states = session.declare_publisher(keys.states(run))
         self._watched = threading.Event()  # a subscriber matches the states key
         self._watching = self._states.declare_matching_listener(
@@ -178,7 +180,13 @@ class ZenohHub:
         payload = codec.encode(msg)
         if self._watched.is_set():  # publish only when someone watches
             self._states.put(payload)
-        got = self._collect(self._act.get(payload=payload), Action, keys.parse_act, signed=True)
+        known = self._act_keys
+
+        def parse(key: str) -> tuple[str, str]:
+            hit = known.get(key)
+            return hit if hit is not None else keys.parse_act(key)
+
+        got = self._collect(self._act.get(payload=payload), Action, parse, signed=True)
         actions: dict[str, int] = {}
         for agent in msg.active:
             a = got.get(agent)
