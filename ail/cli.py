@@ -171,25 +171,36 @@ def _out_of(args: argparse.Namespace, cfg: ExperimentConfig) -> Path:
     return Path(args.out) if args.out else Path("results") / cfg.name
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def _distributed(
+    command: str, experiment: str, cfg: ExperimentConfig, out: Path, *,
+    listen: str | None, quiet: bool,
+) -> dict[str, Any] | None:  # fmt: skip
+    """Run ``cfg`` with every agent its own process; its summary, or None (said why)."""
     import json
 
     from ail.launcher import LaunchError, launch
 
+    try:
+        code = launch(experiment, cfg, out, listen=listen, seeds=cfg.seeds, games=cfg.games,
+                      quiet=quiet)  # fmt: skip
+    except LaunchError as err:
+        print(f"ail {command}: error: {err}", file=sys.stderr)
+        return None
+    if code != 0:
+        print(f"ail {command}: the world exited with code {code}", file=sys.stderr)
+        return None
+    summary: dict[str, Any] = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    print(summary_table(summary))
+    return summary
+
+
+def cmd_run(args: argparse.Namespace) -> int:
     cfg = _load(args)
     out = _out_of(args, cfg)
     t0 = time.perf_counter()
-    try:
-        code = launch(_experiment_arg(args.experiment), cfg, out, listen=args.listen,
-                      seeds=cfg.seeds, games=cfg.games, quiet=args.quiet)  # fmt: skip
-    except LaunchError as err:
-        print(f"ail run: error: {err}", file=sys.stderr)
+    experiment = _experiment_arg(args.experiment)
+    if _distributed("run", experiment, cfg, out, listen=args.listen, quiet=args.quiet) is None:
         return 1
-    if code != 0:
-        print(f"ail run: the world exited with code {code}", file=sys.stderr)
-        return 1
-    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    print(summary_table(summary))
     print(f"\n{cfg.name}: {time.perf_counter() - t0:.1f} s over Zenoh; results in {out}")
     return 0
 
@@ -221,30 +232,21 @@ def cmd_mentor(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """The README's main job: a short fig2b, every agent its own process over Zenoh."""
-    import json
-
-    from ail.launcher import LaunchError, launch
-
     cfg = load_experiment("fig2b").with_overrides(seeds=(1,), games=args.games)
     print(f"ail demo: fig2b on {cfg.domain}, {args.games} games per condition, seed 1;")
     print("  one world and two agent processes over Zenoh (loopback, peer to peer)")
     t0 = time.perf_counter()
-    try:
-        code = launch("fig2b", cfg, args.out, seeds=cfg.seeds, games=cfg.games, quiet=args.quiet)
-    except LaunchError as err:
-        print(f"ail demo: error: {err}", file=sys.stderr)
+    summary = _distributed("demo", "fig2b", cfg, args.out, listen=None, quiet=args.quiet)
+    if summary is None:
         return 1
-    if code != 0:
-        print(f"ail demo: the world exited with code {code}", file=sys.stderr)
-        return 1
-    summary = json.loads((args.out / "summary.json").read_text(encoding="utf-8"))
-    print(summary_table(summary))
     blocks = summary["conditions"]
     gain = (
         blocks["side_payments"]["observer"]["cum_net_mean"]
         - blocks["control"]["observer"]["cum_net_mean"]
     )
-    print(f"\nthe paid observer ends {gain:+.2f} ahead of the control (payments subtracted)")
+    print(
+        f"\ncumulative net reward, paid observer minus control: {gain:+.2f} (payments subtracted)"
+    )
     from ail.plot import PlotDependencyError, plot_results
 
     try:
