@@ -195,7 +195,7 @@ class AgentNode:
                     return brain.offer_answered(offer, reply)
 
             done = negotiate(first, self._deliver, answered)
-            return codec.encode(GameReady(self.name, done))
+            return codec.encode(GameReady(self.name, done), secret=self.secret)
         if isinstance(msg, GameEnd):
             with self.lock:
                 reply = self._brain().game_end(msg)

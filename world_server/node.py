@@ -174,7 +174,7 @@ class ZenohHub:
         if self.run_start is not None:  # again every game, so a late watcher can draw
             self._game.put(codec.encode(self.run_start))
         self._game.put(codec.encode(msg))
-        return self._broadcast(msg, GameReady)
+        return self._broadcast(msg, GameReady, signed=True)
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         payload = codec.encode(msg)
