@@ -92,17 +92,21 @@ class ModelLearner:
         self.set_choices(tied_actions(q_values(T, self.R, self.gamma, self.V)))
 
     def set_choices(self, choices: BoolArray) -> None:
-        """The equally good actions per state, shape (S, A); the policy's own always in."""
+        """The equally good actions per state, shape (S, A); the policy's own always in.
+
+        The action taken greedily at each state is fixed here, once per re-plan: the
+        first-ranked of the equally good ones (the policy's own where it is alone).
+        """
         choices = np.asarray(choices, dtype=bool).copy()
         choices[np.arange(self.n_states), self.policy] = True
         self.choices = choices
+        ranked = np.argmax(np.where(choices, self.tie_rank, -np.inf), axis=1)
+        alone = choices.sum(axis=1) <= 1
+        self._greedy: list[int] = np.where(alone, self.policy, ranked).astype(int).tolist()
 
     def greedy_action(self, s: int) -> int:
         """The policy's action, or the first-ranked of equally good ones."""
-        row = self.choices[s]
-        if row.sum() <= 1:
-            return int(self.policy[s])
-        return int(np.argmax(np.where(row, self.tie_rank[s], -np.inf)))
+        return self._greedy[s]
 
     def act(self, s: int, rng: np.random.Generator) -> int:
         """ε-greedy on the current policy (the paper: ε = 0.05)."""

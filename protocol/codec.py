@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import hashlib
 import hmac
 import math
@@ -750,11 +751,12 @@ def decode(
     :class:`LocalProtocolError` only for our misuse: ``expected`` not a message type,
     ``data`` not bytes).
     """
-    allowed = _expected_names(expected)
+    allowed = _expected_names(expected)  # type: ignore[arg-type]  # types and tuples hash
     if not isinstance(data, bytes | bytearray | memoryview):
         raise LocalProtocolError("decode takes bytes", expected="bytes", got=type(data).__name__)
-    data = bytes(data)
-    cap = max((limit_of(n) for n in allowed), default=MAX_MESSAGE_BYTES)
+    if type(data) is not bytes:
+        data = bytes(data)
+    cap = _cap(allowed)
     if len(data) > cap:
         raise RemoteProtocolError(
             "message too large", expected=f"at most {cap} bytes", got=len(data)
@@ -890,11 +892,19 @@ def _fast_decode(
     return msg
 
 
+@functools.lru_cache(maxsize=64)
 def _expected_names(expected: type | tuple[type, ...] | None) -> frozenset[str]:
+    """The wire names of the expected types (cached: decode runs every step)."""
     if expected is None:
         return frozenset()
     classes = expected if isinstance(expected, tuple) else (expected,)
     return frozenset(type_name(c) for c in classes)
+
+
+@functools.lru_cache(maxsize=64)
+def _cap(allowed: frozenset[str]) -> int:
+    """The largest message a receiver expecting ``allowed`` accepts."""
+    return max((limit_of(n) for n in allowed), default=MAX_MESSAGE_BYTES)
 
 
 def _check_auth(msg: object, auth: object, signed: bytes, secret: bytes | SecretLookup) -> None:
