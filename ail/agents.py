@@ -16,6 +16,7 @@ from mentor_agent.brain import MentorRole, MentorSettings
 from mentor_agent.trust import make as make_trust
 from observer_agent.brain import ObserverRole, ObserverSettings
 from observer_agent.honesty import make as make_honesty
+from observer_agent.pricing import PricingConfig
 from observer_agent.vod import NormalGamma
 from protocol.brain import Brain
 from protocol.messages import (
@@ -36,12 +37,12 @@ def observer_settings(cfg: AgentConfig) -> ObserverSettings:
     return ObserverSettings(
         imitate=cfg.imitate,
         offers=cfg.offers,
-        pricing=cfg.pricing,
         delta=cfg.delta,
-        vod_samples=cfg.vod_samples,
         regret_models=cfg.regret_models,
-        probes=cfg.probes,
         prior=NormalGamma(0.0, cfg.ng_lambda, cfg.ng_alpha, cfg.ng_beta),
+        pricing=PricingConfig(
+            pricing=cfg.pricing, n_samples=cfg.vod_samples, probes_per_game=cfg.probes
+        ),
     )
 
 

@@ -29,12 +29,12 @@ _OUTCOME_STATE = {
 
 @dataclass(frozen=True, slots=True)
 class MentorSettings:
-    """The mentor's knobs (a slice of the agent config)."""
+    """The mentor's knobs (a slice of the agent config, which holds the defaults)."""
 
-    responds: bool = True
-    acceptance: Literal["rollouts", "exact"] = "rollouts"
-    rollouts: int = 100
-    accept_fraction: float = 0.5
+    responds: bool
+    acceptance: Literal["rollouts", "exact"]
+    rollouts: int
+    accept_fraction: float
 
 
 @dataclass(slots=True)

@@ -12,8 +12,7 @@ as its honesty strategy says.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,16 +50,14 @@ from protocol.messages import (
 
 @dataclass(frozen=True, slots=True)
 class ObserverSettings:
-    """The observer's knobs (a slice of the agent config)."""
+    """The observer's knobs (a slice of the agent config, which holds the defaults)."""
 
-    imitate: bool = True
-    offers: bool = True
-    pricing: Literal["bayes", "regret"] = "bayes"
-    delta: float = 0.9
-    vod_samples: int = 2000
-    regret_models: int = 20
-    probes: int = 1
-    prior: NormalGamma = field(default_factory=lambda: NormalGamma(0.0, 1.0, 2.0, 1.0))
+    imitate: bool
+    offers: bool
+    delta: float
+    regret_models: int
+    prior: NormalGamma
+    pricing: PricingConfig  # the ceiling's kind, N of Alg. 1, probes per game
 
 
 class ObserverRole:
@@ -85,7 +82,7 @@ class ObserverRole:
         self.n_games = n_games
         self.chain = MentorChain(model)
         self.posteriors = {m: StateValuePosteriors(model.n_states, settings.prior) for m in mentors}
-        self.books = {m: OfferBook(PricingConfig(pricing=settings.pricing)) for m in mentors}
+        self.books = {m: OfferBook(settings.pricing) for m in mentors}
         self.paid_history: dict[str, list[bool]] = {m: [] for m in mentors}
         self._aug_policy: IntArray | None = None
         self.inferred: IntArray = np.full(model.n_states, -1, dtype=np.int64)
@@ -104,9 +101,9 @@ class ObserverRole:
     def _ceiling(self, mentor: str, s: int, values: FloatArray, rng: np.random.Generator) -> float:
         post = self.posteriors[mentor].posterior(s)
         d = self.settings.delta
-        if self.settings.pricing == "regret":
+        if self.settings.pricing.pricing == "regret":
             return max(0.0, float(policy_regret(post, values[:, s], d)))
-        return bayesian_vod(post, d, self.settings.vod_samples, rng)
+        return bayesian_vod(post, d, self.settings.pricing.n_samples, rng)
 
     def game_start(
         self, game: int, states: Mapping[str, int], rng: np.random.Generator
@@ -130,7 +127,7 @@ class ObserverRole:
         post = self.posteriors[mentor].posterior(s)
         ceiling = self._ceiling(mentor, s, values, rng)
         self.metrics = {
-            "vod": bayesian_vod(post, self.settings.delta, self.settings.vod_samples, rng),
+            "vod": bayesian_vod(post, self.settings.delta, self.settings.pricing.n_samples, rng),
             "vod_exact": bayesian_vod_exact(post, self.settings.delta),
             "regret": regrets[mentor],
             "ceiling": ceiling,
@@ -161,7 +158,7 @@ class ObserverRole:
         if reply.reason is not Reason.PRICE_TOO_LOW:
             return ()  # distrust, busy, a timeout: nothing learnt about the price
         book.record(offer.s, offer.s_m, offer.price, False)
-        if offer.probe + 1 >= self.settings.probes:
+        if offer.probe + 1 >= self.settings.pricing.probes_per_game:
             return ()
         return self._offer(offer.mentor, offer.s, offer.s_m, self._last_ceiling, offer.probe + 1)
 
