@@ -25,6 +25,7 @@ from protocol.messages import (
     GameEndReply,
     GameReady,
     GameStart,
+    Offer,
     OfferReply,
     Outcome,
     Reason,
@@ -322,22 +323,21 @@ class World:
                 if reply.accepted:
                     rec[o.observer].accepted += 1
                     rec[o.mentor].accepted += 1
-                    c = terms
-                    self.negotiations[c.contract_id] = negotiation
-                    contracts.append(c)
+                    self.negotiations[terms.contract_id] = negotiation
+                    contracts.append(terms)
                     self._emit(
                         game,
                         "contract",
-                        contract_id=c.contract_id,
-                        observer=c.observer,
-                        mentor=c.mentor,
-                        cell=c.cell,
-                        price=c.price,
+                        contract_id=terms.contract_id,
+                        observer=terms.observer,
+                        mentor=terms.mentor,
+                        cell=terms.cell,
+                        price=terms.price,
                     )
         return tuple(contracts)
 
     def _offer_problem(
-        self, game: int, reporter: str, states: Mapping[str, int], o: Any, seen: set[str]
+        self, game: int, reporter: str, states: Mapping[str, int], o: Offer, seen: set[str]
     ) -> str:
         """Why a reported offer cannot be recorded ('' if it can)."""
         if o.observer != reporter:

@@ -109,8 +109,8 @@ class ZenohHub:
     # -- wire helpers --------------------------------------------------------------
 
     def _secret_of(self, msg: object) -> bytes:
-        agent = getattr(msg, "agent", "")
-        return self.secrets.get(agent, b"\x00" * 16)
+        """The signer's secret; an agent we never welcomed is an unknown signer (KeyError)."""
+        return self.secrets[getattr(msg, "agent", "")]
 
     def _collect(
         self, replies: Any, expected: type[M], parse: Any, *, signed: bool = False
