@@ -8,8 +8,11 @@ Measured in one invocation, on loopback, between separate processes:
 - ``step_trivial``: ``ZenohHub.step`` to that agent (adds the world's side: encode, the
   states publish, decode + HMAC verify of the Action, key parsing);
 - ``step_mentor``: ``ZenohHub.step`` to a real ``ail mentor`` process welcomed with
-  fig2b's mentor (adds the brain's ``act``);
-- ``raw_get_x2`` and ``step_2_agents``: the same with two agents answering each step.
+  fig2b's mentor (adds the brain's ``act``); ``step_mentor_contract``: the same with a
+  recorded contract in every StepRequest, as in a paid game;
+- ``raw_get_x2`` and ``step_2_agents``: the same with two agents answering each step;
+- ``agent_instrumented``: ``act_get_trivial`` to an agent that times its own act handler
+  (for the breakdown only: the timers slow it, so it is in no ratio).
 
 This process plays the world: it listens, seats the agent through a real ``WorldNode``
 join (a ready signal, not a sleep), welcomes it through a real ``ZenohHub``, starts a
@@ -57,7 +60,7 @@ from mdp.domain import load_domain
 from protocol import codec, keys
 from protocol.agent_node import AgentNode
 from protocol.brain import Brain
-from protocol.messages import Action, GameStart, StepRequest, Welcome
+from protocol.messages import Action, Contract, GameStart, StepRequest, Welcome
 from protocol.zconfig import free_tcp_endpoint, open_session, zenoh_config
 from world_server.node import Deadlines, WorldNode, ZenohHub
 
@@ -88,9 +91,11 @@ def mentor_welcome(cfg: ExperimentConfig, mentor: AgentConfig, run: str) -> Welc
 # ------------------------------------------------------------ the trivial agent process
 
 
-def serve_trivial(run: str, name: str, connect: str) -> None:
-    """An AgentNode with :class:`TrivialBrain` until Shutdown or the world's death; then
-    the median time of its act handler and of the codec calls inside it (JSON, stdout).
+def serve_trivial(run: str, name: str, connect: str, *, instrument: bool) -> None:
+    """An AgentNode with :class:`TrivialBrain` until Shutdown or the world's death; with
+    ``instrument``, then the median time of its act handler and of the codec calls inside
+    it (JSON, stdout). The instrumented agent is slower: it is timed on its own, never in a
+    ratio.
 
     The instrumentation wraps ``AgentNode._on_act``, ``protocol.codec``'s decode and
     encode (in this process only) and the query (``reply``; ``finish``: leaving ``with
@@ -118,11 +123,16 @@ def serve_trivial(run: str, name: str, connect: str) -> None:
             if isinstance(msg, Action):
                 spent["encode"].append(time.perf_counter_ns() - t0)
 
-    setattr(codec, "decode", timed_decode)  # noqa: B010 (instrumenting this process only)
-    setattr(codec, "encode", timed_encode)  # noqa: B010
+    if instrument:
+        setattr(codec, "decode", timed_decode)  # noqa: B010 (instrumenting this process only)
+        setattr(codec, "encode", timed_encode)  # noqa: B010
     with open_session(zenoh_config(connect=[connect])) as session:
         node = AgentNode(session, run, name, "mentor", lambda w: TrivialBrain(w.agent))
         handler = node._on_act  # serve() declares the act queryable with this attribute
+        if not instrument:
+            node.install_signal_handlers()
+            node.serve(join_timeout=START_TIMEOUT_S)
+            return
 
         def timed(query: zenoh.Query) -> None:
             t0 = time.perf_counter_ns()
@@ -160,12 +170,17 @@ class _TimedQuery:
         self._spent["reply"].append(time.perf_counter_ns() - t0)
 
 
-def start_agent(name: str, run: str, endpoint: str) -> subprocess.Popen[bytes]:
+def start_agent(
+    name: str, run: str, endpoint: str, *, instrument: bool = False
+) -> subprocess.Popen[bytes]:
     """The process of agent ``name``: a real ``ail mentor`` for :data:`AGENT`, else a
-    trivial agent node (this file, ``--serve-trivial``, reporting on its stdout)."""
+    trivial agent node (this file, ``--serve-trivial``; ``instrument``: reporting its
+    handler's timings on its stdout)."""
     if name != AGENT:
         cmd = [sys.executable, os.path.abspath(__file__), "--serve-trivial", run,
                "--name", name, "--connect", endpoint]  # fmt: skip
+        if instrument:
+            cmd.append("--instrument")
         return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     cmd = [sys.executable, "-m", "ail.cli", "mentor", "--run", run, "--name", AGENT,
            "--connect", endpoint]  # fmt: skip
@@ -191,6 +206,8 @@ def measure_step(
     agents: Sequence[str] = (AGENT,),
     world: str = "hub",
     warmup: int = 200,
+    instrument: bool = False,
+    contracts: int = 0,
     on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
 ) -> dict[str, float]:
     """Time ``n`` steps to the ``agents`` processes (after ``warmup``).
@@ -199,8 +216,10 @@ def measure_step(
     agent node. Every agent is active in every step, as in the world's lockstep loop.
     ``world="hub"`` times ``ZenohHub.step``; ``world="raw"`` times a bare get of the
     pre-encoded StepRequest on the act keys (no encode, decode or verify on this side).
-    A trivial agent's own timings are added as ``agent_handler_us`` (its act handler),
-    ``agent_decode_us`` and ``agent_encode_us`` (the codec calls inside it). Raises
+    With ``instrument``, a trivial agent's own timings are added as ``agent_handler_us``
+    (its act handler), ``agent_decode_us`` and ``agent_encode_us`` (the codec calls inside
+    it), ``agent_reply_us`` and ``agent_finish_us``. ``contracts``: that many recorded
+    contracts ride in every StepRequest, as in a paid game. Raises
     RuntimeError if a step does not return every agent's action.
     """
     if n < 1 or warmup < 0:
@@ -218,7 +237,7 @@ def measure_step(
     samples: list[int] = []
     with open_session(zenoh_config(listen=[endpoint])) as session:
         node = WorldNode(session, run, dict.fromkeys(names, "mentor"))
-        procs = [start_agent(name, run, endpoint) for name in names]
+        procs = [start_agent(name, run, endpoint, instrument=instrument) for name in names]
         for p in procs:
             if on_start is not None:
                 on_start(p)
@@ -237,7 +256,20 @@ def measure_step(
                 raise RuntimeError("an agent did not acknowledge its Welcome")
             states = {name: s0 for name in names}
             hub.game_start(GameStart(0, dict(states)))
-            msgs = [StepRequest(0, t, states, names) for t in range(warmup + n)]
+            terms = tuple(
+                Contract(
+                    f"observer-g0-{AGENT}-p{i}",
+                    "observer",
+                    AGENT,
+                    0,
+                    OBSERVER_STATE,
+                    s0,
+                    1.5 + i,
+                    OBSERVER_STATE,
+                )
+                for i in range(contracts)
+            )
+            msgs = [StepRequest(0, t, states, names, terms) for t in range(warmup + n)]
             step = _hub_step(hub, msgs) if world == "hub" else _raw_step(session, run, msgs)
             for t in range(warmup + n):
                 t0 = time.perf_counter_ns()
@@ -367,7 +399,7 @@ def breakdown(n: int = 2000) -> dict[str, float]:
 def decomposition(results: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
     """The step's cost split by who spends it (medians of separate runs: noisy)."""
     med = {name: r["median_us"] for name, r in results.items()}
-    agent = results["act_get_trivial"]
+    agent = results["agent_instrumented"]
     nan = math.nan
     return {
         "agent side: act_get_trivial - raw_get": med["act_get_trivial"] - med["raw_get"],
@@ -382,11 +414,16 @@ def decomposition(results: Mapping[str, Mapping[str, float]]) -> dict[str, float
 
 
 MEASUREMENTS["act_get_trivial"] = lambda n: measure_step(n, agents=("trivial",), world="raw")
+MEASUREMENTS["agent_instrumented"] = lambda n: measure_step(
+    n, agents=("trivial",), world="raw", instrument=True
+)
 MEASUREMENTS["step_trivial"] = lambda n: measure_step(n, agents=("trivial",))
 MEASUREMENTS["step_mentor"] = lambda n: measure_step(n, agents=(AGENT,))
+MEASUREMENTS["step_mentor_contract"] = lambda n: measure_step(n, agents=(AGENT,), contracts=1)
 MEASUREMENTS["raw_get_x2"] = lambda n: measure_raw_fanout(n, k=2)
 MEASUREMENTS["step_2_agents"] = lambda n: measure_step(n, agents=(AGENT, "trivial"))
 RATIOS: Final = (("step_mentor", "raw_get"), ("step_trivial", "raw_get"),
+                 ("step_mentor_contract", "raw_get"),
                  ("step_2_agents", "raw_get_x2"))  # fmt: skip
 """(step, its floor): the ratios the benchmark reports (target: at most 2x)."""
 
@@ -416,9 +453,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--serve-trivial", metavar="RUN", help=argparse.SUPPRESS)  # the child
     ap.add_argument("--name", default="trivial", help=argparse.SUPPRESS)
     ap.add_argument("--connect", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--instrument", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.serve_trivial:
-        serve_trivial(args.serve_trivial, args.name, args.connect)
+        serve_trivial(args.serve_trivial, args.name, args.connect, instrument=args.instrument)
         return 0
     if args.rounds < 1:
         ap.error(f"--rounds must be >= 1, got {args.rounds}")

@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import enum
 import functools
-import hashlib
 import hmac
 import math
 import numbers
@@ -614,12 +613,12 @@ def _check_secret(secret: object) -> bytes:
 
 def sign(data: bytes, secret: bytes) -> bytes:
     """HMAC-SHA256 of ``data`` under ``secret`` (32 bytes)."""
-    return hmac.new(_check_secret(secret), data, hashlib.sha256).digest()
+    return hmac.digest(_check_secret(secret), data, "sha256")
 
 
 def verify(data: bytes, secret: bytes, tag: bytes) -> bool:
     """Whether ``tag`` is the HMAC-SHA256 of ``data`` (constant-time comparison)."""
-    return hmac.compare_digest(sign(data, secret), tag)
+    return hmac.compare_digest(hmac.digest(_check_secret(secret), data, "sha256"), tag)
 
 
 # ------------------------------------------------------------------ encode / decode
@@ -635,11 +634,12 @@ def encode(msg: object, *, secret: bytes | None = None) -> bytes:
     Raises :class:`LocalProtocolError` (naming the field) if ``msg`` does not fit its
     schema or its type's size limit: our bug, caught before a peer has to reject it.
     """
+    fast = _fast_encode(msg, secret)
+    if fast is not None:
+        return fast
     name = type_name(type(msg))
     try:
-        body = _fast_body(msg)
-        if body is None:
-            body = _NODES[type(msg)].encode(msg, "b")
+        body = _NODES[type(msg)].encode(msg, "b")
     except _SchemaError as err:
         raise LocalProtocolError(
             f"cannot encode {name}" + (f": {err.note}" if err.note else ""),
@@ -813,22 +813,130 @@ def _is_int(x: object) -> bool:
     return type(x) is int and INT_MIN <= x <= INT_MAX
 
 
+def _ints_by_name(states: object) -> bool:
+    """A dict of str → int in range (a loop: cheaper than ``all`` over a generator)."""
+    if type(states) is not dict:
+        return False
+    for k, v in states.items():
+        if type(k) is not str or type(v) is not int or not INT_MIN <= v <= INT_MAX:
+            return False
+    return True
+
+
+def _strs(items: Any, kind: type) -> bool:
+    """A ``kind`` (tuple or list) of str."""
+    if type(items) not in (kind,):  # ("is not" would narrow Any to object for mypy)
+        return False
+    for a in items:  # noqa: SIM110 (a loop: cheaper than ``all`` over a generator)
+        if type(a) is not str:
+            return False
+    return True
+
+
 def _fast_body(msg: object) -> dict[str, Any] | None:
     """The body of a hot message, or None to take the generic path."""
     if type(msg) is messages.Action:
         if type(msg.agent) is str and _is_int(msg.game) and _is_int(msg.t) and _is_int(msg.action):
             return {"agent": msg.agent, "game": msg.game, "t": msg.t, "action": msg.action}
         return None
-    if type(msg) is messages.StepRequest and not msg.contracts:
-        states, active = msg.states, msg.active
-        if (
-            _is_int(msg.game) and _is_int(msg.t) and type(states) is dict
-            and all(type(k) is str and _is_int(v) for k, v in states.items())
-            and type(active) is tuple and all(type(a) is str for a in active)
-        ):  # fmt: skip
-            return {"game": msg.game, "t": msg.t, "states": dict(states),
-                    "active": list(active), "contracts": []}  # fmt: skip
+    if (
+        type(msg) is messages.StepRequest
+        and _is_int(msg.game) and _is_int(msg.t) and _ints_by_name(msg.states)
+        and _strs(msg.active, tuple)
+    ):  # fmt: skip
+        contracts = _fast_contracts_out(msg.contracts)
+        if contracts is not None:
+            return {"game": msg.game, "t": msg.t, "states": msg.states,
+                    "active": list(msg.active), "contracts": contracts}  # fmt: skip
     return None
+
+
+_CONTRACT_FIELDS: Final = (
+    "contract_id", "observer", "mentor", "game", "s", "s_m", "price", "cell",
+)  # fmt: skip
+_CONTRACT_TYPES: Final = (str, str, str, int, int, int, float, int)
+_CONTRACT_KEYS: Final = frozenset(_CONTRACT_FIELDS)
+
+
+def _contract_values(values: Sequence[Any]) -> bool:
+    """The eight values of a Contract, each of its exact wire type (a finite float price)."""
+    for v, tp in zip(values, _CONTRACT_TYPES, strict=True):
+        if type(v) is not tp:
+            return False
+    g, s, sm, price, cell = values[3], values[4], values[5], values[6], values[7]
+    return all(0 <= x <= INT_MAX for x in (g, s, sm, cell)) and math.isfinite(price)
+
+
+def _fast_contracts_out(contracts: object) -> list[dict[str, Any]] | None:
+    """A StepRequest's contracts as the generic encoder writes them, or None."""
+    if type(contracts) is not tuple:
+        return None
+    out = []
+    for c in contracts:
+        if type(c) is not messages.Contract:
+            return None
+        values = (c.contract_id, c.observer, c.mentor, c.game, c.s, c.s_m, c.price, c.cell)
+        if not _contract_values(values):
+            return None
+        out.append(dict(zip(_CONTRACT_FIELDS, values, strict=True)))
+    return out
+
+
+# a game's contracts travel with every step: decoded (validated) once, then looked up
+_CONTRACTS_SEEN: dict[tuple[Any, ...], messages.Contract] = {}
+_CONTRACTS_CACHE_MAX: Final = 1024
+
+
+def _fast_contracts_in(raw: object) -> tuple[messages.Contract, ...] | None:
+    """The Contract records of a StepRequest body, or None (then the generic path runs)."""
+    if type(raw) is not list:
+        return None
+    out = []
+    for c in raw:
+        if type(c) is not dict or c.keys() != _CONTRACT_KEYS:
+            return None
+        values = tuple(c[k] for k in _CONTRACT_FIELDS)
+        if not _contract_values(values):  # before the lookup: True == 1 as a dict key
+            return None
+        hit = _CONTRACTS_SEEN.get(values)
+        if hit is None:
+            try:
+                hit = messages.Contract(*values)
+            except (ProtocolError, InvalidValueError, ValueError, TypeError):
+                return None  # the generic path gives the precise error
+            if len(_CONTRACTS_SEEN) >= _CONTRACTS_CACHE_MAX:
+                _CONTRACTS_SEEN.clear()
+            _CONTRACTS_SEEN[values] = hit
+        out.append(hit)
+    return tuple(out)
+
+
+_HOT: Final = ("StepRequest", "Action")
+# the envelope's bytes before the body, by (type, number of entries): v, t, then b's key
+_PREFIX: Final = {
+    (name, n): bytes([0x80 | n]) + b"\xa1v" + _packb(PROTOCOL_VERSION) + b"\xa1t"
+    + _packb(name) + b"\xa1b"
+    for name in _HOT for n in (3, 4)
+}  # fmt: skip
+_SIGNED_HEAD: Final = {name: _packb(PROTOCOL_VERSION) + _packb(name) for name in _HOT}
+_AUTH_HEAD: Final = b"\xa4auth\xc4\x20"  # the key "auth", then bin8 of 32 bytes
+
+
+def _fast_encode(msg: object, secret: bytes | None) -> bytes | None:
+    """The generic encoder's exact bytes for a hot message, or None."""
+    body = _fast_body(msg)
+    if body is None:
+        return None
+    name = type(msg).__name__
+    b = _packb(body)
+    if secret is None:
+        data = _PREFIX[name, 3] + b
+    else:
+        tag = hmac.digest(_check_secret(secret), _SIGNED_HEAD[name] + b, "sha256")
+        data = _PREFIX[name, 4] + b + _AUTH_HEAD + tag
+    if len(data) > DEFAULT_LIMIT:
+        return None  # the generic path raises the precise error
+    return data
 
 
 _STEP_KEYS: Final = frozenset({"game", "t", "states", "active", "contracts"})
@@ -839,56 +947,63 @@ def _fast_message(t: str, b: Any) -> object | None:
     if type(b) is not dict:
         return None
     if t == "Action" and b.keys() == _ACTION_KEYS:
-        if type(b["agent"]) is str and all(_is_int(b[k]) for k in ("game", "t", "action")):
+        if (
+            type(b["agent"]) is str
+            and _is_int(b["game"])
+            and _is_int(b["t"])
+            and _is_int(b["action"])
+        ):
             return messages.Action(b["agent"], b["game"], b["t"], b["action"])
         return None
     if t == "StepRequest" and b.keys() == _STEP_KEYS:
-        states, active = b["states"], b["active"]
+        active = b["active"]
         if (
-            _is_int(b["game"]) and _is_int(b["t"]) and b["contracts"] == []
-            and type(states) is dict
-            and all(type(k) is str and _is_int(v) for k, v in states.items())
-            and type(active) is list and all(type(a) is str for a in active)
+            _is_int(b["game"]) and _is_int(b["t"])
+            and _ints_by_name(b["states"]) and _strs(active, list)
         ):  # fmt: skip
-            return messages.StepRequest(b["game"], b["t"], states, tuple(active), ())
+            contracts = _fast_contracts_in(b["contracts"])
+            if contracts is not None:
+                return messages.StepRequest(
+                    b["game"], b["t"], b["states"], tuple(active), contracts
+                )
     return None
 
 
 def _fast_decode(
     data: bytes, allowed: frozenset[str], secret: bytes | SecretLookup | None
 ) -> object | None:
-    """A StepRequest or Action in canonical form, or None (then the generic path runs)."""
-    if len(data) > DEFAULT_LIMIT or not data or data[0] not in (0x83, 0x84):
+    """A StepRequest or Action in canonical form, or None (then the generic path runs).
+
+    Canonical: the envelope's entries v, t, b (then auth) in this order, each once, with
+    the exact bytes the encoder writes before the body and after it.
+    """
+    if not data or data[0] not in (0x83, 0x84) or len(data) > DEFAULT_LIMIT:
         return None
     try:
         env = msgpack.unpackb(data, raw=False, strict_map_key=False)
     except Exception:  # malformed: the generic path says precisely how
         return None
-    if type(env) is not dict or len(env) != (data[0] & 0x0F):  # duplicates: generic path
+    n = data[0] & 0x0F
+    if type(env) is not dict or len(env) != n:  # duplicate keys: the generic path
         return None
     t = env.get("t")
-    if env.get("v") != PROTOCOL_VERSION or type(env.get("v")) is not int:
-        return None
-    if t not in ("StepRequest", "Action") or (allowed and t not in allowed):
-        return None
-    msg = _fast_message(str(t), env.get("b"))
+    if t not in _HOT or (allowed and t not in allowed) or not data.startswith(_PREFIX[t, n]):
+        return None  # the prefix fixes v's value, t and the order of v, t, b
+    end = len(data)
+    if n == 4:  # the signed bytes are the body exactly as sent: slice them out
+        auth = env.get("auth")
+        if type(auth) is not bytes or len(auth) != AUTH_BYTES:
+            return None
+        if not data.endswith(_AUTH_HEAD + auth):
+            return None
+        end -= len(_AUTH_HEAD) + AUTH_BYTES
+    else:
+        auth = None
+    msg = _fast_message(t, env.get("b"))
     if msg is None:
         return None
-    auth = env.get("auth")
-    if list(env) != (["v", "t", "b"] if auth is None else ["v", "t", "b", "auth"]):
-        return None
-    v, tb = _packb(PROTOCOL_VERSION), _packb(t)
-    prefix = _packb_map_header(len(env)) + b"\xa1v" + v + b"\xa1t" + tb + b"\xa1b"
-    if not data.startswith(prefix):
-        return None
-    end = len(data)
-    if auth is not None:  # the signed bytes are the body exactly as sent: slice them out
-        tail = b"\xa4auth\xc4\x20" + auth if type(auth) is bytes else b""
-        if len(auth) != AUTH_BYTES or not data.endswith(tail):
-            return None
-        end -= len(tail)
     if secret is not None:
-        _check_auth(msg, auth, v + tb + data[len(prefix) : end], secret)
+        _check_auth(msg, auth, _SIGNED_HEAD[t] + data[len(_PREFIX[t, n]) : end], secret)
     return msg
 
 

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from protocol import codec
 from protocol.errors import RemoteProtocolError
-from protocol.messages import Action, StepRequest
+from protocol.messages import Action, Contract, StepRequest
 
 SECRET = bytes(range(16))
 NAMES = st.text("abcdefghij_.-0123456789", min_size=1, max_size=10)
@@ -47,8 +47,12 @@ def both(fn: object) -> tuple[object, object]:
     return fast, slow
 
 
+NATS = st.integers(0, 2**64 - 1)
+contracts = st.builds(Contract, NAMES, NAMES, NAMES, NATS, NATS, NATS,
+                      st.floats(0.0, 1e9, allow_nan=False), NATS)  # fmt: skip
 steps = st.builds(StepRequest, INTS, INTS, st.dictionaries(NAMES, INTS, max_size=4),
-                  st.lists(NAMES, max_size=4).map(tuple))  # fmt: skip
+                  st.lists(NAMES, max_size=4).map(tuple),
+                  st.lists(contracts, max_size=2).map(tuple))  # fmt: skip
 actions = st.builds(Action, NAMES, INTS, INTS, INTS)
 
 
@@ -86,6 +90,33 @@ def test_bad_action_bodies_get_the_generic_errors(body: dict[str, object]) -> No
     data = msgpack.packb({"v": 1, "t": "Action", "b": body}, use_bin_type=True)
     fast, slow = both(lambda: codec.decode(data, Action))
     assert fast == slow and fast[0] == "error"  # type: ignore[index]
+
+
+CONTRACT = {"contract_id": "o-g1-m-p0", "observer": "o", "mentor": "m", "game": 1, "s": 4,
+            "s_m": 9, "price": 2.5, "cell": 4}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"game": True},  # equal to 1 as a dict key, but a bool is not an int
+        {"price": 2},  # an int price: the generic path converts it
+        {"price": -1.0},  # refused by Contract's own validation
+        {"price": float("inf")},
+        {"observer": ""},
+        {"cell": -4},
+    ],
+)
+def test_contract_variants_are_judged_the_same(change: dict[str, object]) -> None:
+    """Also after the valid contract was decoded once (the fast path caches contracts)."""
+
+    def step(contract: dict[str, object]) -> bytes:
+        body = {"game": 1, "t": 0, "states": {"o": 4}, "active": ["o"], "contracts": [contract]}
+        return msgpack.packb({"v": 1, "t": "StepRequest", "b": body}, use_bin_type=True)
+
+    assert codec.decode(step(CONTRACT), StepRequest).contracts[0].price == 2.5
+    fast, slow = both(lambda: codec.decode(step(CONTRACT | change), StepRequest))
+    assert fast == slow
 
 
 def test_duplicate_envelope_keys_are_not_taken_by_the_fast_path() -> None:
