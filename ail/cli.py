@@ -74,6 +74,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ENDPOINT",
         help="where the world listens (default: a free loopback TCP port)",
     )
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="the world is the run's router: every process logs in with its own password "
+        "and the world's access control drops messages sent in another's name",
+    )
+    p = sub.add_parser(
+        "acl", help="write one run's passwords and Zenoh configs (router with access control)"
+    )
+    p.add_argument("experiment", help="a shipped experiment's name or a TOML file")
+    p.add_argument("--run", required=True, help="the run id every process will use")
+    p.add_argument(
+        "--listen", required=True, metavar="ENDPOINT", help="where the world (router) listens"
+    )
+    p.add_argument("--out", type=Path, required=True, help="folder for the files (created)")
     p = sub.add_parser("world", help="the world process of a distributed run")
     _add_run_flags(p)
     _add_node_flags(p)
@@ -173,7 +188,7 @@ def _out_of(args: argparse.Namespace, cfg: ExperimentConfig) -> Path:
 
 def _distributed(
     command: str, experiment: str, cfg: ExperimentConfig, out: Path, *,
-    listen: str | None, quiet: bool,
+    listen: str | None, quiet: bool, secure: bool = False,
 ) -> dict[str, Any] | None:  # fmt: skip
     """Run ``cfg`` with every agent its own process; its summary, or None (said why)."""
     import json
@@ -182,7 +197,7 @@ def _distributed(
 
     try:
         code = launch(experiment, cfg, out, listen=listen, seeds=cfg.seeds, games=cfg.games,
-                      quiet=quiet)  # fmt: skip
+                      quiet=quiet, secure=secure)  # fmt: skip
     except LaunchError as err:
         print(f"ail {command}: error: {err}", file=sys.stderr)
         return None
@@ -199,7 +214,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = _out_of(args, cfg)
     t0 = time.perf_counter()
     experiment = _experiment_arg(args.experiment)
-    if _distributed("run", experiment, cfg, out, listen=args.listen, quiet=args.quiet) is None:
+    summary = _distributed(
+        "run", experiment, cfg, out, listen=args.listen, quiet=args.quiet, secure=args.secure
+    )
+    if summary is None:
         return 1
     print(f"\n{cfg.name}: {time.perf_counter() - t0:.1f} s over Zenoh; results in {out}")
     return 0
@@ -270,6 +288,22 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return watch(args)
 
 
+def cmd_acl(args: argparse.Namespace) -> int:
+    from protocol.acl import write_deployment
+    from protocol.errors import InvalidValueError
+
+    cfg = load_experiment(args.experiment)
+    try:
+        files = write_deployment(args.run, [a.name for a in cfg.agents], args.listen, args.out)
+    except InvalidValueError as err:
+        print(f"ail acl: error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out / 'users.txt'} (the world's user dictionary) and one config each:")
+    for name, path in files.items():
+        print(f"  {name:<12} --config {path}")
+    return 0
+
+
 def cmd_list(args: argparse.Namespace) -> int:
     kinds = [args.kind] if args.kind else ["domain", "experiment", "honesty", "trust"]
     for kind in kinds:
@@ -282,7 +316,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 COMMANDS = {
     "sim": cmd_sim, "run": cmd_run, "world": cmd_world, "observer": cmd_observer,
     "mentor": cmd_mentor, "demo": cmd_demo, "list": cmd_list, "plot": cmd_plot,
-    "watch": cmd_watch,
+    "watch": cmd_watch, "acl": cmd_acl,
 }  # fmt: skip
 
 

@@ -5,6 +5,10 @@ waits for its ``READY`` line, starts one process per agent connecting to it, and
 for the world to finish; the world itself waits until every agent has joined (a ready
 signal, not a sleep). Whatever happens — the run ends, a child crashes, Ctrl-C — every
 process it started is stopped by PID with a timeout (SIGTERM, then SIGKILL).
+
+With ``secure``, the world is instead the run's router and enforces who may say what
+(``protocol.acl``): every process logs in with its own password from a private
+temporary folder, removed when the run ends.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Sequence
@@ -22,6 +27,7 @@ from pathlib import Path
 
 from ail.config import ExperimentConfig
 from ail.processes import READY
+from protocol.acl import write_deployment
 from protocol.zconfig import free_tcp_endpoint
 
 STOP_TIMEOUT_S = 5.0
@@ -90,13 +96,41 @@ def launch(
     quiet: bool = False,
     extra_world_args: Sequence[str] = (),
     handle: Launch | None = None,
+    secure: bool = False,
 ) -> int:
     """Run ``cfg`` distributed; returns the world's exit code (0 on success)."""
+    if secure:
+        with tempfile.TemporaryDirectory(prefix="ail-acl-") as tmp:
+            return _launch(experiment, cfg, out, listen=listen, seeds=seeds, games=games,
+                           quiet=quiet, extra_world_args=extra_world_args, handle=handle,
+                           secrets_dir=Path(tmp))  # fmt: skip
+    return _launch(experiment, cfg, out, listen=listen, seeds=seeds, games=games, quiet=quiet,
+                   extra_world_args=extra_world_args, handle=handle)  # fmt: skip
+
+
+def _launch(
+    experiment: str,
+    cfg: ExperimentConfig,
+    out: Path,
+    *,
+    listen: str | None,
+    seeds: Sequence[int] | None,
+    games: int | None,
+    quiet: bool,
+    extra_world_args: Sequence[str],
+    handle: Launch | None,
+    secrets_dir: Path | None = None,
+) -> int:
     run = run_id_for(cfg)
     endpoint = listen or free_tcp_endpoint()
+    files: dict[str, Path] = {}
+    if secrets_dir is not None:
+        files = write_deployment(run, [a.name for a in cfg.agents], endpoint, secrets_dir)
     py = [sys.executable, "-m", "ail.cli"]
     world_cmd = [*py, "world", experiment, "--run", run, "--listen", endpoint,
                  "--out", str(out), *extra_world_args]  # fmt: skip
+    if files:
+        world_cmd += ["--config", str(files["world"])]
     if seeds is not None:
         world_cmd += ["--seeds", ",".join(str(s) for s in seeds)]
     if games is not None:
@@ -110,11 +144,11 @@ def launch(
         # for `ail watch --run RUN --connect ENDPOINT`: the run id is the launcher's
         print(f"run {run} world {endpoint}", file=sys.stderr, flush=True)
         for a in cfg.agents:
-            cmd = "mentor" if a.kind == "mentor" else "observer"
-            procs.agents[a.name] = subprocess.Popen(
-                [*py, cmd, "--run", run, "--name", a.name, "--connect", endpoint],
-                stdout=subprocess.DEVNULL, text=True,
-            )  # fmt: skip
+            cmd = [*py, "mentor" if a.kind == "mentor" else "observer", "--run", run,
+                   "--name", a.name, "--connect", endpoint]  # fmt: skip
+            if files:
+                cmd += ["--config", str(files[a.name])]
+            procs.agents[a.name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, text=True)
         while True:
             code = procs.world.poll()
             if code is not None:

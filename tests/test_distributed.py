@@ -85,11 +85,17 @@ def negotiations(evs: list[dict[str, Any]]) -> list[tuple[int, str, str]]:
 
 
 @pytest.mark.timeout(180)
-@pytest.mark.parametrize(("experiment", "games"), [("fig2b", 15), ("flags", 8)])
-def test_run_writes_what_sim_writes(tmp_path: Path, experiment: str, games: int) -> None:
-    """Same experiment, same seeds: the Zenoh run's files equal the in-process run's."""
+@pytest.mark.parametrize(
+    ("experiment", "games", "secure"),
+    [("fig2b", 15, False), ("flags", 8, False), ("fig2b", 6, True)],
+)
+def test_run_writes_what_sim_writes(
+    tmp_path: Path, experiment: str, games: int, secure: bool
+) -> None:
+    """Same experiment, same seeds: the Zenoh run's files equal the in-process run's
+    (also with ``--secure``: the world as router, passwords and access control)."""
     zen, sim = tmp_path / "run", tmp_path / "sim"
-    flags = ["--seeds", "1", "--games", str(games), "--quiet"]
+    flags = ["--seeds", "1", "--games", str(games), "--quiet", *(["--secure"] if secure else [])]
     assert main(["run", experiment, "--out", str(zen), *flags]) == 0
     # the launcher's run id is "<experiment>-<our pid>-..."; its world got --out zen
     for marker in (f"{experiment}-{os.getpid()}-", str(zen)):
