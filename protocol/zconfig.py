@@ -271,4 +271,5 @@ def wait_for_tokens(
 
 def query_payload(query: zenoh.Query) -> bytes:
     """The bytes a query carries (none is an empty payload, which no message decodes)."""
-    return query.payload.to_bytes() if query.payload is not None else b""
+    payload = query.payload  # each access builds a new wrapper: read it once
+    return payload.to_bytes() if payload is not None else b""

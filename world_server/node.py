@@ -117,16 +117,16 @@ class ZenohHub:
     ) -> dict[str, M]:
         """Decoded replies by agent; a reply from the wrong key or badly signed is dropped."""
         out: dict[str, M] = {}
+        secret = self._secret_of if signed else None
         for r in replies:
-            if r.ok is None:
+            ok = r.ok  # each access builds a new wrapper: read it once
+            if ok is None:
                 self.stats.bad_replies += 1
                 self.stats.count("error_reply")
                 continue
             try:
-                _run, agent = parse(str(r.ok.key_expr))
-                msg = codec.decode(
-                    r.ok.payload.to_bytes(), expected, secret=self._secret_of if signed else None
-                )
+                _run, agent = parse(str(ok.key_expr))
+                msg = codec.decode(ok.payload.to_bytes(), expected, secret=secret)
                 if getattr(msg, "agent", agent) != agent or agent not in self.agents:
                     raise RemoteProtocolError(
                         "reply from another agent's key", field="b.agent",
