@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from mdp.chain import hitting_probability
 from mdp.domain import (
     ACTIONS,
     DELTAS,
@@ -29,6 +30,7 @@ from mdp.domain import (
 )
 from mdp.model import check_rows
 from mdp.registry import REGISTRY, UnknownNameError
+from mdp.solve import solve_policy_iteration
 
 N, S_, E, W = range(4)  # action indices (S_ to keep S free for the state count)
 NAMES = REGISTRY.names("domain")
@@ -349,6 +351,29 @@ def test_maze12_is_laid_out_as_the_paper_says() -> None:
                         s = d.state_of("observer", src)
                         a = [tuple(x) for x in DELTAS.tolist()].index((int(dr), int(dc)))
                         assert dense_row(d, "observer", s, a).get(int(o), 0) >= 0.85
+
+
+def test_maze12_mentor_shows_the_left_route_by_accident_only_rarely() -> None:
+    """Fig. 2(b)'s control needs a mentor that practically never warps to O on its own.
+
+    On its route north from M (5, 11) the only way into a warp is the dead end (7, 11)
+    two cells below. Stays are self-loops, so at each of M, (6, 11), (7, 11) the first move
+    off is the 0.05 slip (south, south, west) rather than the 0.85 move north with chance
+    0.05 / 0.9 = 1/18: one straight pass is (1/18)^3 ≈ 1.7e-4, and retries after going
+    back north add a little (a geometric factor below 1.5).
+    """
+    d = load_domain("maze12")
+    m = d.mdp("mentor")
+    (o,), _ = d.starts("observer")
+    (ms,), _ = d.starts("mentor")
+    policy, _ = solve_policy_iteration(m.T, m.R, 0.95)
+    S = m.R.shape[0]
+    assert [ACTIONS[policy[d.state_of("mentor", (r, 11))]] for r in (5, 6, 7)] == ["N"] * 3
+    chain = sp.csr_array(m.T[policy * S + np.arange(S)])
+    p = hitting_probability(chain, int(o))[int(ms)]
+    assert (1 / 18) ** 3 <= p <= 1.5 * (1 / 18) ** 3
+    # the dead end a paid mentor walks into on purpose (south, south, west)
+    assert d.grid[7][10] == "*" and d.grid[6][10] == "#" and d.grid[8][11] == "#"
 
 
 # ---------------------------------------------------------------------------------------
