@@ -15,6 +15,7 @@ from mdp.learner import ModelLearner
 from mentor_agent.brain import MentorRole, MentorSettings
 from mentor_agent.trust import make as make_trust
 from observer_agent.brain import ObserverRole, ObserverSettings
+from observer_agent.empirical import EmpiricalPriorObserver
 from observer_agent.honesty import make as make_honesty
 from observer_agent.pricing import PricingConfig
 from observer_agent.vod import NormalGamma
@@ -39,7 +40,13 @@ def observer_settings(cfg: AgentConfig) -> ObserverSettings:
         offers=cfg.offers,
         delta=cfg.delta,
         regret_models=cfg.regret_models,
-        prior=NormalGamma(0.0, cfg.ng_lambda, cfg.ng_alpha, cfg.ng_beta),
+        # "observer": μ0 is re-centred on the observer's own value (EmpiricalPriorObserver)
+        prior=NormalGamma(
+            0.0 if cfg.ng_mu0 == "observer" else float(cfg.ng_mu0),
+            cfg.ng_lambda,
+            cfg.ng_alpha,
+            cfg.ng_beta,
+        ),
         pricing=PricingConfig(
             pricing=cfg.pricing, n_samples=cfg.vod_samples, probes_per_game=cfg.probes
         ),
@@ -104,7 +111,8 @@ class Agent(Brain):
         )
         if cfg.observes:
             mentors = [p for p, kind in sorted(msg.peers.items()) if kind in ("mentor", "both")]
-            self.observer = ObserverRole(
+            role = EmpiricalPriorObserver if cfg.ng_mu0 == "observer" else ObserverRole
+            self.observer = role(
                 self.name,
                 m,
                 self._learner,

@@ -135,8 +135,9 @@ def fig2d(res: Results) -> list[Claim]:
                               "peak_at_demos": float(xs[ipeak]), "regret_end": end}),
         Claim("fig2d", "policy regret starts near 0", abs(start) < 0.2 * peak,
               {"regret_start": start, "regret_peak": peak},
-              "Eq. 3 at the first game is (0 - V_o(s))/(1 - δ): near 0 only if the naive "
-              "observer's value is; with step costs it is negative"),
+              "Eq. 3 at the first game is (μ0 - V_o(s))/(1 - δ): 0 with fig2d's prior mean "
+              "ng_mu0 = 'observer'; with the paper's μ0 = 0 it is -V_o(s)/(1 - δ) > 0 "
+              "(step costs)"),
     ]  # fmt: skip
 
 

@@ -61,7 +61,12 @@ class AgentConfig:
     regret_models: int = 20
     #: offers an observer may make per game (1: one offer; more: bisection probes)
     probes: int = 1
-    #: normal-gamma prior λ, α, β of V_m(s) (Eqs. 6, 10-13); μ0 = 0 as in the paper
+    #: normal-gamma prior mean μ0 of V_m(s) (Eqs. 6, 10): a number (0 as in the paper), or
+    #: "observer" (empirical Bayes): until the mentor is seen at s, μ0(s) is the observer's
+    #: own E_Dir[V̂_o(s)], so policy regret (Eq. 3) starts at 0 and only a demonstration
+    #: moves it (with pricing = "regret" no first demonstration is ever worth buying)
+    ng_mu0: float | Literal["observer"] = 0.0
+    #: normal-gamma prior λ, α, β of V_m(s) (Eqs. 6, 10-13)
     ng_lambda: float = 1.0
     ng_alpha: float = 2.0
     ng_beta: float = 1.0
@@ -92,6 +97,11 @@ class AgentConfig:
         _check(self.vod_samples >= 1, f"vod_samples must be >= 1, got {self.vod_samples}")
         _check(self.regret_models >= 1, f"regret_models must be >= 1, got {self.regret_models}")
         _check(self.probes >= 1, f"probes must be >= 1, got {self.probes}")
+        mu0 = self.ng_mu0
+        _check(
+            mu0 == "observer" or (not isinstance(mu0, str) and math.isfinite(mu0)),
+            f'ng_mu0 must be a finite number or "observer", got {mu0!r}',
+        )
         _check(self.ng_lambda > 0 and self.ng_beta > 0, "ng_lambda and ng_beta must be > 0")
         _check(self.ng_alpha > 0.5, f"ng_alpha must be > 0.5 (finite VOD), got {self.ng_alpha}")
         _check(self.rollouts >= 1, f"rollouts must be >= 1, got {self.rollouts}")

@@ -395,6 +395,21 @@ class StateValuePosteriors:
         """E[V̂_m(s)] for every state (the first term of Eq. 3)."""
         return self.mu0.copy()
 
+    def center_unvisited(self, means: npt.ArrayLike) -> None:
+        """Empirical-Bayes prior mean: μ0(s) = ``means[s]`` where s has no sample yet.
+
+        Before any demonstration from s the observer expects a mentor there to be worth
+        what it is worth itself, so Eq. 3's regret is 0 until the mentor shows more; the
+        first sample at s then updates from that prior (Eqs. 10–13) and later calls leave
+        the state alone. λ, α, β are untouched, so Bayesian VOD (Eq. 7) at an unvisited
+        state is the same as with a fixed μ0.
+        """
+        m = _finite_array("means", means)
+        if m.shape != (self.n_states,):
+            raise ValueError(f"means must have shape ({self.n_states},), got {m.shape}")
+        fresh = self.counts == 0
+        self.mu0[fresh] = m[fresh]
+
     def update_returns(self, states: npt.ArrayLike, returns: npt.ArrayLike) -> None:
         """Absorb samples ``returns[i]`` of state ``states[i]`` (a state may repeat)."""
         st = np.asarray(states)

@@ -63,8 +63,7 @@ def test_fig2d_vod_drops_regret_rises_then_decays(tmp_path: Path) -> None:
     assert only(claims, "Bayesian VOD after 20").holds
     assert only(claims, "policy regret rises").holds
     start = only(claims, "policy regret starts")
-    # the paper's "starts near 0" needs V̂_o ≈ 0; ours starts at -V̂_o/(1-δ) > 0 (step costs)
-    assert start.numbers["regret_start"] > 0
+    assert start.holds, start.line()  # the prior mean is the observer's own value (ng_mu0)
 
 
 def test_fig3_frontier_effect_and_concentrated_relevance(tmp_path: Path) -> None:

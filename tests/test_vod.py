@@ -356,3 +356,29 @@ def test_vod_maps() -> None:
     )
     with pytest.raises(ValueError, match="states"):
         post.vod_exact_all(0.5, states=[3])
+
+
+def test_centred_prior_by_hand() -> None:
+    prior = NormalGamma(0.0, 1.0, 2.0, 1.0)
+    post = StateValuePosteriors(3, prior)
+    post.center_unvisited([-1.0, 2.0, 0.5])
+    np.testing.assert_array_equal(post.means(), [-1.0, 2.0, 0.5])
+    # before any demonstration, Eq. 3 against the same self-evaluation is exactly 0
+    values = np.array([[-1.5, 2.5, 0.0], [-0.5, 1.5, 1.0]])  # mean over K: (-1, 2, 0.5)
+    np.testing.assert_array_equal(policy_regret(post.means(), values, 0.5), [0.0, 0.0, 0.0])
+    post.update_returns(np.array([0]), np.array([3.0]))
+    # state 0 from prior (−1, 1, 2, 1) and one return 3: μ0' = (1·(−1) + 3)/2 = 1, λ' = 2,
+    # α' = 2.5, β' = 1 + 0 + 1·1·(3 − (−1))²/(2·2) = 5
+    post.center_unvisited([7.0, 7.0, 7.0])  # leaves the state with a sample alone
+    assert post.posterior(0) == NormalGamma(1.0, 2.0, 2.5, 5.0)
+    np.testing.assert_array_equal(post.means(), [1.0, 7.0, 7.0])
+    # regret at state 0 is now (1 − (−1))/(1 − 0.5) = 4
+    assert policy_regret(post.means(), values, 0.5)[0] == pytest.approx(4.0)
+    # λ, α, β of unvisited states are the prior's: their VOD does not move with μ0
+    np.testing.assert_array_equal(
+        post.vod_exact_all(0.5, states=[1, 2]), [bayesian_vod_exact(prior, 0.5)] * 2
+    )
+    with pytest.raises(ValueError, match=r"means must have shape \(3,\)"):
+        post.center_unvisited([1.0, 2.0])
+    with pytest.raises(ValueError, match="means must be finite"):
+        post.center_unvisited([1.0, math.nan, 2.0])
