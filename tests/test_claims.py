@@ -50,6 +50,9 @@ def test_fig2b_paid_observer_beats_the_control_by_two_sd(fig2b: dict[str, Claim]
 def test_fig2b_paid_ends_high_control_ends_low(fig2b: dict[str, Claim]) -> None:
     c = only(fig2b, "in the last 50 games")
     assert c.holds, c.line()
+    # not just mostly: no control seed is shown the left route by an accidental warp of the
+    # mentor (maze12's dead end below M), so none leaves the low terminal
+    assert c.numbers["control_at_low"] > 0.9 and c.numbers["paid_at_high"] > 0.9, c.line()
 
 
 def test_fig2c_delta_sensitivity(tmp_path: Path) -> None:
