@@ -50,6 +50,9 @@ def test_fig2b_paid_observer_beats_the_control_by_two_sd(fig2b: dict[str, Claim]
 def test_fig2b_paid_ends_high_control_ends_low(fig2b: dict[str, Claim]) -> None:
     c = only(fig2b, "in the last 50 games")
     assert c.holds, c.line()
+    # not just mostly: no control seed is shown the left route by an accidental warp of the
+    # mentor (maze12's dead end below M), so none leaves the low terminal
+    assert c.numbers["control_at_low"] > 0.9 and c.numbers["paid_at_high"] > 0.9, c.line()
 
 
 def test_fig2c_delta_sensitivity(tmp_path: Path) -> None:
@@ -63,8 +66,7 @@ def test_fig2d_vod_drops_regret_rises_then_decays(tmp_path: Path) -> None:
     assert only(claims, "Bayesian VOD after 20").holds
     assert only(claims, "policy regret rises").holds
     start = only(claims, "policy regret starts")
-    # the paper's "starts near 0" needs V̂_o ≈ 0; ours starts at -V̂_o/(1-δ) > 0 (step costs)
-    assert start.numbers["regret_start"] > 0
+    assert start.holds, start.line()  # the prior mean is the observer's own value (ng_mu0)
 
 
 def test_fig3_frontier_effect_and_concentrated_relevance(tmp_path: Path) -> None:
