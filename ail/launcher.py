@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ail.config import ExperimentConfig
 from ail.processes import READY
-from protocol.acl import write_deployment
+from protocol.acl import WATCHER, write_deployment
 from protocol.zconfig import free_tcp_endpoint
 
 STOP_TIMEOUT_S = 5.0
@@ -143,6 +143,8 @@ def _launch(
         _read_ready(procs.world, READY_TIMEOUT_S)
         # for `ail watch --run RUN --connect ENDPOINT`: the run id is the launcher's
         print(f"run {run} world {endpoint}", file=sys.stderr, flush=True)
+        if files:  # `ail watch ... --config FILE` (the file lives as long as the run)
+            print(f"watcher config {files[WATCHER]}", file=sys.stderr, flush=True)
         for a in cfg.agents:
             cmd = [*py, "mentor" if a.kind == "mentor" else "observer", "--run", run,
                    "--name", a.name, "--connect", endpoint]  # fmt: skip

@@ -151,7 +151,7 @@ def test_only_the_world_publishes_world_keys(net: Net) -> None:
             real.set()
 
     key = keys.states(RUN)
-    with net["mentor"].declare_subscriber(key, on_sample):
+    with net[WATCHER].declare_subscriber(key, on_sample):  # the watcher may listen
         wait_for_tokens(net.world, keys.alive(RUN, "mentor", "mentor"), timeout=WAIT_S)
         pub = net.world.declare_publisher(key)
         # the subscription is routable once the world sees a matching subscriber
