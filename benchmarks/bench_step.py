@@ -428,16 +428,26 @@ RATIOS: Final = (("step_mentor", "raw_get"), ("step_trivial", "raw_get"),
 """(step, its floor): the ratios the benchmark reports (target: at most 2x)."""
 
 
-def run_rounds(n: int, rounds: int) -> dict[str, dict[str, float]]:
-    """Every measurement ``rounds`` times, interleaved (a shared machine's load drifts);
-    for each, the round whose median is the median of its rounds."""
-    runs: dict[str, list[dict[str, float]]] = {name: [] for name in MEASUREMENTS}
+def run_rounds(n: int, rounds: int) -> list[dict[str, dict[str, float]]]:
+    """Every measurement ``rounds`` times, interleaved (a shared machine's load drifts)."""
+    runs: list[dict[str, dict[str, float]]] = []
     for _ in range(rounds):
-        for name, measure in MEASUREMENTS.items():
-            runs[name].append(measure(n))
+        runs.append({name: measure(n) for name, measure in MEASUREMENTS.items()})
+    return runs
+
+
+def median_round(runs: Sequence[Mapping[str, dict[str, float]]]) -> dict[str, dict[str, float]]:
+    """For each measurement, the round whose median is the median of its rounds."""
     return {
-        name: sorted(rs, key=lambda r: r["median_us"])[len(rs) // 2] for name, rs in runs.items()
+        name: sorted((r[name] for r in runs), key=lambda r: r["median_us"])[len(runs) // 2]
+        for name in runs[0]
     }
+
+
+def round_ratios(runs: Sequence[Mapping[str, Mapping[str, float]]]) -> dict[str, list[float]]:
+    """Each (step, floor) ratio of :data:`RATIOS`, per round: both medians from the same
+    round, so a drift of the machine's load between rounds cancels."""
+    return {f"{a}/{b}": [r[a]["median_us"] / r[b]["median_us"] for r in runs] for a, b in RATIOS}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -447,7 +457,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--rounds",
         type=int,
         default=3,
-        help="interleaved rounds; each measurement reports its median round",
+        help="interleaved rounds: the table shows each measurement's median round, the ratios "
+        "are the median of per-round ratios",
     )
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--serve-trivial", metavar="RUN", help=argparse.SUPPRESS)  # the child
@@ -460,11 +471,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.rounds < 1:
         ap.error(f"--rounds must be >= 1, got {args.rounds}")
-    results = run_rounds(args.n, args.rounds)
+    runs = run_rounds(args.n, args.rounds)
+    results = median_round(runs)
     parts = breakdown(args.n)
-    ratios = {f"{a}/{b}": results[a]["median_us"] / results[b]["median_us"] for a, b in RATIOS}
+    per_round = round_ratios(runs)
+    ratios = {name: float(np.median(rs)) for name, rs in per_round.items()}
     if args.json:
         out = {"results": results, "breakdown_us": parts, "ratios": ratios,
+               "ratios_per_round": per_round,
                "decomposition_us": decomposition(results)}  # fmt: skip
         print(json.dumps(out, indent=2))
         return 0
@@ -476,9 +490,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, us in decomposition(results).items():
         print(f"  {name:<52}{us:>8.1f}")
     print()
+    print(f"ratios: the median over {args.rounds} round(s) of each round's step/floor")
     for name, ratio in ratios.items():
         verdict = "within" if ratio <= TARGET_RATIO else "ABOVE"
-        print(f"{name:<28} = {ratio:5.2f} ({verdict} the {TARGET_RATIO:g}x target)")
+        spread = ", ".join(f"{r:.2f}" for r in per_round[name])
+        print(
+            f"{name:<28} = {ratio:5.2f} ({verdict} the {TARGET_RATIO:g}x target; rounds: {spread})"
+        )
     return 0
 
 
