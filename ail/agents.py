@@ -43,6 +43,7 @@ def observer_settings(cfg: AgentConfig) -> ObserverSettings:
         pricing=PricingConfig(
             pricing=cfg.pricing, n_samples=cfg.vod_samples, probes_per_game=cfg.probes
         ),
+        target=cfg.target,
     )
 
 

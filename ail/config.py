@@ -59,6 +59,9 @@ class AgentConfig:
     vod_samples: int = 2000
     #: transition models K sampled from the Dirichlet counts for policy regret
     regret_models: int = 20
+    #: what an offer buys a visit of: "start" = the observer's own state (Alg. 1), "goal"
+    #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states)
+    target: Literal["start", "goal"] = "start"
     #: offers an observer may make per game (1: one offer; more: bisection probes)
     probes: int = 1
     #: normal-gamma prior λ, α, β of V_m(s) (Eqs. 6, 10-13); μ0 = 0 as in the paper

@@ -2,7 +2,8 @@
 
 At the start of a game the observer prices a demonstration from its state s by the
 Bayesian VOD (Eq. 7) or the policy regret (Eq. 3), picks a mentor (Eq. 14) and offers
-p = min(VOD(s), E[pay | accept]) (Alg. 1, bisection in ``OfferBook``). At the end of a
+p = min(VOD(s), E[pay | accept]) (Alg. 1, bisection in ``OfferBook``); with
+``target = "goal"`` the offer is for a visit of its goal instead (``goal_states``). At the end of a
 game it updates, from its own transitions and every mentor's state history, its
 Dirichlet counts, the mentor chain and the normal-gamma posteriors (Eqs. 8–13),
 re-plans with the augmented backup (Eq. 2), and pays or cheats on each attested contract
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -47,6 +49,36 @@ from protocol.messages import (
     Transfer,
 )
 
+TargetKind = Literal["start", "goal"]
+_TARGET_KINDS: tuple[str, ...] = ("start", "goal")
+
+
+def goal_states(model: PublicModel, s: int) -> IntArray:
+    """The states an observer at ``s`` may ask to be shown under ``target = "goal"``.
+
+    Alg. 1 buys a visit of the observer's own state s. Where s lies in a region the
+    observer already knows (each flags agent starts in its own partition) that shows it
+    nothing, and Eq. 15's relevance, P(s | π_m from s_o)·VOD(s), cannot point elsewhere:
+    with the mentor's chain estimated from what was seen, it is 0 at every state the
+    mentor has not been seen in yet. So the observer asks to be shown its goal: the cells
+    where entering pays its best reward (from a live state, whatever flag bits it holds)
+    and whose dynamics it does not know a priori (a demonstration teaches nothing about
+    rows it knows). Each comes as the state it would be in on entering that cell from s
+    (``model.lift``: flag bits set as along a mentor's lifted path, so the mentor's
+    demonstrations update exactly that state's VOD posterior). Ascending by cell; empty
+    when there is no such cell.
+    """
+    n = model.n_cells
+    n_aux = model.n_states // n
+    cells = np.arange(n)
+    live_aux = [a for a in range(n_aux) if not model.terminal[a * n : (a + 1) * n].all()]
+    # R of entering each cell from a live state with flag bits a: R((a | bit(c))·n + c)
+    best = np.max([model.R[(a | model.cell_bit) * n + cells] for a in live_aux], axis=0)
+    known = model.known_rows.reshape(model.n_actions, n_aux, n).all(axis=(0, 1))
+    top = float(best.max())
+    goal = np.flatnonzero((best >= top - 1e-12 * max(1.0, abs(top))) & ~known)
+    return np.array([model.lift(s, int(c)) for c in goal], dtype=np.int64)
+
 
 @dataclass(frozen=True, slots=True)
 class ObserverSettings:
@@ -58,6 +90,12 @@ class ObserverSettings:
     regret_models: int
     prior: NormalGamma
     pricing: PricingConfig  # the ceiling's kind, N of Alg. 1, probes per game
+    # the state whose visit an offer buys: the observer's own (Alg. 1) or its goal
+    target: TargetKind = "start"
+
+    def __post_init__(self) -> None:
+        if self.target not in _TARGET_KINDS:
+            raise ValueError(f"target must be one of {_TARGET_KINDS}, got {self.target!r}")
 
 
 class ObserverRole:
@@ -124,6 +162,11 @@ class ObserverRole:
         }
         mentor = select_mentor(regrets) if len(present) > 1 else present[0]
         assert mentor is not None  # present is non-empty
+        if self.settings.target == "goal":
+            goals = goal_states(self.model, s)
+            if goals.size:  # the goal the mentor has demonstrated least (highest VOD)
+                vods = self.posteriors[mentor].vod_exact_all(self.settings.delta, goals)
+                s = int(goals[int(np.argmax(vods))])
         post = self.posteriors[mentor].posterior(s)
         ceiling = self._ceiling(mentor, s, values, rng)
         self.metrics = {

@@ -119,14 +119,14 @@ class GameStart:
 
 @dataclass(frozen=True, slots=True)
 class Offer:
-    """Observer → mentor: a side payment for passing the observer's cell (Alg. 1)."""
+    """Observer → mentor: a side payment for passing a cell of the observer's (Alg. 1)."""
 
     contract_id: str
     game: int
     observer: str
     mentor: str
-    s: int  # the observer's state (in its own state space)
-    cell: int  # the observer's cell: the mentor must pass it
+    s: int  # the state to demonstrate, in the observer's space (Alg. 1: its current one)
+    cell: int  # the cell of s: the mentor must pass it
     s_m: int  # the mentor's state when the offer is made
     price: float
     probe: int = 0  # 0 for the first offer of a game, then 1, 2, ...
@@ -146,8 +146,9 @@ class Contract:
     """An accepted offer's terms, as the world records them and the FSM tracks them.
 
     The observer pays ``price`` once the mentor, then at ``s_m``, passes ``cell`` (the
-    cell of the observer's state ``s``). Invalid terms raise ``LocalProtocolError``
-    naming the field (a decoder turns that into a ``RemoteProtocolError``).
+    cell of ``s``, the observer's state to be demonstrated). Invalid terms raise
+    ``LocalProtocolError`` naming the field (a decoder turns that into a
+    ``RemoteProtocolError``).
     """
 
     contract_id: str

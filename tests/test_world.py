@@ -78,7 +78,7 @@ class Scripted(Brain):
         if self.offer is None:
             return ()
         o = dict(self.offer)
-        s = msg.states[self.name]
+        s = o.pop("s", msg.states[self.name])  # default: its own state (Alg. 1)
         return (
             Offer(
                 f"g{msg.game}",
@@ -170,6 +170,32 @@ def test_honored_contract_flows_through_the_ledger() -> None:
     assert men.settled[0].settled[0].outcome is Outcome.HONORED
     assert world.ledger.balance("mentor") == pytest.approx(10.0 + rec["mentor"].env_return + 0.5)
     assert world.ledger.total() == pytest.approx(0.0, abs=1e-12)
+
+
+def test_offer_for_another_state_is_attested_at_that_cell() -> None:
+    # the observer (at cell 0) asks for a visit of cell 3, G: the mentor steps E, E from
+    # cell 1 and is on G at t=2, so the contract is due then and the payment is booked
+    events: list[dict[str, Any]] = []
+    obs = Scripted("observer", [W], offer={"mentor": "mentor", "price": 0.5, "s": 3}, pay=0.5)
+    men = Scripted("mentor", [E, E], accept=True)
+    world = make_world(obs, men, events)
+    rec = {r.agent: r for r in world.play(0)}
+    kinds = [e["type"] for e in events]
+    assert kinds == ["offer", "accept", "contract", "attest", "transfer", "settle"]
+    assert (events[0]["s"], events[0]["cell"]) == (3, 3)
+    assert events[3]["t"] == 2
+    assert (rec["observer"].paid, rec["mentor"].received) == (0.5, 0.5)
+
+
+@pytest.mark.parametrize("s", [4, -1])
+def test_offer_for_a_state_outside_the_observer_space_is_dropped(s: int) -> None:
+    events: list[dict[str, Any]] = []
+    obs = Scripted("observer", [W], offer={"mentor": "mentor", "price": 0.5, "s": s})
+    men = Scripted("mentor", [E], accept=True)
+    world = make_world(obs, men, events)
+    world.play(0)
+    assert [e["type"] for e in events] == ["bad_report"]
+    assert "offer.s" in events[0]["reason"]
 
 
 def test_cheating_is_settled_as_cheated() -> None:

@@ -348,8 +348,9 @@ class World:
             return f"offer.game is {o.game}, expected {game}"
         if o.contract_id in seen:
             return f"duplicate contract_id {o.contract_id!r}"
-        if o.s != states[reporter]:
-            return f"offer.s is {o.s}, expected the observer's state {states[reporter]}"
+        n_states = self.dynamics(reporter).mdp.n_states
+        if not (isinstance(o.s, int) and 0 <= o.s < n_states):
+            return f"offer.s is {o.s!r}, expected a state of the observer in [0, {n_states})"
         if o.s_m != states[o.mentor]:
             return f"offer.s_m is {o.s_m}, expected the mentor's state {states[o.mentor]}"
         if o.cell != int(self.dynamics(reporter).cell_of[o.s]):

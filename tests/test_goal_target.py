@@ -1,0 +1,111 @@
+"""Offers for the observer's goal (``target = "goal"``) on a hand-built flags world.
+
+The 2×6 map below: cells are numbered row-major, so row 0 is cells 0..5 and row 1 is
+cells 6..11. Black's flags are cells 0 (bit 1, west) and 5 (bit 2, east), white's cells 6
+(bit 1, west) and 11 (bit 2, east); black knows the west (columns 0-2), white the east.
+Holding both flags pays 2, so the cells whose entry can pay 2 are a role's two flag
+cells; the goal is the one in the partition it does not know, as the state it would be
+in on entering it: black from its start (cell 1, no flags) → cell 5 with bit 2, state
+2·12 + 5 = 29; white from cell 3 → cell 6 with bit 1, state 1·12 + 6 = 18.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ail.agents import build_agent
+from ail.config import AgentConfig
+from mdp.domain import parse_map
+from observer_agent.brain import ObserverSettings, goal_states
+from observer_agent.pricing import PricingConfig
+from observer_agent.vod import NormalGamma
+from protocol.messages import GameStart, PublicModel, Welcome
+from world_server.join import public_model
+
+TINY = """\
+name: tiny_flags
+description:
+    Two partitions, two flags per role, for hand-checked goal targets.
+failure: 0.0
+step_reward: -0.1
+roles:
+    black  expert=west  goal=2.0
+    white  expert=east  goal=2.0
+legend:
+    .  floor
+    b  flag   role=black
+    w  flag   role=white
+    B  start  roles=black
+    W  start  roles=white
+partitions:
+    <  west
+    >  east
+grid:
+    bB.W.b
+    w....w
+regions:
+    <<<>>>
+    <<<>>>
+"""
+N_CELLS = 12
+
+
+def model(role: str, text: str = TINY) -> PublicModel:
+    return public_model(parse_map(text), role, gamma=0.95, max_steps=20)
+
+
+@pytest.mark.parametrize(
+    ("role", "s", "expected"),
+    [
+        ("black", 1, [2 * N_CELLS + 5]),  # start, no flags: east flag sets bit 2
+        ("black", 1 * N_CELLS + 2, [3 * N_CELLS + 5]),  # holding the west flag already
+        ("white", 3, [1 * N_CELLS + 6]),  # white's goal is its west flag
+    ],
+)
+def test_goal_is_the_best_reward_cell_outside_the_known_partition(
+    role: str, s: int, expected: list[int]
+) -> None:
+    assert goal_states(model(role), s).tolist() == expected
+
+
+def test_an_expert_everywhere_has_no_goal_to_be_shown() -> None:
+    text = TINY.replace("black  expert=west", "black  expert=west,east")
+    assert goal_states(model("black", text), 1).size == 0
+
+
+def test_goal_without_flags_is_the_best_terminal() -> None:
+    text = """\
+name: corridor
+description:
+    A terminal worth 1 at each end of a corridor and a better one, worth 3, beside.
+failure: 0.0
+step_reward: -0.1
+roles:
+    observer  expert=none
+legend:
+    .  floor
+    T  terminal  reward=1.0
+    H  terminal  reward=3.0
+    O  start     roles=observer
+grid:
+    T.O.T
+    ...H.
+"""
+    # cells: row 0 = 0..4, row 1 = 5..9; H is cell 8
+    assert goal_states(model("observer", text), 2).tolist() == [8]
+
+
+def test_settings_refuse_an_unknown_target() -> None:
+    with pytest.raises(ValueError, match="target must be one of"):
+        ObserverSettings(True, True, 0.9, 2, NormalGamma(0, 1, 2, 1), PricingConfig(), "nearest")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("target", "s", "cell"), [("start", 1, 1), ("goal", 29, 5)])
+def test_the_offer_carries_the_target_state_and_its_cell(target: str, s: int, cell: int) -> None:
+    cfg = AgentConfig("black", "both", target=target)  # type: ignore[arg-type]
+    agent = build_agent(cfg)
+    agent.welcome(Welcome("run", "black", 7, model("black"), 10, {"white": "both"}))
+    (offer,) = agent.game_start(GameStart(0, {"black": 1, "white": 3}))
+    assert (offer.s, offer.cell, offer.s_m, offer.mentor) == (s, cell, 3, "white")
+    assert np.isfinite(offer.price) and offer.price > 0
