@@ -79,10 +79,20 @@ def test_fig4_side_payments_raise_the_combined_reward(tmp_path: Path) -> None:
     assert c.holds, c.line()
 
 
+def test_flags_one_shot_payoffs_form_a_prisoners_dilemma(tmp_path: Path) -> None:
+    claims = run(tmp_path, "flags", seeds=(1, 2), games=100, conditions=(
+        "both_demonstrate", "black_demonstrates", "white_demonstrates", "both_watch"))  # fmt: skip
+    c = only(claims, "the one-shot payoffs")
+    assert c.holds, c.line()
+    # being shown the ledge is worth more than showing it costs: T > -S > 0
+    assert c.numbers["T"] > -c.numbers["S"] > 0
+
+
 @pytest.mark.xfail(strict=True, reason=(
-    "not reproduced yet: a flags contract buys a visit of the observer's own start cell "
-    "(Alg. 1's s), which is in the partition the observer already knows, so paying for it "
-    "does not pay off; see docs/RESULTS.md"))  # fmt: skip
+    "not reproduced: one demonstration of the ledge is enough to learn it, so the "
+    "cheater's one free demonstration is worth as much as the honest observer's paid "
+    "ones, whose payments (most of them on the first offers, which start at the VOD "
+    "ceiling) are pure loss; see docs/RESULTS.md"))  # fmt: skip
 def test_flags_honest_beats_cheating_against_grim_trigger(tmp_path: Path) -> None:
     claims = run(
         tmp_path, "flags", seeds=(1,), games=60, conditions=("side_payments", "cheater_vs_grim")

@@ -287,28 +287,46 @@ def test_flag_bits_by_hand() -> None:
 def test_flags_domain_transitions_by_hand() -> None:
     d = load_domain("flags")
     n = d.n_cells
-    # black's flags in row-major order: (0,12) is bit 1, (6,0) is bit 2. From (5,0) in
-    # the west (failure 0.1, moves=WENS: action W moves south) into the flag at (6,0):
-    s = d.state_of("black", (5, 0))
-    row = dense_row(d, "black", s, W)
+    # black's flags in row-major order: (3,14) is bit 1, (6,0) is bit 2. From (6,1) in
+    # the west (failure 0.15, moves=WENS: action N moves west) into the flag at (6,0):
+    s = d.state_of("black", (6, 1))
+    row = dense_row(d, "black", s, N)
     assert row == pytest.approx(
         {
-            d.state_of("black", (6, 0), 2): 0.9,
-            d.state_of("black", (4, 0)): 0.1 / 3,
-            s: 2 * 0.1 / 3,  # east is a wall, west the border
+            d.state_of("black", (6, 0), 2): 0.85,
+            d.state_of("black", (6, 2)): 0.15 / 3,
+            s: 2 * 0.15 / 3,  # north is a wall, south the border
         }
     )
     # holding the east flag already, the same move ends the game with the goal reward
-    s1 = d.state_of("black", (5, 0), 1)
+    s1 = d.state_of("black", (6, 1), 1)
     done = d.state_of("black", (6, 0), 3)
-    assert dense_row(d, "black", s1, W)[done] == pytest.approx(0.9)
+    assert dense_row(d, "black", s1, N)[done] == pytest.approx(0.85)
     assert d.mdp("black").terminal[done] and d.mdp("black").R[done] == 2.0
     assert done == 3 * n + d.cell_index((6, 0))
     # white does not collect black's flag
-    sw = d.state_of("white", (5, 0))
-    assert dense_row(d, "white", sw, W)[d.state_of("white", (6, 0))] == pytest.approx(0.9)
-    assert d.expert_partitions("black") == {"west"} and d.expert_partitions("white") == {"east"}
-    assert d.partition_of("white", d.state_of("white", (3, 9))) == "east"
+    sw = d.state_of("white", (6, 1))
+    assert dense_row(d, "white", sw, N)[d.state_of("white", (6, 0))] == pytest.approx(0.85)
+    # the east bridge moves at random (failure 0.75: each direction 1/4); north and south
+    # are warps back to Black's start (6,5)
+    bridge = d.state_of("black", (3, 10), 2)
+    for a in (N, S_, E, W):
+        assert dense_row(d, "black", bridge, a) == pytest.approx(
+            {
+                d.state_of("black", (6, 5), 2): 0.5,
+                d.state_of("black", (3, 11), 2): 0.25,
+                d.state_of("black", (3, 9), 2): 0.25,
+            }
+        )
+    # the east ledge is deterministic (moves=SNWE: W moves east, N south into a warp)
+    ledge = d.state_of("black", (0, 9))
+    assert dense_row(d, "black", ledge, W) == pytest.approx({d.state_of("black", (0, 10)): 1.0})
+    assert dense_row(d, "black", ledge, N) == pytest.approx({d.state_of("black", (6, 5)): 1.0})
+    assert d.mdp("black").R[ledge] == pytest.approx(-0.04)
+    assert d.expert_partitions("black") == {"west", "wbridge", "wledge", "hall"}
+    assert d.expert_partitions("white") == {"east", "ebridge", "eledge", "hall"}
+    assert d.partition_of("white", d.state_of("white", (3, 9))) == "hall"
+    assert d.partition_of("white", d.state_of("white", (3, 14))) == "east"
 
 
 def test_machine_shop_start_weights_and_expertise() -> None:
