@@ -95,7 +95,7 @@ def play_run(
     )
     world = World(
         domain,
-        [Seat(a.name, a.domain_role, a.kind, a.start_role) for a in agents],
+        [Seat(a.name, a.domain_role, a.kind, a.start_role, a.target) for a in agents],
         hub,
         np.random.default_rng(derive_seed(seed, "world")),
         gamma=cfg.gamma,

@@ -115,13 +115,18 @@ class Scripted(Brain):
         self.settled.append(msg)
 
 
-def make_world(obs: Scripted, men: Scripted, events: list[dict[str, Any]]) -> World:
+def make_world(
+    obs: Scripted, men: Scripted, events: list[dict[str, Any]], *, target: str = "start"
+) -> World:
     domain = parse_map(CORRIDOR)
     hub = InProcessHub({"observer": obs, "mentor": men})
     ledger = Ledger(["observer", "mentor"])
     return World(
         domain,
-        [Seat("observer", "observer", "observer"), Seat("mentor", "mentor", "mentor")],
+        [
+            Seat("observer", "observer", "observer", target=target),
+            Seat("mentor", "mentor", "mentor"),
+        ],
         hub,
         np.random.default_rng(0),
         gamma=GAMMA,
@@ -178,7 +183,7 @@ def test_offer_for_another_state_is_attested_at_that_cell() -> None:
     events: list[dict[str, Any]] = []
     obs = Scripted("observer", [W], offer={"mentor": "mentor", "price": 0.5, "s": 3}, pay=0.5)
     men = Scripted("mentor", [E, E], accept=True)
-    world = make_world(obs, men, events)
+    world = make_world(obs, men, events, target="goal")
     rec = {r.agent: r for r in world.play(0)}
     kinds = [e["type"] for e in events]
     assert kinds == ["offer", "accept", "contract", "attest", "transfer", "settle"]
@@ -192,10 +197,21 @@ def test_offer_for_a_state_outside_the_observer_space_is_dropped(s: int) -> None
     events: list[dict[str, Any]] = []
     obs = Scripted("observer", [W], offer={"mentor": "mentor", "price": 0.5, "s": s})
     men = Scripted("mentor", [E], accept=True)
-    world = make_world(obs, men, events)
+    world = make_world(obs, men, events, target="goal")
     world.play(0)
     assert [e["type"] for e in events] == ["bad_report"]
     assert "offer.s" in events[0]["reason"]
+
+
+def test_an_observer_that_buys_its_own_state_may_not_offer_another() -> None:
+    # target = "start" (Alg. 1 as written): the world holds the observer to its own state
+    events: list[dict[str, Any]] = []
+    obs = Scripted("observer", [W], offer={"mentor": "mentor", "price": 0.5, "s": 3})
+    men = Scripted("mentor", [E, E], accept=True)
+    world = make_world(obs, men, events)
+    world.play(0)
+    assert [e["type"] for e in events] == ["bad_report"]
+    assert "expected the observer's state 0" in events[0]["reason"]
 
 
 def test_cheating_is_settled_as_cheated() -> None:

@@ -80,6 +80,7 @@ class Seat:
     role: str  # the domain's role (rewards, expertise, state space)
     kind: str  # "observer" | "mentor" | "both"
     start_role: str = ""  # whose start cells it starts from (default: its role's)
+    target: str = "start"  # what its offers may buy: a visit of its own state, or any
 
 
 @dataclass(slots=True)
@@ -351,6 +352,8 @@ class World:
         n_states = self.dynamics(reporter).mdp.n_states
         if not (isinstance(o.s, int) and 0 <= o.s < n_states):
             return f"offer.s is {o.s!r}, expected a state of the observer in [0, {n_states})"
+        if self._seat[reporter].target == "start" and o.s != states[reporter]:
+            return f"offer.s is {o.s}, expected the observer's state {states[reporter]}"
         if o.s_m != states[o.mentor]:
             return f"offer.s_m is {o.s_m}, expected the mentor's state {states[o.mentor]}"
         if o.cell != int(self.dynamics(reporter).cell_of[o.s]):
