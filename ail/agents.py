@@ -51,6 +51,7 @@ def observer_settings(cfg: AgentConfig) -> ObserverSettings:
             pricing=cfg.pricing, n_samples=cfg.vod_samples, probes_per_game=cfg.probes
         ),
         target=cfg.target,
+        mentor_prior=cfg.mentor_prior,
     )
 
 

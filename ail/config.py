@@ -62,6 +62,11 @@ class AgentConfig:
     #: what an offer buys a visit of: "start" = the observer's own state (Alg. 1), "goal"
     #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states)
     target: Literal["start", "goal"] = "start"
+    #: Dirichlet pseudo-count mass c on each row of the mentor chain P_m that Eq. 2 plans
+    #: with: P_m(·|s) = (counts + c·Q(·|s)) / (n + c), Q = the observer's own model under a
+    #: uniformly random action, so following a path seen once is worth less than one seen
+    #: often (Price & Boutilier's mentor model with a prior); 0 = the ML estimate
+    mentor_prior: float = 0.0
     #: offers an observer may make per game (1: one offer; more: bisection probes)
     probes: int = 1
     #: normal-gamma prior mean μ0 of V_m(s) (Eqs. 6, 10): a number (0 as in the paper), or
@@ -99,6 +104,10 @@ class AgentConfig:
         _check(0.0 <= self.delta < 1.0, f"delta must be in [0, 1), got {self.delta}")
         _check(self.vod_samples >= 1, f"vod_samples must be >= 1, got {self.vod_samples}")
         _check(self.regret_models >= 1, f"regret_models must be >= 1, got {self.regret_models}")
+        _check(
+            math.isfinite(self.mentor_prior) and self.mentor_prior >= 0,
+            f"mentor_prior must be a finite number >= 0, got {self.mentor_prior}",
+        )
         _check(self.probes >= 1, f"probes must be >= 1, got {self.probes}")
         mu0 = self.ng_mu0
         _check(

@@ -29,6 +29,7 @@ from observer_agent.imitation import (
     closest_actions,
     infer_actions_from,
     kl_divergences,
+    random_action_chain,
 )
 from observer_agent.pricing import OfferBook, PricingConfig
 from observer_agent.vod import (
@@ -92,10 +93,15 @@ class ObserverSettings:
     pricing: PricingConfig  # the ceiling's kind, N of Alg. 1, probes per game
     # the state whose visit an offer buys: the observer's own (Alg. 1) or its goal
     target: TargetKind = "start"
+    # Dirichlet pseudo-count mass on each row of the mentor chain P_m used by Eq. 2 (its
+    # base: the observer's own model under a uniformly random action); 0 = ML estimate
+    mentor_prior: float = 0.0
 
     def __post_init__(self) -> None:
         if self.target not in _TARGET_KINDS:
             raise ValueError(f"target must be one of {_TARGET_KINDS}, got {self.target!r}")
+        if not self.mentor_prior >= 0:
+            raise ValueError(f"mentor_prior must be >= 0, got {self.mentor_prior}")
 
 
 class ObserverRole:
@@ -219,13 +225,20 @@ class ObserverRole:
             self.posteriors[mentor].update_from_history(own_path, m.R, m.gamma)
 
     def _lift_path(self, mentor_states: Sequence[int]) -> IntArray:
-        """A mentor's path as the states the observer would have been in along it."""
+        """A mentor's path as the states the observer would have been in along it.
+
+        It ends at the first state terminal for the observer: its game would end there,
+        so what the mentor does afterwards is no sample of V_m (walking on, the lifted
+        path would collect the observer's goal reward again at every step).
+        """
         m = self.model
         cells = np.asarray(mentor_states, dtype=np.int64) % m.n_cells
         out = np.empty(cells.size, dtype=np.int64)
         s = m.lift(0, int(cells[0]))  # state 0 holds no flags
         out[0] = s
         for i in range(1, cells.size):
+            if m.terminal[s]:
+                return out[:i]
             s = m.lift(s, int(cells[i]))
             out[i] = s
         return out
@@ -239,8 +252,12 @@ class ObserverRole:
         tau_hat = learner.mean_model()
         P_m = self.chain.chain()
         seen = self.chain.seen()
+        c = self.settings.mentor_prior
+        # what following is worth (Eq. 2) under the prior; which action the mentor took
+        # (the KL below) from what was seen
+        P_follow = self.chain.chain(c, random_action_chain(tau_hat)) if c > 0 else P_m
         policy, V = augmented_policy_iteration(
-            tau_hat, P_m, seen, learner.R, learner.gamma, policy0=self._aug_policy
+            tau_hat, P_follow, seen, learner.R, learner.gamma, policy0=self._aug_policy
         )
         self._aug_policy = policy
         kl = kl_divergences(P_m, tau_hat)

@@ -74,12 +74,37 @@ class MentorChain:
         """States where the mentor was observed leaving (where follow-mentor exists)."""
         return np.asarray(self.counts().sum(axis=1)).ravel() > 0
 
-    def chain(self) -> Transitions:
-        """P_m(s'|s), the ML estimate; rows of unseen states are empty."""
+    def chain(self, prior: float = 0.0, base: Transitions | None = None) -> Transitions:
+        """P_m(s'|s): the ML estimate, or its Dirichlet posterior mean under a prior.
+
+        With ``prior`` = c > 0 and ``base`` = Q (an (S, S) chain), a state the mentor
+        was seen leaving n times gets P_m(·|s) = (counts(s, ·) + c·Q(·|s)) / (n + c):
+        the mentor model of implicit imitation with a prior (Price & Boutilier), so one
+        demonstration makes following the mentor only as good as that much evidence
+        says. Rows of unseen states stay empty (follow does not exist there).
+        """
+        if prior < 0:
+            raise ValueError(f"prior must be >= 0, got {prior}")
         C = self.counts()
-        tot = np.asarray(C.sum(axis=1)).ravel()
+        tot: FloatArray = np.asarray(C.sum(axis=1), dtype=np.float64).ravel()
+        if prior > 0:
+            if base is None or base.shape != C.shape:
+                raise ValueError(f"a prior needs a base chain of shape {C.shape}")
+            seen = (tot > 0).astype(np.float64)
+            C = sp.csr_array(C + sp.diags_array(prior * seen) @ base)
+            tot = tot + prior * seen
         inv = np.divide(1.0, tot, out=np.zeros_like(tot), where=tot > 0)
         return sp.csr_array(sp.diags_array(inv) @ C)
+
+
+def random_action_chain(tau_hat: Transitions) -> Transitions:
+    """Q(s'|s) = mean over a of τ̂(s'|s, a): a mentor of unknown policy under τ̂."""
+    S = tau_hat.shape[1]
+    A = tau_hat.shape[0] // S
+    Q = sp.csr_array((S, S))
+    for a in range(A):
+        Q = sp.csr_array(Q + tau_hat[a * S : (a + 1) * S])
+    return sp.csr_array(Q / A)
 
 
 def kl_divergences(P_m: Transitions, tau_hat: Transitions) -> FloatArray:

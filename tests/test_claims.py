@@ -90,13 +90,8 @@ def test_flags_one_shot_payoffs_form_a_prisoners_dilemma(tmp_path: Path) -> None
     assert c.numbers["T"] > -c.numbers["S"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not reproduced: one demonstration of the ledge is enough to learn it, so the "
-    "cheater's one free demonstration is worth as much as the honest observer's paid "
-    "ones, whose payments (most of them on the first offers, which start at the VOD "
-    "ceiling) are pure loss; see docs/RESULTS.md"))  # fmt: skip
 def test_flags_honest_beats_cheating_against_grim_trigger(tmp_path: Path) -> None:
     claims = run(
-        tmp_path, "flags", seeds=(1,), games=60, conditions=("side_payments", "cheater_vs_grim")
+        tmp_path, "flags", seeds=(1,), games=130, conditions=("side_payments", "cheater_vs_grim")
     )
     assert only(claims, "iterated").holds

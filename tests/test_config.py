@@ -89,6 +89,10 @@ def test_literal_and_range_errors() -> None:
         parse_experiment(MINIMAL.replace('kind = "observer"', 'kind = "teacher"'))
     with pytest.raises(ConfigError, match="epsilon must be in"):
         parse_experiment(MINIMAL.replace('kind = "observer"', 'kind = "observer"\nepsilon = 1.5'))
+    with pytest.raises(ConfigError, match=r"mentor_prior must be a finite number >= 0, got -1\.0"):
+        parse_experiment(
+            MINIMAL.replace('kind = "observer"', 'kind = "observer"\nmentor_prior = -1.0')
+        )
 
 
 def test_condition_overrides_are_validated() -> None:

@@ -109,3 +109,16 @@ def test_the_offer_carries_the_target_state_and_its_cell(target: str, s: int, ce
     (offer,) = agent.game_start(GameStart(0, {"black": 1, "white": 3}))
     assert (offer.s, offer.cell, offer.s_m, offer.mentor) == (s, cell, 3, "white")
     assert np.isfinite(offer.price) and offer.price > 0
+
+
+def test_a_lifted_mentor_path_ends_where_the_observers_game_would() -> None:
+    # white walks from its start over both of black's flags (cell 0 west, cell 5 east)
+    # and on: for black the game ends on entering cell 5 holding both flags (aux 3)
+    agent = build_agent(AgentConfig("black", "both", target="goal"))
+    agent.welcome(Welcome("run", "black", 7, model("black"), 10, {"white": "both"}))
+    observer = agent.observer
+    assert observer is not None
+    path = observer._lift_path([3, 2, 1, 0, 1, 2, 3, 4, 5, 4, 3])
+    n = N_CELLS
+    assert list(path) == [3, 2, 1, n + 0, n + 1, n + 2, n + 3, n + 4, 3 * n + 5]
+    assert observer.model.terminal[path[-1]] and not observer.model.terminal[path[:-1]].any()

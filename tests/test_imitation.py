@@ -10,7 +10,12 @@ from mdp.dirichlet import SparseDirichlet
 from mdp.domain import load_domain
 from mdp.model import stack
 from mdp.solve import solve_policy_iteration
-from observer_agent.imitation import MentorChain, augmented_policy_iteration, infer_actions
+from observer_agent.imitation import (
+    MentorChain,
+    augmented_policy_iteration,
+    infer_actions,
+    random_action_chain,
+)
 from world_server.game import _RoleDynamics
 from world_server.join import public_model
 
@@ -25,6 +30,39 @@ def test_chain_is_the_ml_estimate_of_observed_cell_moves() -> None:
     assert P[1, 2] == 1.0
     assert P[2, 1] == pytest.approx(0.5) and P[2, 12] == pytest.approx(0.5)
     assert list(np.flatnonzero(chain.seen())) == [0, 1, 2]
+
+
+def test_chain_prior_is_the_dirichlet_posterior_mean_over_the_base_chain() -> None:
+    d = load_domain("open10")
+    m = public_model(d, "observer", gamma=0.95, max_steps=150)
+    S = m.n_states
+    chain = MentorChain(m)
+    chain.observe([0, 1, 2, 1, 2, 12])  # 0→1 once, 1→2 twice, 2→1 and 2→12 once each
+    base = sp.lil_array((S, S))
+    base[0, 0], base[0, 10] = 0.5, 0.5  # Q(·|0)
+    base[1, 2] = 1.0  # Q(·|1) agrees with the mentor
+    base[2, 3] = 1.0
+    base[5, 6] = 1.0  # a state the mentor was never seen leaving
+    P = chain.chain(2.0, sp.csr_array(base)).toarray()
+    # (counts + 2·Q) / (n + 2), by hand
+    assert P[0, 1] == pytest.approx(1 / 3) and P[0, 0] == pytest.approx(1 / 3)
+    assert P[0, 10] == pytest.approx(1 / 3)
+    assert P[1, 2] == pytest.approx(1.0)
+    assert P[2, 1] == pytest.approx(0.25) and P[2, 12] == pytest.approx(0.25)
+    assert P[2, 3] == pytest.approx(0.5)
+    assert not P[5].any()  # unseen rows stay empty: follow does not exist there
+    assert np.array_equal(chain.chain(0.0, sp.csr_array(base)).toarray(), chain.chain().toarray())
+    with pytest.raises(ValueError, match="prior must be >= 0"):
+        chain.chain(-1.0, sp.csr_array(base))
+    with pytest.raises(ValueError, match="needs a base chain of shape"):
+        chain.chain(1.0)
+
+
+def test_random_action_chain_averages_the_action_rows() -> None:
+    # 2 actions, 2 states: a0 stays, a1 swaps; state 1 is terminal under a1 (empty row)
+    tau = sp.csr_array(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0], [0.0, 0.0]]))
+    Q = random_action_chain(tau).toarray()
+    assert np.allclose(Q, [[0.5, 0.5], [0.0, 0.5]])
 
 
 def test_chain_lifts_flag_bits_into_the_observer_space() -> None:
