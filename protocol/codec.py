@@ -854,17 +854,19 @@ def _fast_body(msg: object) -> dict[str, Any] | None:
 _CONTRACT_FIELDS: Final = (
     "contract_id", "observer", "mentor", "game", "s", "s_m", "price", "cell",
 )  # fmt: skip
-_CONTRACT_TYPES: Final = (str, str, str, int, int, int, float, int)
 _CONTRACT_KEYS: Final = frozenset(_CONTRACT_FIELDS)
 
 
-def _contract_values(values: Sequence[Any]) -> bool:
-    """The eight values of a Contract, each of its exact wire type (a finite float price)."""
-    for v, tp in zip(values, _CONTRACT_TYPES, strict=True):
-        if type(v) is not tp:
-            return False
-    g, s, sm, price, cell = values[3], values[4], values[5], values[6], values[7]
-    return all(0 <= x <= INT_MAX for x in (g, s, sm, cell)) and math.isfinite(price)
+def _contract_values(v: Sequence[Any]) -> bool:
+    """The eight values of a Contract, each of its exact wire type (a finite float price),
+    ints in range (written out: this runs for every contract of every step)."""
+    return (
+        type(v[0]) is str and type(v[1]) is str and type(v[2]) is str
+        and type(v[3]) is int and type(v[4]) is int and type(v[5]) is int
+        and type(v[6]) is float and type(v[7]) is int
+        and 0 <= v[3] <= INT_MAX and 0 <= v[4] <= INT_MAX and 0 <= v[5] <= INT_MAX
+        and 0 <= v[7] <= INT_MAX and math.isfinite(v[6])
+    )  # fmt: skip
 
 
 def _fast_contracts_out(contracts: object) -> list[dict[str, Any]] | None:
@@ -895,7 +897,8 @@ def _fast_contracts_in(raw: object) -> tuple[messages.Contract, ...] | None:
     for c in raw:
         if type(c) is not dict or c.keys() != _CONTRACT_KEYS:
             return None
-        values = tuple(c[k] for k in _CONTRACT_FIELDS)
+        values = (c["contract_id"], c["observer"], c["mentor"], c["game"], c["s"],
+                  c["s_m"], c["price"], c["cell"])  # fmt: skip
         if not _contract_values(values):  # before the lookup: True == 1 as a dict key
             return None
         hit = _CONTRACTS_SEEN.get(values)
@@ -922,13 +925,47 @@ _SIGNED_HEAD: Final = {name: _packb(PROTOCOL_VERSION) + _packb(name) for name in
 _AUTH_HEAD: Final = b"\xa4auth\xc4\x20"  # the key "auth", then bin8 of 32 bytes
 
 
+# the world sends one game's contracts (one tuple) with every step: packed once
+_PACKED_CONTRACTS: list[tuple[object, bytes]] = []
+
+
+def _packed_contracts(contracts: object) -> bytes | None:
+    """``contracts`` packed as the generic encoder packs them (cached for the last tuple)."""
+    last = _PACKED_CONTRACTS[-1] if _PACKED_CONTRACTS else None
+    if last is not None and last[0] is contracts:
+        return last[1]
+    out = _fast_contracts_out(contracts)
+    if out is None:
+        return None
+    packed = _packb(out)
+    _PACKED_CONTRACTS[:] = [(contracts, packed)]  # holds the tuple: its id is not reused
+    return packed
+
+
+def _fast_body_bytes(msg: object) -> bytes | None:
+    """The packed body of a hot message (the map the generic path packs), or None."""
+    if type(msg) is messages.StepRequest and msg.contracts:
+        if not (
+            _is_int(msg.game) and _is_int(msg.t) and _ints_by_name(msg.states)
+            and _strs(msg.active, tuple)
+        ):  # fmt: skip
+            return None
+        packed = _packed_contracts(msg.contracts)
+        if packed is None:
+            return None
+        return b"".join((b"\x85\xa4game", _packb(msg.game), b"\xa1t", _packb(msg.t),
+                         b"\xa6states", _packb(msg.states), b"\xa6active",
+                         _packb(list(msg.active)), b"\xa9contracts", packed))  # fmt: skip
+    body = _fast_body(msg)
+    return None if body is None else _packb(body)
+
+
 def _fast_encode(msg: object, secret: bytes | None) -> bytes | None:
     """The generic encoder's exact bytes for a hot message, or None."""
-    body = _fast_body(msg)
-    if body is None:
+    b = _fast_body_bytes(msg)
+    if b is None:
         return None
     name = type(msg).__name__
-    b = _packb(body)
     if secret is None:
         data = _PREFIX[name, 3] + b
     else:

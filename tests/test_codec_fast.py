@@ -7,6 +7,7 @@ variants of them.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 from contextlib import contextmanager
 from unittest import mock
@@ -27,7 +28,7 @@ INTS = st.integers(-(2**63), 2**64 - 1)
 
 @contextmanager
 def generic_only() -> Iterator[None]:
-    with mock.patch.object(codec, "_fast_body", lambda msg: None), \
+    with mock.patch.object(codec, "_fast_encode", lambda msg, secret: None), \
          mock.patch.object(codec, "_fast_decode", lambda *a: None):  # fmt: skip
         yield
 
@@ -125,3 +126,16 @@ def test_duplicate_envelope_keys_are_not_taken_by_the_fast_path() -> None:
     data = b"\x84\xa1v\x01\xa1t\xa6Action\xa1b" + body + b"\xa1v\x01"
     fast, slow = both(lambda: codec.decode(data, Action))
     assert fast == slow and fast[0] == "error"  # type: ignore[index]
+
+
+def test_a_games_contracts_packed_once_and_never_stale() -> None:
+    """The world sends one tuple of contracts with every step of a game (packed once);
+    the next game's tuple is packed anew."""
+    a = (Contract("o-g1-m-p0", "o", "m", 1, 4, 9, 2.5, 4),)
+    b = (Contract("o-g2-m-p0", "o", "m", 2, 5, 9, 3.0, 5), *a)
+    for terms in (a, a, b, b, a):
+        for t in (0, 1):
+            msg = StepRequest(terms[0].game, t, {"o": 4, "m": 9}, ("o", "m"), terms)
+            fast, slow = both(functools.partial(codec.encode, msg))
+            assert fast == slow and isinstance(fast, bytes)
+            assert codec.decode(fast, StepRequest) == msg
