@@ -113,9 +113,19 @@ class ZenohHub:
         return self.secrets[getattr(msg, "agent", "")]
 
     def _collect(
-        self, replies: Any, expected: type[M], parse: Any, *, signed: bool = False
+        self,
+        replies: Any,
+        expected: type[M],
+        parse: Any,
+        *,
+        signed: bool = False,
+        until: frozenset[str] = frozenset(),
     ) -> dict[str, M]:
-        """Decoded replies by agent; a reply from the wrong key or badly signed is dropped."""
+        """Decoded replies by agent; a reply from the wrong key or badly signed is dropped.
+
+        With ``until``, stop as soon as those agents have answered: the query's final
+        message (that no more replies come) is not waited for.
+        """
         out: dict[str, M] = {}
         secret = self._secret_of if signed else None
         for r in replies:
@@ -138,6 +148,8 @@ class ZenohHub:
                 log.warning("world: dropped a bad reply: %s", err)
                 continue
             out[agent] = msg
+            if until and until <= out.keys():
+                break
         return out
 
     def _broadcast(self, msg: object, expected: type[M], *, signed: bool = False) -> dict[str, M]:
@@ -186,7 +198,10 @@ class ZenohHub:
             hit = known.get(key)
             return hit if hit is not None else keys.parse_act(key)
 
-        got = self._collect(self._act.get(payload=payload), Action, parse, signed=True)
+        got = self._collect(
+            self._act.get(payload=payload), Action, parse, signed=True,
+            until=frozenset(msg.active),
+        )  # fmt: skip
         actions: dict[str, int] = {}
         for agent in msg.active:
             a = got.get(agent)
