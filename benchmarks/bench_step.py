@@ -428,11 +428,34 @@ RATIOS: Final = (("step_mentor", "raw_get"), ("step_trivial", "raw_get"),
 """(step, its floor): the ratios the benchmark reports (target: at most 2x)."""
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(all, steal) jiffies of the machine so far (/proc/stat; zeros where it is absent)."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+    except OSError:
+        return 0, 0
+    ticks = [int(x) for x in fields]
+    return sum(ticks), ticks[7] if len(ticks) > 7 else 0
+
+
+def steal_share(before: tuple[int, int], after: tuple[int, int]) -> float:
+    """The share of CPU time the hypervisor gave to other guests in between: a run with a
+    few % of steal is not a quiet machine, and its ratios drift."""
+    total = after[0] - before[0]
+    return (after[1] - before[1]) / total if total > 0 else 0.0
+
+
 def run_rounds(n: int, rounds: int) -> list[dict[str, dict[str, float]]]:
-    """Every measurement ``rounds`` times, interleaved (a shared machine's load drifts)."""
+    """Every measurement ``rounds`` times, interleaved (a shared machine's load drifts);
+    each with the CPU steal share during it (``steal``)."""
     runs: list[dict[str, dict[str, float]]] = []
     for _ in range(rounds):
-        runs.append({name: measure(n) for name, measure in MEASUREMENTS.items()})
+        run: dict[str, dict[str, float]] = {}
+        for name, measure in MEASUREMENTS.items():
+            t0 = cpu_ticks()
+            run[name] = measure(n)
+            run[name]["steal"] = steal_share(t0, cpu_ticks())
+        runs.append(run)
     return runs
 
 
@@ -490,6 +513,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, us in decomposition(results).items():
         print(f"  {name:<52}{us:>8.1f}")
     print()
+    steal = max(r[name]["steal"] for r in runs for name in r)
+    print(f"\nCPU steal (other guests of the host) during a measurement: at most {steal:.1%}")
     print(f"ratios: the median over {args.rounds} round(s) of each round's step/floor")
     for name, ratio in ratios.items():
         verdict = "within" if ratio <= TARGET_RATIO else "ABOVE"
