@@ -67,6 +67,7 @@ from world_server.node import Deadlines, WorldNode, ZenohHub
 AGENT: Final = "mentor"
 OBSERVER_STATE: Final = 39  # a second agent's state in every StepRequest (fig2b-like)
 TARGET_RATIO: Final = 2.0
+QUIET_STEAL: Final = 0.01  # a round with less CPU steal than this had the machine to itself
 POLL_S: Final = 0.02
 
 
@@ -513,15 +514,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, us in decomposition(results).items():
         print(f"  {name:<52}{us:>8.1f}")
     print()
-    steal = max(r[name]["steal"] for r in runs for name in r)
-    print(f"\nCPU steal (other guests of the host) during a measurement: at most {steal:.1%}")
+    steal = [max(m["steal"] for m in r.values()) for r in runs]
+    print("\nCPU steal (time the host gave other guests), most in a measurement, per round: "
+          + ", ".join(f"{x:.1%}" for x in steal))  # fmt: skip
     print(f"ratios: the median over {args.rounds} round(s) of each round's step/floor")
     for name, ratio in ratios.items():
         verdict = "within" if ratio <= TARGET_RATIO else "ABOVE"
         spread = ", ".join(f"{r:.2f}" for r in per_round[name])
-        print(
-            f"{name:<28} = {ratio:5.2f} ({verdict} the {TARGET_RATIO:g}x target; rounds: {spread})"
-        )
+        print(f"{name:<28} = {ratio:5.2f} ({verdict} the {TARGET_RATIO:g}x target; "
+              f"rounds: {spread})")  # fmt: skip
+    quiet = [i for i, x in enumerate(steal) if x < QUIET_STEAL]
+    if 0 < len(quiet) < len(runs):
+        print(f"in the {len(quiet)} round(s) with less than {QUIET_STEAL:.0%} steal:")
+        for name, rs in per_round.items():
+            print(f"{name:<28} = {float(np.median([rs[i] for i in quiet])):5.2f}")
     return 0
 
 
