@@ -99,46 +99,26 @@ def launch(
     secure: bool = False,
 ) -> int:
     """Run ``cfg`` distributed; returns the world's exit code (0 on success)."""
-    if secure:
-        with tempfile.TemporaryDirectory(prefix="ail-acl-") as tmp:
-            return _launch(experiment, cfg, out, listen=listen, seeds=seeds, games=games,
-                           quiet=quiet, extra_world_args=extra_world_args, handle=handle,
-                           secrets_dir=Path(tmp))  # fmt: skip
-    return _launch(experiment, cfg, out, listen=listen, seeds=seeds, games=games, quiet=quiet,
-                   extra_world_args=extra_world_args, handle=handle)  # fmt: skip
-
-
-def _launch(
-    experiment: str,
-    cfg: ExperimentConfig,
-    out: Path,
-    *,
-    listen: str | None,
-    seeds: Sequence[int] | None,
-    games: int | None,
-    quiet: bool,
-    extra_world_args: Sequence[str],
-    handle: Launch | None,
-    secrets_dir: Path | None = None,
-) -> int:
     run = run_id_for(cfg)
     endpoint = listen or free_tcp_endpoint()
-    files: dict[str, Path] = {}
-    if secrets_dir is not None:
-        files = write_deployment(run, [a.name for a in cfg.agents], endpoint, secrets_dir)
-    py = [sys.executable, "-m", "ail.cli"]
-    world_cmd = [*py, "world", experiment, "--run", run, "--listen", endpoint,
-                 "--out", str(out), *extra_world_args]  # fmt: skip
-    if files:
-        world_cmd += ["--config", str(files["world"])]
-    if seeds is not None:
-        world_cmd += ["--seeds", ",".join(str(s) for s in seeds)]
-    if games is not None:
-        world_cmd += ["--games", str(games)]
-    if quiet:
-        world_cmd.append("--quiet")
+    secrets = tempfile.TemporaryDirectory(prefix="ail-acl-") if secure else None
     procs = handle if handle is not None else Launch()
     try:
+        files: dict[str, Path] = {}
+        if secrets is not None:
+            names = [a.name for a in cfg.agents]
+            files = write_deployment(run, names, endpoint, Path(secrets.name))
+        py = [sys.executable, "-m", "ail.cli"]
+        world_cmd = [*py, "world", experiment, "--run", run, "--listen", endpoint,
+                     "--out", str(out), *extra_world_args]  # fmt: skip
+        if files:
+            world_cmd += ["--config", str(files["world"])]
+        if seeds is not None:
+            world_cmd += ["--seeds", ",".join(str(s) for s in seeds)]
+        if games is not None:
+            world_cmd += ["--games", str(games)]
+        if quiet:
+            world_cmd.append("--quiet")
         procs.world = subprocess.Popen(world_cmd, stdout=subprocess.PIPE, text=True)
         _read_ready(procs.world, READY_TIMEOUT_S)
         # for `ail watch --run RUN --connect ENDPOINT`: the run id is the launcher's
@@ -170,3 +150,5 @@ def _launch(
         return int(code)
     finally:
         procs.stop()
+        if secrets is not None:
+            secrets.cleanup()  # after the processes that read it have stopped

@@ -3,11 +3,11 @@
 At the start of a game the observer prices a demonstration from its state s by the
 Bayesian VOD (Eq. 7) or the policy regret (Eq. 3), picks a mentor (Eq. 14) and offers
 p = min(VOD(s), E[pay | accept]) (Alg. 1, bisection in ``OfferBook``); with
-``target = "goal"`` the offer is for a visit of its goal instead (``goal_states``). At the end of a
-game it updates, from its own transitions and every mentor's state history, its
-Dirichlet counts, the mentor chain and the normal-gamma posteriors (Eqs. 8–13),
-re-plans with the augmented backup (Eq. 2), and pays or cheats on each attested contract
-as its honesty strategy says.
+``target = "goal"`` the offer is for a visit of its goal instead (``goal_states``). At
+the end of a game it updates, from its own transitions and every mentor's state
+history, its Dirichlet counts, the mentor chain and the normal-gamma posteriors (Eqs.
+8–13), re-plans with the augmented backup (Eq. 2), and pays or cheats on each attested
+contract as its honesty strategy says.
 """
 
 from __future__ import annotations

@@ -618,7 +618,7 @@ def sign(data: bytes, secret: bytes) -> bytes:
 
 def verify(data: bytes, secret: bytes, tag: bytes) -> bool:
     """Whether ``tag`` is the HMAC-SHA256 of ``data`` (constant-time comparison)."""
-    return hmac.compare_digest(hmac.digest(_check_secret(secret), data, "sha256"), tag)
+    return hmac.compare_digest(sign(data, secret), tag)
 
 
 # ------------------------------------------------------------------ encode / decode
@@ -833,21 +833,10 @@ def _strs(items: Any, kind: type) -> bool:
     return True
 
 
-def _fast_body(msg: object) -> dict[str, Any] | None:
-    """The body of a hot message, or None to take the generic path."""
-    if type(msg) is messages.Action:
-        if type(msg.agent) is str and _is_int(msg.game) and _is_int(msg.t) and _is_int(msg.action):
-            return {"agent": msg.agent, "game": msg.game, "t": msg.t, "action": msg.action}
-        return None
-    if (
-        type(msg) is messages.StepRequest
-        and _is_int(msg.game) and _is_int(msg.t) and _ints_by_name(msg.states)
-        and _strs(msg.active, tuple)
-    ):  # fmt: skip
-        contracts = _fast_contracts_out(msg.contracts)
-        if contracts is not None:
-            return {"game": msg.game, "t": msg.t, "states": msg.states,
-                    "active": list(msg.active), "contracts": contracts}  # fmt: skip
+def _action_body(msg: messages.Action) -> bytes | None:
+    """An Action's packed body, or None to take the generic path."""
+    if type(msg.agent) is str and _is_int(msg.game) and _is_int(msg.t) and _is_int(msg.action):
+        return _packb({"agent": msg.agent, "game": msg.game, "t": msg.t, "action": msg.action})
     return None
 
 
@@ -942,27 +931,32 @@ def _packed_contracts(contracts: object) -> bytes | None:
     return packed
 
 
-def _fast_body_bytes(msg: object) -> bytes | None:
-    """The packed body of a hot message (the map the generic path packs), or None."""
-    if type(msg) is messages.StepRequest and msg.contracts:
-        if not (
-            _is_int(msg.game) and _is_int(msg.t) and _ints_by_name(msg.states)
-            and _strs(msg.active, tuple)
-        ):  # fmt: skip
-            return None
-        packed = _packed_contracts(msg.contracts)
-        if packed is None:
-            return None
-        return b"".join((b"\x85\xa4game", _packb(msg.game), b"\xa1t", _packb(msg.t),
-                         b"\xa6states", _packb(msg.states), b"\xa6active",
-                         _packb(list(msg.active)), b"\xa9contracts", packed))  # fmt: skip
-    body = _fast_body(msg)
-    return None if body is None else _packb(body)
+def _step_body(msg: messages.StepRequest) -> bytes | None:
+    """A StepRequest's packed body (the map the generic path packs), or None."""
+    if not (
+        _is_int(msg.game) and _is_int(msg.t) and _ints_by_name(msg.states)
+        and _strs(msg.active, tuple)
+    ):  # fmt: skip
+        return None
+    if not msg.contracts:  # one packb of the map is cheapest
+        return _packb({"game": msg.game, "t": msg.t, "states": msg.states,
+                       "active": list(msg.active), "contracts": []})  # fmt: skip
+    packed = _packed_contracts(msg.contracts)
+    if packed is None:
+        return None
+    return b"".join((b"\x85\xa4game", _packb(msg.game), b"\xa1t", _packb(msg.t),
+                     b"\xa6states", _packb(msg.states), b"\xa6active",
+                     _packb(list(msg.active)), b"\xa9contracts", packed))  # fmt: skip
 
 
 def _fast_encode(msg: object, secret: bytes | None) -> bytes | None:
     """The generic encoder's exact bytes for a hot message, or None."""
-    b = _fast_body_bytes(msg)
+    if type(msg) is messages.StepRequest:
+        b = _step_body(msg)
+    elif type(msg) is messages.Action:
+        b = _action_body(msg)
+    else:
+        return None
     if b is None:
         return None
     name = type(msg).__name__

@@ -80,7 +80,7 @@ class Seat:
     role: str  # the domain's role (rewards, expertise, state space)
     kind: str  # "observer" | "mentor" | "both"
     start_role: str = ""  # whose start cells it starts from (default: its role's)
-    target: str = "start"  # what its offers may buy: a visit of its own state, or any
+    target: str = "start"  # its offers buy a visit of: "start" its own state, "goal" any
 
 
 @dataclass(slots=True)
