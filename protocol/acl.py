@@ -100,14 +100,16 @@ def access_control(run: str, agents: Sequence[str]) -> dict[str, object]:
     }
 
 
-def _base(
-    mode: str, endpoints_key: str, endpoint: str, user: str, password: str
+def _config(
+    mode: str, endpoints_key: str, endpoint: str, usrpwd: dict[str, str]
 ) -> dict[str, object]:
+    """One process's Zenoh config: its mode, its one endpoint, no multicast scouting,
+    its login."""
     return {
         "mode": mode,
         endpoints_key: {"endpoints": [endpoint]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"user": user, "password": password}}},
+        "transport": {"auth": {"usrpwd": usrpwd}},
     }
 
 
@@ -142,17 +144,17 @@ def write_deployment(
     pw = {u: given.get(u) or secrets.token_hex(16) for u in users}
     for u, p in pw.items():
         if not isinstance(p, str) or ":" in p or "\n" in p:
-            raise InvalidValueError(
-                "deployment", f"passwords[{u!r}]", "a str without ':' or newlines", p
-            )
+            raise InvalidValueError(  # never echo a password: its type only
+                "deployment", f"passwords[{u!r}]", "a str without ':' or newlines",
+                type(p).__name__,
+            )  # fmt: skip
     directory.mkdir(parents=True, exist_ok=True)
     dictionary = _write(directory / "users.txt", "".join(f"{u}:{pw[u]}\n" for u in users))
-    world = _base("router", "listen", endpoint, WORLD, pw[WORLD])
     usrpwd = {"user": WORLD, "password": pw[WORLD], "dictionary_file": str(dictionary.resolve())}
-    world["transport"] = {"auth": {"usrpwd": usrpwd}}
+    world = _config("router", "listen", endpoint, usrpwd)
     world["access_control"] = access_control(run, names)
     out = {WORLD: _write(directory / f"{WORLD}.json5", json.dumps(world, indent=2))}
     for u in (*names, WATCHER):
-        conf = _base("client", "connect", endpoint, u, pw[u])
-        out[u] = _write(directory / f"{u}.json5", json.dumps(conf, indent=2))
+        conf = _config("client", "connect", endpoint, {"user": u, "password": pw[u]})
+        out[u] = _write(directory / f"{u}.json5", json.dumps(conf, indent=2))  # JSON5 reads JSON
     return out
