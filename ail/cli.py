@@ -14,12 +14,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ail.config import ExperimentConfig, load_experiment, parse_seeds
-from ail.schema import ConfigError
+from ail.config import ConfigError, ExperimentConfig, load_experiment, parse_seeds
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
+from world_server.wire import Deadlines
 
 EXIT_USAGE = 2
+DEADLINES = Deadlines()
 
 
 def _positive_int(text: str) -> int:
@@ -101,14 +102,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--step-timeout",
         type=float,
-        default=5.0,
-        help="per-step deadline in seconds; a late action is a no-op (default 5)",
+        default=DEADLINES.step,
+        help=f"per-step deadline in seconds; a late action is a no-op (default {DEADLINES.step:g})",
     )
     p.add_argument(
         "--phase-timeout",
         type=float,
-        default=60.0,
-        help="deadline of game start/end phases in seconds (default 60)",
+        default=DEADLINES.phase,
+        help="deadline of each control exchange (a Welcome, a game's start, a negotiation "
+        f"round, its end) in seconds (default {DEADLINES.phase:g})",
     )
     for kind in ("observer", "mentor"):
         p = sub.add_parser(kind, help=f"one {kind} agent process of a distributed run")
@@ -119,12 +121,6 @@ def build_parser() -> argparse.ArgumentParser:
             type=float,
             default=120.0,
             help="seconds to keep trying to join the world (default 120)",
-        )
-        p.add_argument(
-            "--offer-timeout",
-            type=float,
-            default=5.0,
-            help="seconds an offer waits for its answer (default 5)",
         )
     p = sub.add_parser("demo", help="a short fig2b run, then a summary table")
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
@@ -149,7 +145,7 @@ def _load(args: argparse.Namespace) -> ExperimentConfig:
 
 def summary_table(summary: dict[str, Any]) -> str:
     """Final cumulative net reward (mean ± s.d. over seeds) per condition and agent."""
-    rows = [("condition", "agent", "role", "cum. net reward", "offers", "accepted", "honored")]
+    rows = [("condition", "agent", "kind", "cum. net reward", "offers", "accepted", "honored")]
     for cond, block in summary.get("conditions", {}).items():
         for agent, s in block.items():
             if agent.startswith("_"):
@@ -158,7 +154,7 @@ def summary_table(summary: dict[str, Any]) -> str:
                 (
                     cond,
                     agent,
-                    s["role"],
+                    s["kind"],
                     f"{s['cum_net_mean']:9.2f} ± {s['cum_net_sd']:.2f}",
                     str(s["offers"]),
                     str(s["accepted"]),
@@ -230,22 +226,24 @@ def _experiment_arg(text: str) -> str:
 
 
 def cmd_world(args: argparse.Namespace) -> int:
-    from ail.processes import world_main
+    from world_server.main import world_main
 
     cfg = _load(args)
     return world_main(args, cfg, _out_of(args, cfg))
 
 
 def cmd_observer(args: argparse.Namespace) -> int:
-    from ail.processes import agent_main
+    from agent.main import agent_main
+    from protocol.messages import Kind
 
-    return agent_main(args, "observer")
+    return agent_main(args, Kind.OBSERVER)
 
 
 def cmd_mentor(args: argparse.Namespace) -> int:
-    from ail.processes import agent_main
+    from agent.main import agent_main
+    from protocol.messages import Kind
 
-    return agent_main(args, "mentor")
+    return agent_main(args, Kind.MENTOR)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

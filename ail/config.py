@@ -1,218 +1,167 @@
-"""Experiment files: typed dataclasses that are the TOML schema and its documentation.
+"""Experiment files: msgspec Structs that are the TOML schema, its defaults and its documentation.
 
-An experiment names a domain, its agents (each an observer, a mentor or both), the
+An experiment names a domain, its agents (``agent.settings.AgentConfig``: each an
+observer, a mentor or both, with its ``learner``, ``observer`` and ``mentor`` tables), the
 conditions to compare (each a set of per-agent overrides, e.g. ``control`` makes the
-mentor ignore offers) and the seeds. ``load_experiment`` accepts a shipped name or a
-path; a bad file gets an error naming the key and the expected type.
+mentor ignore offers) and the seeds. :func:`load_experiment` accepts a shipped name or a
+path; everything is validated before the first game, every condition included, and a bad
+file gets one error naming the key path, what was expected and what was found.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import tomllib
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, TypeVar
 
-from ail.schema import ConfigError, build, to_table
+import msgspec
 
-Scalar = str | int | float | bool
+from agent.settings import AgentConfig
+from protocol.errors import UNSET, split_validation, value_at
 
+T = TypeVar("T")
 
-def _check(cond: bool, message: str) -> None:
-    if not cond:
-        raise ValueError(message)
-
-
-@dataclass(frozen=True, slots=True)
-class AgentConfig:
-    """One agent of an experiment (one process under ``ail run``)."""
-
-    #: unique name; also names its random stream and its ledger account
-    name: str
-    #: "observer" learns and buys demonstrations, "mentor" sells them, "both" does both
-    kind: Literal["observer", "mentor", "both"]
-    #: the domain role it plays (start cells, rewards, expertise); default: its name
-    role: str = ""
-    #: whose start cells the agent starts from (default: its own role's); fig2d's mentor
-    #: starts where the observer does
-    start_role: str = ""
-    #: ε of ε-greedy exploration (the paper: 0.05)
-    epsilon: float = 0.05
-    #: Dirichlet pseudo-count for each geometrically possible successor of (s, a)
-    prior: float = 0.1
-    #: extra pseudo-count on "stays in place" for every (s, a): a prior belief that an
-    #: untried move most likely does nothing
-    prior_stay: float = 0.0
-    #: pseudo-count mass of the τ rows the agent knows a priori (its expertise)
-    known_strength: float = 1000.0
-    #: learn from mentors' state histories with the augmented backup (Eq. 2)
-    imitate: bool = True
-    #: an observer makes offers at the start of each game (Alg. 1)
-    offers: bool = True
-    #: price demonstrations by Bayesian VOD (Eq. 7) or by policy regret (Eq. 3)
-    pricing: Literal["bayes", "regret"] = "bayes"
-    #: across-game discount δ of the VOD (Eqs. 3 and 7)
-    delta: float = 0.9
-    #: Monte Carlo samples N of Alg. 1
-    vod_samples: int = 2000
-    #: transition models K sampled from the Dirichlet counts for policy regret
-    regret_models: int = 20
-    #: what an offer buys a visit of: "start" = the observer's own state (Alg. 1), "goal"
-    #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states)
-    target: Literal["start", "goal"] = "start"
-    #: Dirichlet pseudo-count mass c on each row of the mentor chain P_m that Eq. 2 plans
-    #: with: P_m(·|s) = (counts + c·Q(·|s)) / (n + c), Q = the observer's own model under a
-    #: uniformly random action, so following a path seen once is worth less than one seen
-    #: often (Price & Boutilier's mentor model with a prior); 0 = the ML estimate
-    mentor_prior: float = 0.0
-    #: offers an observer may make per game (1: one offer; more: bisection probes)
-    probes: int = 1
-    #: normal-gamma prior mean μ0 of V_m(s) (Eqs. 6, 10): a number (0 as in the paper), or
-    #: "observer" (empirical Bayes): until the mentor is seen at s, μ0(s) is the observer's
-    #: own E_Dir[V̂_o(s)], so policy regret (Eq. 3) starts at 0 and only a demonstration
-    #: moves it (with pricing = "regret" no first demonstration is ever worth buying)
-    ng_mu0: float | Literal["observer"] = 0.0
-    #: normal-gamma prior λ, α, β of V_m(s) (Eqs. 6, 10-13)
-    ng_lambda: float = 1.0
-    ng_alpha: float = 2.0
-    ng_beta: float = 1.0
-    #: the observer's honesty strategy (registry kind "honesty") and its parameters
-    honesty: str = "honest"
-    honesty_params: dict[str, Scalar] = field(default_factory=dict)
-    #: a mentor answers offers; false is the paper's control (it ignores every offer)
-    responds: bool = True
-    #: Alg. 2 by simulated rollouts, or by the exact hitting probability of the same chain
-    acceptance: Literal["rollouts", "exact"] = "rollouts"
-    #: rollouts N of Alg. 2
-    rollouts: int = 100
-    #: accept when at least this fraction ε of rollouts reach s (Alg. 2; 0 < ε ≤ 1)
-    accept_fraction: float = 0.5
-    #: the mentor's trust strategy (registry kind "trust") and its parameters
-    trust: str = "always_trust"
-    trust_params: dict[str, Scalar] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        _check(
-            bool(self.name) and self.name.isidentifier(),
-            f"name must be an identifier, got {self.name!r}",
-        )
-        _check(0.0 <= self.epsilon <= 1.0, f"epsilon must be in [0, 1], got {self.epsilon}")
-        _check(self.prior > 0, f"prior must be > 0, got {self.prior}")
-        _check(self.known_strength > 0, f"known_strength must be > 0, got {self.known_strength}")
-        _check(0.0 <= self.delta < 1.0, f"delta must be in [0, 1), got {self.delta}")
-        _check(self.vod_samples >= 1, f"vod_samples must be >= 1, got {self.vod_samples}")
-        _check(self.regret_models >= 1, f"regret_models must be >= 1, got {self.regret_models}")
-        _check(
-            math.isfinite(self.mentor_prior) and self.mentor_prior >= 0,
-            f"mentor_prior must be a finite number >= 0, got {self.mentor_prior}",
-        )
-        _check(self.probes >= 1, f"probes must be >= 1, got {self.probes}")
-        mu0 = self.ng_mu0
-        _check(
-            mu0 == "observer" or (not isinstance(mu0, str) and math.isfinite(mu0)),
-            f'ng_mu0 must be a finite number or "observer", got {mu0!r}',
-        )
-        _check(self.ng_lambda > 0 and self.ng_beta > 0, "ng_lambda and ng_beta must be > 0")
-        _check(self.ng_alpha > 0.5, f"ng_alpha must be > 0.5 (finite VOD), got {self.ng_alpha}")
-        _check(self.rollouts >= 1, f"rollouts must be >= 1, got {self.rollouts}")
-        _check(
-            0.0 < self.accept_fraction <= 1.0,
-            f"accept_fraction must be in (0, 1], got {self.accept_fraction}",
-        )
-
-    @property
-    def domain_role(self) -> str:
-        return self.role or self.name
-
-    @property
-    def starts_as(self) -> str:
-        return self.start_role or self.domain_role
-
-    @property
-    def observes(self) -> bool:
-        return self.kind in ("observer", "both")
-
-    @property
-    def mentors(self) -> bool:
-        return self.kind in ("mentor", "both")
+__all__ = [
+    "AgentConfig",
+    "ConditionConfig",
+    "ConfigError",
+    "ExperimentConfig",
+    "convert",
+    "dump_experiment",
+    "load_experiment",
+    "parse_experiment",
+    "parse_seeds",
+    "to_table",
+]
 
 
-@dataclass(frozen=True, slots=True)
-class ConditionConfig:
+class ConfigError(ValueError):
+    """A config value of the wrong type or range, or an unknown key, with its dotted path."""
+
+    def __init__(self, path: str, message: str) -> None:
+        super().__init__(f"{path}: {message}")
+        self.path = path
+        self.message = message
+
+
+def _describe(value: object) -> str:
+    text = repr(value)
+    return f"{type(value).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+
+
+def convert(data: object, cls: type[T], path: str) -> T:
+    """``cls`` from parsed TOML ``data``; ConfigError naming the key, expected and got."""
+    try:
+        return msgspec.convert(data, cls)
+    except msgspec.ValidationError as err:
+        text, where = split_validation(err)
+        got = value_at(data, where)
+        where_dotted = path + where
+        if text.startswith("Object contains unknown field"):
+            return _raise(where_dotted + "." + text.split("`")[1], "unknown key")
+        if text.startswith("Object missing required field"):
+            return _raise(where_dotted + "." + text.split("`")[1], "missing required key")
+        message = text[0].lower() + text[1:] if text else "invalid value"
+        if got is not UNSET and "got" not in message:
+            message += f", got {_describe(got)}"
+        return _raise(where_dotted, message.replace("`", ""))
+
+
+def _raise(path: str, message: str) -> Any:
+    raise ConfigError(path, message)
+
+
+def to_table(obj: object) -> Any:
+    """A Struct (tree) as plain TOML-ready values (None dropped: TOML has no null)."""
+    return _drop_none(msgspec.to_builtins(obj))
+
+
+def _drop_none(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _drop_none(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list):
+        return [_drop_none(x) for x in v]
+    return v
+
+
+def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over`` on top, sub-tables merged key by key."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+    return out
+
+
+class ConditionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """One arm of the comparison: per-agent overrides of the agents' settings."""
 
     #: the condition's name in games.csv (e.g. side_payments, control)
     name: str
     #: what this condition tests
     description: str = ""
-    #: agent name -> {key: value} overriding that agent's settings
-    agents: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: agent name -> a partial agent table, e.g. {mentor = {responds = false}}
+    agents: dict[str, dict[str, Any]] = {}
 
 
-@dataclass(frozen=True, slots=True)
-class ExperimentConfig:
+class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """An experiment: a domain, agents, conditions, seeds and game counts."""
 
     #: the experiment's name (results folder, summary)
     name: str
-    #: a registered domain name or a path to a .map file
+    #: a registered domain name, or a .map file (relative to the experiment file)
     domain: str
     #: games per (condition, seed)
-    games: int
+    games: Annotated[int, msgspec.Meta(ge=1)]
     #: the agents (at least one)
-    agents: tuple[AgentConfig, ...]
+    agents: Annotated[tuple[AgentConfig, ...], msgspec.Meta(min_length=1)]
     #: the conditions compared (default: one, "default", with no overrides)
-    conditions: tuple[ConditionConfig, ...] = (ConditionConfig("default"),)
+    conditions: tuple[ConditionConfig, ...] = (ConditionConfig(name="default"),)
     #: what the experiment reproduces
     description: str = ""
     #: master seeds; each derives the seed of the world and of every agent
-    seeds: tuple[int, ...] = (1,)
-    #: step limit per game (the paper: 150)
-    max_steps: int = 150
+    seeds: tuple[Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)], ...] = (1,)
+    #: step limit per game; unset = the map's own ``max_steps:`` (the paper: 150)
+    max_steps: Annotated[int, msgspec.Meta(ge=1)] | None = None
     #: within-game discount γ (the paper gives none; DESIGN.md: 0.95)
-    gamma: float = 0.95
-    #: probability that an action fails to one of the other three directions
-    failure: float = 0.15
+    gamma: Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)] = 0.95
+    #: probability that an action fails to one of the other three directions; unset =
+    #: the map's own ``failure:``
+    failure: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None = None
     #: opening balance of every agent's ledger account
-    endowment: float = 1000.0
-    #: per-state data to write (e.g. "state_values" for fig3) at these games (0-based)
-    record_games: tuple[int, ...] = ()
+    endowment: Annotated[float, msgspec.Meta(ge=0.0, le=1e300)] = 1000.0
+    #: per-state data to write (fig3's maps) after these games (0-based)
+    record_games: tuple[Annotated[int, msgspec.Meta(ge=0)], ...] = ()
     #: which observer's per-state data to record (default: every observer)
     record_agent: str = ""
 
     def __post_init__(self) -> None:
-        _check(self.games >= 1, f"games must be >= 1, got {self.games}")
-        _check(len(self.agents) >= 1, "at least one agent is required")
         names = [a.name for a in self.agents]
-        _check(len(set(names)) == len(names), f"agent names must be unique, got {names}")
-        _check(len(self.seeds) >= 1, "at least one seed is required")
-        _check(all(s >= 0 for s in self.seeds), f"seeds must be >= 0, got {list(self.seeds)}")
-        _check(
-            len(set(self.seeds)) == len(self.seeds), f"seeds must be distinct: {list(self.seeds)}"
-        )
-        _check(self.max_steps >= 1, f"max_steps must be >= 1, got {self.max_steps}")
-        _check(0.0 <= self.gamma < 1.0, f"gamma must be in [0, 1), got {self.gamma}")
-        _check(0.0 <= self.failure <= 1.0, f"failure must be in [0, 1], got {self.failure}")
-        _check(math.isfinite(self.endowment) and self.endowment >= 0, "endowment must be >= 0")
+        if len(set(names)) != len(names):
+            raise ValueError(f"agent names must be unique, got {names}")
+        if not self.seeds:
+            raise ValueError("at least one seed is required")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds must be distinct, got {list(self.seeds)}")
         conds = [c.name for c in self.conditions]
-        _check(len(set(conds)) == len(conds), f"condition names must be unique, got {conds}")
+        if len(set(conds)) != len(conds):
+            raise ValueError(f"condition names must be unique, got {conds}")
         for c in self.conditions:
             for agent in c.agents:
-                _check(agent in names, f"condition {c.name!r} overrides unknown agent {agent!r}")
+                if agent not in names:
+                    raise ValueError(f"condition {c.name!r} overrides unknown agent {agent!r}")
 
     def agents_for(self, condition: ConditionConfig) -> tuple[AgentConfig, ...]:
         """The agents with this condition's overrides applied (validated like the file)."""
+        ci = self.conditions.index(condition)
         out = []
         for a in self.agents:
-            over = condition.agents.get(a.name, {})
+            over = condition.agents.get(a.name)
             if not over:
                 out.append(a)
                 continue
-            ci = self.conditions.index(condition)
-            merged = {**to_table(a), **over}
-            out.append(build(AgentConfig, merged, f"experiment.conditions[{ci}].agents.{a.name}"))
+            where = f"experiment.conditions[{ci}].agents.{a.name}"
+            out.append(convert(_merge(to_table(a), over), AgentConfig, where))
         return tuple(out)
 
     def condition(self, name: str) -> ConditionConfig:
@@ -229,16 +178,24 @@ class ExperimentConfig:
             changes["seeds"] = seeds
         if games is not None:
             changes["games"] = games
-        return dataclasses.replace(self, **changes) if changes else self
+        return msgspec.structs.replace(self, **changes) if changes else self
 
 
-def parse_experiment(text: str, *, source: str = "<string>") -> ExperimentConfig:
-    """An experiment from TOML text; errors name the file, the key and the expected type."""
+def parse_experiment(text: str, *, source: str = "<string>", base: Path | None = None) -> ExperimentConfig:
+    """An experiment from TOML text, every condition validated; a relative .map path is
+    resolved against ``base`` (the experiment file's folder)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(source, f"not valid TOML: {err}") from err
-    return build(ExperimentConfig, data, "experiment")
+    domain = data.get("domain")
+    if base is not None and isinstance(domain, str) and domain.endswith(".map"):
+        p = Path(domain)
+        data["domain"] = str(p if p.is_absolute() else (base / p).resolve())
+    cfg = convert(data, ExperimentConfig, "experiment")
+    for cond in cfg.conditions:
+        cfg.agents_for(cond)  # every override now, not when its condition starts
+    return cfg
 
 
 def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
@@ -249,9 +206,11 @@ def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise ConfigError(str(p), "no such experiment file")
-        return parse_experiment(p.read_text(encoding="utf-8"), source=str(p))
-    text: str = REGISTRY.get("experiment", str(name_or_path))
-    return parse_experiment(text, source=f"experiment {name_or_path}")
+        return parse_experiment(
+            p.read_text(encoding="utf-8"), source=str(p), base=p.resolve().parent
+        )
+    entry = REGISTRY.entry("experiment", str(name_or_path))
+    return parse_experiment(entry.obj, source=f"experiment {name_or_path}", base=entry.meta.get("folder"))
 
 
 def dump_experiment(cfg: ExperimentConfig) -> str:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ail.config import ExperimentConfig
-from ail.processes import READY
+from world_server.main import READY
 from protocol.acl import WATCHER, write_deployment
 from protocol.zconfig import free_tcp_endpoint
 

@@ -18,20 +18,81 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import msgspec
+
+from protocol.messages import Event, Kind
 from world_server.game import AgentGame
 from world_server.ledger import Entry, entry_json
 
-GAME_COLUMNS = (
-    "condition", "seed", "game", "agent", "role", "steps", "env_return", "paid", "received",
-    "net", "offers", "accepted", "honored", "cheated", "demonstrated", "start_state",
-    "end_state", "terminal", "noops", "cum_net", "balance",
-)  # fmt: skip
+
+
+class GameRow(msgspec.Struct, frozen=True, kw_only=True):
+    """One row of ``games.csv``: one agent in one game (the columns, defined once)."""
+
+    condition: str
+    seed: int
+    game: int
+    agent: str
+    kind: Kind  # observer, mentor or both
+    role: str  # the domain role it plays
+    steps: int
+    env_return: float  # Σ_t γ^t R(s_t), start included
+    paid: float  # side payments made
+    received: float  # side payments received
+    net: float  # env_return - paid + received
+    offers: int  # offers made (an observer) or received (a mentor) that the world forwarded
+    accepted: int
+    honored: int
+    cheated: int
+    demonstrated: int  # contracts whose cell this mentor passed
+    start_state: int
+    end_state: int
+    terminal: bool  # the game ended at a terminal state (not at max_steps)
+    noops: int  # steps whose action was missing or invalid (the agent stayed)
+    cum_net: float  # running sum of net over this (condition, seed)
+    balance: float  # ledger balance after the game
+
+
+GAME_COLUMNS: tuple[str, ...] = GameRow.__struct_fields__
+
+
+class _EventLine(msgspec.Struct, frozen=True):
+    """One line of ``events.jsonl``."""
+
+    condition: str
+    seed: int
+    game: int
+    event: Event
+
+
+_JSON = msgspec.json.Encoder()
 RESULT_FILES = (
     "games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "states.csv", "summary.json",
     "config.toml",
 )  # fmt: skip
 METRIC_COLUMNS = ("condition", "seed", "game", "agent", "metric", "value")
 STATE_COLUMNS = ("condition", "seed", "game", "agent", "state", "row", "col", "aux")
+
+
+def _cells(row: GameRow) -> list[str | int]:
+    """A row as CSV cells: floats by :func:`fmt_float`, bools as 0 / 1."""
+    out: list[str | int] = []
+    for name in GAME_COLUMNS:
+        v = getattr(row, name)
+        out.append(fmt_float(v) if isinstance(v, float) else int(v) if isinstance(v, bool) else v)
+    return out
+
+
+def read_games(path: Path) -> list[GameRow]:
+    """The rows of a ``games.csv`` (validated by the same definition that wrote them)."""
+    with path.open(encoding="utf-8", newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or tuple(rows[0]) != GAME_COLUMNS:
+        raise ValueError(f"{path}: expected the columns {', '.join(GAME_COLUMNS)}")
+    return [
+        msgspec.convert(dict(zip(GAME_COLUMNS, r, strict=True)), GameRow, strict=False)
+        for r in rows[1:]
+    ]
 
 
 def fmt_float(x: float) -> str:
@@ -92,15 +153,14 @@ class ResultsWriter:
         self._state_keys: tuple[str, ...] = ()
         self.cells: tuple[tuple[int, int], ...] = ()
         self._totals: dict[tuple[str, int, str], _RunTotals] = {}
-        self._roles: dict[str, str] = {}
+        self._kinds: dict[str, str] = {}
         self.extra: dict[str, Any] = {}
         self.flush()
 
     # -- sinks for one (condition, seed) run ---------------------------------------
 
-    def event(self, condition: str, seed: int, event: Mapping[str, Any]) -> None:
-        line = {"condition": condition, "seed": seed, **_jsonable(dict(event))}
-        self._events.write(json.dumps(line, separators=(",", ":")) + "\n")
+    def event(self, condition: str, seed: int, game: int, event: Event) -> None:
+        self._events.write(_JSON.encode(_EventLine(condition, seed, game, event)).decode() + "\n")
 
     def ledger_entry(self, condition: str, seed: int, entry: Entry) -> None:
         self._ledger.write(entry_json(entry, condition=condition, seed=seed) + "\n")
@@ -109,7 +169,7 @@ class ResultsWriter:
         """Append one game's rows and make them durable."""
         for r in records:
             tot = self._totals.setdefault((condition, seed, r.agent), _RunTotals())
-            self._roles[r.agent] = r.kind
+            self._kinds[r.agent] = str(r.kind)
             tot.cum_net += r.net
             tot.env_return += r.env_return
             tot.paid += r.paid
@@ -121,15 +181,15 @@ class ResultsWriter:
             tot.games += 1
             if r.terminal:
                 tot.terminal_states[r.end_state] = tot.terminal_states.get(r.end_state, 0) + 1
-            self._csv.writerow(
-                (
-                    condition, seed, game, r.agent, r.kind, r.steps, fmt_float(r.env_return),
-                    fmt_float(r.paid), fmt_float(r.received), fmt_float(r.net), r.offers,
-                    r.accepted, r.honored, r.cheated, r.demonstrated, r.start_state,
-                    r.end_state, int(r.terminal), r.noops, fmt_float(tot.cum_net),
-                    fmt_float(r.balance),
-                )
+            row = GameRow(
+                condition=condition, seed=seed, game=game, agent=r.agent, kind=r.kind,
+                role=r.role, steps=r.steps, env_return=r.env_return, paid=r.paid,
+                received=r.received, net=r.net, offers=r.offers, accepted=r.accepted,
+                honored=r.honored, cheated=r.cheated, demonstrated=r.demonstrated,
+                start_state=r.start_state, end_state=r.end_state, terminal=r.terminal,
+                noops=r.noops, cum_net=tot.cum_net, balance=r.balance,
             )  # fmt: skip
+            self._csv.writerow(_cells(row))
             for key in sorted(r.metrics):
                 self._metrics_csv.writerow(
                     (condition, seed, game, r.agent, key, fmt_float(r.metrics[key]))
@@ -177,7 +237,7 @@ class ResultsWriter:
             for agent, runs in agents.items():
                 finals = [t.cum_net for t in runs]
                 block[agent] = {
-                    "role": self._roles.get(agent, ""),
+                    "kind": self._kinds.get(agent, ""),
                     "seeds": len(runs),
                     "games": runs[0].games,
                     "cum_net_mean": _mean(finals),

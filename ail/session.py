@@ -1,9 +1,11 @@
 """Running an experiment: the same sequence for every transport.
 
-For each condition and seed: seat the agents, welcome them with their public model and
-derived seed, play the games through the world's loop, write rows per game. ``ail sim``
-passes an in-process hub; ``ail run`` a Zenoh hub whose agents are other processes.
-Nothing else differs, which is why their results are identical row for row.
+For each condition and seed: seat the agents, welcome them with their public model,
+derived seed and settings, play the games through the world's loop, write rows per
+game. ``ail sim`` passes an in-process hub (brains called directly, or every message as
+bytes through the codec with ``wire = True``); ``ail run`` a Zenoh hub whose agents are
+other processes. Nothing else differs, which is why their results are identical byte
+for byte.
 """
 
 from __future__ import annotations
@@ -16,16 +18,18 @@ from typing import Any
 
 import numpy as np
 
-from ail.agents import build_agent
-from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment
+from agent.brain import build_agent
+from agent.endpoint import AgentEndpoint
+from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment, to_table
 from ail.progress import Progress
 from ail.results import ResultsWriter
 from mdp.domain import Domain, load_domain
-from protocol.messages import Welcome
+from protocol.messages import Event, RunStart, Welcome, WorldEvent
 from world_server.game import Seat, World
 from world_server.join import derive_seed, public_model
 from world_server.ledger import Ledger
 from world_server.ports import AgentHub, InProcessHub
+from world_server.wire import LoopbackHub
 
 HubFactory = Callable[[ExperimentConfig, ConditionConfig, int, tuple[AgentConfig, ...]], AgentHub]
 
@@ -47,13 +51,26 @@ def run_id(cfg: ExperimentConfig, condition: str, seed: int) -> str:
 def in_process_hub(
     cfg: ExperimentConfig, cond: ConditionConfig, seed: int, agents: tuple[AgentConfig, ...]
 ) -> AgentHub:
+    """Brains called directly: the fastest way to run an experiment."""
     return InProcessHub({a.name: build_agent(a) for a in agents})
+
+
+def loopback_hub(
+    cfg: ExperimentConfig, cond: ConditionConfig, seed: int, agents: tuple[AgentConfig, ...]
+) -> AgentHub:
+    """Every message as bytes through the codec to each agent's own protocol endpoint."""
+    return LoopbackHub({a.name: AgentEndpoint(a.name, a.kind, build_agent) for a in agents})
+
+
+def max_steps_of(cfg: ExperimentConfig, domain: Domain) -> int:
+    """The experiment's step limit, else the map's own ``max_steps:``."""
+    return domain.max_steps if cfg.max_steps is None else cfg.max_steps
 
 
 def welcomes(
     cfg: ExperimentConfig, domain: Domain, agents: tuple[AgentConfig, ...], rid: str, seed: int
 ) -> dict[str, Welcome]:
-    """Each agent's join message: its public model and its derived seed."""
+    """Each agent's Welcome: its public model, its derived seed and its settings."""
     return {
         a.name: Welcome(
             rid,
@@ -63,14 +80,26 @@ def welcomes(
                 domain,
                 a.domain_role,
                 gamma=cfg.gamma,
-                max_steps=cfg.max_steps,
+                max_steps=max_steps_of(cfg, domain),
                 start_role=a.start_role,
             ),
             cfg.games,
             {b.name: b.kind for b in agents if b.name != a.name},
+            to_table(a),
         )
         for a in agents
     }
+
+
+def run_start(
+    cfg: ExperimentConfig, domain: Domain, cond: ConditionConfig, seed: int
+) -> RunStart:
+    """What monitors are told when a (condition, seed) begins."""
+    agents = cfg.agents_for(cond)
+    return RunStart(
+        run_id(cfg, cond.name, seed), cfg.name, cond.name, seed, domain.name, domain.to_text(),
+        {a.name: a.kind for a in agents}, {a.name: a.domain_role for a in agents}, cfg.games,
+    )  # fmt: skip
 
 
 def play_run(
@@ -86,25 +115,26 @@ def play_run(
     agents = cfg.agents_for(cond)
     rid = run_id(cfg, cond.name, seed)
 
-    def on_event(event: dict[str, Any]) -> None:
-        writer.event(cond.name, seed, event)
-        hub.monitor(cond.name, seed, event)
+    def on_event(game: int, event: Event) -> None:
+        writer.event(cond.name, seed, game, event)
+        hub.monitor(WorldEvent(rid, game, event))
 
     ledger = Ledger(
         [a.name for a in agents], sink=lambda e: writer.ledger_entry(cond.name, seed, e)
     )
     world = World(
         domain,
-        [Seat(a.name, a.domain_role, a.kind, a.start_role, a.target) for a in agents],
+        [Seat(a.name, a.domain_role, a.kind, a.start_role, a.observer.target) for a in agents],
         hub,
         np.random.default_rng(derive_seed(seed, "world")),
+        run_id=rid,
         gamma=cfg.gamma,
-        max_steps=cfg.max_steps,
+        max_steps=max_steps_of(cfg, domain),
         ledger=ledger,
         endowment=cfg.endowment,
         on_event=on_event,
     )
-    hub.welcome(welcomes(cfg, domain, agents, rid, seed))
+    hub.welcome(run_start(cfg, domain, cond, seed), welcomes(cfg, domain, agents, rid, seed))
     try:
         for g in range(cfg.games):
             records = world.play(g, record=g in cfg.record_games)
@@ -114,7 +144,8 @@ def play_run(
         hub.close()
     writer.extra.setdefault("world", {})[rid] = {
         "noops": world.stats.noops,
-        "bad_reports": world.stats.bad_reports,
+        "bad_offers": world.stats.bad_offers,
+        "bad_replies": world.stats.bad_replies,
         "refused_transfers": world.stats.refused_transfers,
         "ledger_total": ledger.total(),
     }

@@ -10,8 +10,10 @@ recomputed at the end of every game (the paper's "Results" section). A mentor th
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Annotated
 
+import msgspec
 import numpy as np
 
 from mdp.dirichlet import SparseDirichlet
@@ -19,6 +21,21 @@ from mdp.model import BoolArray, FloatArray, IntArray, Transitions
 from mdp.solve import q_values, solve_policy_iteration
 
 TIE_TOL = 1e-9  # actions whose Q is this close (relative) to the best are equally good
+_Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e300)]
+
+
+class LearnerSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """How an agent learns τ̂ and acts on it (the ``[agents.learner]`` table of an experiment)."""
+
+    #: ε of ε-greedy exploration (the paper: 0.05); a pure mentor never explores
+    epsilon: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.05
+    #: Dirichlet pseudo-count for each geometrically possible successor of (s, a)
+    prior: _Positive = 0.1
+    #: extra pseudo-count on "stays in place" for every (s, a): a prior belief that an
+    #: untried move most likely does nothing
+    prior_stay: Annotated[float, msgspec.Meta(ge=0.0, le=1e300)] = 0.0
+    #: pseudo-count mass of the τ rows the agent knows a priori (its expertise)
+    known_strength: _Positive = 1000.0
 
 
 class ModelLearner:
@@ -75,15 +92,19 @@ class ModelLearner:
         """τ̂: the mean of the Dirichlet counts."""
         return self.counts.mean()
 
-    def observe(self, states: Sequence[int], actions: Sequence[int]) -> None:
-        """Count this agent's own transitions s_t --a_t--> s_{t+1} of one game."""
-        n = min(len(actions), len(states) - 1)
-        if n <= 0:
+    def observe(self, states: Sequence[int], actions: Mapping[int, int]) -> None:
+        """Count this agent's own transitions s_t --a_t--> s_{t+1} of one game.
+
+        ``actions`` maps each step t to the action taken there; a step without one (an
+        action that never reached the world, which then left the agent in place) teaches
+        nothing and is skipped.
+        """
+        ts = np.array([t for t in sorted(actions) if 0 <= t < len(states) - 1], dtype=np.int64)
+        if ts.size == 0:
             return
-        s = np.asarray(states[:n], dtype=np.int64)
-        a = np.asarray(actions[:n], dtype=np.int64)
-        s2 = np.asarray(states[1 : n + 1], dtype=np.int64)
-        self.counts.observe_many(s, a, s2)
+        path = np.asarray(states, dtype=np.int64)
+        a = np.array([actions[int(t)] for t in ts], dtype=np.int64)
+        self.counts.observe_many(path[ts], a, path[ts + 1])
 
     def replan(self) -> None:
         """Policy iteration on τ̂, warm-started from the current policy."""

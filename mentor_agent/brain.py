@@ -10,31 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from mdp.learner import ModelLearner
 from mentor_agent.acceptance import Decision, decide
+from mentor_agent.settings import MentorSettings
 from mentor_agent.trust import TrustBook, TrustStrategy
-from protocol.messages import Offer, OfferReply, Outcome, PublicModel, Reason, Settlement
-from protocol.negotiation import State
-
-_OUTCOME_STATE = {
-    Outcome.HONORED: State.HONORED,
-    Outcome.CHEATED: State.CHEATED,
-    Outcome.EXPIRED: State.EXPIRED,
-}
-
-
-@dataclass(frozen=True, slots=True)
-class MentorSettings:
-    """The mentor's knobs (a slice of the agent config, which holds the defaults)."""
-
-    responds: bool
-    acceptance: Literal["rollouts", "exact"]
-    rollouts: int
-    accept_fraction: float
+from protocol.messages import Offer, OfferReply, PublicModel, Reason, Settlement
 
 
 @dataclass(slots=True)
@@ -85,15 +68,14 @@ class MentorRole:
 
     def answer(self, offer: Offer, rng: np.random.Generator) -> OfferReply:
         """Alg. 2, after the trust and availability checks."""
-        cid = offer.contract_id
         if not self.settings.responds:
-            return OfferReply(cid, False, Reason.IGNORES_OFFERS)
-        if self._invalid(offer):
-            return OfferReply(cid, False, Reason.INVALID)
+            return OfferReply(offer, False, Reason.IGNORES_OFFERS)
+        if self._invalid(offer):  # the world forwards only valid offers: a defence in depth
+            return OfferReply(offer, False, Reason.INVALID)
         if self.plan is not None:
-            return OfferReply(cid, False, Reason.BUSY)
+            return OfferReply(offer, False, Reason.BUSY)
         if not self.trust.will_negotiate(offer.observer, rng):
-            return OfferReply(cid, False, Reason.DISTRUST)
+            return OfferReply(offer, False, Reason.DISTRUST)
         m = self.model
         target = (np.arange(m.n_states) % m.n_cells) == offer.cell
         decision = decide(
@@ -112,9 +94,9 @@ class MentorRole:
         )
         self.last_reach = decision.reach
         if not decision.accept:
-            return OfferReply(cid, False, Reason.PRICE_TOO_LOW)
-        self.plan = _Plan(cid, offer.cell, decision)
-        return OfferReply(cid, True, Reason.ACCEPTED)
+            return OfferReply(offer, False, Reason.PRICE_TOO_LOW)
+        self.plan = _Plan(offer.contract_id, offer.cell, decision)
+        return OfferReply(offer, True, Reason.ACCEPTED)
 
     def action(self, s: int) -> int | None:
         """The demonstration's action at ``s``, or None once the cell has been passed."""
@@ -129,4 +111,4 @@ class MentorRole:
     def settlement(self, msg: Settlement) -> None:
         for st in msg.settled:
             if st.contract.mentor == self.name:
-                self.trust.record(st.contract.observer, _OUTCOME_STATE[st.outcome])
+                self.trust.record(st.contract.observer, st.outcome)

@@ -6,15 +6,16 @@ A trust strategy is asked, for every offer from an observer, :meth:`~TrustStrate
 will_negotiate` ``(history, rng) -> bool``; ``False`` declines outright (the contract is
 REJECTED with ``reason=DISTRUST``) before Alg. 2 is even consulted.
 
-**The history** with one observer is a sequence of :class:`Move`, oldest first:
+**The history** with one observer is a sequence of negotiation states
+(:class:`protocol.negotiation.State`, the one vocabulary of contract outcomes), oldest first:
 
 * ``HONORED`` / ``CHEATED`` — the outcome of a *settled* contract (the observer's move);
-* ``REFUSED`` — an offer this strategy declined for distrust (the mentor's own move, as
+* ``REJECTED`` — an offer this strategy declined for distrust (the mentor's own move, as
   Axelrod's history holds both players' moves).
 
 Contracts that end EXPIRED (the mentor never reached s: nothing was owed), REJECTED by
 Alg. 2 or TIMED_OUT leave no mark: they are neither cooperation nor defection
-(:func:`move_of`). A refused offer produces no contract, so without the REFUSED marks a
+(:func:`move_of`). A refused offer produces no contract, so without the REJECTED marks a
 tit-for-tat could never tell a punishment already served from one still due; with
 them, TFT is "refuse exactly one offer after each cheat". :class:`TrustBook` keeps one
 history per observer and appends the marks.
@@ -33,8 +34,8 @@ tit_for_two_tats         ``h[-2:]`` is CHEATED, CHEATED (a refusal breaks       
 forgiving_tit_for_tat g  ``h[-1]`` is CHEATED and a uniform draw u ≥ g, i.e.     1       iff 0<g<1
                          after a cheat it still trusts with probability g
                          (generous TFT; one draw per offer that follows a cheat)
-forgetful_grudger k      the latest non-REFUSED move is CHEATED and fewer than   k       no
-                         k REFUSED follow it: k refusals per cheat, then forget
+forgetful_grudger k      the latest non-REJECTED move is CHEATED and fewer than   k       no
+                         k REJECTED follow it: k refusals per cheat, then forget
                          (Axelrod's ForgetfulGrudger; k = 1 is tit_for_tat)
 =======================  ======================================================  ======  ==========
 
@@ -49,7 +50,6 @@ from __future__ import annotations
 import abc
 import math
 from collections.abc import Sequence
-from enum import StrEnum
 from typing import ClassVar, TypedDict
 
 import numpy as np
@@ -63,7 +63,6 @@ __all__ = [
     "ForgetfulGrudger",
     "ForgivingTitForTat",
     "GrimTrigger",
-    "Move",
     "SuspiciousTitForTat",
     "TitForTat",
     "TitForTwoTats",
@@ -77,15 +76,7 @@ __all__ = [
 KIND = "trust"
 
 
-class Move(StrEnum):
-    """One mark in the history with an observer."""
-
-    HONORED = "honored"
-    CHEATED = "cheated"
-    REFUSED = "refused"
-
-
-def move_of(state: State) -> Move | None:
+def move_of(state: State) -> State | None:
     """The mark a finished contract leaves: HONORED / CHEATED, or none (see module doc)."""
     if state not in TERMINAL_STATES:
         raise LocalProtocolError(
@@ -96,11 +87,7 @@ def move_of(state: State) -> Move | None:
             + ")",
             got=state,
         )
-    if state is State.HONORED:
-        return Move.HONORED
-    if state is State.CHEATED:
-        return Move.CHEATED
-    return None
+    return state if state in (State.HONORED, State.CHEATED) else None
 
 
 class TrustClassifier(TypedDict):
@@ -121,17 +108,17 @@ class TrustStrategy(Strategy):
         return self.CLASSIFIER.copy()
 
     @abc.abstractmethod
-    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
         """``False`` declines the offer outright (reason ``DISTRUST``)."""
 
 
-def _punishment_due(history: Sequence[Move], k: int) -> bool:
-    """The latest non-REFUSED move is CHEATED and fewer than ``k`` refusals follow it."""
+def _punishment_due(history: Sequence[State], k: int) -> bool:
+    """The latest non-REJECTED move is CHEATED and fewer than ``k`` refusals follow it."""
     for served, move in enumerate(reversed(history)):
         if served >= k:
             return False
-        if move is not Move.REFUSED:
-            return move is Move.CHEATED
+        if move is not State.REJECTED:
+            return move is State.CHEATED
     return False
 
 
@@ -142,7 +129,7 @@ class AlwaysTrust(TrustStrategy):
     name = "always_trust"
     CLASSIFIER = TrustClassifier(memory_depth=0, stochastic=False, retaliates=False, forgives=True)
 
-    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
         return True
 
 
@@ -155,8 +142,8 @@ class GrimTrigger(TrustStrategy):
         memory_depth=math.inf, stochastic=False, retaliates=True, forgives=False
     )
 
-    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
-        return Move.CHEATED not in history
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
+        return State.CHEATED not in history
 
 
 @REGISTRY.register(KIND, "tit_for_tat")
@@ -166,7 +153,7 @@ class TitForTat(TrustStrategy):
     name = "tit_for_tat"
     CLASSIFIER = TrustClassifier(memory_depth=1, stochastic=False, retaliates=True, forgives=True)
 
-    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
         return not _punishment_due(history, 1)
 
 
@@ -177,7 +164,7 @@ class SuspiciousTitForTat(TrustStrategy):
     name = "suspicious_tit_for_tat"
     CLASSIFIER = TrustClassifier(memory_depth=1, stochastic=False, retaliates=True, forgives=True)
 
-    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
         return bool(history) and not _punishment_due(history, 1)
 
 
@@ -188,8 +175,8 @@ class TitForTwoTats(TrustStrategy):
     name = "tit_for_two_tats"
     CLASSIFIER = TrustClassifier(memory_depth=2, stochastic=False, retaliates=True, forgives=True)
 
-    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
-        return list(history[-2:]) != [Move.CHEATED, Move.CHEATED]
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
+        return list(history[-2:]) != [State.CHEATED, State.CHEATED]
 
 
 @REGISTRY.register(KIND, "forgiving_tit_for_tat")
@@ -209,7 +196,7 @@ class ForgivingTitForTat(TrustStrategy):
         c["retaliates"] = self.g < 1.0
         return c
 
-    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
         if not _punishment_due(history, 1):
             return True
         return bool(rng.random() < self.g)
@@ -231,7 +218,7 @@ class ForgetfulGrudger(TrustStrategy):
         c["memory_depth"] = self.k
         return c
 
-    def will_negotiate(self, history: Sequence[Move], rng: np.random.Generator) -> bool:
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
         return not _punishment_due(history, self.k)
 
 
@@ -255,7 +242,7 @@ class TrustBook:
         if not isinstance(strategy, TrustStrategy):
             raise TypeError(f"TrustBook needs a TrustStrategy, got {strategy!r}")
         self.strategy = strategy
-        self._histories: dict[str, list[Move]] = {}
+        self._histories: dict[str, list[State]] = {}
         self._players: dict[str, TrustStrategy] = {}
 
     def _player(self, observer: str) -> TrustStrategy:
@@ -271,10 +258,10 @@ class TrustBook:
         history = self._histories[observer]
         yes = player.will_negotiate(tuple(history), rng)
         if not yes:
-            history.append(Move.REFUSED)
+            history.append(State.REJECTED)
         return yes
 
-    def record(self, observer: str, state: State) -> Move | None:
+    def record(self, observer: str, state: State) -> State | None:
         """Note how a contract with ``observer`` ended; only settled ones leave a mark."""
         move = move_of(state)
         self._player(observer)
@@ -282,12 +269,12 @@ class TrustBook:
             self._histories[observer].append(move)
         return move
 
-    def history(self, observer: str) -> tuple[Move, ...]:
+    def history(self, observer: str) -> tuple[State, ...]:
         return tuple(self._histories.get(observer, ()))
 
     def refusals(self, observer: str) -> int:
         """How many offers from ``observer`` were declined for distrust."""
-        return self.history(observer).count(Move.REFUSED)
+        return self.history(observer).count(State.REJECTED)
 
     def observers(self) -> list[str]:
         return sorted(self._histories)

@@ -13,8 +13,6 @@ contract as its honesty strategy says.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -31,7 +29,8 @@ from observer_agent.imitation import (
     kl_divergences,
     random_action_chain,
 )
-from observer_agent.pricing import OfferBook, PricingConfig
+from observer_agent.pricing import OfferBook
+from observer_agent.settings import ObserverSettings
 from observer_agent.vod import (
     NormalGamma,
     StateValuePosteriors,
@@ -49,10 +48,6 @@ from protocol.messages import (
     Reason,
     Transfer,
 )
-
-TargetKind = Literal["start", "goal"]
-_TARGET_KINDS: tuple[str, ...] = ("start", "goal")
-
 
 def goal_states(model: PublicModel, s: int) -> IntArray:
     """The states an observer at ``s`` may ask to be shown under ``target = "goal"``.
@@ -81,29 +76,6 @@ def goal_states(model: PublicModel, s: int) -> IntArray:
     return np.array([model.lift(s, int(c)) for c in goal], dtype=np.int64)
 
 
-@dataclass(frozen=True, slots=True)
-class ObserverSettings:
-    """The observer's knobs (a slice of the agent config, which holds the defaults)."""
-
-    imitate: bool
-    offers: bool
-    delta: float
-    regret_models: int
-    prior: NormalGamma
-    pricing: PricingConfig  # the ceiling's kind, N of Alg. 1, probes per game
-    # the state whose visit an offer buys: the observer's own (Alg. 1) or its goal
-    target: TargetKind = "start"
-    # Dirichlet pseudo-count mass on each row of the mentor chain P_m used by Eq. 2 (its
-    # base: the observer's own model under a uniformly random action); 0 = ML estimate
-    mentor_prior: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.target not in _TARGET_KINDS:
-            raise ValueError(f"target must be one of {_TARGET_KINDS}, got {self.target!r}")
-        if not self.mentor_prior >= 0:
-            raise ValueError(f"mentor_prior must be >= 0, got {self.mentor_prior}")
-
-
 class ObserverRole:
     """Everything an observer decides besides its moves (which its learner makes)."""
 
@@ -126,7 +98,7 @@ class ObserverRole:
         self.n_games = n_games
         self.chain = MentorChain(model)
         self.posteriors = {m: StateValuePosteriors(model.n_states, settings.prior) for m in mentors}
-        self.books = {m: OfferBook(settings.pricing) for m in mentors}
+        self.books = {m: OfferBook(settings.pricing_config) for m in mentors}
         self.paid_history: dict[str, list[bool]] = {m: [] for m in mentors}
         self._aug_policy: IntArray | None = None
         self.inferred: IntArray = np.full(model.n_states, -1, dtype=np.int64)
@@ -145,9 +117,9 @@ class ObserverRole:
     def _ceiling(self, mentor: str, s: int, values: FloatArray, rng: np.random.Generator) -> float:
         post = self.posteriors[mentor].posterior(s)
         d = self.settings.delta
-        if self.settings.pricing.pricing == "regret":
+        if self.settings.pricing == "regret":
             return max(0.0, float(policy_regret(post, values[:, s], d)))
-        return bayesian_vod(post, d, self.settings.pricing.n_samples, rng)
+        return bayesian_vod(post, d, self.settings.vod_samples, rng)
 
     def game_start(
         self, game: int, states: Mapping[str, int], rng: np.random.Generator
@@ -176,7 +148,7 @@ class ObserverRole:
         post = self.posteriors[mentor].posterior(s)
         ceiling = self._ceiling(mentor, s, values, rng)
         self.metrics = {
-            "vod": bayesian_vod(post, self.settings.delta, self.settings.pricing.n_samples, rng),
+            "vod": bayesian_vod(post, self.settings.delta, self.settings.vod_samples, rng),
             "vod_exact": bayesian_vod_exact(post, self.settings.delta),
             "regret": regrets[mentor],
             "ceiling": ceiling,
@@ -197,7 +169,9 @@ class ObserverRole:
         cell = self.model.cell_of(s)
         return (Offer(cid, self.game, self.name, mentor, s, cell, s_m, float(price), probe),)
 
-    def offer_answered(self, offer: Offer, reply: OfferReply) -> tuple[Offer, ...]:
+    def offer_answered(self, reply: OfferReply) -> tuple[Offer, ...]:
+        """Learn the price from one answer; after ``price_too_low``, maybe probe higher."""
+        offer = reply.offer
         book = self.books.get(offer.mentor)
         if book is None:
             return ()
@@ -207,7 +181,7 @@ class ObserverRole:
         if reply.reason is not Reason.PRICE_TOO_LOW:
             return ()  # distrust, busy, a timeout: nothing learnt about the price
         book.record(offer.s, offer.s_m, offer.price, False)
-        if offer.probe + 1 >= self.settings.pricing.probes_per_game:
+        if offer.probe + 1 >= self.settings.probes:
             return ()
         return self._offer(offer.mentor, offer.s, offer.s_m, self._last_ceiling, offer.probe + 1)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 from typing import Final
 
 __all__ = [
@@ -32,6 +33,8 @@ __all__ = [
     "check_probability",
     "check_real",
     "describe",
+    "split_validation",
+    "value_at",
 ]
 
 MAX_REPR: Final = 200
@@ -180,3 +183,31 @@ def check_name(owner: str, field: str, value: object) -> str:
     if not isinstance(value, str) or not value:
         raise InvalidValueError(owner, field, "a non-empty str", value)
     return value
+
+
+# ----------------------------------------------------------------- msgspec's errors
+
+
+def split_validation(err: Exception) -> tuple[str, str]:
+    """msgspec's ``"Expected `int`, got `str` - at `$.agents[0].epsilon`"`` as the text and
+    the path after ``$`` (``".agents[0].epsilon"``; ``""`` at the top)."""
+    text, _, where = str(err).partition(" - at `$")
+    return text, where.removesuffix("`")
+
+
+_STEP: Final = re.compile(r"\.([^.\[]+)|\[(\d+)\]|\[\.\.\.\]")
+
+
+def value_at(data: object, path: str) -> object:
+    """The value at a msgspec error path in the untyped ``data`` it came from, or UNSET
+    (a dict key msgspec does not name, ``[...]``, cannot be followed)."""
+    node = data
+    for m in _STEP.finditer(path):
+        key, index = m.group(1), m.group(2)
+        if key is not None and isinstance(node, dict) and key in node:
+            node = node[key]
+        elif index is not None and isinstance(node, list | tuple) and int(index) < len(node):
+            node = node[int(index)]
+        else:
+            return UNSET
+    return node

@@ -1,18 +1,18 @@
-"""Every Zenoh key expression of the protocol, built from validated parts (docs/PROTOCOL.md).
+"""Every Zenoh key expression of the protocol, built from validated parts (docs/PROTOCOL.md §2).
 
 All keys live under ``ail/<run>/`` so that runs sharing a network are isolated, and are
-grouped by the process that *owns* them (declares the queryable or publishes), which is
-what an access-control rule names:
+grouped by the process that *owns* them (declares the queryable, publishes, holds the
+token), which is what an access-control rule names:
 
-- ``ail/<run>/world/...``        the world: join, game announcements, states, ledger
-- ``ail/<run>/agent/<name>/...`` one agent: its step queryable and its control queryable
-- ``ail/<run>/mentor/<name>/...`` one mentor: its negotiation queryable
+- ``ail/<run>/world/...``          the world: the join queryables and what it publishes
+- ``ail/<run>/agent/<name>/...``   one agent: its control queryable and its actions
 - ``ail/<run>/alive/<role>/<name>`` liveliness tokens
 
-Per-agent keys put the name in the same chunk position under one prefix, so the world's
-lockstep step is one query to ``ail/<run>/agent/*/act`` (QueryTarget.ALL,
-ConsolidationMode.NONE) collecting every agent's reply in one round trip, and an
-observer asks a mentor directly at ``ail/<run>/mentor/<name>/offer``.
+The world publishes every step's states on ``world/states``; each agent publishes its
+action on its own ``agent/<name>/act``, to which the world subscribes with
+``agent/*/act``. Everything else the world asks an agent (a Welcome, a game's start, the
+offers proposed to a mentor, the answers to an observer, the game's end, the settlement,
+the shutdown) is a query to that agent's ``agent/<name>/control``.
 
 Building a key from a bad part (a run id or name from configuration) raises
 :class:`InvalidValueError`; parsing a key received from the network that does not fit
@@ -42,19 +42,16 @@ __all__ = [
     "bench",
     "check_name",
     "check_role",
-    "contracts",
     "control_all",
+    "events",
     "game",
     "join",
-    "ledger",
-    "ledger_events",
-    "offer",
-    "offer_all",
+    "join_all",
     "parse_act",
     "parse_agent_control",
     "parse_alive",
+    "parse_join",
     "parse_key",
-    "parse_offer",
     "run_all",
     "states",
 ]
@@ -101,73 +98,57 @@ def _run(run: str) -> str:
 # -------------------------------------------------------------------- the world's keys
 
 
-def join(run: str) -> str:
-    """The world's join queryable: an agent's join request, answered by a Welcome."""
-    return f"{_run(run)}/world/join"
+def join(run: str, agent: str) -> str:
+    """Agent ``agent``'s join queryable (the world's): a JoinRequest, answered Joined.
+
+    One key per agent, so that access control can let only the login of ``agent`` ask
+    for its seat (docs/PROTOCOL.md §6).
+    """
+    return f"{_run(run)}/world/join/{check_name('agent', agent)}"
+
+
+def join_all(run: str) -> str:
+    """What the world declares its join queryable on: every agent's join key."""
+    return f"{_run(run)}/world/join/*"
 
 
 def game(run: str) -> str:
-    """Game start / end announcements, published by the world."""
+    """RunStart, GameStart and GameEnd, published by the world for monitors."""
     return f"{_run(run)}/world/game"
 
 
 def states(run: str) -> str:
-    """Every agent's state, published by the world every step."""
+    """Every step's StepRequest (every agent's state), published by the world."""
     return f"{_run(run)}/world/states"
 
 
-def ledger(run: str) -> str:
-    """The world's ledger queryable: signed transfer requests, answered with the verdict."""
-    return f"{_run(run)}/world/ledger/transfer"
-
-
 def events(run: str) -> str:
-    """Every world event (offers, answers, contracts, attestations, transfers,
-    settlements) as it happens, published by the world for monitors (``ail watch``)."""
+    """Every world event (offers, answers, contracts, attestations, transfers, settlements)
+    as it happens, published by the world for monitors (``ail watch``)."""
     return f"{_run(run)}/world/events"
-
-
-def ledger_events(run: str) -> str:
-    """Ledger events (transfers, refusals, settlements), published by the world."""
-    return f"{_run(run)}/world/ledger/events"
-
-
-def contracts(run: str) -> str:
-    """Contracts as the world recorded them, published by the world."""
-    return f"{_run(run)}/world/contracts"
 
 
 # ------------------------------------------------------------------ per-agent keys
 
 
 def act(run: str, agent: str) -> str:
-    """An agent's step queryable: the world's StepRequest, answered with its action."""
+    """Where agent ``agent`` publishes its signed Action of every step."""
     return f"{_run(run)}/agent/{check_name('agent', agent)}/act"
 
 
 def act_all(run: str) -> str:
-    """Every agent's step queryable: the lockstep step is one query here."""
+    """Every agent's actions: the world subscribes here."""
     return f"{_run(run)}/agent/*/act"
 
 
 def agent_control(run: str, agent: str) -> str:
-    """An agent's control queryable: game start, game end and settlement, by query."""
+    """An agent's control queryable: every request of the world to that agent."""
     return f"{_run(run)}/agent/{check_name('agent', agent)}/control"
 
 
 def control_all(run: str) -> str:
-    """Every agent's control queryable (one query per phase, like :func:`act_all`)."""
+    """Every agent's control queryable (one query for a message every agent gets alike)."""
     return f"{_run(run)}/agent/*/control"
-
-
-def offer(run: str, mentor: str) -> str:
-    """A mentor's negotiation queryable: an observer's Offer, answered with OfferReply."""
-    return f"{_run(run)}/mentor/{check_name('mentor', mentor)}/offer"
-
-
-def offer_all(run: str) -> str:
-    """Every mentor's negotiation queryable (for monitoring; offers go to one mentor)."""
-    return f"{_run(run)}/mentor/*/offer"
 
 
 def alive(run: str, role: str, agent: str) -> str:
@@ -187,12 +168,12 @@ def alive_all(run: str) -> str:
 
 
 def bench(run: str, name: str) -> str:
-    """A diagnostics queryable (benchmarks/bench_zenoh_rtt.py), outside the game keys."""
+    """A diagnostics key (the benchmarks), outside the game keys."""
     return f"{_run(run)}/bench/{check_name('name', name)}"
 
 
 def run_all(run: str) -> str:
-    """Everything of one run (for access-control rules and monitoring)."""
+    """Everything of one run (monitoring)."""
     return f"{_run(run)}/**"
 
 
@@ -203,26 +184,18 @@ def run_all(run: str) -> str:
 class KeyInfo:
     """A received key, taken apart: which key kind, which run, and whose."""
 
-    kind: str  # join | game | states | ledger | ledger_events | contracts | act | ...
+    kind: str  # join | game | states | events | act | agent_control | alive | bench
     run: str
     agent: str | None = None
     role: str | None = None
 
 
 _FIXED: Final = {
-    ("world", "join"): "join",
     ("world", "game"): "game",
     ("world", "states"): "states",
     ("world", "events"): "events",
-    ("world", "ledger", "transfer"): "ledger",
-    ("world", "ledger", "events"): "ledger_events",
-    ("world", "contracts"): "contracts",
 }
-_PER_AGENT: Final = {
-    ("agent", "act"): "act",
-    ("agent", "control"): "agent_control",
-    ("mentor", "offer"): "offer",
-}
+_PER_AGENT: Final = {("agent", "act"): "act", ("agent", "control"): "agent_control"}
 
 
 def _bad_key(key: object, expected: str) -> RemoteProtocolError:
@@ -231,7 +204,7 @@ def _bad_key(key: object, expected: str) -> RemoteProtocolError:
 
 def parse_key(key: object) -> KeyInfo:
     """Take apart any concrete protocol key (``str(sample.key_expr)``); wildcards and
-    keys of other runs' shapes raise RemoteProtocolError."""
+    keys of other shapes raise RemoteProtocolError."""
     if not isinstance(key, str):
         raise _bad_key(key, "a key expression str")
     parts = key.split("/")
@@ -242,6 +215,8 @@ def parse_key(key: object) -> KeyInfo:
         check_name("run", run)
         if rest in _FIXED:
             return KeyInfo(_FIXED[rest], run)
+        if len(rest) == 3 and rest[:2] == ("world", "join"):
+            return KeyInfo("join", run, check_name("agent", rest[2]))
         if len(rest) == 3 and rest[0] == "alive":
             return KeyInfo("alive", run, check_name("agent", rest[2]), check_role(rest[1]))
         if len(rest) == 3 and (rest[0], rest[2]) in _PER_AGENT:
@@ -253,36 +228,31 @@ def parse_key(key: object) -> KeyInfo:
     raise _bad_key(key, "a protocol key (docs/PROTOCOL.md, Keys)")
 
 
-def _parse_kind(key: object, kind: str) -> KeyInfo:
+def _parse_agent(key: object, kind: str) -> tuple[str, str]:
     info = parse_key(key)
-    if info.kind != kind:
+    if info.kind != kind or info.agent is None:
         raise _bad_key(key, f"a {kind} key, not {info.kind}")
-    return info
+    return info.run, info.agent
 
 
 def parse_act(key: object) -> tuple[str, str]:
-    """``(run, agent)`` of an ``ail/<run>/agent/<agent>/act`` key (a step reply's key)."""
-    info = _parse_kind(key, "act")
-    assert info.agent is not None  # set for every per-agent kind
-    return info.run, info.agent
+    """``(run, agent)`` of an ``ail/<run>/agent/<agent>/act`` key (an action's key)."""
+    return _parse_agent(key, "act")
 
 
 def parse_agent_control(key: object) -> tuple[str, str]:
-    """``(run, agent)`` of an ``ail/<run>/agent/<agent>/control`` key."""
-    info = _parse_kind(key, "agent_control")
-    assert info.agent is not None
-    return info.run, info.agent
+    """``(run, agent)`` of an ``ail/<run>/agent/<agent>/control`` key (a reply's key)."""
+    return _parse_agent(key, "agent_control")
 
 
-def parse_offer(key: object) -> tuple[str, str]:
-    """``(run, mentor)`` of an ``ail/<run>/mentor/<mentor>/offer`` key."""
-    info = _parse_kind(key, "offer")
-    assert info.agent is not None
-    return info.run, info.agent
+def parse_join(key: object) -> tuple[str, str]:
+    """``(run, agent)`` of an ``ail/<run>/world/join/<agent>`` key (a join query's key)."""
+    return _parse_agent(key, "join")
 
 
 def parse_alive(key: object) -> tuple[str, str, str]:
-    """``(run, role, agent)`` of a liveliness token key."""
-    info = _parse_kind(key, "alive")
-    assert info.agent is not None and info.role is not None
+    """``(run, role, agent)`` of a liveliness token's key."""
+    info = parse_key(key)
+    if info.kind != "alive" or info.role is None or info.agent is None:
+        raise _bad_key(key, f"an alive key, not {info.kind}")
     return info.run, info.role, info.agent

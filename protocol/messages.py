@@ -1,60 +1,151 @@
-"""Messages between the world and the agents, as frozen dataclasses.
+"""Every message of the protocol (docs/PROTOCOL.md §4), as msgspec Structs: the schema is the type.
 
-The same objects travel through both transports: the in-process port hands them to the
-brains directly (``ail sim``), the Zenoh port encodes them with msgpack (``ail run``).
-They carry only what the receiver may know: states, never actions; the public model of
-the domain, never τ to an observer. Agent-to-agent negotiation messages (``Offer``,
-``OfferReply``) are here too, since an observer and a mentor speak them directly.
+Each message is a frozen ``msgspec.Struct`` with ``forbid_unknown_fields`` and a tag (its
+class name, in the body's ``type`` field), so msgspec's decoder validates a peer's bytes as
+it parses them and names the failing path. Constraints that the type alone cannot say
+are ``Annotated`` metadata (:data:`NonNegInt`, :data:`Finite`, :data:`Money`); numpy
+arrays and CSR matrices (the public model) travel as documented maps and are checked by
+the codec's hooks (``protocol.codec``).
+
+Messages carry only what the receiver may know: states, never actions; the public model,
+never τ to an observer. Everything an agent signs carries the run and the game it belongs
+to (``run_id``, ``game``), so no signed message replays into another run or game.
+Construction in Python does not validate (msgspec validates on decode); the world and the
+agents only build messages from values they computed or already validated.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import sys
 from enum import StrEnum
+from typing import Annotated, Any, Final
 
+import msgspec
 import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
 
-from mdp.model import BoolArray, FloatArray, IntArray, Transitions
-from protocol.errors import (
-    InvalidValueError,
-    LocalProtocolError,
-    check_int,
-    check_name,
-    check_real,
-)
+from protocol.negotiation import State
+
+__all__ = [
+    "MESSAGES",
+    "Ack",
+    "Action",
+    "Answer",
+    "Answers",
+    "Attestation",
+    "BadMessage",
+    "Contract",
+    "Event",
+    "Finite",
+    "GameEnd",
+    "GameEndReply",
+    "GameStart",
+    "JoinRequest",
+    "Joined",
+    "Kind",
+    "Message",
+    "Money",
+    "NonNegInt",
+    "Offer",
+    "OfferReply",
+    "Offers",
+    "Proposals",
+    "PublicModel",
+    "Reason",
+    "Replies",
+    "RunStart",
+    "Settled",
+    "Settlement",
+    "Shutdown",
+    "StepRequest",
+    "Transfer",
+    "TransferReceipt",
+    "Welcome",
+    "WorldEvent",
+]
+
+_MAX: Final = sys.float_info.max
+NonNegInt = Annotated[int, msgspec.Meta(ge=0)]
+"""Games, steps, states, cells, probes: ints >= 0 (a bool is never an int on the wire)."""
+Seed = Annotated[int, msgspec.Meta(ge=0)]  # a uint64 (msgpack carries up to 2**64 - 1)
+Finite = Annotated[float, msgspec.Meta(ge=-_MAX, le=_MAX)]
+"""A float that is neither NaN nor ±inf (the bounds reject both; an int is accepted)."""
+Money = Annotated[float, msgspec.Meta(ge=0.0, le=_MAX)]
+"""A finite amount >= 0."""
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+Transitions = sp.csr_array
+
+
+class Kind(StrEnum):
+    """What an agent is: an observer learns and buys, a mentor sells, both does both."""
+
+    OBSERVER = "observer"
+    MENTOR = "mentor"
+    BOTH = "both"
+
+    @property
+    def observes(self) -> bool:
+        return self is not Kind.MENTOR
+
+    @property
+    def mentors(self) -> bool:
+        return self is not Kind.OBSERVER
+
+    def hosts(self, kind: Kind) -> bool:
+        """A process started as ``self`` can host an agent of ``kind`` (an observer or a
+        mentor process can host a both-agent)."""
+        return self is kind or kind is Kind.BOTH
 
 
 class Reason(StrEnum):
-    """Why a mentor answered an offer as it did (OfferReply.reason)."""
+    """Why an offer was answered as it was (``OfferReply.reason``)."""
 
     ACCEPTED = "accepted"
     PRICE_TOO_LOW = "price_too_low"  # the re-planned policy does not visit s often enough
-    DISTRUST = "distrust"  # the trust strategy declines this observer
-    BUSY = "busy"  # already demonstrating for someone this game
-    IGNORES_OFFERS = "ignores_offers"  # a control mentor
-    TIMEOUT = "timeout"  # no answer before the deadline (set by the asker)
-    INVALID = "invalid"  # the offer failed validation
+    DISTRUST = "distrust"  # the mentor's trust strategy declines this observer
+    BUSY = "busy"  # the mentor already accepted another offer this game
+    IGNORES_OFFERS = "ignores_offers"  # a control mentor (setting responds = false)
+    TIMEOUT = "timeout"  # no valid answer in time (set by the world, never by a mentor)
+    INVALID = "invalid"  # the offer broke a rule (the world's checks, or the mentor's own)
 
 
-class Outcome(StrEnum):
-    """How a contract ended, as the world's ledger settles it."""
-
-    HONORED = "honored"
-    CHEATED = "cheated"
-    EXPIRED = "expired"  # the mentor never passed s: nothing was owed
+class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=True, tag=True, tag_field="type"):
+    """Base of every wire message: frozen, no unknown fields, tagged by its class name."""
 
 
-@dataclass(frozen=True, eq=False, slots=True)
-class PublicModel:
-    """What an agent is told about the world at join (DESIGN.md §3).
+# ------------------------------------------------------------------- join and run
 
-    States of every role are numbered ``aux * n_cells + cell`` (aux: flag bits held, 0
-    in domains without flags), so any agent's state projects to a cell by ``% n_cells``.
 
-    Everything here is public (rewards, terminals, geometry, its own start distribution)
-    except ``known``: the rows of τ the agent knows a priori (a mentor's expertise; empty
-    for a naive observer). ``support`` is the public geometry: where each (s, a) could
-    possibly land, without probabilities.
+class JoinRequest(Message, frozen=True):
+    """Agent → world, the query on its own ``world/join/<name>`` key: seat me."""
+
+    agent: str
+    kind: Kind  # what this process can host
+
+
+class Joined(Message, frozen=True):
+    """World → agent, the reply to its join: seated, and the key it signs with.
+
+    A query's reply reaches only the querier, so the secret never crosses a key that
+    another process could read (docs/PROTOCOL.md §6).
+    """
+
+    agent: str
+    secret: bytes
+
+
+class PublicModel(Message, frozen=True, eq=False):
+    """What an agent is told about the world (DESIGN.md §3), inside its Welcome.
+
+    States of every role are numbered ``aux * n_cells + cell`` (aux: flag bits held, 0 in
+    domains without flags), so any agent's state projects to a cell by ``% n_cells``.
+    Everything is public (rewards, terminals, geometry, its own start distribution) except
+    ``known``: the rows of τ the agent knows a priori (a mentor's expertise; none for a
+    naive observer). ``support`` is the geometry: where each (s, a) could land, without
+    probabilities.
     """
 
     domain: str
@@ -68,9 +159,9 @@ class PublicModel:
     known_rows: BoolArray
     cells: IntArray  # (n_cells, 2): (row, col) of every cell index
     cell_bit: IntArray  # (n_cells,): aux bits this role gains on entering each cell
-    shape: tuple[int, int]
-    gamma: float
-    max_steps: int
+    shape: tuple[NonNegInt, NonNegInt]
+    gamma: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+    max_steps: NonNegInt
 
     @property
     def n_states(self) -> int:
@@ -95,84 +186,111 @@ class PublicModel:
         return aux * self.n_cells + int(cell)
 
 
-@dataclass(frozen=True, slots=True)
-class Welcome:
-    """World → agent at join: identity, role, the public model, and the agent's seed."""
+class Welcome(Message, frozen=True):
+    """World → agent, once per (condition, seed): who it is, what it knows, how it plays.
+
+    ``config`` is the agent's settings table (``agent.settings.AgentConfig``, every key
+    documented in docs/PROTOCOL.md §4.2), validated by the agent before it plays.
+    """
 
     run_id: str
     agent: str
-    seed: int
+    seed: Seed
     model: PublicModel
-    n_games: int
-    peers: dict[str, str] = field(default_factory=dict)  # every other agent: its kind
-    config: str = ""  # the agent's settings as TOML (an AgentConfig table)
-    secret: bytes = b""  # HMAC key: the agent signs its actions and payments with it
+    n_games: NonNegInt
+    peers: dict[str, Kind]  # every other agent: its kind
+    config: dict[str, Any]
 
 
-@dataclass(frozen=True, slots=True)
-class GameStart:
-    """World → all agents: a game begins; every agent's start state."""
+class RunStart(Message, frozen=True):
+    """World → monitors (``world/game``): a (condition, seed) run begins."""
 
-    game: int
-    states: dict[str, int]
+    run_id: str
+    experiment: str
+    condition: str
+    seed: Seed
+    domain: str
+    map_text: str  # the domain's .map file (docs/MAPS.md): draw it without a second parser
+    agents: dict[str, Kind]
+    roles: dict[str, str]  # agent -> its domain role
+    n_games: NonNegInt
 
 
-@dataclass(frozen=True, slots=True)
-class Offer:
-    """Observer → mentor: a side payment for passing a cell of the observer's (Alg. 1)."""
+# ------------------------------------------------------------------ negotiation
+
+
+class Offer(Message, frozen=True):
+    """Observer → world → mentor: a side payment for passing a cell (Alg. 1)."""
 
     contract_id: str
-    game: int
+    game: NonNegInt
     observer: str
     mentor: str
-    s: int  # the state to demonstrate, in the observer's space (Alg. 1: its current one)
-    cell: int  # the cell of s: the mentor must pass it
-    s_m: int  # the mentor's state when the offer is made
-    price: float
-    probe: int = 0  # 0 for the first offer of a game, then 1, 2, ...
+    s: NonNegInt  # the state to demonstrate, in the observer's space
+    cell: NonNegInt  # the cell of s: the mentor must pass it
+    s_m: NonNegInt  # the mentor's state when the offer is made
+    price: Money
+    probe: NonNegInt = 0  # 0 for the first offer to this mentor this game, then 1, 2, ...
 
 
-@dataclass(frozen=True, slots=True)
-class OfferReply:
-    """Mentor → observer: accept or reject, with a reason (Alg. 2)."""
+class OfferReply(Message, frozen=True):
+    """A mentor's answer to one offer (Alg. 2), with the offer's terms it answers.
 
-    contract_id: str
+    Inside a mentor's signed ``Replies`` these are the mentor's word; inside the world's
+    ``Answers`` the world gives ``timeout`` (no valid answer in time) and ``invalid`` (an
+    offer it did not forward) itself.
+    """
+
+    offer: Offer
     accepted: bool
     reason: Reason
 
 
-@dataclass(frozen=True, slots=True)
-class Contract:
-    """An accepted offer's terms, as the world records them and the FSM tracks them.
+class Offers(Message, frozen=True):
+    """Agent → world, signed: its offers now (the reply to GameStart and to Answers)."""
 
-    The observer pays ``price`` once the mentor, then at ``s_m``, passes ``cell`` (the
-    cell of ``s``, the observer's state to be demonstrated). Invalid terms raise
-    ``LocalProtocolError`` naming the field (a decoder turns that into a
-    ``RemoteProtocolError``).
-    """
+    run_id: str
+    game: NonNegInt
+    agent: str
+    offers: tuple[Offer, ...] = ()
+
+
+class Proposals(Message, frozen=True):
+    """World → mentor: this round's offers to it, in the world's order."""
+
+    run_id: str
+    game: NonNegInt
+    offers: tuple[Offer, ...]
+
+
+class Replies(Message, frozen=True):
+    """Mentor → world, signed: one answer per proposed offer, in the same order."""
+
+    run_id: str
+    game: NonNegInt
+    agent: str
+    replies: tuple[OfferReply, ...]
+
+
+class Answers(Message, frozen=True):
+    """World → observer: the answers to its offers of this round, in its order."""
+
+    run_id: str
+    game: NonNegInt
+    replies: tuple[OfferReply, ...]
+
+
+class Contract(Message, frozen=True):
+    """An accepted offer's terms, as the world records them (from a verified reply)."""
 
     contract_id: str
     observer: str
     mentor: str
-    game: int
-    s: int
-    s_m: int
-    price: float
-    cell: int
-
-    def __post_init__(self) -> None:
-        owner = "Contract"
-        try:
-            for name in ("contract_id", "observer", "mentor"):
-                check_name(owner, name, getattr(self, name))
-            for name in ("game", "s", "s_m", "cell"):
-                value = check_int(owner, name, getattr(self, name), minimum=0)
-                object.__setattr__(self, name, value)
-            object.__setattr__(self, "price", check_real(owner, "price", self.price, minimum=0.0))
-        except InvalidValueError as err:
-            raise LocalProtocolError(
-                "invalid Contract", field=err.field, expected=err.expected, got=err.got
-            ) from None
+    game: NonNegInt
+    s: NonNegInt
+    s_m: NonNegInt
+    price: Money
+    cell: NonNegInt
 
     @classmethod
     def of(cls, offer: Offer) -> Contract:
@@ -181,75 +299,80 @@ class Contract:
                    offer.s_m, offer.price, offer.cell)  # fmt: skip
 
 
-@dataclass(frozen=True, slots=True)
-class Negotiated:
-    """One offer and its answer, as an observer reports it to the world."""
-
-    offer: Offer
-    reply: OfferReply
+# ------------------------------------------------------------------------ a game
 
 
-@dataclass(frozen=True, slots=True)
-class GameReady:
-    """Agent → world: done with this game's negotiation (observers list their offers)."""
+class GameStart(Message, frozen=True):
+    """World → every agent: a game begins; every agent's start state."""
 
-    agent: str
-    negotiated: tuple[Negotiated, ...] = ()
+    run_id: str
+    game: NonNegInt
+    states: dict[str, NonNegInt]
 
 
-@dataclass(frozen=True, slots=True)
-class StepRequest:
-    """World → agents: everyone's current state; each active agent answers an action."""
+class StepRequest(Message, frozen=True):
+    """World → everyone (published on ``world/states``): every agent's current state.
 
-    game: int
-    t: int
-    states: dict[str, int]
+    Each agent named in ``active`` answers by publishing its signed Action.
+    """
+
+    run_id: str
+    game: NonNegInt
+    t: NonNegInt
+    states: dict[str, NonNegInt]
     active: tuple[str, ...]
-    contracts: tuple[Contract, ...] = ()  # this game's recorded contracts (every step)
 
 
-@dataclass(frozen=True, slots=True)
-class Attestation:
-    """World: the mentor of a contract passed the observer's cell at step t."""
+class Action(Message, frozen=True):
+    """Agent → world (published on ``agent/<name>/act``), signed: its move at step t."""
+
+    run_id: str
+    game: NonNegInt
+    t: NonNegInt
+    agent: str
+    action: int
+
+
+class Attestation(Message, frozen=True):
+    """World: the mentor of a contract passed the contract's cell at step t."""
 
     contract_id: str
-    t: int
+    t: NonNegInt
 
 
-@dataclass(frozen=True, slots=True)
-class GameEnd:
-    """World → all agents: the game's state-only histories, returns and attestations."""
+class GameEnd(Message, frozen=True):
+    """World → every agent: the game's state-only histories, returns and attestations."""
 
-    game: int
-    histories: dict[str, tuple[int, ...]]
-    returns: dict[str, float]
+    run_id: str
+    game: NonNegInt
+    histories: dict[str, tuple[NonNegInt, ...]]
+    returns: dict[str, Finite]
     contracts: tuple[Contract, ...] = ()
     attested: tuple[Attestation, ...] = ()
-    record: bool = False  # the experiment wants per-state maps after this game
+    record: bool = False  # the experiment wants per-state maps in the reply
 
 
-@dataclass(frozen=True, slots=True)
-class Transfer:
-    """Agent → world: move money to another agent through the ledger."""
+class Transfer(Message, frozen=True):
+    """A payment through the ledger; it travels inside its payer's signed GameEndReply."""
 
     contract_id: str
     payer: str
     payee: str
-    amount: float
+    amount: Money
 
 
-@dataclass(frozen=True, slots=True)
-class GameEndReply:
-    """Agent → world: the payments it makes now (an observer honoring a contract)."""
+class GameEndReply(Message, frozen=True):
+    """Agent → world, signed: the payments it makes now, and what it reports."""
 
+    run_id: str
+    game: NonNegInt
     agent: str
     transfers: tuple[Transfer, ...] = ()
-    metrics: dict[str, float] = field(default_factory=dict)  # e.g. VOD and regret at s
-    maps: dict[str, tuple[float, ...]] = field(default_factory=dict)  # per-state values
+    metrics: dict[str, float] = {}  # e.g. VOD and regret at s (NaN or inf allowed)
+    maps: dict[str, tuple[float, ...]] = {}  # per-state values (fig3; NaN or inf allowed)
 
 
-@dataclass(frozen=True, slots=True)
-class TransferReceipt:
+class TransferReceipt(Message, frozen=True):
     """The ledger's answer to one transfer: made, or refused with a reason code."""
 
     contract_id: str
@@ -258,83 +381,71 @@ class TransferReceipt:
     reason: str = ""  # e.g. not_due, unknown_contract, insufficient_balance
 
 
-@dataclass(frozen=True, slots=True)
-class Settled:
-    """The ledger's verdict on one contract."""
+class Settled(Message, frozen=True):
+    """The ledger's verdict on one contract: HONORED, CHEATED or EXPIRED."""
 
     contract: Contract
-    outcome: Outcome
-    paid: float
+    outcome: State
+    paid: Money
 
 
-@dataclass(frozen=True, slots=True)
-class Settlement:
-    """World → all agents: how this game's contracts were settled."""
+class Settlement(Message, frozen=True):
+    """World → every agent: how this game's contracts were settled."""
 
-    game: int
-    settled: tuple[Settled, ...] = field(default_factory=tuple)
+    run_id: str
+    game: NonNegInt
+    settled: tuple[Settled, ...] = ()
     receipts: tuple[TransferReceipt, ...] = ()
 
 
-@dataclass(frozen=True, slots=True)
-class Action:
-    """Agent → world: the action for one step (signed with the agent's secret)."""
-
-    agent: str
-    game: int
-    t: int
-    action: int
-
-
-@dataclass(frozen=True, slots=True)
-class JoinRequest:
-    """Agent → world: announce a process for one agent name of the run."""
-
-    agent: str
-    kind: str  # "observer" | "mentor" | "both": what the process is willing to be
-
-
-@dataclass(frozen=True, slots=True)
-class Ack:
-    """A plain acknowledgement (of a Welcome, a Settlement, a Shutdown, a JoinRequest)."""
+class Ack(Message, frozen=True):
+    """A plain acknowledgement (of a Welcome, a Settlement, a Shutdown)."""
 
     agent: str
     note: str = ""
 
 
-@dataclass(frozen=True, slots=True)
-class Shutdown:
-    """World → agents: the run is over; close the session and exit."""
+class Shutdown(Message, frozen=True):
+    """World → every agent: the run is over; acknowledge, then close and exit 0."""
 
     reason: str = "done"
 
 
-def empty_transitions(n_rows: int, n_states: int) -> Transitions:
-    """An all-zero T (no known rows)."""
-    import scipy.sparse as sp
-
-    return sp.csr_array((n_rows, n_states), dtype=np.float64)
+# ------------------------------------------------------------------ world events
 
 
-@dataclass(frozen=True, slots=True)
-class RunStart:
-    """World → monitors (on ``world/game``): a (condition, seed) run begins."""
+class Answer(Message, frozen=True):
+    """Event: how an offer was answered (by its mentor, or by the world: timeout, invalid)."""
+
+    contract_id: str
+    accepted: bool
+    reason: Reason
+
+
+class BadMessage(Message, frozen=True):
+    """Event: the world dropped something an agent sent (why, in words)."""
+
+    agent: str
+    what: str
+    reason: str
+
+
+Event = Offer | Answer | Contract | Attestation | Transfer | TransferReceipt | Settled | BadMessage
+"""What happens in a game, as the world records it (one line of ``events.jsonl`` each)."""
+
+
+class WorldEvent(Message, frozen=True):
+    """World → monitors (``world/events``): one event as it happens."""
 
     run_id: str
-    experiment: str
-    condition: str
-    seed: int
-    domain: str
-    grid: tuple[str, ...]  # the map's grid rows (symbols as in the .map file)
-    agents: dict[str, str]  # name -> kind
-    n_games: int
+    game: NonNegInt
+    event: Event
 
 
-@dataclass(frozen=True, slots=True)
-class WorldEvent:
-    """World → monitors (on ``world/events``): one line of events.jsonl as it happens."""
-
-    run_id: str
-    game: int
-    kind: str  # offer, accept, reject, contract, attest, transfer, settle, ...
-    detail: str  # the event's fields as a JSON object
+MESSAGES: Final[tuple[type[Message], ...]] = (
+    JoinRequest, Joined, PublicModel, Welcome, RunStart, Offer, OfferReply, Offers, Proposals,
+    Replies, Answers, Contract, GameStart, StepRequest, Action, Attestation, GameEnd, Transfer,
+    GameEndReply, TransferReceipt, Settled, Settlement, Ack, Shutdown, Answer, BadMessage,
+    WorldEvent,
+)  # fmt: skip
+"""Every message type defined here (the codec adds ``Error``)."""

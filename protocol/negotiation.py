@@ -47,7 +47,7 @@ import inspect
 from collections.abc import Mapping
 from enum import StrEnum
 from types import MappingProxyType
-from typing import Any, ClassVar, Final, NamedTuple, Self
+from typing import TYPE_CHECKING, Any, ClassVar, Final, NamedTuple, Self
 
 from mdp.registry import REGISTRY
 from protocol.errors import (
@@ -55,7 +55,9 @@ from protocol.errors import (
     LocalProtocolError,
     check_real,
 )
-from protocol.messages import Contract
+
+if TYPE_CHECKING:  # messages import State from here; a contract is only read here
+    from protocol.messages import Contract
 
 __all__ = [
     "ACCEPTED_STATES",
@@ -64,7 +66,6 @@ __all__ = [
     "SETTLED_STATES",
     "TERMINAL_STATES",
     "TRANSITIONS",
-    "Contract",
     "Event",
     "HistoryEntry",
     "IllegalTransitionError",
@@ -197,13 +198,6 @@ class Negotiation:
     """
 
     def __init__(self, contract: Contract) -> None:
-        if not isinstance(contract, Contract):
-            raise LocalProtocolError(
-                "Negotiation needs a Contract",
-                field="contract",
-                expected="a Contract",
-                got=contract,
-            )
         self.contract: Final = contract
         self._state = State.DRAFT
         self._history: list[HistoryEntry] = []

@@ -1,51 +1,68 @@
 """The world's game loop: authoritative, lockstep, transport-agnostic.
 
 Only the world moves agents and samples τ, with its own seeded generator. It hands
-agents states (never actions), records contracts, attests demonstrations, books every
-reward and side payment in the ledger and settles contracts. It talks to agents only
-through an ``AgentHub`` (``world_server.ports``), so ``ail sim`` and ``ail run`` run this
-very loop.
+agents states (never actions), brokers every offer, records contracts only from a
+mentor's own answer, attests demonstrations, books every reward and side payment in the
+ledger and settles contracts. It talks to agents only through an ``AgentHub``
+(``world_server.ports``), so ``ail sim`` and ``ail run`` run this very loop.
+
+A game has four phases, each in one fixed order whatever the transport:
+
+1. **Negotiation**, in rounds. Every agent hears the GameStart and an observer answers
+   with its offers; the world checks each offer against its own state (the observer's
+   and the mentor's states, the cell, the price, the probe number), answers the invalid
+   ones ``invalid`` itself, and proposes the valid ones to their mentors — all of a
+   round's offers to one mentor together, observers in seat order, each observer's
+   offers in its own order. A mentor answers each one (Alg. 2); the world records a
+   contract only from an acceptance that answers exactly the offer it forwarded (over
+   the wire: signed by that mentor, for this run and game), then hands every observer
+   the answers to its offers, to which it may reply with further offers (probes of Alg.
+   1). A mentor accepts at most one offer per game: the first acceptable one in this
+   order; every later offer of the game is answered ``busy``.
+2. **Steps**, lockstep, until every agent is at a terminal state or ``max_steps``.
+3. **Game end**: histories to everyone; observers pay (or cheat).
+4. **Settlement** of every contract.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from mdp.model import BoolArray, FloatArray, IntArray, SparseMDP
-from protocol.errors import LocalProtocolError
 from protocol.messages import (
+    Answer,
+    Answers,
     Attestation,
+    BadMessage,
     Contract,
+    Event,
     GameEnd,
     GameEndReply,
-    GameReady,
     GameStart,
+    Kind,
     Offer,
     OfferReply,
-    Outcome,
+    Proposals,
     Reason,
     Settled,
     Settlement,
     StepRequest,
+    Transfer,
     TransferReceipt,
 )
-from protocol.negotiation import PAY_TOL, Event, Negotiation
+from protocol.negotiation import PAY_TOL, Event as NegotiationEvent
+from protocol.negotiation import Negotiation, State
 from world_server.ledger import Ledger, TransferRefusedError
 from world_server.ports import AgentHub
 
-EventSink = Callable[[dict[str, Any]], None]
+EventSink = Callable[[int, Event], None]
+MAX_OFFERS_PER_GAME = 64  # per observer: a runaway prober is cut off, whatever it is told
 
-
-def _answer_event(reply: OfferReply) -> Event:
-    """The negotiation event of a mentor's answer (a timeout is its own event)."""
-    if reply.accepted:
-        return Event.ACCEPT
-    return Event.TIMEOUT if reply.reason is Reason.TIMEOUT else Event.REJECT
+_ANSWER_EVENTS = {True: NegotiationEvent.ACCEPT, False: NegotiationEvent.REJECT}
 
 
 class WorldDomain(Protocol):
@@ -78,7 +95,7 @@ class Seat:
 
     name: str
     role: str  # the domain's role (rewards, expertise, state space)
-    kind: str  # "observer" | "mentor" | "both"
+    kind: Kind
     start_role: str = ""  # whose start cells it starts from (default: its role's)
     target: str = "start"  # its offers buy a visit of: "start" its own state, "goal" any
 
@@ -129,7 +146,8 @@ class AgentGame:
     """One agent's record of one game (a row of ``games.csv``)."""
 
     agent: str
-    kind: str
+    kind: Kind
+    role: str
     start_state: int
     end_state: int = -1
     steps: int = 0
@@ -157,7 +175,8 @@ class WorldStats:
     """Counters of everything the world refused or repaired."""
 
     noops: int = 0
-    bad_reports: int = 0
+    bad_offers: int = 0
+    bad_replies: int = 0
     refused_transfers: int = 0
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -172,6 +191,7 @@ class World:
         hub: AgentHub,
         rng: np.random.Generator,
         *,
+        run_id: str,
         gamma: float,
         max_steps: int | None = None,
         ledger: Ledger,
@@ -186,6 +206,7 @@ class World:
         self.seats = tuple(seats)
         self.hub = hub
         self.rng = rng
+        self.run_id = run_id
         self.gamma = gamma
         self.max_steps = domain.max_steps if max_steps is None else max_steps
         self.ledger = ledger
@@ -205,10 +226,11 @@ class World:
         seat = self._seat[agent]
         return self._dyn[seat.role, seat.start_role]
 
-    def _emit(self, game: int, kind: str, **fields: Any) -> None:
+    def _emit(self, game: int, event: Event) -> None:
+        kind = type(event).__name__
         self.stats.counts[kind] = self.stats.counts.get(kind, 0) + 1
         if self.on_event is not None:
-            self.on_event({"game": game, "type": kind, **fields})
+            self.on_event(game, event)
 
     # -- one game ------------------------------------------------------------------
 
@@ -218,10 +240,9 @@ class World:
         ``record`` asks the agents for per-state maps after the game (fig3).
         """
         states = {s.name: self.dynamics(s.name).sample_start(self.rng) for s in self.seats}
-        rec = {s.name: AgentGame(s.name, s.kind, states[s.name]) for s in self.seats}
-        ready = self.hub.game_start(GameStart(game, dict(states)))
+        rec = {s.name: AgentGame(s.name, s.kind, s.role, states[s.name]) for s in self.seats}
         self.negotiations = {}
-        contracts = self._record_contracts(game, states, ready, rec)
+        contracts = self._negotiate(game, states, rec)
 
         histories = {a: [s] for a, s in states.items()}
         returns = {a: float(self.dynamics(a).mdp.R[s]) for a, s in states.items()}
@@ -231,7 +252,7 @@ class World:
         for t in range(self.max_steps):
             if not active:
                 break
-            actions = self.hub.step(StepRequest(game, t, dict(states), tuple(active), contracts))
+            actions = self.hub.step(StepRequest(self.run_id, game, t, dict(states), tuple(active)))
             discount = self.gamma ** (t + 1)
             for a in active:
                 dyn = self.dynamics(a)
@@ -256,6 +277,7 @@ class World:
             self.ledger.reward(a, returns[a], game)
 
         end = GameEnd(
+            self.run_id,
             game,
             {a: tuple(h) for a, h in histories.items()},
             dict(returns),
@@ -274,93 +296,136 @@ class World:
             r.balance = self.ledger.balance(a)
         return [rec[s.name] for s in self.seats]
 
-    # -- negotiation, attestation, settlement --------------------------------------
+    # -- negotiation ---------------------------------------------------------------
 
-    def _record_contracts(
-        self,
-        game: int,
-        states: Mapping[str, int],
-        ready: Mapping[str, GameReady],
-        rec: Mapping[str, AgentGame],
+    def _negotiate(
+        self, game: int, states: Mapping[str, int], rec: Mapping[str, AgentGame]
     ) -> tuple[Contract, ...]:
+        """Phase 1 (module docstring): rounds of offers, proposals and answers."""
+        first = self.hub.game_start(GameStart(self.run_id, game, dict(states)))
+        pending = {s.name: first.get(s.name, ()) for s in self.seats if s.kind.observes}
+        made: dict[tuple[str, str], int] = {}  # (observer, mentor) -> offers so far
+        per_observer: dict[str, int] = {}
+        ids: set[str] = set()
+        busy: set[str] = set()  # mentors that accepted an offer this game
         contracts: list[Contract] = []
-        seen: set[str] = set()
-        for seat in self.seats:
-            report = ready.get(seat.name)
-            if report is None:
-                continue
-            for n in report.negotiated:
-                o, reply = n.offer, n.reply
-                problem = self._offer_problem(game, seat.name, states, o, seen)
-                terms: Contract | None = None
-                if not problem:
-                    try:
-                        terms = Contract.of(o)
-                    except LocalProtocolError as err:
-                        problem = str(err)
-                if problem or terms is None:
-                    self.stats.bad_reports += 1
-                    self._emit(game, "bad_report", agent=seat.name, reason=problem)
-                    continue
-                seen.add(o.contract_id)
-                negotiation = Negotiation.open(terms)
-                self._emit(
-                    game,
-                    "offer",
-                    contract_id=o.contract_id,
-                    observer=o.observer,
-                    mentor=o.mentor,
-                    s=o.s,
-                    cell=o.cell,
-                    s_m=o.s_m,
-                    price=o.price,
-                    probe=o.probe,
-                )
-                rec[o.observer].offers += 1
-                rec[o.mentor].offers += 1
-                kind = "accept" if reply.accepted else "reject"
-                self._emit(game, kind, contract_id=o.contract_id, reason=str(reply.reason))
-                negotiation.handle(_answer_event(reply), reason=str(reply.reason))
-                if reply.accepted:
-                    rec[o.observer].accepted += 1
-                    rec[o.mentor].accepted += 1
-                    self.negotiations[terms.contract_id] = negotiation
-                    contracts.append(terms)
-                    self._emit(
-                        game,
-                        "contract",
-                        contract_id=terms.contract_id,
-                        observer=terms.observer,
-                        mentor=terms.mentor,
-                        cell=terms.cell,
-                        price=terms.price,
-                    )
+        while any(pending.values()):
+            answers: dict[str, list[OfferReply]] = {}
+            proposals: dict[str, list[Offer]] = {}
+            for observer, offers in pending.items():
+                for o in offers:
+                    problem = self._offer_problem(game, observer, states, o, made, ids)
+                    if not problem and per_observer.get(observer, 0) >= MAX_OFFERS_PER_GAME:
+                        problem = f"more than {MAX_OFFERS_PER_GAME} offers this game"
+                    if problem:
+                        self.stats.bad_offers += 1
+                        self._emit(game, BadMessage(observer, "offer", problem))
+                        answers.setdefault(observer, []).append(
+                            OfferReply(o, False, Reason.INVALID)
+                        )
+                        continue
+                    ids.add(o.contract_id)
+                    made[observer, o.mentor] = made.get((observer, o.mentor), 0) + 1
+                    per_observer[observer] = per_observer.get(observer, 0) + 1
+                    self._emit(game, o)
+                    rec[o.observer].offers += 1
+                    rec[o.mentor].offers += 1
+                    proposals.setdefault(o.mentor, []).append(o)
+            got = self.hub.propose(
+                {m: Proposals(self.run_id, game, tuple(offers)) for m, offers in proposals.items()}
+            )
+            for mentor, offers in proposals.items():
+                replies = self._check_replies(game, mentor, offers, got.get(mentor))
+                for o, reply in zip(offers, replies, strict=True):
+                    if reply.accepted and mentor in busy:  # its own word, but one per game
+                        reply = OfferReply(o, False, Reason.BUSY)
+                    self._emit(game, Answer(o.contract_id, reply.accepted, reply.reason))
+                    negotiation = Negotiation.open(Contract.of(o))
+                    if reply.reason is Reason.TIMEOUT:
+                        negotiation.handle(NegotiationEvent.TIMEOUT)
+                    else:
+                        negotiation.handle(_ANSWER_EVENTS[reply.accepted], reason=str(reply.reason))
+                    if reply.accepted:
+                        busy.add(mentor)
+                        rec[o.observer].accepted += 1
+                        rec[o.mentor].accepted += 1
+                        self.negotiations[o.contract_id] = negotiation
+                        contracts.append(negotiation.contract)
+                        self._emit(game, negotiation.contract)
+                    answers.setdefault(o.observer, []).append(reply)
+            batches = {
+                obs: Answers(self.run_id, game, tuple(answers[obs]))
+                for obs in pending
+                if obs in answers
+            }
+            again = self.hub.answer(batches)
+            pending = {obs: again.get(obs, ()) for obs in batches}
         return tuple(contracts)
 
     def _offer_problem(
-        self, game: int, reporter: str, states: Mapping[str, int], o: Offer, seen: set[str]
+        self,
+        game: int,
+        sender: str,
+        states: Mapping[str, int],
+        o: Offer,
+        made: Mapping[tuple[str, str], int],
+        ids: set[str],
     ) -> str:
-        """Why a reported offer cannot be recorded ('' if it can)."""
-        if o.observer != reporter:
-            return f"offer.observer is {o.observer!r}, expected the reporter {reporter!r}"
-        if o.mentor not in self._seat or o.mentor == reporter:
-            return f"offer.mentor {o.mentor!r} is not another agent"
+        """Why an observer's offer is not forwarded ('' if it is)."""
+        if o.observer != sender:
+            return f"offer.observer is {o.observer!r}, expected the sender {sender!r}"
+        mentor = self._seat.get(o.mentor)
+        if mentor is None or o.mentor == sender or not mentor.kind.mentors:
+            return f"offer.mentor {o.mentor!r} is not another agent that mentors"
         if o.game != game:
             return f"offer.game is {o.game}, expected {game}"
-        if o.contract_id in seen:
+        if o.contract_id in ids:
             return f"duplicate contract_id {o.contract_id!r}"
-        n_states = self.dynamics(reporter).mdp.n_states
-        if not (isinstance(o.s, int) and 0 <= o.s < n_states):
+        n_states = self.dynamics(sender).mdp.n_states
+        if not 0 <= o.s < n_states:
             return f"offer.s is {o.s!r}, expected a state of the observer in [0, {n_states})"
-        if self._seat[reporter].target == "start" and o.s != states[reporter]:
-            return f"offer.s is {o.s}, expected the observer's state {states[reporter]}"
+        if self._seat[sender].target == "start" and o.s != states[sender]:
+            return f"offer.s is {o.s}, expected the observer's state {states[sender]}"
         if o.s_m != states[o.mentor]:
             return f"offer.s_m is {o.s_m}, expected the mentor's state {states[o.mentor]}"
-        if o.cell != int(self.dynamics(reporter).cell_of[o.s]):
+        if o.cell != int(self.dynamics(sender).cell_of[o.s]):
             return f"offer.cell is {o.cell}, expected the cell of s"
-        if not (isinstance(o.price, float | int) and math.isfinite(o.price) and o.price > 0):
+        if not (np.isfinite(o.price) and o.price > 0):
             return f"offer.price must be a finite number > 0, got {o.price!r}"
+        expected_probe = made.get((sender, o.mentor), 0)
+        if o.probe != expected_probe:
+            return f"offer.probe is {o.probe}, expected {expected_probe} (offers so far)"
         return ""
+
+    def _check_replies(
+        self, game: int, mentor: str, offers: Sequence[Offer], replies: Sequence[OfferReply] | None
+    ) -> list[OfferReply]:
+        """The mentor's answers, position by position; one that does not answer exactly the
+        offer forwarded (or none at all) is a timeout."""
+        out: list[OfferReply] = []
+        given = list(replies or ())
+        if replies is not None and len(given) != len(offers):
+            self._bad_reply(game, mentor, f"{len(given)} answers to {len(offers)} offers")
+        for i, o in enumerate(offers):
+            r = given[i] if i < len(given) else None
+            problem = ""
+            if r is not None:
+                if r.offer != o:
+                    problem = f"answer {i} is for other terms than the offer {o.contract_id!r}"
+                elif r.accepted != (r.reason is Reason.ACCEPTED):
+                    problem = f"answer {i}: accepted={r.accepted} with reason {r.reason}"
+                elif r.reason is Reason.TIMEOUT:
+                    problem = f"answer {i}: only the world answers {r.reason}"
+                if problem:
+                    self._bad_reply(game, mentor, problem)
+            out.append(r if r is not None and not problem else OfferReply(o, False, Reason.TIMEOUT))
+        return out
+
+    def _bad_reply(self, game: int, mentor: str, problem: str) -> None:
+        self.stats.bad_replies += 1
+        self._emit(game, BadMessage(mentor, "replies", problem))
+
+    # -- attestation and settlement ------------------------------------------------
 
     def _attest(
         self,
@@ -375,8 +440,8 @@ class World:
                 continue
             if int(self.dynamics(c.mentor).cell_of[states[c.mentor]]) == c.cell:
                 attested[c.contract_id] = t
-                self.negotiations[c.contract_id].handle(Event.ATTEST, t=t)
-                self._emit(game, "attest", contract_id=c.contract_id, mentor=c.mentor, t=t)
+                self.negotiations[c.contract_id].handle(NegotiationEvent.ATTEST, t=t)
+                self._emit(game, Attestation(c.contract_id, t))
 
     def _settle(
         self,
@@ -394,45 +459,20 @@ class World:
             for tr in reply.transfers if reply else ():
                 c = by_id.get(tr.contract_id)
                 try:
-                    if tr.payer != seat.name:
-                        raise TransferRefusedError(
-                            "not_payer", "a transfer must come from its payer"
-                        )
-                    if c is None:
-                        raise TransferRefusedError("unknown_contract", f"{tr.contract_id!r}")
-                    if (tr.payer, tr.payee) != (c.observer, c.mentor):
-                        raise TransferRefusedError(
-                            "wrong_parties", "payer/payee differ from the contract"
-                        )
-                    if c.contract_id not in attested:
-                        raise TransferRefusedError("not_due", "the mentor never passed the cell")
-                    if paid[c.contract_id] + tr.amount > c.price + PAY_TOL:
-                        raise TransferRefusedError("overpayment", f"price is {c.price:.6g}")
+                    self._check_transfer(seat.name, tr, c, attested, paid)
+                    assert c is not None  # _check_transfer refuses an unknown contract
                     self.ledger.transfer(tr.payer, tr.payee, float(tr.amount), game, c.contract_id)
                 except TransferRefusedError as err:
-                    receipts.append(TransferReceipt(tr.contract_id, tr.payer, False, err.reason))
+                    receipt = TransferReceipt(tr.contract_id, tr.payer, False, err.reason)
+                    receipts.append(receipt)
                     self.stats.refused_transfers += 1
-                    self._emit(
-                        game,
-                        "transfer_refused",
-                        contract_id=tr.contract_id,
-                        payer=tr.payer,
-                        reason=err.reason,
-                        detail=err.detail,
-                    )
+                    self._emit(game, receipt)
                     continue
                 receipts.append(TransferReceipt(c.contract_id, tr.payer, True))
                 paid[c.contract_id] += float(tr.amount)
                 rec[c.observer].paid += float(tr.amount)
                 rec[c.mentor].received += float(tr.amount)
-                self._emit(
-                    game,
-                    "transfer",
-                    contract_id=c.contract_id,
-                    payer=tr.payer,
-                    payee=tr.payee,
-                    amount=float(tr.amount),
-                )
+                self._emit(game, tr)
         settled = []
         for c in contracts:
             negotiation = self.negotiations[c.contract_id]
@@ -440,20 +480,34 @@ class World:
                 state = negotiation.settle(paid[c.contract_id])
                 rec[c.mentor].demonstrated += 1
             else:
-                state = negotiation.handle(Event.EXPIRE)
-            outcome = Outcome(state.value)
-            if outcome is Outcome.HONORED:
+                state = negotiation.handle(NegotiationEvent.EXPIRE)
+            if state is State.HONORED:
                 rec[c.observer].honored += 1
                 rec[c.mentor].honored += 1
-            elif outcome is Outcome.CHEATED:
+            elif state is State.CHEATED:
                 rec[c.observer].cheated += 1
                 rec[c.mentor].cheated += 1
-            settled.append(Settled(c, outcome, paid[c.contract_id]))
-            self._emit(
-                game,
-                "settle",
-                contract_id=c.contract_id,
-                outcome=str(outcome),
-                paid=paid[c.contract_id],
-            )
-        return Settlement(game, tuple(settled), tuple(receipts))
+            verdict = Settled(c, state, paid[c.contract_id])
+            settled.append(verdict)
+            self._emit(game, verdict)
+        return Settlement(self.run_id, game, tuple(settled), tuple(receipts))
+
+    @staticmethod
+    def _check_transfer(
+        sender: str,
+        tr: Transfer,
+        c: Contract | None,
+        attested: Mapping[str, int],
+        paid: Mapping[str, float],
+    ) -> None:
+        """Refuse (TransferRefusedError) a transfer the contract does not call for."""
+        if tr.payer != sender:
+            raise TransferRefusedError("not_payer", "a transfer must come from its payer")
+        if c is None:
+            raise TransferRefusedError("unknown_contract", f"{tr.contract_id!r}")
+        if (tr.payer, tr.payee) != (c.observer, c.mentor):
+            raise TransferRefusedError("wrong_parties", "payer/payee differ from the contract")
+        if c.contract_id not in attested:
+            raise TransferRefusedError("not_due", "the mentor never passed the cell")
+        if paid[c.contract_id] + tr.amount > c.price + PAY_TOL:
+            raise TransferRefusedError("overpayment", f"price is {c.price:.6g}")

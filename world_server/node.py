@@ -1,72 +1,34 @@
-"""The world over Zenoh: the same game loop, with agents in other processes.
+"""The world over Zenoh: the same game loop and the same checks, with agents in other processes.
 
-``ZenohHub`` implements the port interface (``world_server.ports.AgentHub``) on the wire:
-one query per phase to every agent's ``control`` queryable, one query per lockstep step
-to every agent's ``act`` queryable (replies signed with the agent's secret), states and
-game boundaries published for watchers. ``WorldNode`` owns the session side of the world
-process: the join queryable, the liveliness token, the record of who joined.
+:class:`ZenohHub` is the world's :class:`~world_server.wire.WireHub` on Zenoh: control
+queries to ``agent/<name>/control`` (concurrently, one per agent, or one broadcast to
+``agent/*/control``), every step's StepRequest published on ``world/states`` (reliable,
+blocking congestion control: a state is never dropped), actions collected from
+``agent/*/act`` by a subscriber until every active agent has answered or the step's
+deadline passes. :class:`WorldNode` owns the session side of the world process: the
+join queryables, the liveliness token and the record of who joined and who left.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
-import os
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any
 
 import zenoh
 
 from protocol import codec, keys
 from protocol.errors import ProtocolError, RemoteProtocolError
-from protocol.messages import (
-    Ack,
-    Action,
-    GameEnd,
-    GameEndReply,
-    GameReady,
-    GameStart,
-    JoinRequest,
-    RunStart,
-    Settlement,
-    Shutdown,
-    StepRequest,
-    Welcome,
-    WorldEvent,
-)
+from protocol.messages import GameEnd, GameStart, Kind, Message, RunStart, StepRequest, WorldEvent
 from protocol.zconfig import query_payload
+from world_server.wire import Deadlines, HubStats, Refused, Reply, Seating, WireHub
 
 log = logging.getLogger("ail.world")
-M = TypeVar("M")
 
 
-@dataclass
-class HubStats:
-    """What went wrong on the wire, by kind (the world counts, it does not crash)."""
-
-    missing_actions: int = 0
-    bad_replies: int = 0
-    missing_replies: int = 0
-    by_kind: dict[str, int] = field(default_factory=dict)
-
-    def count(self, kind: str) -> None:
-        self.by_kind[kind] = self.by_kind.get(kind, 0) + 1
-
-
-@dataclass(frozen=True, slots=True)
-class Deadlines:
-    """How long the world waits, per phase (seconds)."""
-
-    step: float = 5.0  # one lockstep step: a missing action becomes a no-op
-    phase: float = 60.0  # game start (observers negotiate) and game end (agents re-plan)
-    welcome: float = 60.0
-
-
-class ZenohHub:
+class ZenohHub(WireHub):
     """The world's agents, reached over Zenoh."""
 
     def __init__(
@@ -74,243 +36,178 @@ class ZenohHub:
         session: zenoh.Session,
         run: str,
         agents: Sequence[str],
-        configs: Mapping[str, str],
+        seating: Seating,
         *,
         deadlines: Deadlines = Deadlines(),
         stats: HubStats | None = None,
     ) -> None:
+        super().__init__(agents, seating, stats)
         self.session = session
         self.run = run
-        self.agents = tuple(agents)
-        self.configs = dict(configs)
         self.deadlines = deadlines
-        self.stats = stats if stats is not None else HubStats()
-        self.secrets: dict[str, bytes] = {}
-        self._act = session.declare_querier(
-            keys.act_all(run), target=zenoh.QueryTarget.ALL,
-            consolidation=zenoh.ConsolidationMode.NONE, timeout=deadlines.step,
-        )  # fmt: skip
-        self._control = session.declare_querier(
-            keys.control_all(run), target=zenoh.QueryTarget.ALL,
-            consolidation=zenoh.ConsolidationMode.NONE, timeout=deadlines.phase,
-        )  # fmt: skip
-        # reply key -> agent, for the step's hot path (any other key is parsed and refused)
-        self._act_keys = {keys.act(run, a): (run, a) for a in self.agents}
-        self._states = session.declare_publisher(keys.states(run))
-        self._watched = threading.Event()  # a subscriber matches the states key
-        self._watching = self._states.declare_matching_listener(
-            lambda st: self._watched.set() if st.matching else self._watched.clear()
+        self._control_keys = {a: keys.agent_control(run, a) for a in self.agents}
+        self._control_of = {k: a for a, k in self._control_keys.items()}
+        self._act_of = {keys.act(run, a): a for a in self.agents}
+        self._states = session.declare_publisher(
+            keys.states(run),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
         )
         self._game = session.declare_publisher(keys.game(run))
         self._events = session.declare_publisher(keys.events(run))
-        self.run_start: RunStart | None = None  # set by the launcher before each welcome
-        self._run_id = ""
+        # the step in flight: who must still answer, and what they answered
+        self._lock = threading.Lock()
+        self._current: StepRequest | None = None
+        self._waiting: set[str] = set()
+        self._actions: dict[str, int] = {}
+        self._complete = threading.Event()
+        self._acts = session.declare_subscriber(keys.act_all(run), self._on_action)
 
-    # -- wire helpers --------------------------------------------------------------
+    # -- the step --------------------------------------------------------------------
 
-    def _secret_of(self, msg: object) -> bytes:
-        """The signer's secret; an agent we never welcomed is an unknown signer (KeyError)."""
-        return self.secrets[getattr(msg, "agent", "")]
+    def _on_action(self, sample: zenoh.Sample) -> None:
+        agent = self._act_of.get(str(sample.key_expr))
+        if agent is None:
+            self.stats.count("foreign_action_key")
+            return
+        with self._lock:
+            msg = self._current
+            if msg is None or agent not in self._waiting:
+                self.stats.count("late_Action")
+                return
+        action = self.action_of(agent, sample.payload.to_bytes(), msg)
+        if action is None:
+            return
+        with self._lock:
+            if self._current is msg and agent in self._waiting:
+                self._waiting.discard(agent)
+                self._actions[agent] = action
+                if not self._waiting:
+                    self._complete.set()
 
-    def _collect(
-        self,
-        replies: Any,
-        expected: type[M],
-        parse: Any,
-        *,
-        signed: bool = False,
-        until: frozenset[str] = frozenset(),
-    ) -> dict[str, M]:
-        """Decoded replies by agent; a reply from the wrong key or badly signed is dropped.
+    def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
+        with self._lock:
+            self._current, self._waiting, self._actions = msg, set(msg.active), {}
+            self._complete.clear()
+        self._states.put(data)
+        self._complete.wait(self.deadlines.step)
+        with self._lock:
+            self._current = None
+            return dict(self._actions)
 
-        With ``until``, stop as soon as those agents have answered: the query's final
-        message (that no more replies come) is not waited for.
-        """
-        out: dict[str, M] = {}
-        secret = self._secret_of if signed else None
+    # -- control queries -----------------------------------------------------------
+
+    def _collect(self, replies: Any, only: str | None = None) -> dict[str, list[bytes | codec.ErrorReply]]:
+        """Every reply of one query, by the agent whose control key it came on."""
+        out: dict[str, list[bytes | codec.ErrorReply]] = {}
         for r in replies:
             ok = r.ok  # each access builds a new wrapper: read it once
             if ok is None:
-                self.stats.bad_replies += 1
-                self.stats.count("error_reply")
+                err = r.err
+                if only is not None and err is not None:  # a query to one agent: its refusal
+                    out.setdefault(only, []).append(codec.decode_error(err.payload.to_bytes()))
                 continue
-            try:
-                _run, agent = parse(str(ok.key_expr))
-                msg = codec.decode(ok.payload.to_bytes(), expected, secret=secret)
-                if getattr(msg, "agent", agent) != agent or agent not in self.agents:
-                    raise RemoteProtocolError(
-                        "reply from another agent's key", field="b.agent",
-                        expected=agent, got=getattr(msg, "agent", None),
-                    )  # fmt: skip
-            except ProtocolError as err:
-                self.stats.bad_replies += 1
-                self.stats.count("bad_reply")
-                log.warning("world: dropped a bad reply: %s", err)
+            agent = self._control_of.get(str(ok.key_expr))
+            if agent is None or (only is not None and agent != only):
+                self.stats.count("foreign_reply_key")
                 continue
-            out[agent] = msg
-            if until and until <= out.keys():
-                break
+            out.setdefault(agent, []).append(ok.payload.to_bytes())
         return out
 
-    def _broadcast(self, msg: object, expected: type[M], *, signed: bool = False) -> dict[str, M]:
-        replies = self._control.get(payload=codec.encode(msg))
-        got = self._collect(replies, expected, keys.parse_agent_control, signed=signed)
-        missing = [a for a in self.agents if a not in got]
-        if missing:
-            self.stats.missing_replies += len(missing)
-            self.stats.count(f"missing_{type(msg).__name__}")
-        return got
+    def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
+        pending = {
+            a: self.session.get(self._control_keys[a], payload=data, timeout=self.deadlines.phase)
+            for a, data in requests.items()
+        }  # every query is under way before the first answer is awaited
+        return {a: self._first(self._collect(h, only=a).get(a)) for a, h in pending.items()}
 
-    # -- AgentHub ------------------------------------------------------------------
-
-    def welcome(self, msgs: Mapping[str, Welcome]) -> None:
-        """Each agent its own Welcome: its public model, config and a fresh secret."""
-        if self.run_start is not None:
-            self._run_id = self.run_start.run_id
-            self._game.put(codec.encode(self.run_start))
-        for name in self.agents:
-            secret = os.urandom(16)
-            self.secrets[name] = secret
-            msg = dataclasses.replace(msgs[name], config=self.configs[name], secret=secret)
-            replies = self.session.get(
-                keys.agent_control(self.run, name), payload=codec.encode(msg),
-                timeout=self.deadlines.welcome,
-            )  # fmt: skip
-            got = self._collect(replies, Ack, keys.parse_agent_control)
-            if name not in got:  # gone or broken: it plays no-ops, the run goes on
-                self.stats.missing_replies += 1
-                self.stats.count("missing_Welcome")
-                log.warning("world: agent %s did not acknowledge its Welcome", name)
-
-    def game_start(self, msg: GameStart) -> dict[str, GameReady]:
-        if self.run_start is not None:  # again every game, so a late watcher can draw
-            self._game.put(codec.encode(self.run_start))
-        self._game.put(codec.encode(msg))
-        return self._broadcast(msg, GameReady, signed=True)
-
-    def step(self, msg: StepRequest) -> dict[str, int]:
-        payload = codec.encode(msg)
-        if self._watched.is_set():  # publish only when someone watches
-            self._states.put(payload)
-        known = self._act_keys
-
-        def parse(key: str) -> tuple[str, str]:
-            hit = known.get(key)
-            return hit if hit is not None else keys.parse_act(key)
-
-        got = self._collect(
-            self._act.get(payload=payload), Action, parse, signed=True,
-            until=frozenset(msg.active),
+    def _ask_all(self, data: bytes) -> dict[str, Reply]:
+        replies = self.session.get(
+            keys.control_all(self.run), payload=data, target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE, timeout=self.deadlines.phase,
         )  # fmt: skip
-        actions: dict[str, int] = {}
-        for agent in msg.active:
-            a = got.get(agent)
-            if a is None or a.game != msg.game or a.t != msg.t:
-                self.stats.missing_actions += 1
-                continue
-            actions[agent] = a.action
-        return actions
+        got = self._collect(replies)
+        return {a: self._first(got.get(a)) for a in self.agents}
 
-    def game_end(self, msg: GameEnd) -> dict[str, GameEndReply]:
-        self._game.put(codec.encode(msg))
-        return self._broadcast(msg, GameEndReply, signed=True)
+    @staticmethod
+    def _first(replies: list[bytes | codec.ErrorReply] | None) -> Reply:
+        """An agent's answer: its (first) payload if it sent one, else its error, else None."""
+        if not replies:
+            return None
+        payloads = [r for r in replies if isinstance(r, bytes)]
+        return payloads[0] if payloads else replies[0]
 
-    def settlement(self, msg: Settlement) -> None:
-        self._broadcast(msg, Ack)
-
-    def close(self) -> None:
-        """Nothing per run: the agents stay for the next condition or seed."""
-
-    def monitor(self, condition: str, seed: int, event: Mapping[str, object]) -> None:
-        detail = json.dumps({k: v for k, v in event.items() if k not in ("game", "type")})
-        game = event.get("game", -1)
-        kind = str(event.get("type", ""))
-        msg = WorldEvent(self._run_id, game if isinstance(game, int) else -1, kind, detail)
-        self._events.put(codec.encode(msg))
-
-    def shutdown(self) -> None:
-        """Tell every agent the run is over (they close their sessions and exit)."""
-        self._control.get(payload=codec.encode(Shutdown()))
+    def _announce(self, msg: Message) -> None:
+        if isinstance(msg, WorldEvent):
+            self._events.put(codec.encode(msg))
+        elif isinstance(msg, RunStart | GameStart | GameEnd):
+            self._game.put(codec.encode(msg))
 
     def undeclare(self) -> None:
-        self._watching.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks a hint
-        for e in (self._act, self._control, self._states, self._game, self._events):
+        for e in (self._acts, self._states, self._game, self._events):
             e.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
 
 
-def _compatible(process: str, kind: str) -> bool:
-    """An ``observer`` process may host an observer or a both-agent; likewise mentors."""
-    return process == kind or (process in ("observer", "mentor") and kind == "both")
-
-
 class WorldNode:
-    """The world process's session: who joined, its liveliness, agents' departures."""
+    """The world process's session: the join queryables, its token, who is present."""
 
-    def __init__(self, session: zenoh.Session, run: str, expected: Mapping[str, str]) -> None:
+    def __init__(self, session: zenoh.Session, run: str, seats: Mapping[str, Kind]) -> None:
         self.session = session
         self.run = keys.check_name("run", run)
-        self.expected = dict(expected)  # agent name -> kind
-        self.joined: dict[str, str] = {}
+        self.seating = Seating(seats)
         self.left: set[str] = set()
         self.bad_joins = 0
         self._cv = threading.Condition()
         self._entities: list[Any] = [
-            session.declare_queryable(keys.join(self.run), self._on_join),
+            session.declare_queryable(keys.join_all(self.run), self._on_join),
+            session.liveliness().declare_subscriber(keys.alive_all(self.run), self._on_alive),
         ]
-        self._entities.append(
-            session.liveliness().declare_subscriber(keys.alive_all(self.run), self._on_alive)
-        )
-        self._entities.append(
-            session.liveliness().declare_token(keys.alive(self.run, "world", "world"))
-        )
+        # the token last: seeing it means the join queryables are routable
+        self._token = session.liveliness().declare_token(keys.alive(self.run, "world", "world"))
 
     def _on_join(self, query: zenoh.Query) -> None:
         with query:
             try:
-                data = query_payload(query)
-                req = codec.decode(data, JoinRequest)
-                kind = self.expected.get(req.agent)
-                if kind is None:
-                    raise RemoteProtocolError(
-                        "unknown agent for this run", field="b.agent",
-                        expected=" | ".join(sorted(self.expected)), got=req.agent,
-                    )  # fmt: skip
-                if not _compatible(req.kind, kind):
-                    raise RemoteProtocolError("wrong kind for this agent", field="b.kind",
-                                              expected=kind, got=req.kind)  # fmt: skip
+                _run, agent = keys.parse_join(str(query.key_expr))
+                with self._cv:
+                    reply = self.seating.join(agent, query_payload(query))
+                    self._cv.notify_all()
+            except Refused as err:
+                self.bad_joins += 1
+                query.reply_err(codec.encode_error(err, "refused"))
+                return
             except ProtocolError as err:
                 self.bad_joins += 1
                 query.reply_err(codec.encode_error(err))
                 return
-            with self._cv:
-                self.joined[req.agent] = req.kind
-                self._cv.notify_all()
-            query.reply(keys.join(self.run), codec.encode(Ack(req.agent, "joined")))
+            query.reply(keys.join(self.run, agent), reply)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.DELETE:
-            try:
-                _run, role, agent = keys.parse_alive(str(sample.key_expr))
-            except ProtocolError:
-                return
-            if role == "world":
-                return
+        if sample.kind != zenoh.SampleKind.DELETE:
+            return
+        try:
+            _run, role, agent = keys.parse_alive(str(sample.key_expr))
+        except RemoteProtocolError:
+            return
+        if role != "world" and agent in self.seating.seats:
             with self._cv:
                 self.left.add(agent)
             log.warning("world: agent %s left the run", agent)
 
     def wait_for_agents(self, timeout: float) -> None:
-        """Block until every expected agent has joined (a ready signal, not a sleep)."""
+        """Block until every seat is taken (a ready signal, not a sleep)."""
         deadline = time.monotonic() + timeout
         with self._cv:
-            while set(self.joined) != set(self.expected):
+            while not self.seating.full:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    missing = sorted(set(self.expected) - set(self.joined))
+                    missing = sorted(set(self.seating.seats) - set(self.seating.secrets))
                     raise TimeoutError(f"agents {missing} did not join within {timeout:g} s")
-                self._cv.wait(min(left, 0.05))
+                self._cv.wait(left)
 
     def close(self) -> None:
+        """Undeclare everything; the token goes last (agents watch it to know the world)."""
         for e in reversed(self._entities):
             e.undeclare()
         self._entities.clear()
+        self._token.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint

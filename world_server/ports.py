@@ -1,40 +1,53 @@
-"""How the world's game loop talks to its agents: one small port interface, two transports.
+"""How the world's game loop talks to its agents: one small port interface, its transports.
 
-The game loop (``world_server.game``) only ever calls an ``AgentHub``. ``InProcessHub``
-calls brains directly (``ail sim`` and most tests — h11's ``ConnectionPair`` idea); the
-Zenoh hub sends the same messages to separate processes (``ail run``). Calls are batched
-per phase (all agents' actions for one step at once) so a networked hub can do one round
-trip per step.
+The game loop (``world_server.game``) only ever calls an ``AgentHub``, one batched call
+per phase (every agent's action of a step at once, every mentor's proposals of a
+negotiation round at once), so a networked hub needs one round trip per phase.
+
+- :class:`InProcessHub` calls the brains directly (``ail sim``, most tests);
+- ``world_server.wire.LoopbackHub`` passes every message through the codec as bytes to
+  the agents' own protocol endpoints, in this process (h11's ``ConnectionPair``);
+- ``world_server.node.ZenohHub`` sends the same bytes to other processes (``ail run``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-from protocol.brain import Brain, negotiate
 from protocol.messages import (
+    Answers,
     GameEnd,
     GameEndReply,
-    GameReady,
     GameStart,
     Offer,
     OfferReply,
-    Reason,
+    Proposals,
+    RunStart,
     Settlement,
     StepRequest,
     Welcome,
+    WorldEvent,
 )
+
+if TYPE_CHECKING:
+    from agent.brain import Brain
 
 
 class AgentHub(Protocol):
     """The world's view of all its agents."""
 
-    def welcome(self, msgs: Mapping[str, Welcome]) -> None:
-        """Deliver each agent its join information."""
+    def welcome(self, run: RunStart, msgs: Mapping[str, Welcome]) -> None:
+        """A (condition, seed) begins: announce it, deliver each agent its Welcome."""
 
-    def game_start(self, msg: GameStart) -> dict[str, GameReady]:
-        """Announce a game; observers negotiate; every agent reports ready."""
+    def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
+        """Announce a game; every agent replies with its first offers (maybe none)."""
+
+    def propose(self, msgs: Mapping[str, Proposals]) -> dict[str, tuple[OfferReply, ...]]:
+        """Each mentor's proposals of a round; its answers (missing: none came in time)."""
+
+    def answer(self, msgs: Mapping[str, Answers]) -> dict[str, tuple[Offer, ...]]:
+        """Each observer the answers to its offers; its further offers (maybe none)."""
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         """Collect the actions of ``msg.active`` (a missing one is the world's no-op)."""
@@ -45,11 +58,11 @@ class AgentHub(Protocol):
     def settlement(self, msg: Settlement) -> None:
         """Tell every agent how this game's contracts were settled."""
 
-    def close(self) -> None:
-        """Release the agents."""
-
-    def monitor(self, condition: str, seed: int, event: Mapping[str, object]) -> None:
+    def monitor(self, msg: WorldEvent) -> None:
         """See a world event as it happens (a networked hub publishes it for watchers)."""
+
+    def close(self) -> None:
+        """Release the agents of this (condition, seed)."""
 
 
 class InProcessHub:
@@ -58,26 +71,18 @@ class InProcessHub:
     def __init__(self, brains: Mapping[str, Brain]) -> None:
         self.brains = dict(brains)
 
-    def _deliver(self, offer: Offer) -> OfferReply:
-        mentor = self.brains.get(offer.mentor)
-        if mentor is None or offer.mentor == offer.observer:
-            return OfferReply(offer.contract_id, False, Reason.INVALID)
-        return mentor.answer_offer(offer)
-
-    def welcome(self, msgs: Mapping[str, Welcome]) -> None:
+    def welcome(self, run: RunStart, msgs: Mapping[str, Welcome]) -> None:
         for name, brain in self.brains.items():
             brain.welcome(msgs[name])
 
-    def game_start(self, msg: GameStart) -> dict[str, GameReady]:
-        # Every brain learns of the game first; only then do observers negotiate, so a
-        # mentor answers offers knowing its own start (the Zenoh mentor waits likewise).
-        first = {name: brain.game_start(msg) for name, brain in self.brains.items()}
-        return {
-            name: GameReady(
-                name, negotiate(offers, self._deliver, self.brains[name].offer_answered)
-            )
-            for name, offers in first.items()
-        }
+    def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
+        return {name: brain.game_start(msg) for name, brain in self.brains.items()}
+
+    def propose(self, msgs: Mapping[str, Proposals]) -> dict[str, tuple[OfferReply, ...]]:
+        return {m: self.brains[m].answer_offers(p) for m, p in msgs.items()}
+
+    def answer(self, msgs: Mapping[str, Answers]) -> dict[str, tuple[Offer, ...]]:
+        return {o: self.brains[o].offers_answered(a) for o, a in msgs.items()}
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         return {name: self.brains[name].act(msg) for name in msg.active}
@@ -89,8 +94,8 @@ class InProcessHub:
         for brain in self.brains.values():
             brain.settlement(msg)
 
+    def monitor(self, msg: WorldEvent) -> None:
+        """Nobody watches an in-process run live: its events go to events.jsonl only."""
+
     def close(self) -> None:
         self.brains.clear()
-
-    def monitor(self, condition: str, seed: int, event: Mapping[str, object]) -> None:
-        """Nobody watches an in-process run live: its events go to events.jsonl only."""

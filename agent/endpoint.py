@@ -1,0 +1,180 @@
+"""An agent's side of the protocol, sans-I/O: bytes in, bytes out (h11's ``Connection``).
+
+:class:`AgentEndpoint` owns everything an agent does with the wire: the join request,
+the secret it is given, decoding and checking every message of the world, calling the
+brain, encoding and signing the answers. A transport only moves bytes: the Zenoh shell
+(``agent.node``) between keys, the world's loopback hub (``world_server.wire``) by
+direct calls in one process, so both run exactly this code.
+
+A message that does not belong to the current run and game, a step that is not the
+next one, a Welcome for another agent: each raises :class:`RemoteProtocolError`, which
+the transport turns into an error reply or a counted drop. The brain never sees it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from agent.brain import Brain
+from agent.settings import AgentConfig, agent_config
+from protocol import codec
+from protocol.errors import RemoteProtocolError
+from protocol.messages import (
+    Ack,
+    Action,
+    Answers,
+    GameEnd,
+    GameStart,
+    Joined,
+    JoinRequest,
+    Kind,
+    Offers,
+    Proposals,
+    Replies,
+    Settlement,
+    Shutdown,
+    StepRequest,
+    Welcome,
+)
+
+__all__ = ["AgentEndpoint", "BrainFactory", "EndpointStats"]
+
+BrainFactory = Callable[[AgentConfig], Brain]
+"""Builds the brain for the settings a Welcome carries (``agent.brain.build_agent``)."""
+
+_CONTROL = (Welcome, GameStart, Proposals, Answers, GameEnd, Settlement, Shutdown)
+
+
+@dataclass
+class EndpointStats:
+    """What the endpoint refused, by message type (bad messages never reach the brain)."""
+
+    bad_messages: int = 0
+    ignored_steps: int = 0
+    handled: dict[str, int] = field(default_factory=dict)
+
+
+class AgentEndpoint:
+    """One agent's protocol state: its seat, its current run and game, its brain."""
+
+    def __init__(self, name: str, kind: Kind, factory: BrainFactory) -> None:
+        self.name = name
+        self.kind = kind
+        self.factory = factory
+        self.stats = EndpointStats()
+        self.secret = b""
+        self.brain: Brain | None = None
+        self.run_id = ""
+        self.game = -1
+        self.next_t = 0
+        self.shut_down = False
+
+    # -- the join ------------------------------------------------------------------
+
+    def join_request(self) -> bytes:
+        return codec.encode(JoinRequest(self.name, self.kind))
+
+    def joined(self, data: bytes) -> None:
+        """The world's reply to the join: the secret this agent signs with."""
+        msg = codec.decode(data, Joined)
+        if msg.agent != self.name:
+            raise RemoteProtocolError("seat for another agent", field="b.agent",
+                                      expected=self.name, got=msg.agent)  # fmt: skip
+        self.secret = msg.secret
+
+    # -- the world's requests --------------------------------------------------------
+
+    def control(self, data: bytes) -> bytes:
+        """The reply to one control query (raises RemoteProtocolError for a bad one)."""
+        try:
+            msg = codec.decode(data, _CONTROL)
+            out = self._dispatch(msg)
+        except RemoteProtocolError:
+            self.stats.bad_messages += 1
+            raise
+        name = type(msg).__name__
+        self.stats.handled[name] = self.stats.handled.get(name, 0) + 1
+        return out
+
+    def _sign(self, msg: Offers | Replies | Action) -> bytes:
+        return codec.encode(msg, secret=self.secret)
+
+    def _dispatch(self, msg: object) -> bytes:
+        if isinstance(msg, Welcome):
+            return self._welcome(msg)
+        if isinstance(msg, Shutdown):
+            self.shut_down = True
+            return codec.encode(Ack(self.name, "bye"))
+        assert isinstance(msg, GameStart | Proposals | Answers | GameEnd | Settlement)
+        brain = self._current(msg.run_id)
+        if isinstance(msg, GameStart):
+            if msg.game <= self.game:
+                raise RemoteProtocolError("not a new game", field="b.game",
+                                          expected=f"> {self.game}", got=msg.game)  # fmt: skip
+            if self.name not in msg.states:
+                raise RemoteProtocolError("no state for this agent", field="b.states",
+                                          expected=f"a state for {self.name!r}")  # fmt: skip
+            self.game, self.next_t = msg.game, 0
+            return self._sign(Offers(msg.run_id, msg.game, self.name, brain.game_start(msg)))
+        self._this_game(msg.game)
+        if isinstance(msg, Proposals):
+            replies = brain.answer_offers(msg)
+            return self._sign(Replies(msg.run_id, msg.game, self.name, replies))
+        if isinstance(msg, Answers):
+            offers = brain.offers_answered(msg)
+            return self._sign(Offers(msg.run_id, msg.game, self.name, offers))
+        if isinstance(msg, GameEnd):
+            return codec.encode(brain.game_end(msg), secret=self.secret)
+        brain.settlement(msg)
+        return codec.encode(Ack(self.name, "settled"))
+
+    def _welcome(self, msg: Welcome) -> bytes:
+        if msg.agent != self.name:
+            raise RemoteProtocolError("Welcome for another agent", field="b.agent",
+                                      expected=self.name, got=msg.agent)  # fmt: skip
+        cfg = agent_config(msg.config)
+        if cfg.name != self.name:
+            raise RemoteProtocolError("config for another agent", field="b.config.name",
+                                      expected=self.name, got=cfg.name)  # fmt: skip
+        if not self.kind.hosts(cfg.kind):
+            raise RemoteProtocolError("an agent this process cannot host",
+                                      field="b.config.kind", expected=str(self.kind),
+                                      got=str(cfg.kind))  # fmt: skip
+        brain = self.factory(cfg)
+        brain.welcome(msg)
+        self.brain, self.run_id, self.game, self.next_t = brain, msg.run_id, -1, 0
+        return codec.encode(Ack(self.name, "welcomed"))
+
+    def _current(self, run_id: str) -> Brain:
+        if self.brain is None:
+            raise RemoteProtocolError("no Welcome received yet", field="b.type",
+                                      expected="Welcome first")  # fmt: skip
+        if run_id != self.run_id:
+            raise RemoteProtocolError("another run", field="b.run_id",
+                                      expected=self.run_id, got=run_id)  # fmt: skip
+        return self.brain
+
+    def _this_game(self, game: int) -> None:
+        if game != self.game:
+            raise RemoteProtocolError("another game", field="b.game",
+                                      expected=str(self.game), got=game)  # fmt: skip
+
+    # -- the world's states ----------------------------------------------------------
+
+    def states(self, data: bytes) -> bytes | None:
+        """This agent's signed Action for a StepRequest, or None (not active, or a step
+        of the current game already past: ignored and counted)."""
+        try:
+            msg = codec.decode(data, StepRequest)
+            brain = self._current(msg.run_id)
+            self._this_game(msg.game)
+        except RemoteProtocolError:
+            self.stats.bad_messages += 1
+            raise
+        if self.name not in msg.active or msg.t < self.next_t or self.name not in msg.states:
+            self.stats.ignored_steps += 1
+            return None
+        self.next_t = msg.t + 1
+        action = brain.act(msg)
+        return self._sign(Action(msg.run_id, msg.game, msg.t, self.name, int(action)))

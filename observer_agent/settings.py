@@ -1,0 +1,95 @@
+"""The observer's settings (the ``[agents.observer]`` table of an experiment; docs/PROTOCOL.md §4.2).
+
+One frozen msgspec Struct is the schema, the defaults and the documentation of every key
+(a ``#:`` comment per field). The defaults are the paper's where it gives one.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Annotated, Literal
+
+import msgspec
+
+from mdp.registry import UnknownNameError
+
+from observer_agent.pricing import PricingConfig
+from observer_agent.vod import NormalGamma
+
+Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e300)]
+Count = Annotated[int, msgspec.Meta(ge=1)]
+if TYPE_CHECKING:
+    from observer_agent.honesty import HonestyStrategy
+
+Scalar = str | int | float | bool
+TargetKind = Literal["start", "goal"]
+PricingKind = Literal["bayes", "regret"]
+
+
+class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """How an observer learns from mentors, prices demonstrations and pays for them."""
+
+    #: learn from mentors' state histories with the augmented backup (Eq. 2)
+    imitate: bool = True
+    #: make offers at the start of each game (Alg. 1); false: watch only
+    offers: bool = True
+    #: price demonstrations by Bayesian VOD (Eq. 7) or by policy regret (Eq. 3)
+    pricing: PricingKind = "bayes"
+    #: across-game discount δ of the VOD and the regret (Eqs. 3 and 7), in [0, 1)
+    delta: Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)] = 0.9
+    #: Monte Carlo samples N of Alg. 1
+    vod_samples: Count = 2000
+    #: transition models K sampled from the Dirichlet counts for the policy regret (Eq. 3)
+    regret_models: Count = 20
+    #: what an offer buys a visit of: "start" = the observer's own state (Alg. 1), "goal"
+    #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states)
+    target: TargetKind = "start"
+    #: Dirichlet pseudo-count mass c on each row of the mentor chain P_m that Eq. 2 plans
+    #: with: P_m(·|s) = (counts + c·Q(·|s)) / (n + c), Q = the observer's own model under a
+    #: uniformly random action, so following a path seen once is worth less than one seen
+    #: often (Price & Boutilier's mentor model with a prior); 0 = the ML estimate
+    mentor_prior: Annotated[float, msgspec.Meta(ge=0.0, le=1e300)] = 0.0
+    #: offers the observer may make to one mentor per game (1: one offer; more: probes
+    #: that bisect upward after a price_too_low)
+    probes: Count = 1
+    #: normal-gamma prior mean μ0 of V_m(s) (Eqs. 6, 10): a number (0 as in the paper), or
+    #: "observer" (empirical Bayes): until the mentor is seen at s, μ0(s) is the observer's
+    #: own E_Dir[V̂_o(s)], so the policy regret (Eq. 3) starts at 0
+    ng_mu0: float | Literal["observer"] = 0.0
+    #: normal-gamma prior λ of V_m(s) (Eqs. 6, 10-13), > 0
+    ng_lambda: Positive = 1.0
+    #: normal-gamma prior α (> 0.5: a finite VOD)
+    ng_alpha: Annotated[float, msgspec.Meta(gt=0.5, le=1e300)] = 2.0
+    #: normal-gamma prior β (a rate), > 0
+    ng_beta: Positive = 1.0
+    #: the honesty strategy (`ail list honesty`) that decides to pay or to cheat
+    honesty: str = "honest"
+    #: its parameters (e.g. {q = 0.3} for cheat_with_probability)
+    honesty_params: dict[str, Scalar] = {}
+
+    def __post_init__(self) -> None:
+        if isinstance(self.ng_mu0, float) and not math.isfinite(self.ng_mu0):
+            raise ValueError(f'ng_mu0 must be a finite number or "observer", got {self.ng_mu0}')
+        try:  # an unknown strategy or parameter fails here, before any game
+            self.make_honesty()
+        except UnknownNameError as err:
+            raise ValueError(str(err)) from None
+
+    def make_honesty(self) -> HonestyStrategy:
+        """A fresh honesty strategy built from ``honesty`` and ``honesty_params``."""
+        from observer_agent.honesty import make
+
+        return make(self.honesty, **self.honesty_params)
+
+    @property
+    def prior(self) -> NormalGamma:
+        """The normal-gamma prior of V_m(s); μ0 = 0 where it is re-centred (``observer``)."""
+        mu0 = 0.0 if self.ng_mu0 == "observer" else float(self.ng_mu0)
+        return NormalGamma(mu0, self.ng_lambda, self.ng_alpha, self.ng_beta)
+
+    @property
+    def pricing_config(self) -> PricingConfig:
+        return PricingConfig(
+            pricing=self.pricing, n_samples=self.vod_samples, probes_per_game=self.probes
+        )

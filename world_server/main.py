@@ -1,0 +1,78 @@
+"""``ail world``: the world process of a distributed run, a thin main around its node.
+
+It reads the experiment, seats its agents (the join queryables of ``world_server.node``),
+prints ``READY <run> <endpoint>`` on its standard output, then plays every condition ×
+seed over Zenoh through the one game loop, exactly as ``ail sim`` does in process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+from ail.config import AgentConfig, ConditionConfig, ExperimentConfig
+from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session
+
+READY = "READY"  # the world's first stdout line: "READY <run> <endpoint>"
+
+
+class Terminated(Exception):  # noqa: N818 (a signal, not an error)
+    """SIGTERM, turned into an exception so ``finally`` blocks close the session."""
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated(signal.Signals(signum).name)
+
+
+def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> int:
+    """Seat the experiment's agents, then play every condition × seed over Zenoh."""
+    from ail.session import run_experiment
+    from world_server.node import WorldNode, ZenohHub
+    from world_server.wire import Deadlines, HubStats
+
+    if not args.listen and not args.connect and args.mode == "peer":
+        args.listen = [free_tcp_endpoint()]
+    conf = config_from_args(args)
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    stats = HubStats()
+    try:
+        with open_session(conf) as session:
+            node = WorldNode(session, args.run, {a.name: a.kind for a in cfg.agents})
+            endpoint = (args.listen or args.connect or ["-"])[0]
+            print(f"{READY} {args.run} {endpoint}", flush=True)
+            hub: ZenohHub | None = None
+            try:
+                node.wait_for_agents(args.join_timeout)
+                deadlines = Deadlines(step=args.step_timeout, phase=args.phase_timeout)
+                hub = ZenohHub(session, args.run, [a.name for a in cfg.agents], node.seating,
+                               deadlines=deadlines, stats=stats)  # fmt: skip
+                live = hub
+
+                def factory(
+                    c: ExperimentConfig, cond: ConditionConfig, seed: int,
+                    agents: tuple[AgentConfig, ...],
+                ) -> ZenohHub:  # fmt: skip
+                    return live
+
+                run_experiment(
+                    cfg, out, hub_factory=factory, transport="zenoh",
+                    show_progress=not args.quiet,
+                    extra=lambda: {"wire": {"missing_actions": stats.missing_actions,
+                                            "bad_replies": stats.bad_replies,
+                                            "missing_replies": stats.missing_replies,
+                                            "by_kind": dict(sorted(stats.by_kind.items())),
+                                            "bad_joins": node.bad_joins,
+                                            "agents_left": sorted(node.left)}},
+                )  # fmt: skip
+            finally:
+                if hub is not None:
+                    hub.shutdown()  # every agent acknowledges before the token goes
+                    hub.undeclare()
+                node.close()
+    except Terminated as sig:
+        print(f"ail world: stopped by {sig}", file=sys.stderr)
+        return 143
+    return 0

@@ -1,0 +1,303 @@
+"""The world's side of the protocol: encode every request, check every answer (sans-I/O).
+
+:class:`WireHub` is the ``AgentHub`` of a world whose agents are reached by bytes. It
+encodes each phase's messages, and decodes, authenticates and checks every answer: the
+signature is the one issued to the agent it asked at join, the run and the game are the
+current ones, the agent named inside is the one that answered. Anything else is dropped
+and counted (:class:`HubStats`): to the game loop, a dropped answer is a missing one.
+Subclasses only move bytes:
+
+- ``world_server.node.ZenohHub`` over Zenoh (``ail run``, ``ail world``);
+- :class:`LoopbackHub` by direct calls to the agents' own endpoints in this process
+  (``agent.endpoint``: h11's ``ConnectionPair``), so that a test or ``ail sim --wire``
+  plays an experiment through the very codec the network uses.
+
+:class:`Seating` decides joins: who may take which seat, and the secret each is given.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+from agent.endpoint import AgentEndpoint
+from protocol import codec
+from protocol.errors import ProtocolError, RemoteProtocolError
+from protocol.messages import (
+    Ack,
+    Action,
+    Answers,
+    GameEnd,
+    GameEndReply,
+    GameStart,
+    Joined,
+    JoinRequest,
+    Kind,
+    Message,
+    Offer,
+    OfferReply,
+    Offers,
+    Proposals,
+    Replies,
+    RunStart,
+    Settlement,
+    Shutdown,
+    StepRequest,
+    Welcome,
+    WorldEvent,
+)
+
+M = TypeVar("M", bound=Message)
+SECRET_BYTES = 32
+
+
+@dataclass
+class HubStats:
+    """What went wrong on the wire, by kind (the world counts, it does not crash)."""
+
+    missing_actions: int = 0
+    bad_replies: int = 0
+    missing_replies: int = 0
+    by_kind: dict[str, int] = field(default_factory=dict)
+
+    def count(self, kind: str, n: int = 1) -> None:
+        self.by_kind[kind] = self.by_kind.get(kind, 0) + n
+
+
+@dataclass(frozen=True, slots=True)
+class Deadlines:
+    """How long the world waits for agents over a network, per exchange (seconds)."""
+
+    #: one lockstep step: an action missing at the deadline is a no-op
+    step: float = 5.0
+    #: one control query (a Welcome, a game's start, a negotiation round, its end)
+    phase: float = 60.0
+
+
+Reply = bytes | codec.ErrorReply | None
+"""One agent's answer to a control query: its payload, its error reply, or nothing."""
+
+
+class Seating:
+    """Who may sit where: the run's seats, who holds each, and their secrets.
+
+    A join names its seat (the key it arrives on, and ``JoinRequest.agent``, which must
+    agree); it is refused (code ``refused``) for a seat the run does not have, a kind the
+    seat cannot host, or a seat already held.
+    """
+
+    def __init__(self, seats: Mapping[str, Kind]) -> None:
+        self.seats = dict(seats)
+        self.secrets: dict[str, bytes] = {}
+        self.refused = 0
+
+    def join(self, key_agent: str, data: bytes) -> bytes:
+        """The reply (a Joined) to a join query arriving on ``key_agent``'s join key;
+        raises RemoteProtocolError (malformed) or a refusal (:class:`Refused`)."""
+        req = codec.decode(data, JoinRequest)
+        if req.agent != key_agent:
+            raise Refused("a join for another seat", field="b.agent", expected=key_agent,
+                          got=req.agent)  # fmt: skip
+        kind = self.seats.get(req.agent)
+        if kind is None:
+            raise Refused("no such seat in this run", field="b.agent",
+                          expected=" | ".join(sorted(self.seats)), got=req.agent)  # fmt: skip
+        if not req.kind.hosts(kind):
+            raise Refused("this process cannot host the seat", field="b.kind",
+                          expected=f"{kind} (or a process that hosts it)",
+                          got=str(req.kind))  # fmt: skip
+        if req.agent in self.secrets:
+            raise Refused("the seat is taken", field="b.agent",
+                          expected="a seat nobody holds", got=req.agent)  # fmt: skip
+        secret = os.urandom(SECRET_BYTES)
+        self.secrets[req.agent] = secret
+        return codec.encode(Joined(req.agent, secret))
+
+    def leave(self, agent: str) -> None:
+        """The holder of ``agent``'s seat is gone: the seat may be taken again."""
+        self.secrets.pop(agent, None)
+
+    @property
+    def full(self) -> bool:
+        return set(self.secrets) == set(self.seats)
+
+
+class Refused(RemoteProtocolError):
+    """A well-formed request that is not allowed (error code ``refused``)."""
+
+
+class WireHub:
+    """The game loop's hub for agents reached by bytes; subclasses move the bytes."""
+
+    def __init__(self, agents: Sequence[str], seating: Seating, stats: HubStats | None = None):
+        self.agents = tuple(agents)
+        self.seating = seating
+        self.stats = stats if stats is not None else HubStats()
+
+    # -- what a transport provides ---------------------------------------------------
+
+    def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
+        """One control query to each named agent, concurrently; their answers."""
+        raise NotImplementedError
+
+    def _ask_all(self, data: bytes) -> dict[str, Reply]:
+        """One control query to every agent (the same message); their answers."""
+        return self._ask(dict.fromkeys(self.agents, data))
+
+    def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
+        """Publish the states; collect each active agent's action (via :meth:`action_of`)."""
+        raise NotImplementedError
+
+    def _announce(self, msg: Message) -> None:
+        """Publish ``msg`` for monitors (``world/game`` or ``world/events``)."""
+
+    # -- checking answers --------------------------------------------------------------
+
+    def _secret(self, msg: object) -> bytes | None:
+        return self.seating.secrets.get(getattr(msg, "agent", ""))
+
+    def _decode(
+        self, agent: str, reply: Reply, expected: type[M], *, signed: bool, about: Message
+    ) -> M | None:
+        """``agent``'s answer to ``about`` if it is one, else None (dropped and counted)."""
+        if reply is None:
+            self.stats.missing_replies += 1
+            self.stats.count(f"missing_{type(about).__name__}")
+            return None
+        if isinstance(reply, codec.ErrorReply):
+            self.stats.bad_replies += 1
+            self.stats.count(f"error_{reply.code}")
+            return None
+        try:
+            msg = codec.decode(reply, expected, secret=self._secret if signed else None)
+            if getattr(msg, "agent", agent) != agent:
+                raise RemoteProtocolError("an answer in another agent's name", field="b.agent",
+                                          expected=agent, got=getattr(msg, "agent", None))  # fmt: skip
+            for name in ("run_id", "game"):
+                if hasattr(msg, name) and getattr(msg, name) != getattr(about, name):
+                    raise RemoteProtocolError(f"an answer for another {name}", field=f"b.{name}",
+                                              expected=str(getattr(about, name)),
+                                              got=getattr(msg, name))  # fmt: skip
+        except ProtocolError:
+            self.stats.bad_replies += 1
+            self.stats.count(f"bad_{expected.__name__}")
+            return None
+        return msg
+
+    def action_of(self, agent: str, data: bytes, msg: StepRequest) -> int | None:
+        """The action in ``agent``'s published ``data`` for step ``msg``, or None."""
+        try:
+            a = codec.decode(data, Action, secret=self._secret)
+        except ProtocolError:
+            self.stats.bad_replies += 1
+            self.stats.count("bad_Action")
+            return None
+        if (a.agent, a.run_id, a.game, a.t) != (agent, msg.run_id, msg.game, msg.t):
+            self.stats.count("stale_Action")
+            return None
+        return a.action
+
+    def _offers(self, replies: Mapping[str, Reply], about: Message) -> dict[str, tuple[Offer, ...]]:
+        out = {}
+        for agent, reply in replies.items():
+            got = self._decode(agent, reply, Offers, signed=True, about=about)
+            if got is not None:
+                out[agent] = got.offers
+        return out
+
+    # -- AgentHub --------------------------------------------------------------------
+
+    def welcome(self, run: RunStart, msgs: Mapping[str, Welcome]) -> None:
+        self._announce(run)
+        replies = self._ask({a: codec.encode(msgs[a]) for a in self.agents})
+        for agent, reply in replies.items():
+            self._decode(agent, reply, Ack, signed=False, about=msgs[agent])
+
+    def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
+        self._announce(msg)
+        return self._offers(self._ask_all(codec.encode(msg)), msg)
+
+    def propose(self, msgs: Mapping[str, Proposals]) -> dict[str, tuple[OfferReply, ...]]:
+        replies = self._ask({m: codec.encode(p) for m, p in msgs.items()})
+        out = {}
+        for mentor, reply in replies.items():
+            got = self._decode(mentor, reply, Replies, signed=True, about=msgs[mentor])
+            if got is not None:
+                out[mentor] = got.replies
+        return out
+
+    def answer(self, msgs: Mapping[str, Answers]) -> dict[str, tuple[Offer, ...]]:
+        replies = self._ask({o: codec.encode(a) for o, a in msgs.items()})
+        out = {}
+        for observer, reply in replies.items():
+            out.update(self._offers({observer: reply}, msgs[observer]))
+        return out
+
+    def step(self, msg: StepRequest) -> dict[str, int]:
+        actions = self._step(codec.encode(msg), msg)
+        missing = len(set(msg.active) - set(actions))
+        self.stats.missing_actions += missing
+        return actions
+
+    def game_end(self, msg: GameEnd) -> dict[str, GameEndReply]:
+        self._announce(msg)
+        out = {}
+        for agent, reply in self._ask_all(codec.encode(msg)).items():
+            got = self._decode(agent, reply, GameEndReply, signed=True, about=msg)
+            if got is not None:
+                out[agent] = got
+        return out
+
+    def settlement(self, msg: Settlement) -> None:
+        for agent, reply in self._ask_all(codec.encode(msg)).items():
+            self._decode(agent, reply, Ack, signed=False, about=msg)
+
+    def monitor(self, msg: WorldEvent) -> None:
+        self._announce(msg)
+
+    def close(self) -> None:
+        """Nothing per (condition, seed): the agents stay seated for the next one."""
+
+    def shutdown(self) -> dict[str, bool]:
+        """Tell every agent the run is over; who acknowledged."""
+        msg = Shutdown()
+        acks = self._ask_all(codec.encode(msg))
+        return {
+            a: self._decode(a, r, Ack, signed=False, about=msg) is not None
+            for a, r in acks.items()
+        }
+
+
+class LoopbackHub(WireHub):
+    """Agents' protocol endpoints in this process, every message passed as bytes."""
+
+    def __init__(
+        self, endpoints: Mapping[str, AgentEndpoint], stats: HubStats | None = None
+    ) -> None:
+        self.endpoints = dict(endpoints)
+        seating = Seating({name: ep.kind for name, ep in self.endpoints.items()})
+        super().__init__(list(self.endpoints), seating, stats)
+        for name, ep in self.endpoints.items():
+            ep.joined(seating.join(name, ep.join_request()))
+
+    def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
+        out: dict[str, Reply] = {}
+        for agent, data in requests.items():
+            try:
+                out[agent] = self.endpoints[agent].control(data)
+            except ProtocolError as err:
+                out[agent] = codec.decode_error(codec.encode_error(err))
+        return out
+
+    def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
+        out = {}
+        for agent, ep in self.endpoints.items():  # a publication reaches every agent
+            try:
+                reply = ep.states(data)
+            except ProtocolError:
+                continue
+            if reply is not None and (a := self.action_of(agent, reply, msg)) is not None:
+                out[agent] = a
+        return out
