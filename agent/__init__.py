@@ -1,1 +1,1 @@
-"""The agent process kind: its composite brain, settings, protocol endpoint, Zenoh shell and main."""
+"""The agent process kind: its brain, settings, protocol endpoint, Zenoh shell and main."""

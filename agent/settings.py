@@ -27,7 +27,7 @@ from mdp.learner import LearnerSettings
 from mentor_agent.settings import MentorSettings
 from observer_agent.settings import ObserverSettings
 from protocol.errors import RemoteProtocolError
-from protocol.keys import NAME_PATTERN, MAX_NAME_LENGTH
+from protocol.keys import MAX_NAME_LENGTH, NAME_PATTERN
 from protocol.messages import Kind
 
 __all__ = ["AgentConfig", "agent_config"]

@@ -26,6 +26,7 @@ from ail.plot import (
     metric_by_demos,
     observer_of,
     run_totals,
+    settings_of,
 )
 
 Number = float
@@ -90,12 +91,8 @@ def fig2b(res: Results) -> list[Claim]:
 
 
 def _delta(res: Results, cond: str) -> float:
-    for c in res.config.get("conditions", []):
-        if c.get("name") == cond:
-            d = c.get("agents", {}).get(observer_of(res.games), {}).get("delta")
-            if d is not None:
-                return float(d)
-    return math.nan
+    settings = settings_of(res, cond, observer_of(res.games))
+    return math.nan if settings is None else settings.observer.delta
 
 
 def fig2c(res: Results) -> list[Claim]:

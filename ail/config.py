@@ -53,23 +53,21 @@ def _describe(value: object) -> str:
 def convert(data: object, cls: type[T], path: str) -> T:
     """``cls`` from parsed TOML ``data``; ConfigError naming the key, expected and got."""
     try:
-        return msgspec.convert(data, cls)
+        out: T = msgspec.convert(data, cls)
     except msgspec.ValidationError as err:
         text, where = split_validation(err)
         got = value_at(data, where)
         where_dotted = path + where
         if text.startswith("Object contains unknown field"):
-            return _raise(where_dotted + "." + text.split("`")[1], "unknown key")
+            raise ConfigError(where_dotted + "." + text.split("`")[1], "unknown key") from None
         if text.startswith("Object missing required field"):
-            return _raise(where_dotted + "." + text.split("`")[1], "missing required key")
-        message = text[0].lower() + text[1:] if text else "invalid value"
-        if got is not UNSET and "got" not in message:
-            message += f", got {_describe(got)}"
-        return _raise(where_dotted, message.replace("`", ""))
-
-
-def _raise(path: str, message: str) -> Any:
-    raise ConfigError(path, message)
+            key = where_dotted + "." + text.split("`")[1]
+            raise ConfigError(key, "missing required key") from None
+        message = (text[0].lower() + text[1:] if text else "invalid value").replace("`", "")
+        if message.startswith("expected") and got is not UNSET:  # the value, not its type
+            message = message.split(", got ")[0] + f", got {_describe(got)}"
+        raise ConfigError(where_dotted, message) from None
+    return out
 
 
 def to_table(obj: object) -> Any:
@@ -89,7 +87,9 @@ def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     """``base`` with ``over`` on top, sub-tables merged key by key."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+        out[k] = (
+            _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+        )
     return out
 
 
@@ -181,7 +181,9 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
         return msgspec.structs.replace(self, **changes) if changes else self
 
 
-def parse_experiment(text: str, *, source: str = "<string>", base: Path | None = None) -> ExperimentConfig:
+def parse_experiment(
+    text: str, *, source: str = "<string>", base: Path | None = None
+) -> ExperimentConfig:
     """An experiment from TOML text, every condition validated; a relative .map path is
     resolved against ``base`` (the experiment file's folder)."""
     try:
@@ -210,7 +212,9 @@ def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
             p.read_text(encoding="utf-8"), source=str(p), base=p.resolve().parent
         )
     entry = REGISTRY.entry("experiment", str(name_or_path))
-    return parse_experiment(entry.obj, source=f"experiment {name_or_path}", base=entry.meta.get("folder"))
+    return parse_experiment(
+        entry.obj, source=f"experiment {name_or_path}", base=entry.meta.get("folder")
+    )
 
 
 def dump_experiment(cfg: ExperimentConfig) -> str:

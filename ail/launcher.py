@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ail.config import ExperimentConfig
-from world_server.main import READY
 from protocol.acl import WATCHER, write_deployment
 from protocol.zconfig import free_tcp_endpoint
+from world_server.main import READY
 
 STOP_TIMEOUT_S = 5.0
 READY_TIMEOUT_S = 60.0

@@ -20,6 +20,7 @@ state), so the rest of ``ail`` works without it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import math
 import sys
@@ -31,6 +32,9 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from ail.config import AgentConfig, ConfigError, ExperimentConfig, parse_experiment
+from ail.results import GameRow
+from ail.results import read_games as read_game_rows
 from mdp.domain import ACTIONS, DELTAS, Domain, MapError, load_domain
 from mdp.model import FloatArray
 from mdp.registry import UnknownNameError
@@ -51,7 +55,7 @@ __all__ = [
     "cmd_plot",
     "combined_cumulative",
     "combined_final",
-    "condition_value",
+    "settings_of",
     "cumulative_by_agent",
     "cumulative_by_condition",
     "end_state_label",
@@ -97,24 +101,6 @@ class PlotDependencyError(RuntimeError):
 
 
 @dataclass(frozen=True, slots=True)
-class GameRow:
-    """The columns of one ``games.csv`` row that the figures use."""
-
-    condition: str
-    seed: int
-    game: int
-    agent: str
-    role: str
-    paid: float
-    received: float
-    net: float
-    cum_net: float
-    accepted: int
-    end_state: int
-    terminal: bool
-
-
-@dataclass(frozen=True, slots=True)
 class MetricRow:
     """One ``metrics.csv`` row: a per-game number of one observer."""
 
@@ -148,15 +134,12 @@ class Results:
     name: str
     config: Mapping[str, Any]
     games: tuple[GameRow, ...]
+    experiment: ExperimentConfig | None = field(default=None, compare=False)
     metrics: tuple[MetricRow, ...] = ()
     states: tuple[StateRow, ...] = ()
     domain: Domain | None = field(default=None, compare=False)
 
 
-_GAME_COLUMNS = (
-    "condition", "seed", "game", "agent", "role", "paid", "received", "net", "cum_net",
-    "accepted", "end_state", "terminal",
-)  # fmt: skip
 _METRIC_COLUMNS = ("condition", "seed", "game", "agent", "metric", "value")
 _STATE_KEYS = ("condition", "seed", "game", "agent", "state", "row", "col", "aux")
 
@@ -219,24 +202,11 @@ class _Reader:
 
 
 def read_games(path: Path) -> tuple[GameRow, ...]:
-    r = _Reader(path, _GAME_COLUMNS)
-    return tuple(
-        GameRow(
-            r.text(row, "condition"),
-            r.index(row, "seed"),
-            r.index(row, "game"),
-            r.text(row, "agent"),
-            r.text(row, "role"),
-            r.number(row, "paid"),
-            r.number(row, "received"),
-            r.number(row, "net"),
-            r.number(row, "cum_net"),
-            r.integer(row, "accepted"),
-            r.index(row, "end_state"),
-            r.integer(row, "terminal") != 0,
-        )
-        for row in r
-    )
+    """``games.csv``, read by the one definition of its columns (``ail.results.GameRow``)."""
+    try:
+        return tuple(read_game_rows(path))
+    except ValueError as err:
+        raise PlotError(str(err)) from None
 
 
 def read_metrics(path: Path) -> tuple[MetricRow, ...]:
@@ -306,12 +276,17 @@ def load_results(results_dir: Path) -> Results:
     name = config.get("name")
     if not isinstance(name, str) or not name:
         name = results_dir.resolve().name
+    experiment = None
+    if cfg_path.is_file():
+        with contextlib.suppress(ConfigError):  # an older layout: figures without settings
+            experiment = parse_experiment(cfg_path.read_text(encoding="utf-8"))
     metrics_csv, states_csv = results_dir / "metrics.csv", results_dir / "states.csv"
     return Results(
         path=results_dir,
         name=name,
         config=config,
         games=read_games(games_csv),
+        experiment=experiment,
         metrics=read_metrics(metrics_csv) if metrics_csv.is_file() else (),
         states=read_states(states_csv) if states_csv.is_file() else (),
         domain=_load_domain(config),
@@ -341,11 +316,11 @@ def seeds_of(rows: Sequence[GameRow], condition: str | None = None) -> list[int]
 
 
 def observer_of(rows: Sequence[GameRow]) -> str:
-    """The agent whose learning a single-observer figure shows: the first with role
+    """The agent whose learning a single-observer figure shows: the first of kind
     ``observer``, else the first that observes (``both``), else the first agent."""
-    for role in ("observer", "both"):
+    for kind in ("observer", "both"):
         for r in rows:
-            if r.role == role:
+            if r.kind == kind:
                 return r.agent
     if not rows:
         raise PlotError("games.csv has no rows")
@@ -527,19 +502,17 @@ def mean_net_per_game(rows: Sequence[GameRow]) -> dict[str, dict[str, Summary]]:
     return out
 
 
-def condition_value(config: Mapping[str, Any], condition: str, agent: str, key: str) -> Any:
-    """An agent setting under a condition: the condition's override, else the agent's
-    value in the experiment, else None (e.g. the observer's δ in Fig. 2(c))."""
-    for cond in config.get("conditions", ()):
-        if isinstance(cond, Mapping) and cond.get("name") == condition:
-            table = cond.get("agents")
-            over = table.get(agent) if isinstance(table, Mapping) else None
-            if isinstance(over, Mapping) and key in over:
-                return over[key]
-    for a in config.get("agents", ()):
-        if isinstance(a, Mapping) and a.get("name") == agent:
-            return a.get(key)
-    return None
+def settings_of(res: Results, condition: str, agent: str) -> AgentConfig | None:
+    """An agent's resolved settings under a condition (the experiment's table with the
+    condition's overrides), None when the folder's config.toml cannot say."""
+    cfg = res.experiment
+    if cfg is None:
+        return None
+    try:
+        cond = cfg.condition(condition)
+    except KeyError:
+        return None
+    return next((a for a in cfg.agents_for(cond) if a.name == agent), None)
 
 
 def state_grid(
@@ -747,9 +720,9 @@ def plot_fig2b(res: Results) -> dict[str, Figure]:
 
 
 def _delta_of(res: Results, condition: str, agent: str) -> float | None:
-    v = condition_value(res.config, condition, agent, "delta")
-    if isinstance(v, int | float) and not isinstance(v, bool):
-        return float(v)
+    settings = settings_of(res, condition, agent)
+    if settings is not None:
+        return settings.observer.delta
     tail = condition.rsplit("_", 1)[-1]
     try:
         return float(tail)

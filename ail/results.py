@@ -20,10 +20,10 @@ from typing import IO, Any
 
 import msgspec
 
+from protocol.errors import split_validation
 from protocol.messages import Event, Kind
 from world_server.game import AgentGame
 from world_server.ledger import Entry, entry_json
-
 
 
 class GameRow(msgspec.Struct, frozen=True, kw_only=True):
@@ -89,10 +89,17 @@ def read_games(path: Path) -> list[GameRow]:
         rows = list(csv.reader(f))
     if not rows or tuple(rows[0]) != GAME_COLUMNS:
         raise ValueError(f"{path}: expected the columns {', '.join(GAME_COLUMNS)}")
-    return [
-        msgspec.convert(dict(zip(GAME_COLUMNS, r, strict=True)), GameRow, strict=False)
-        for r in rows[1:]
-    ]
+    out = []
+    for line, r in enumerate(rows[1:], start=2):
+        try:
+            if len(r) != len(GAME_COLUMNS):
+                raise msgspec.ValidationError(f"expected {len(GAME_COLUMNS)} cells, got {len(r)}")
+            out.append(msgspec.convert(dict(zip(GAME_COLUMNS, r, strict=True)), GameRow,
+                                       strict=False))  # fmt: skip
+        except msgspec.ValidationError as err:
+            text, where = split_validation(err)
+            raise ValueError(f"{path}:{line}: {where.lstrip('.') or 'row'}: {text}") from None
+    return out
 
 
 def fmt_float(x: float) -> str:

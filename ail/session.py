@@ -91,9 +91,7 @@ def welcomes(
     }
 
 
-def run_start(
-    cfg: ExperimentConfig, domain: Domain, cond: ConditionConfig, seed: int
-) -> RunStart:
+def run_start(cfg: ExperimentConfig, domain: Domain, cond: ConditionConfig, seed: int) -> RunStart:
     """What monitors are told when a (condition, seed) begins."""
     agents = cfg.agents_for(cond)
     return RunStart(

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
 import os
 import queue
@@ -37,11 +36,24 @@ from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any, Final, TextIO
 
-from mdp.domain import Domain, MapError, load_domain
-from mdp.registry import REGISTRY, UnknownNameError
+from mdp.domain import Domain, MapError, load_domain, parse_map
+from mdp.registry import UnknownNameError
 from protocol import codec, keys
 from protocol.errors import InvalidValueError, ProtocolError
-from protocol.messages import GameEnd, GameStart, RunStart, StepRequest, WorldEvent
+from protocol.messages import (
+    Answer,
+    Attestation,
+    Contract,
+    GameEnd,
+    GameStart,
+    Offer,
+    RunStart,
+    Settled,
+    StepRequest,
+    Transfer,
+    TransferReceipt,
+    WorldEvent,
+)
 
 __all__ = [
     "CONTRACT",
@@ -140,18 +152,18 @@ class Board:
         return Board(rows, cells, domain, exact=False)
 
 
-def board_for(domain: str, grid: Sequence[str], known: Sequence[Domain] = ()) -> Board:
-    """The board of a ``RunStart``: a known domain (``known``, then the registry) whose
-    grid is exactly ``grid``, else the fallback rule. Only registered names are looked up
-    (a name from the network is never opened as a path)."""
-    candidates = list(known)
-    if domain in REGISTRY.names("domain"):
-        with contextlib.suppress(MapError, UnknownNameError, OSError, ValueError):
-            candidates.append(load_domain(domain))
-    for d in candidates:
-        if tuple(d.grid) == tuple(grid):
+def board_for(domain: str, map_text: str, known: Sequence[Domain] = ()) -> Board:
+    """The board of a ``RunStart``: its map text parsed (the world's own map: no second
+    cell rule); a map that does not parse is drawn by the fallback rule."""
+    for d in known:
+        if d.to_text() == map_text:
             return Board.from_domain(d)
-    return Board.from_grid(grid, domain)
+    try:
+        return Board.from_domain(parse_map(map_text, source=f"RunStart of {domain}"))
+    except MapError:
+        _, _, tail = map_text.partition("\ngrid:\n")
+        grid = [ln.strip() for ln in tail.splitlines() if ln.startswith("    ")]
+        return Board.from_grid(grid, domain)
 
 
 # ----------------------------------------------------------------------------- agents
@@ -200,47 +212,32 @@ def _num(value: object) -> str:
     return str(value)[:40]
 
 
-def format_event(event: WorldEvent, board: Board | None = None) -> str:
-    """One log line: ``g12 offer    alice -> bob  cell (2,0)  price 2.50  probe 0  [c-1]``
+def format_event(msg: WorldEvent, board: Board | None = None) -> str:
+    """One log line: ``g12 Offer    alice -> bob  cell (2,0)  price 2.50  probe 0  [c-1]``
     (games counted from 1, as in the status line; cells as (row, col) when placeable)."""
-    try:
-        d: Any = json.loads(event.detail)
-    except ValueError:
-        d = None
-    head = f"g{event.game + 1:<3} {event.kind:<8} "
-    if not isinstance(d, dict):
-        return head + event.detail[:200]
+    e = msg.event
+    head = f"g{msg.game + 1:<3} {type(e).__name__:<8} "
 
-    def cell(v: object) -> str:
-        if isinstance(v, int) and not isinstance(v, bool) and board is not None:
-            pos = board.position(v)
-            if pos is not None:
-                return f"({pos[0]},{pos[1]})"
-        return f"#{_num(v)}"
+    def cell(v: int) -> str:
+        pos = board.position(v) if board is not None else None
+        return f"({pos[0]},{pos[1]})" if pos is not None else f"#{v}"
 
-    g = d.get
-    cid = f"[{_num(g('contract_id', '?'))}]"
-    kind = event.kind
-    if kind in ("offer", "contract"):
-        text = f"{_num(g('observer'))} -> {_num(g('mentor'))}  cell {cell(g('cell'))}  "
-        text += f"price {_num(g('price'))}"
-        if kind == "offer":
-            text += f"  probe {_num(g('probe'))}"
-        return f"{head}{text}  {cid}"
-    if kind in ("accept", "reject"):
-        return f"{head}{cid[1:-1]} ({_num(g('reason'))})"
-    if kind == "attest":
-        return f"{head}{_num(g('mentor'))} passed the cell at step {_num(g('t'))}  {cid}"
-    if kind == "transfer":
-        text = f"{_num(g('payer'))} -> {_num(g('payee'))}  {_num(g('amount'))}"
-        return f"{head}{text}  {cid}"
-    if kind == "transfer_refused":
-        return f"{head}{_num(g('payer'))}: {_num(g('reason'))}  {cid}"
-    if kind == "settle":
-        return f"{head}{_num(g('outcome'))}  paid {_num(g('paid'))}  {cid}"
-    if kind == "bad_report":
-        return f"{head}{_num(g('agent'))}: {str(g('reason'))[:120]}"
-    return head + "  ".join(f"{k}={_num(v)}" for k, v in d.items())
+    if isinstance(e, Offer | Contract):
+        text = f"{e.observer} -> {e.mentor}  cell {cell(e.cell)}  price {_num(e.price)}"
+        if isinstance(e, Offer):
+            text += f"  probe {e.probe}"
+        return f"{head}{text}  [{e.contract_id}]"
+    if isinstance(e, Answer):
+        return f"{head}{e.contract_id} ({e.reason})"
+    if isinstance(e, Attestation):
+        return f"{head}the mentor passed the cell at step {e.t}  [{e.contract_id}]"
+    if isinstance(e, Transfer):
+        return f"{head}{e.payer} -> {e.payee}  {_num(e.amount)}  [{e.contract_id}]"
+    if isinstance(e, TransferReceipt):
+        return f"{head}{e.payer}: {e.reason}  [{e.contract_id}]"
+    if isinstance(e, Settled):
+        return f"{head}{e.outcome}  paid {_num(e.paid)}  [{e.contract.contract_id}]"
+    return f"{head}{e.agent} {e.what}: {e.reason[:120]}"
 
 
 # ------------------------------------------------------------------------------- state
@@ -292,8 +289,7 @@ class WatchState:
             self._positions(msg.game, -1, msg.states, set(msg.states), start=True)
         elif isinstance(msg, StepRequest):
             self.steps_seen += 1
-            if self._positions(msg.game, msg.t, msg.states, set(msg.active)):
-                self.contract_cells = {c.cell for c in msg.contracts}
+            self._positions(msg.game, msg.t, msg.states, set(msg.active))
         elif isinstance(msg, GameEnd):
             self._game_end(msg)
         elif isinstance(msg, WorldEvent):
@@ -324,7 +320,7 @@ class WatchState:
     # -- internals -----------------------------------------------------------------------
 
     def _run_start(self, msg: RunStart) -> None:
-        self.board = board_for(msg.domain, msg.grid, self.known)  # shipped maps are cached
+        self.board = board_for(msg.domain, msg.map_text, self.known)
         self.run_id, self.n_games = msg.run_id, msg.n_games
         self.game, self.t, self.game_over = None, None, False
         self._clock, self._ended_games = (-1, -1), set()
@@ -386,27 +382,15 @@ class WatchState:
 
     def _event(self, msg: WorldEvent) -> None:
         self.events.append(format_event(msg, self.board))
-        try:
-            d: Any = json.loads(msg.detail)
-        except ValueError:
-            return
-        if not isinstance(d, dict):
-            return
-        if msg.kind == "transfer":
-            amount = d.get("amount")
-            payer, payee = (
-                self.agents.get(str(d.get("payer"))),
-                self.agents.get(str(d.get("payee"))),
-            )
-            if isinstance(amount, int | float) and math.isfinite(amount):
-                if payer is not None:
-                    payer.paid += float(amount)
-                if payee is not None:
-                    payee.received += float(amount)
-        elif msg.kind == "contract" and msg.game == self.game and not self.game_over:
-            cell = d.get("cell")
-            if isinstance(cell, int) and not isinstance(cell, bool):
-                self.contract_cells.add(cell)
+        e = msg.event
+        if isinstance(e, Transfer):
+            payer, payee = self.agents.get(e.payer), self.agents.get(e.payee)
+            if payer is not None:
+                payer.paid += e.amount
+            if payee is not None:
+                payee.received += e.amount
+        elif isinstance(e, Contract) and msg.game == self.game and not self.game_over:
+            self.contract_cells.add(e.cell)
 
 
 # ------------------------------------------------------------------------------ render

@@ -32,7 +32,6 @@ from observer_agent.imitation import (
 from observer_agent.pricing import OfferBook
 from observer_agent.settings import ObserverSettings
 from observer_agent.vod import (
-    NormalGamma,
     StateValuePosteriors,
     bayesian_vod,
     bayesian_vod_exact,
@@ -48,6 +47,7 @@ from protocol.messages import (
     Reason,
     Transfer,
 )
+
 
 def goal_states(model: PublicModel, s: int) -> IntArray:
     """The states an observer at ``s`` may ask to be shown under ``target = "goal"``.

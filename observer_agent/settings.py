@@ -1,4 +1,4 @@
-"""The observer's settings (the ``[agents.observer]`` table of an experiment; docs/PROTOCOL.md §4.2).
+"""The observer's settings: the ``[agents.observer]`` table (docs/PROTOCOL.md §4.2).
 
 One frozen msgspec Struct is the schema, the defaults and the documentation of every key
 (a ``#:`` comment per field). The defaults are the paper's where it gives one.
@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import msgspec
 
 from mdp.registry import UnknownNameError
-
 from observer_agent.pricing import PricingConfig
 from observer_agent.vod import NormalGamma
 

@@ -136,7 +136,7 @@ def limit_of(cls: type[Message]) -> int:
 def _array_dtype(tp: Any) -> str:
     """The wire dtype of an ``npt.NDArray[...]`` annotation."""
     (scalar,) = typing.get_args(typing.get_args(tp)[1])
-    return np.dtype(scalar).name
+    return str(np.dtype(scalar).name)
 
 
 def _enc_hook(obj: Any) -> Any:
@@ -262,13 +262,23 @@ def verify(data: bytes, secret: bytes, tag: bytes) -> bool:
 def encode(msg: Message, *, secret: bytes | None = None) -> bytes:
     """The wire bytes of ``msg``, signed with ``secret`` if given.
 
-    Raises :class:`LocalProtocolError` if ``msg`` is no message or exceeds its type's
-    size limit: our bug, caught before a peer has to reject it.
+    The bytes are checked by the very decoder a peer uses: :class:`LocalProtocolError`
+    (naming the field) if ``msg`` is no message, does not fit its schema (a NaN price, a
+    bool for an int) or exceeds its type's size limit — our bug, caught before a peer has
+    to reject it.
     """
     cls = type(msg)
     if not isinstance(msg, Message) or MESSAGE_TYPES.get(_names((cls,))[0]) is not cls:
         raise LocalProtocolError("not a protocol message", field="t", got=cls.__name__)
     body = _ENCODER.encode(msg)
+    try:  # what a peer would refuse, refused here: our bug, named before it is sent
+        _body_decoder((cls,)).decode(body)
+    except msgspec.MsgspecError as err:
+        bad = _remote(err, "b", f"cannot encode {cls.__name__}")
+        raise LocalProtocolError(bad.message, field=bad.field, expected=bad.expected,
+                                 got=bad.got if bad.has_got else UNSET) from None  # fmt: skip
+    except (ProtocolError, ValueError) as err:  # an array hook's complaint
+        raise LocalProtocolError(f"cannot encode {cls.__name__}: {err}", field="b") from None
     auth = None if secret is None else sign(body, secret)
     data = _ENCODER.encode(_Envelope(PROTOCOL_VERSION, msgspec.Raw(body), auth))
     if len(data) > limit_of(cls):
@@ -279,7 +289,10 @@ def encode(msg: Message, *, secret: bytes | None = None) -> bytes:
 
 
 _EXPECTED_GOT: Final = re.compile(r"^Expected (?P<exp>.+?)(?:, got `(?P<got>[^`]*)`)?$", re.DOTALL)
-_FIELD: Final = re.compile(r"^Object (?P<what>contains unknown|missing required) field `(?P<f>.*)`$")
+_INVALID: Final = re.compile(r"^Invalid (?:enum )?value '?(?P<v>.*?)'?$", re.DOTALL)
+_FIELD: Final = re.compile(
+    r"^Object (?P<what>contains unknown|missing required) field `(?P<f>.*)`$"
+)
 
 
 def _remote(err: msgspec.MsgspecError, root: str, message: str) -> RemoteProtocolError:
@@ -298,12 +311,9 @@ def _remote(err: msgspec.MsgspecError, root: str, message: str) -> RemoteProtoco
         )  # fmt: skip
     if (e := _EXPECTED_GOT.match(text)) is not None:
         got: object = e["got"] if e["got"] is not None else UNSET
-        return RemoteProtocolError(
-            message, field=path, expected=e["exp"].replace("`", ""), got=got
-        )
-    if text.startswith("Invalid value"):
-        return RemoteProtocolError(message, field=path, expected="a known value",
-                                   got=text.removeprefix("Invalid value ").strip("'")[:100])  # fmt: skip
+        return RemoteProtocolError(message, field=path, expected=e["exp"].replace("`", ""), got=got)
+    if (v := _INVALID.match(text)) is not None:
+        return RemoteProtocolError(message, field=path, expected="a known value", got=v["v"][:100])
     return RemoteProtocolError(f"{message}: {text}"[:MAX_ERROR_TEXT], field=path or None)
 
 
@@ -312,9 +322,7 @@ def _names(types: tuple[type[Message], ...]) -> list[str]:
 
 
 @overload
-def decode(
-    data: bytes, expected: type[T], *, secret: bytes | SecretLookup | None = None
-) -> T: ...
+def decode(data: bytes, expected: type[T], *, secret: bytes | SecretLookup | None = None) -> T: ...
 
 
 @overload
@@ -375,7 +383,9 @@ def decode(
     return msg
 
 
-def _check_auth(msg: Message, auth: bytes | None, body: bytes, secret: bytes | SecretLookup) -> None:
+def _check_auth(
+    msg: Message, auth: bytes | None, body: bytes, secret: bytes | SecretLookup
+) -> None:
     key: bytes | None
     if callable(secret):
         try:

@@ -14,6 +14,7 @@ import contextlib
 import csv
 import io
 import itertools
+import json
 import os
 import signal
 import subprocess
@@ -335,3 +336,21 @@ def no_stray_children() -> Iterator[None]:
         with contextlib.suppress(ProcessLookupError):
             os.kill(p, signal.SIGKILL)
     assert not stray, f"child processes left behind: {[(p, cmdline(p)) for p in stray]}"
+
+
+# --------------------------------------------------------------------- results files
+
+
+def read_events(out: Path) -> list[dict[str, object]]:
+    """``events.jsonl`` as flat records: ``game``, the event's ``type`` (its message type:
+    Offer, Answer, Contract, Attestation, Transfer, TransferReceipt, Settled, BadMessage)
+    and its fields; a Settled's contract id is lifted to ``contract_id``."""
+    out_events: list[dict[str, object]] = []
+    for line in (out / "events.jsonl").read_text(encoding="utf-8").splitlines():
+        rec = json.loads(line)
+        event = dict(rec["event"])
+        if event["type"] == "Settled":
+            event["contract_id"] = event["contract"]["contract_id"]
+        out_events.append({"game": rec["game"], "condition": rec["condition"],
+                           "seed": rec["seed"], **event})  # fmt: skip
+    return out_events

@@ -39,7 +39,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mdp.registry import REGISTRY
-from mentor_agent.trust import Move, TrustStrategy, move_of
+from mentor_agent.trust import TrustStrategy, move_of
 from observer_agent.honesty import HonestyStrategy, PaymentContext
 from protocol.negotiation import State, Strategy, make_strategy, strategy_parameters
 
@@ -90,7 +90,7 @@ class Scripted(NamedTuple):
 
 def play_trust(
     strategy: TrustStrategy, opponent: str, rounds: int, seed: int = 0
-) -> tuple[list[bool], list[Move]]:
+) -> tuple[list[bool], list[State]]:
     """``rounds`` offers from a scripted observer; returns decisions and the history.
 
     Written from the module's definition, independently of :class:`TrustBook`, so that
@@ -98,13 +98,13 @@ def play_trust(
     """
     rng = np.random.default_rng(seed)
     outcomes = iter(opponent)
-    history: list[Move] = []
+    history: list[State] = []
     decisions: list[bool] = []
     for r in range(rounds):
         trusts = strategy.will_negotiate(tuple(history), rng)
         decisions.append(trusts)
         if not trusts:
-            history.append(Move.REFUSED)
+            history.append(State.REJECTED)
             continue
         letter = next(outcomes, None)
         if letter is None:
@@ -150,7 +150,7 @@ def versus_test(strategy: Strategy, opponent: Any, expected: str, seed: int = 0)
 
 # -------------------------------------------------------------- hypothesis inputs
 
-MOVES = st.sampled_from(list(Move))
+MOVES = st.sampled_from([State.HONORED, State.CHEATED, State.REJECTED])
 HISTORIES = st.lists(MOVES, max_size=12).map(tuple)
 
 
@@ -325,9 +325,9 @@ class TrustStrategyTests(StrategyTests):
     required_keys = frozenset({"memory_depth", "stochastic", "retaliates", "forgives"})
     samples = HISTORIES
     elements = MOVES
-    stochastic_sample = (Move.CHEATED,)
+    stochastic_sample = (State.CHEATED,)
     # a cheat 13 moves back, against none
-    unbounded_witness = ((Move.CHEATED,) + (Move.HONORED,) * 12, (Move.HONORED,) * 13)
+    unbounded_witness = ((State.CHEATED,) + (State.HONORED,) * 12, (State.HONORED,) * 13)
 
     def decide(self, strategy: Any, sample: Any, rng: np.random.Generator) -> bool:
         return bool(strategy.will_negotiate(sample, rng))
@@ -335,14 +335,14 @@ class TrustStrategyTests(StrategyTests):
     def with_history(self, sample: Any, history: Sequence[Any]) -> Any:
         return tuple(history)
 
-    def _refuses_somewhere(self, history: tuple[Move, ...]) -> bool:
+    def _refuses_somewhere(self, history: tuple[State, ...]) -> bool:
         return any(
             not self.decide(self.strategy(), history, np.random.default_rng(seed))
             for seed in SEEDS_FOR_CLAIMS
         )
 
     def test_retaliates_claim_matches_behaviour(self) -> None:
-        c, h = Move.CHEATED, Move.HONORED
+        c, h = State.CHEATED, State.HONORED
         if self.strategy().classifier["retaliates"]:
             probes = [(c,), (c, c), (h, c), (h, c, c)]
             assert any(self._refuses_somewhere(p) for p in probes), "never refuses after a cheat"
@@ -350,7 +350,7 @@ class TrustStrategyTests(StrategyTests):
 
         @EXAMPLES
         @given(history=HISTORIES, seed=st.integers(0, 2**32 - 1))
-        def check(history: tuple[Move, ...], seed: int) -> None:
+        def check(history: tuple[State, ...], seed: int) -> None:
             rng = np.random.default_rng(seed)
             assert self.decide(self.strategy(), (*history, c), rng)
 
@@ -359,7 +359,7 @@ class TrustStrategyTests(StrategyTests):
     def test_forgives_claim_matches_behaviour(self) -> None:
         if self.strategy().classifier["forgives"]:
             for served in range(11):
-                probe = (Move.CHEATED,) + (Move.REFUSED,) * served
+                probe = (State.CHEATED,) + (State.REJECTED,) * served
                 if not all(
                     not self.decide(self.strategy(), probe, np.random.default_rng(seed))
                     for seed in SEEDS_FOR_CLAIMS
@@ -369,9 +369,9 @@ class TrustStrategyTests(StrategyTests):
 
         @EXAMPLES
         @given(before=HISTORIES, after=HISTORIES, seed=st.integers(0, 2**32 - 1))
-        def check(before: tuple[Move, ...], after: tuple[Move, ...], seed: int) -> None:
+        def check(before: tuple[State, ...], after: tuple[State, ...], seed: int) -> None:
             rng = np.random.default_rng(seed)
-            assert not self.decide(self.strategy(), (*before, Move.CHEATED, *after), rng)
+            assert not self.decide(self.strategy(), (*before, State.CHEATED, *after), rng)
 
         check()
 

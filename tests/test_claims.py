@@ -7,9 +7,9 @@ many games is part of the result (docs/RESULTS.md).
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from ail.claims import Claim, check
@@ -21,7 +21,7 @@ def run(tmp: Path, name: str, *, seeds: tuple[int, ...], games: int,
         conditions: tuple[str, ...] = ()) -> dict[str, Claim]:  # fmt: skip
     cfg = load_experiment(name).with_overrides(seeds=seeds, games=games)
     if conditions:
-        cfg = dataclasses.replace(
+        cfg = msgspec.structs.replace(
             cfg, conditions=tuple(c for c in cfg.conditions if c.name in conditions)
         )
     run_experiment(cfg, tmp, show_progress=False)

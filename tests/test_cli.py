@@ -10,12 +10,13 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from conftest import read_events
 
 from ail.cli import main
 from world_server.ledger import replay
 
 CONTRACT_COLUMNS = [
-    "condition", "seed", "game", "agent", "role", "steps", "env_return", "paid",
+    "condition", "seed", "game", "agent", "kind", "role", "steps", "env_return", "paid",
     "received", "net", "offers", "accepted", "honored",
 ]  # fmt: skip
 
@@ -47,6 +48,10 @@ def test_results_folder_has_the_contract_files(fig2b_runs: tuple[Path, Path]) ->
     keys = {(r["condition"], r["seed"], r["game"], r["agent"]) for r in rows}
     assert len(rows) == len(keys) == 2 * 30 * 2
     assert {r["condition"] for r in rows} == {"side_payments", "control"}
+    assert {(r["agent"], r["kind"], r["role"]) for r in rows} == {
+        ("observer", "observer", "observer"),
+        ("mentor", "mentor", "mentor"),
+    }  # fig2b's agents play the domain roles of their names
     for r in rows:
         net = float(r["env_return"]) - float(r["paid"]) + float(r["received"])
         assert float(r["net"]) == pytest.approx(net, abs=1e-9)
@@ -63,10 +68,10 @@ def test_control_mentor_accepts_nothing(fig2b_runs: tuple[Path, Path]) -> None:
         rows = [r for r in csv.DictReader(f) if r["condition"] == "control"]
     assert sum(int(r["accepted"]) for r in rows) == 0
     assert sum(float(r["paid"]) for r in rows) == 0.0
-    events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
-    control = [e for e in events if e["condition"] == "control"]
-    assert control and {e["type"] for e in control} <= {"offer", "reject"}
-    assert {e["reason"] for e in control if e["type"] == "reject"} == {"ignores_offers"}
+    control = [e for e in read_events(out) if e["condition"] == "control"]
+    assert control and {e["type"] for e in control} <= {"Offer", "Answer"}
+    answers = [e for e in control if e["type"] == "Answer"]
+    assert {(e["accepted"], e["reason"]) for e in answers} == {(False, "ignores_offers")}
 
 
 def test_ledger_file_matches_the_rows(fig2b_runs: tuple[Path, Path]) -> None:

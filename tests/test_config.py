@@ -9,13 +9,13 @@ import pytest
 
 from ail.config import (
     AgentConfig,
+    ConfigError,
     ExperimentConfig,
     dump_experiment,
     load_experiment,
     parse_experiment,
     parse_seeds,
 )
-from ail.schema import ConfigError
 from mdp.registry import REGISTRY
 
 MINIMAL = """
@@ -44,10 +44,11 @@ def test_shipped_experiments_load_and_round_trip(name: str) -> None:
 
 def test_paper_counts() -> None:
     fig2b = load_experiment("fig2b")
-    assert (fig2b.games, fig2b.seeds, fig2b.max_steps) == (300, (1, 2, 3, 4, 5), 150)
+    assert (fig2b.games, fig2b.seeds) == (300, (1, 2, 3, 4, 5))
+    assert fig2b.max_steps is None  # the map's own max_steps: 150 (the paper's)
     assert [c.name for c in fig2b.conditions] == ["side_payments", "control"]
     control = fig2b.agents_for(fig2b.condition("control"))
-    assert {a.name: a.responds for a in control} == {"observer": True, "mentor": False}
+    assert {a.name: a.mentor.responds for a in control} == {"observer": True, "mentor": False}
     assert load_experiment("fig4").games == 1000
     assert [c.name for c in load_experiment("fig4").conditions][:2] == ["side_payments", "control"]
 
@@ -58,7 +59,7 @@ def test_paper_counts() -> None:
         ('games = "many"', "experiment.games", "expected int, got str 'many'"),
         ("games = 2.5", "experiment.games", "expected int, got float 2.5"),
         ("gamma = true", "experiment.gamma", "expected float, got bool True"),
-        ("seeds = 3", "experiment.seeds", "expected list of int, got int 3"),
+        ("seeds = 3", "experiment.seeds", "expected array, got int 3"),
         ("colour = 1", "experiment.colour", "unknown key"),
     ],
 )
@@ -74,36 +75,127 @@ def test_bad_top_level_values(patch: str, path: str, expected: str) -> None:
 
 def test_bad_agent_key_names_its_index() -> None:
     text = MINIMAL + "\n".join(
-        ["", "[[agents]]", 'name = "x"', 'kind = "observer"', 'epsilon = "high"']
+        [
+            "",
+            "[[agents]]",
+            'name = "x"',
+            'kind = "observer"',
+            "[agents.learner]",
+            'epsilon = "high"',
+        ]
     )
     with pytest.raises(ConfigError) as err:
         parse_experiment(text)
-    assert err.value.path == "experiment.agents[2].epsilon"
+    assert err.value.path == "experiment.agents[2].learner.epsilon"
     assert "expected float, got str 'high'" in str(err.value)
 
 
-def test_literal_and_range_errors() -> None:
-    with pytest.raises(
-        ConfigError, match=r"agents\[0\]\.kind: expected one of 'observer' \| 'mentor' \| 'both'"
-    ):
-        parse_experiment(MINIMAL.replace('kind = "observer"', 'kind = "teacher"'))
-    with pytest.raises(ConfigError, match="epsilon must be in"):
-        parse_experiment(MINIMAL.replace('kind = "observer"', 'kind = "observer"\nepsilon = 1.5'))
-    with pytest.raises(ConfigError, match=r"mentor_prior must be a finite number >= 0, got -1\.0"):
-        parse_experiment(
-            MINIMAL.replace('kind = "observer"', 'kind = "observer"\nmentor_prior = -1.0')
-        )
-
-
-def test_condition_overrides_are_validated() -> None:
-    text = MINIMAL + '\n[[conditions]]\nname = "c"\n[conditions.agents.mentor]\nresponds = "no"\n'
-    cfg = parse_experiment(text)
+def test_a_flat_key_of_a_part_is_an_unknown_key() -> None:
+    """Each part owns its keys: epsilon belongs to [agents.learner], not to the agent."""
     with pytest.raises(ConfigError) as err:
-        cfg.agents_for(cfg.conditions[0])
-    assert err.value.path == "experiment.conditions[0].agents.mentor.responds"
-    bad = MINIMAL + '\n[[conditions]]\nname = "c"\n[conditions.agents.nobody]\nresponds = false\n'
+        parse_experiment(MINIMAL.replace('kind = "observer"', 'kind = "observer"\nepsilon = 0.1'))
+    assert (err.value.path, err.value.message) == ("experiment.agents[0].epsilon", "unknown key")
+
+
+@pytest.mark.parametrize(
+    ("table", "line", "path", "message"),
+    [
+        ("", 'kind = "teacher"', "agents[0].kind", "invalid enum value 'teacher'"),
+        ("learner", "epsilon = 1.5", "agents[0].learner.epsilon",
+         "expected float <= 1.0, got float 1.5"),
+        ("observer", "mentor_prior = -1.0", "agents[0].observer.mentor_prior",
+         "expected float >= 0.0, got float -1.0"),
+        ("observer", "delta = 1.0", "agents[0].observer.delta",
+         "expected float < 1.0, got float 1.0"),
+        ("observer", "ng_alpha = 0.5", "agents[0].observer.ng_alpha",
+         "expected float > 0.5, got float 0.5"),
+        ("observer", 'honesty = "sometimes"', "agents[0].observer", "unknown honesty 'sometimes'"),
+        ("mentor", "accept_fraction = 0.0", "agents[0].mentor.accept_fraction",
+         "expected float > 0.0, got float 0.0"),
+    ],
+)  # fmt: skip
+def test_literal_and_range_errors(table: str, line: str, path: str, message: str) -> None:
+    extra = f"[agents.{table}]\n{line}" if table else line
+    text = MINIMAL.replace(
+        'kind = "observer"', extra if not table else f'kind = "observer"\n{extra}'
+    )
+    if not table:
+        text = MINIMAL.replace('kind = "observer"', line)
+    with pytest.raises(ConfigError) as err:
+        parse_experiment(text)
+    assert err.value.path == f"experiment.{path}"
+    assert message in err.value.message
+
+
+def test_a_strategy_parameter_is_checked_with_its_strategy() -> None:
+    text = MINIMAL.replace(
+        'kind = "mentor"',
+        'kind = "mentor"\n[agents.mentor]\ntrust = "forgiving_tit_for_tat"\n'
+        "trust_params = { g = 2.0 }",
+    )
+    with pytest.raises(ConfigError) as err:
+        parse_experiment(text)
+    assert err.value.path == "experiment.agents[1].mentor"
+    assert "forgiving_tit_for_tat: field 'g'" in err.value.message
+
+
+def test_condition_overrides_are_validated_when_the_file_is_read() -> None:
+    """Every condition's overrides fail at load, before any game of any condition."""
+    text = (
+        MINIMAL
+        + '\n[[conditions]]\nname = "c"\n[conditions.agents.mentor]\nmentor.responds = "no"\n'
+    )
+    with pytest.raises(ConfigError) as err:
+        parse_experiment(text)
+    assert err.value.path == "experiment.conditions[0].agents.mentor.mentor.responds"
+    bad = (
+        MINIMAL
+        + '\n[[conditions]]\nname = "c"\n[conditions.agents.nobody]\nmentor.responds = false\n'
+    )
     with pytest.raises(ConfigError, match="unknown agent 'nobody'"):
         parse_experiment(bad)
+
+
+def test_condition_overrides_merge_into_their_table() -> None:
+    """An override replaces one key of a part; the part's other keys stay the agent's."""
+    text = (
+        MINIMAL.replace(
+            'kind = "mentor"', 'kind = "mentor"\n[agents.mentor]\ntrust = "grim_trigger"'
+        )
+        + '\n[[conditions]]\nname = "c"\n[conditions.agents.mentor]\nmentor.responds = false\n'
+    )
+    cfg = parse_experiment(text)
+    mentor = cfg.agents_for(cfg.conditions[0])[1]
+    assert (mentor.mentor.responds, mentor.mentor.trust) == (False, "grim_trigger")
+
+
+def test_the_maps_own_failure_and_step_limit_apply_unless_set() -> None:
+    from ail.session import max_steps_of
+    from mdp.domain import load_domain
+
+    text = (
+        Path(REGISTRY.entry("experiment", "fig2c").meta["folder"]) / "experiment.toml"
+    ).read_text()
+    cfg = parse_experiment(text)
+    assert (cfg.failure, cfg.max_steps) == (None, None)
+    domain = load_domain(cfg.domain, failure=cfg.failure)
+    assert (domain.failure, max_steps_of(cfg, domain)) == (0.15, 150)  # open10.map's own
+    set_both = parse_experiment("max_steps = 40\nfailure = 0.3\n" + text)
+    assert max_steps_of(set_both, domain) == 40
+    assert load_domain(set_both.domain, failure=set_both.failure).failure == 0.3
+
+
+def test_a_relative_map_path_is_read_beside_the_experiment_file(tmp_path: Path) -> None:
+    from mdp.domain import load_domain
+
+    (tmp_path / "maps").mkdir()
+    src = load_domain("open10").to_text().replace("name: open10", "name: mine")
+    (tmp_path / "maps" / "mine.map").write_text(src)
+    exp = tmp_path / "exp.toml"
+    exp.write_text(MINIMAL.replace('domain = "open10"', 'domain = "maps/mine.map"'))
+    cfg = load_experiment(exp)
+    assert cfg.domain == str((tmp_path / "maps" / "mine.map").resolve())
+    assert load_domain(cfg.domain).name == "mine"
 
 
 def test_missing_required_key() -> None:

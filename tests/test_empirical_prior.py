@@ -9,16 +9,14 @@ exactly as Eq. 10 says.
 
 from __future__ import annotations
 
-import dataclasses
-import re
 from pathlib import Path
 
+import msgspec
 import pytest
 
-from ail.agents import Agent, build_agent, observer_settings
-from ail.config import ExperimentConfig, load_experiment, parse_experiment
+from agent.brain import Agent, build_agent
+from ail.config import ConfigError, ExperimentConfig, load_experiment, parse_experiment
 from ail.plot import load_results
-from ail.schema import ConfigError
 from ail.session import run_experiment, welcomes
 from mdp.domain import load_domain
 from observer_agent.brain import ObserverRole
@@ -31,6 +29,7 @@ games = 3
 [[agents]]
 name = "observer"
 kind = "observer"
+[agents.observer]
 {line}
 [[agents]]
 name = "mentor"
@@ -43,17 +42,18 @@ def observer_cfg(line: str) -> ExperimentConfig:
 
 
 def test_ng_mu0_parses_a_number_or_observer() -> None:
-    assert observer_cfg("").agents[0].ng_mu0 == 0.0  # the paper's prior mean
-    assert observer_cfg("ng_mu0 = -1").agents[0].ng_mu0 == -1.0
-    assert observer_cfg('ng_mu0 = "observer"').agents[0].ng_mu0 == "observer"
+    assert observer_cfg("").agents[0].observer.ng_mu0 == 0.0  # the paper's prior mean
+    assert observer_cfg("ng_mu0 = -1").agents[0].observer.ng_mu0 == -1.0
+    assert observer_cfg('ng_mu0 = "observer"').agents[0].observer.ng_mu0 == "observer"
     with pytest.raises(ConfigError) as err:
         observer_cfg('ng_mu0 = "own"')
-    assert err.value.path == "experiment.agents[0].ng_mu0"
-    assert "expected float | 'observer', got str 'own'" in str(err.value)
+    assert err.value.path == "experiment.agents[0].observer.ng_mu0"
+    assert "invalid enum value 'own'" in str(err.value)
     with pytest.raises(ConfigError, match='ng_mu0 must be a finite number or "observer"'):
         observer_cfg("ng_mu0 = nan")
-    with pytest.raises(ConfigError, match=re.escape("expected float | 'observer', got bool True")):
+    with pytest.raises(ConfigError) as err:
         observer_cfg("ng_mu0 = true")
+    assert err.value.message == "expected float | str, got bool True"
 
 
 def welcomed(line: str) -> Agent:
@@ -65,7 +65,7 @@ def welcomed(line: str) -> Agent:
 
 def test_ng_mu0_sets_the_prior_mean() -> None:
     fixed = welcomed("ng_mu0 = -0.25")
-    assert observer_settings(fixed.cfg).prior.mu0 == -0.25
+    assert fixed.cfg.observer.prior.mu0 == -0.25
     assert type(fixed.observer) is ObserverRole
     assert fixed.observer.posteriors["mentor"].means()[0] == -0.25
     centred = welcomed('ng_mu0 = "observer"')
@@ -75,14 +75,16 @@ def test_ng_mu0_sets_the_prior_mean() -> None:
 def regrets(tmp: Path, mu0: float | str) -> tuple[dict[int, float], float, float]:
     """Per game, the start state's regret; and fig2d's δ and λ."""
     cfg = load_experiment("fig2d").with_overrides(seeds=(1,), games=3)
+    replace = msgspec.structs.replace
     agents = tuple(
-        dataclasses.replace(a, ng_mu0=mu0) if a.kind == "observer" else a for a in cfg.agents
+        replace(a, observer=replace(a.observer, ng_mu0=mu0)) if a.kind == "observer" else a
+        for a in cfg.agents
     )
-    cfg = dataclasses.replace(cfg, agents=agents)
+    cfg = replace(cfg, agents=agents)
     run_experiment(cfg, tmp, show_progress=False)
     res = load_results(tmp)
     by_game = {m.game: m.value for m in res.metrics if m.metric == "regret"}
-    obs = next(a for a in cfg.agents if a.kind == "observer")
+    obs = next(a for a in cfg.agents if a.kind == "observer").observer
     return by_game, obs.delta, obs.ng_lambda
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import read_events
 
 from ail.cli import main
 
@@ -26,6 +27,7 @@ seeds = [1]
 [[agents]]
 name = "observer"
 kind = "observer"
+[agents.observer]
 delta = 0.7
 probes = {probes}
 honesty = "{honesty}"
@@ -34,11 +36,13 @@ honesty = "{honesty}"
 [[agents]]
 name = "mentor"
 kind = "mentor"
+[agents.mentor]
 trust = "{trust}"
 """
 
 
 Run = tuple[list[dict[str, Any]], list[dict[str, str]]]
+ANSWER = "Answer"
 
 
 def run(tmp: Path, *, games: int = 12, honesty: str = "honest", trust: str = "always_trust",
@@ -48,7 +52,7 @@ def run(tmp: Path, *, games: int = 12, honesty: str = "honest", trust: str = "al
                                 honesty_params=honesty_params))  # fmt: skip
     out = tmp / "out"
     assert main(["sim", str(path), "--out", str(out), "--quiet"]) == 0
-    events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
+    events = read_events(out)
     with (out / "games.csv").open() as f:
         rows = list(csv.DictReader(f))
     return events, rows
@@ -56,23 +60,23 @@ def run(tmp: Path, *, games: int = 12, honesty: str = "honest", trust: str = "al
 
 def test_grim_trigger_refuses_every_offer_after_the_first_cheat(tmp_path: Path) -> None:
     events, rows = run(tmp_path, honesty="always_cheat", trust="grim_trigger")
-    settles = [e for e in events if e["type"] == "settle"]
+    settles = [e for e in events if e["type"] == "Settled"]
     first_cheat = next(e["game"] for e in settles if e["outcome"] == "cheated")
-    later = [e for e in events if e["type"] in ("accept", "reject") and e["game"] > first_cheat]
+    later = [e for e in events if e["type"] == ANSWER and e["game"] > first_cheat]
     assert later, "the observer keeps offering"
-    assert {e["type"] for e in later} == {"reject"}
+    assert {e["accepted"] for e in later} == {False}
     assert {e["reason"] for e in later} == {"distrust"}
-    assert not any(e["type"] == "transfer" for e in events)
+    assert not any(e["type"] == "Transfer" for e in events)
     assert sum(float(r["paid"]) for r in rows) == 0.0
 
 
 def test_honest_observer_keeps_the_grim_mentor_dealing(tmp_path: Path) -> None:
     events, rows = run(tmp_path, honesty="honest", trust="grim_trigger")
     assert not any(e.get("reason") == "distrust" for e in events)
-    settles = [e for e in events if e["type"] == "settle"]
+    settles = [e for e in events if e["type"] == "Settled"]
     assert settles and {e["outcome"] for e in settles} <= {"honored", "expired"}
     # every honored contract was paid its price, through the ledger
-    prices = {e["contract_id"]: e["price"] for e in events if e["type"] == "contract"}
+    prices = {e["contract_id"]: e["price"] for e in events if e["type"] == "Contract"}
     for e in settles:
         if e["outcome"] == "honored":
             assert e["paid"] == pytest.approx(prices[e["contract_id"]])
@@ -83,17 +87,17 @@ def test_honest_observer_keeps_the_grim_mentor_dealing(tmp_path: Path) -> None:
 
 def test_tit_for_tat_refuses_exactly_one_offer_after_each_cheat(tmp_path: Path) -> None:
     events, _ = run(tmp_path, games=20, honesty="always_cheat", trust="tit_for_tat")
-    answers = [e for e in events if e["type"] in ("accept", "reject", "settle")]
-    cheats = [e for e in answers if e["type"] == "settle" and e["outcome"] == "cheated"]
+    answers = [e for e in events if e["type"] in (ANSWER, "Settled")]
+    cheats = [e for e in answers if e["type"] == "Settled" and e["outcome"] == "cheated"]
     refusals = [e for e in answers if e.get("reason") == "distrust"]
     assert cheats and refusals and len(refusals) <= len(cheats)
     # after a cheated settlement, the next answer is a distrust refusal, and the one
     # after that (if any) is not
     for i, e in enumerate(answers):
-        if e["type"] == "settle" and e["outcome"] == "cheated":
-            nxt = [a for a in answers[i + 1 :] if a["type"] != "settle"]
+        if e["type"] == "Settled" and e["outcome"] == "cheated":
+            nxt = [a for a in answers[i + 1 :] if a["type"] != "Settled"]
             if nxt:
-                assert nxt[0]["type"] == "reject" and nxt[0]["reason"] == "distrust"
+                assert not nxt[0]["accepted"] and nxt[0]["reason"] == "distrust"
             if len(nxt) > 1:
                 assert nxt[1].get("reason") != "distrust"
 
@@ -105,8 +109,8 @@ def test_probes_bisect_upward_within_a_game_and_never_exceed_the_ceiling(tmp_pat
         for r in csv.DictReader(f):
             if r["metric"] == "ceiling":
                 metrics[int(r["game"])] = float(r["value"])
-    offers = [e for e in events if e["type"] == "offer"]
-    replies = {e["contract_id"]: e for e in events if e["type"] in ("accept", "reject")}
+    offers = [e for e in events if e["type"] == "Offer"]
+    replies = {e["contract_id"]: e for e in events if e["type"] == ANSWER}
     assert offers
     for o in offers:
         assert 0 < o["price"] <= metrics[o["game"]] + 1e-9
@@ -127,7 +131,7 @@ def test_cheating_once_the_vod_is_low(tmp_path: Path) -> None:
     events, _ = run(tmp_path, games=15, honesty="cheat_when_vod_low",
                     honesty_params="honesty_params = { threshold = 1e9 }")  # fmt: skip
     # the threshold is above any VOD: every due payment is cheated
-    settles = [e for e in events if e["type"] == "settle" and e["outcome"] != "expired"]
+    settles = [e for e in events if e["type"] == "Settled" and e["outcome"] != "expired"]
     assert settles and {e["outcome"] for e in settles} == {"cheated"}
 
 

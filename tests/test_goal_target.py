@@ -11,16 +11,16 @@ in on entering it: black from its start (cell 1, no flags) → cell 5 with bit 2
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 import pytest
 
-from ail.agents import build_agent
-from ail.config import AgentConfig
+from agent.brain import build_agent
+from agent.settings import AgentConfig
 from mdp.domain import parse_map
-from observer_agent.brain import ObserverSettings, goal_states
-from observer_agent.pricing import PricingConfig
-from observer_agent.vod import NormalGamma
-from protocol.messages import GameStart, PublicModel, Welcome
+from observer_agent.brain import goal_states
+from observer_agent.settings import ObserverSettings
+from protocol.messages import GameStart, Kind, PublicModel, Welcome
 from world_server.join import public_model
 
 TINY = """\
@@ -97,16 +97,22 @@ grid:
 
 
 def test_settings_refuse_an_unknown_target() -> None:
-    with pytest.raises(ValueError, match="target must be one of"):
-        ObserverSettings(True, True, 0.9, 2, NormalGamma(0, 1, 2, 1), PricingConfig(), "nearest")  # type: ignore[arg-type]
+    with pytest.raises(msgspec.ValidationError, match="Invalid enum value 'nearest'"):
+        msgspec.convert({"target": "nearest"}, ObserverSettings)
+
+
+def both(name: str, target: str) -> AgentConfig:
+    return msgspec.convert(
+        {"name": name, "kind": "both", "observer": {"target": target}}, AgentConfig
+    )
 
 
 @pytest.mark.parametrize(("target", "s", "cell"), [("start", 1, 1), ("goal", 29, 5)])
 def test_the_offer_carries_the_target_state_and_its_cell(target: str, s: int, cell: int) -> None:
-    cfg = AgentConfig("black", "both", target=target)  # type: ignore[arg-type]
+    cfg = both("black", target)
     agent = build_agent(cfg)
-    agent.welcome(Welcome("run", "black", 7, model("black"), 10, {"white": "both"}))
-    (offer,) = agent.game_start(GameStart(0, {"black": 1, "white": 3}))
+    agent.welcome(Welcome("run", "black", 7, model("black"), 10, {"white": Kind.BOTH}, {}))
+    (offer,) = agent.game_start(GameStart("run", 0, {"black": 1, "white": 3}))
     assert (offer.s, offer.cell, offer.s_m, offer.mentor) == (s, cell, 3, "white")
     assert np.isfinite(offer.price) and offer.price > 0
 
@@ -114,8 +120,8 @@ def test_the_offer_carries_the_target_state_and_its_cell(target: str, s: int, ce
 def test_a_lifted_mentor_path_ends_where_the_observers_game_would() -> None:
     # white walks from its start over both of black's flags (cell 0 west, cell 5 east)
     # and on: for black the game ends on entering cell 5 holding both flags (aux 3)
-    agent = build_agent(AgentConfig("black", "both", target="goal"))
-    agent.welcome(Welcome("run", "black", 7, model("black"), 10, {"white": "both"}))
+    agent = build_agent(both("black", "goal"))
+    agent.welcome(Welcome("run", "black", 7, model("black"), 10, {"white": Kind.BOTH}, {}))
     observer = agent.observer
     assert observer is not None
     path = observer._lift_path([3, 2, 1, 0, 1, 2, 3, 4, 5, 4, 3])

@@ -14,18 +14,15 @@ from protocol.errors import InvalidValueError, RemoteProtocolError
 
 def test_key_table_by_hand() -> None:
     r = "exp-1.s3"
-    assert keys.join(r) == "ail/exp-1.s3/world/join"
+    assert keys.join(r, "obs_0") == "ail/exp-1.s3/world/join/obs_0"
+    assert keys.join_all(r) == "ail/exp-1.s3/world/join/*"
     assert keys.game(r) == "ail/exp-1.s3/world/game"
     assert keys.states(r) == "ail/exp-1.s3/world/states"
-    assert keys.ledger(r) == "ail/exp-1.s3/world/ledger/transfer"
-    assert keys.ledger_events(r) == "ail/exp-1.s3/world/ledger/events"
-    assert keys.contracts(r) == "ail/exp-1.s3/world/contracts"
+    assert keys.events(r) == "ail/exp-1.s3/world/events"
     assert keys.act(r, "obs_0") == "ail/exp-1.s3/agent/obs_0/act"
     assert keys.act_all(r) == "ail/exp-1.s3/agent/*/act"
     assert keys.agent_control(r, "m") == "ail/exp-1.s3/agent/m/control"
     assert keys.control_all(r) == "ail/exp-1.s3/agent/*/control"
-    assert keys.offer(r, "m") == "ail/exp-1.s3/mentor/m/offer"
-    assert keys.offer_all(r) == "ail/exp-1.s3/mentor/*/offer"
     assert keys.alive(r, "mentor", "m") == "ail/exp-1.s3/alive/mentor/m"
     assert keys.alive_role(r, "observer") == "ail/exp-1.s3/alive/observer/*"
     assert keys.alive_all(r) == "ail/exp-1.s3/alive/*/*"
@@ -54,9 +51,10 @@ def test_roles_are_a_closed_set() -> None:
 
 def test_every_key_is_a_canonical_zenoh_key() -> None:
     built = [
-        keys.join("r"),
+        keys.join("r", "a"),
+        keys.join_all("r"),
         keys.states("r"),
-        keys.ledger("r"),
+        keys.events("r"),
         keys.act("r", "a.b-c_d"),
         keys.act_all("r"),
         keys.alive_all("r"),
@@ -73,9 +71,10 @@ def test_wildcards_match_exactly_their_keys() -> None:
     assert step.includes(keys.act("r", "obs")) and step.includes(keys.act("r", "m2"))
     assert not step.intersects(keys.act("r2", "obs"))  # another run
     assert not step.intersects(keys.agent_control("r", "obs"))
-    assert not step.intersects(keys.offer("r", "obs"))
+    assert not step.intersects(keys.join("r", "obs"))
     assert ke(keys.control_all("r")).includes(keys.agent_control("r", "obs"))
-    assert ke(keys.offer_all("r")).includes(keys.offer("r", "m"))
+    assert ke(keys.join_all("r")).includes(keys.join("r", "m"))
+    assert not ke(keys.join_all("r")).intersects(keys.states("r"))
     alive = ke(keys.alive_all("r"))
     assert alive.includes(keys.alive("r", "world", "world"))
     assert alive.includes(keys.alive("r", "mentor", "m"))
@@ -83,8 +82,8 @@ def test_wildcards_match_exactly_their_keys() -> None:
     mentors = ke(keys.alive_role("r", "mentor"))
     assert mentors.includes(keys.alive("r", "mentor", "m"))
     assert not mentors.intersects(keys.alive("r", "observer", "m"))
-    assert not ke(keys.ledger("r")).intersects(keys.ledger_events("r"))
-    assert ke(keys.run_all("r")).includes(keys.ledger_events("r"))
+    assert not ke(keys.states("r")).intersects(keys.events("r"))
+    assert ke(keys.run_all("r")).includes(keys.events("r"))
     assert not ke(keys.run_all("r")).intersects(keys.states("r2"))
 
 
@@ -96,12 +95,10 @@ name = st.from_regex(r"[A-Za-z0-9_.-]{1,64}", fullmatch=True).filter(lambda s: s
 def test_parse_inverts_build(run: str, agent: str, role: str) -> None:
     assert keys.parse_act(keys.act(run, agent)) == (run, agent)
     assert keys.parse_agent_control(keys.agent_control(run, agent)) == (run, agent)
-    assert keys.parse_offer(keys.offer(run, agent)) == (run, agent)
+    assert keys.parse_join(keys.join(run, agent)) == (run, agent)
     assert keys.parse_alive(keys.alive(run, role, agent)) == (run, role, agent)
-    assert keys.parse_key(keys.ledger(run)) == keys.KeyInfo("ledger", run)
-    assert keys.parse_key(keys.ledger_events(run)).kind == "ledger_events"
     assert keys.parse_key(keys.bench(run, agent)) == keys.KeyInfo("bench", run, agent)
-    for fn in (keys.join, keys.game, keys.states, keys.contracts):
+    for fn in (keys.game, keys.states, keys.events):
         assert keys.parse_key(fn(run)) == keys.KeyInfo(fn.__name__, run)
 
 
@@ -111,14 +108,16 @@ def test_parse_inverts_build(run: str, agent: str, role: str) -> None:
         "ail/r/agent/*/act",  # a selector, not a concrete key
         "ail/r/agent/a/b/act",
         "ail/r/agent/a/jump",
-        "ail/*/world/join",
+        "ail/*/world/join/a",
+        "ail/r/world/join",
+        "ail/r/world/join/*",
         "ail/r/world",
         "zenoh/r/world/join",
         "ail/r/alive/spy/x",
         "ail/r/alive/mentor",
         "ail",
         "",
-        b"ail/r/world/join",
+        b"ail/r/world/states",
     ],
 )
 def test_parse_refuses_foreign_keys(key: object) -> None:
@@ -129,6 +128,8 @@ def test_parse_refuses_foreign_keys(key: object) -> None:
 
 def test_parse_kind_must_match() -> None:
     with pytest.raises(RemoteProtocolError, match="act key"):
-        keys.parse_act(keys.offer("r", "m"))
+        keys.parse_act(keys.agent_control("r", "m"))
+    with pytest.raises(RemoteProtocolError, match="join key"):
+        keys.parse_join(keys.act("r", "m"))
     with pytest.raises(RemoteProtocolError):
         keys.parse_alive(keys.act("r", "m"))

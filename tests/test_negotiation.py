@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 import protocol.negotiation as negotiation_module
 from mdp.registry import Registry, UnknownNameError
+from protocol import codec
 from protocol.errors import (
     MAX_REPR,
     InvalidValueError,
@@ -26,12 +27,12 @@ from protocol.errors import (
     check_real,
     describe,
 )
+from protocol.messages import Contract
 from protocol.negotiation import (
     ACCEPTED_STATES,
     SETTLED_STATES,
     TERMINAL_STATES,
     TRANSITIONS,
-    Contract,
     Event,
     IllegalTransitionError,
     Negotiation,
@@ -336,22 +337,28 @@ def test_settle_before_attestation_is_illegal() -> None:
 
 
 @pytest.mark.parametrize(
-    ("field", "bad"),
+    ("field", "bad", "expected"),
     [
-        ("contract_id", ""),
-        ("observer", 7),
-        ("mentor", None),
-        ("game", -1),
-        ("game", 1.0),
-        ("s", True),
-        ("s_m", "3"),
-        ("price", -0.5),
-        ("price", math.nan),
-        ("price", "1"),
+        ("observer", 7, "str"),
+        ("mentor", None, "str"),
+        ("game", -1, "int >= 0"),
+        ("game", 1.0, "int"),
+        ("s", True, "int"),
+        ("s_m", "3", "int"),
+        ("price", -0.5, "float >= 0.0"),
+        ("price", math.nan, "float >= 0.0"),
+        ("price", math.inf, "float <= 1.7976931348623157e+308"),
+        ("price", "1", "float"),
     ],
 )
-def test_contract_validation_names_the_field(field: str, bad: object) -> None:
+def test_contract_terms_from_a_peer_are_checked_by_field(
+    field: str, bad: object, expected: str
+) -> None:
+    """A contract's terms come off the wire validated: the decoder names the bad field."""
+    import msgspec
+
     terms: dict[str, Any] = {
+        "type": "Contract",
         "contract_id": "c",
         "observer": "o",
         "mentor": "m",
@@ -362,26 +369,10 @@ def test_contract_validation_names_the_field(field: str, bad: object) -> None:
         "cell": 1,
     }
     terms[field] = bad
-    with pytest.raises(LocalProtocolError) as info:
-        Contract(**terms)
-    err = info.value
-    assert (err.field, err.has_got) == (field, True)
-    assert err.got is bad
-    remote = err.as_remote()
-    assert isinstance(remote, RemoteProtocolError)
-    assert (remote.field, remote.expected, str(remote)) == (err.field, err.expected, str(err))
-
-
-def test_contract_normalises_numbers() -> None:
-    c = Contract("c", "o", "m", game=np.int64(3), s=np.int32(5), s_m=0, price=2, cell=5)  # type: ignore[arg-type]
-    assert (type(c.game), type(c.s), type(c.price)) == (int, int, float)
-    assert (c.game, c.s, c.price) == (3, 5, 2.0)
-
-
-def test_negotiation_needs_a_contract() -> None:
-    with pytest.raises(LocalProtocolError) as info:
-        Negotiation({"contract_id": "c"})  # type: ignore[arg-type]
-    assert info.value.field == "contract"
+    data = msgspec.msgpack.encode({"v": codec.PROTOCOL_VERSION, "b": terms})
+    with pytest.raises(RemoteProtocolError) as info:
+        codec.decode(data, Contract)
+    assert (info.value.field, info.value.expected) == (f"b.{field}", expected)
 
 
 # ------------------------------------------------------------------ errors

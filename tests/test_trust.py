@@ -20,7 +20,6 @@ from mdp.registry import REGISTRY, UnknownNameError
 from mentor_agent.trust import (
     ForgivingTitForTat,
     GrimTrigger,
-    Move,
     TitForTat,
     TrustBook,
     make,
@@ -29,7 +28,7 @@ from mentor_agent.trust import (
 from protocol.errors import InvalidValueError, LocalProtocolError
 from protocol.negotiation import State
 
-H, C, R = Move.HONORED, Move.CHEATED, Move.REFUSED
+H, C, R = State.HONORED, State.CHEATED, State.REJECTED
 
 
 def classifier(depth: float, stochastic: bool, retaliates: bool, forgives: bool) -> dict[str, Any]:

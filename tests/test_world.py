@@ -11,20 +11,28 @@ from typing import Any
 import numpy as np
 import pytest
 
+from agent.brain import Brain
 from mdp.domain import parse_map
-from protocol.brain import Brain
 from protocol.messages import (
+    Answer,
+    Answers,
+    Attestation,
+    Event,
     GameEnd,
     GameEndReply,
     GameStart,
+    Kind,
     Offer,
     OfferReply,
-    Outcome,
+    Proposals,
     Reason,
+    Settled,
     Settlement,
     StepRequest,
     Transfer,
+    TransferReceipt,
 )
+from protocol.negotiation import State
 from world_server.game import Seat, World
 from world_server.ledger import Ledger
 from world_server.ports import InProcessHub
@@ -72,6 +80,7 @@ class Scripted(Brain):
         self.ends: list[GameEnd] = []
         self.settled: list[Settlement] = []
         self.offers_seen: list[Offer] = []
+        self.answers: list[OfferReply] = []
 
     def game_start(self, msg: GameStart) -> tuple[Offer, ...]:
         self.t = 0
@@ -79,23 +88,20 @@ class Scripted(Brain):
             return ()
         o = dict(self.offer)
         s = o.pop("s", msg.states[self.name])  # default: its own state (Alg. 1)
+        mentor = o.pop("mentor")
         return (
-            Offer(
-                f"g{msg.game}",
-                msg.game,
-                self.name,
-                o.pop("mentor"),
-                s,
-                s % 4,
-                msg.states["mentor"],
-                **o,
-            ),
-        )
+            Offer(f"{self.name}-g{msg.game}", msg.game, self.name, mentor, s, s % 4,
+                  msg.states[mentor], **o),
+        )  # fmt: skip
 
-    def answer_offer(self, offer: Offer) -> OfferReply:
-        self.offers_seen.append(offer)
+    def answer_offers(self, msg: Proposals) -> tuple[OfferReply, ...]:
+        self.offers_seen.extend(msg.offers)
         reason = Reason.ACCEPTED if self.accept else Reason.PRICE_TOO_LOW
-        return OfferReply(offer.contract_id, self.accept, reason)
+        return tuple(OfferReply(o, self.accept, reason) for o in msg.offers)
+
+    def offers_answered(self, msg: Answers) -> tuple[Offer, ...]:
+        self.answers.extend(msg.replies)
+        return ()
 
     def act(self, msg: StepRequest) -> int:
         a = self.actions[min(self.t, len(self.actions) - 1)]
@@ -105,8 +111,10 @@ class Scripted(Brain):
     def game_end(self, msg: GameEnd) -> GameEndReply:
         self.ends.append(msg)
         if self.pay is None:
-            return GameEndReply(self.name)
+            return GameEndReply(msg.run_id, msg.game, self.name)
         return GameEndReply(
+            msg.run_id,
+            msg.game,
             self.name,
             tuple(Transfer(c.contract_id, self.name, c.mentor, self.pay) for c in msg.contracts),
         )
@@ -115,29 +123,36 @@ class Scripted(Brain):
         self.settled.append(msg)
 
 
+Events = list[Event]
+
+
 def make_world(
-    obs: Scripted, men: Scripted, events: list[dict[str, Any]], *, target: str = "start"
+    obs: Brain, men: Brain, events: Events, *, target: str = "start", domain: str = CORRIDOR
 ) -> World:
-    domain = parse_map(CORRIDOR)
     hub = InProcessHub({"observer": obs, "mentor": men})
     ledger = Ledger(["observer", "mentor"])
     return World(
-        domain,
+        parse_map(domain),
         [
-            Seat("observer", "observer", "observer", target=target),
-            Seat("mentor", "mentor", "mentor"),
+            Seat("observer", "observer", Kind.OBSERVER, target=target),
+            Seat("mentor", "mentor", Kind.MENTOR),
         ],
         hub,
         np.random.default_rng(0),
+        run_id="run",
         gamma=GAMMA,
         ledger=ledger,
         endowment=10.0,
-        on_event=events.append,
+        on_event=lambda game, e: events.append(e),
     )
 
 
+def types(events: Events) -> list[str]:
+    return [type(e).__name__ for e in events]
+
+
 def test_game_returns_histories_and_termination_by_hand() -> None:
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs, men = Scripted("observer", [E]), Scripted("mentor", [E])
     world = make_world(obs, men, events)
     rec = {r.agent: r for r in world.play(0)}
@@ -160,19 +175,18 @@ def test_game_returns_histories_and_termination_by_hand() -> None:
 
 
 def test_honored_contract_flows_through_the_ledger() -> None:
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 0.5}, pay=0.5)
     men = Scripted("mentor", [W, E], accept=True)  # steps onto the observer's cell at t=1
     world = make_world(obs, men, events)
     rec = {r.agent: r for r in world.play(0)}
-    kinds = [e["type"] for e in events]
-    assert kinds == ["offer", "accept", "contract", "attest", "transfer", "settle"]
-    assert events[3]["t"] == 1
-    assert events[-1]["outcome"] == "honored"
+    assert types(events) == ["Offer", "Answer", "Contract", "Attestation", "Transfer", "Settled"]
+    assert events[3] == Attestation("observer-g0", 1)
+    assert events[-1] == Settled(events[2], State.HONORED, 0.5)  # type: ignore[arg-type]
     assert (rec["observer"].paid, rec["mentor"].received) == (0.5, 0.5)
     assert rec["observer"].net == pytest.approx(rec["observer"].env_return - 0.5)
     assert rec["mentor"].demonstrated == 1 and rec["observer"].honored == 1
-    assert men.settled[0].settled[0].outcome is Outcome.HONORED
+    assert men.settled[0].settled[0].outcome is State.HONORED
     assert world.ledger.balance("mentor") == pytest.approx(10.0 + rec["mentor"].env_return + 0.5)
     assert world.ledger.total() == pytest.approx(0.0, abs=1e-12)
 
@@ -180,76 +194,78 @@ def test_honored_contract_flows_through_the_ledger() -> None:
 def test_offer_for_another_state_is_attested_at_that_cell() -> None:
     # the observer (at cell 0) asks for a visit of cell 3, G: the mentor steps E, E from
     # cell 1 and is on G at t=2, so the contract is due then and the payment is booked
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs = Scripted("observer", [W], offer={"mentor": "mentor", "price": 0.5, "s": 3}, pay=0.5)
     men = Scripted("mentor", [E, E], accept=True)
     world = make_world(obs, men, events, target="goal")
     rec = {r.agent: r for r in world.play(0)}
-    kinds = [e["type"] for e in events]
-    assert kinds == ["offer", "accept", "contract", "attest", "transfer", "settle"]
-    assert (events[0]["s"], events[0]["cell"]) == (3, 3)
-    assert events[3]["t"] == 2
+    assert types(events) == ["Offer", "Answer", "Contract", "Attestation", "Transfer", "Settled"]
+    offer = events[0]
+    assert isinstance(offer, Offer) and (offer.s, offer.cell) == (3, 3)
+    assert events[3] == Attestation("observer-g0", 2)
     assert (rec["observer"].paid, rec["mentor"].received) == (0.5, 0.5)
 
 
 @pytest.mark.parametrize("s", [4, -1])
 def test_offer_for_a_state_outside_the_observer_space_is_dropped(s: int) -> None:
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs = Scripted("observer", [W], offer={"mentor": "mentor", "price": 0.5, "s": s})
     men = Scripted("mentor", [E], accept=True)
     world = make_world(obs, men, events, target="goal")
     world.play(0)
-    assert [e["type"] for e in events] == ["bad_report"]
-    assert "offer.s" in events[0]["reason"]
+    assert types(events) == ["BadMessage"]
+    assert "offer.s" in events[0].reason  # type: ignore[union-attr]
+    assert [(r.accepted, r.reason) for r in obs.answers] == [(False, Reason.INVALID)]
+    assert men.offers_seen == []  # never forwarded
 
 
 def test_an_observer_that_buys_its_own_state_may_not_offer_another() -> None:
     # target = "start" (Alg. 1 as written): the world holds the observer to its own state
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs = Scripted("observer", [W], offer={"mentor": "mentor", "price": 0.5, "s": 3})
     men = Scripted("mentor", [E, E], accept=True)
     world = make_world(obs, men, events)
     world.play(0)
-    assert [e["type"] for e in events] == ["bad_report"]
-    assert "expected the observer's state 0" in events[0]["reason"]
+    assert types(events) == ["BadMessage"]
+    assert "expected the observer's state 0" in events[0].reason  # type: ignore[union-attr]
 
 
 def test_cheating_is_settled_as_cheated() -> None:
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 0.5}, pay=None)
     men = Scripted("mentor", [W, E], accept=True)
     world = make_world(obs, men, events)
     rec = {r.agent: r for r in world.play(0)}
-    assert [e["type"] for e in events][-1] == "settle"
-    assert events[-1]["outcome"] == "cheated"
+    assert isinstance(events[-1], Settled) and events[-1].outcome is State.CHEATED
     assert rec["observer"].cheated == 1 and rec["mentor"].received == 0.0
-    assert men.settled[0].settled[0].outcome is Outcome.CHEATED
+    assert men.settled[0].settled[0].outcome is State.CHEATED
 
 
 def test_payment_not_due_when_mentor_never_passes() -> None:
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 0.5}, pay=0.5)
     men = Scripted("mentor", [E], accept=True)  # walks away to G
     world = make_world(obs, men, events)
     rec = {r.agent: r for r in world.play(0)}
-    refused = [e for e in events if e["type"] == "transfer_refused"]
-    assert [e["reason"] for e in refused] == ["not_due"]
-    assert events[-1]["outcome"] == "expired"
+    refused = [e for e in events if isinstance(e, TransferReceipt)]
+    assert [(e.accepted, e.reason) for e in refused] == [(False, "not_due")]
+    assert isinstance(events[-1], Settled) and events[-1].outcome is State.EXPIRED
     assert rec["observer"].paid == 0.0 and world.stats.refused_transfers == 1
 
 
 def test_rejected_offer_makes_no_contract() -> None:
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs = Scripted("observer", [E], offer={"mentor": "mentor", "price": 0.1})
     men = Scripted("mentor", [E], accept=False)
     world = make_world(obs, men, events)
     world.play(0)
-    assert [e["type"] for e in events] == ["offer", "reject"]
-    assert events[1]["reason"] == "price_too_low"
+    assert types(events) == ["Offer", "Answer"]
+    assert events[1] == Answer("observer-g0", False, Reason.PRICE_TOO_LOW)
+    assert [r.offer for r in obs.answers] == [events[0]]  # the observer hears the answer
 
 
 def test_invalid_actions_are_counted_noops() -> None:
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs, men = Scripted("observer", [7, "x", E]), Scripted("mentor", [None, E])
     world = make_world(obs, men, events)
     rec = {r.agent: r for r in world.play(0)}
@@ -260,14 +276,14 @@ def test_invalid_actions_are_counted_noops() -> None:
 
 
 def test_bad_offer_report_is_dropped_and_counted() -> None:
-    events: list[dict[str, Any]] = []
+    events: Events = []
     obs = Scripted("observer", [E], offer={"mentor": "mentor", "price": -1.0})
     men = Scripted("mentor", [E], accept=True)
     world = make_world(obs, men, events)
     world.play(0)
-    assert [e["type"] for e in events] == ["bad_report"]
-    assert "price" in events[0]["reason"]
-    assert world.stats.bad_reports == 1
+    assert types(events) == ["BadMessage"]
+    assert "price" in events[0].reason  # type: ignore[union-attr]
+    assert world.stats.bad_offers == 1
 
 
 def test_same_seed_same_game() -> None:
@@ -277,9 +293,10 @@ def test_same_seed_same_game() -> None:
         obs, men = Scripted("observer", [E]), Scripted("mentor", [E])
         world = World(
             domain,
-            [Seat("observer", "observer", "observer"), Seat("mentor", "mentor", "mentor")],
+            [Seat("observer", "observer", Kind.OBSERVER), Seat("mentor", "mentor", Kind.MENTOR)],
             InProcessHub({"observer": obs, "mentor": men}),
             np.random.default_rng(seed),
+            run_id="run",
             gamma=GAMMA,
             ledger=Ledger(["observer", "mentor"]),
         )

@@ -54,13 +54,16 @@ from protocol.messages import (
     Transfer,
     TransferReceipt,
 )
-from protocol.negotiation import PAY_TOL, Event as NegotiationEvent
-from protocol.negotiation import Negotiation, State
+from protocol.negotiation import PAY_TOL, Negotiation, State
+from protocol.negotiation import Event as NegotiationEvent
 from world_server.ledger import Ledger, TransferRefusedError
 from world_server.ports import AgentHub
 
 EventSink = Callable[[int, Event], None]
-MAX_OFFERS_PER_GAME = 64  # per observer: a runaway prober is cut off, whatever it is told
+MAX_OFFERS_PER_GAME = 64
+"""Offers an observer may send in one game, valid or not; the rest are dropped unanswered,
+which ends its negotiation for the game (so a flood cannot keep the world in phase 1)."""
+_FLOOD = f"more than {MAX_OFFERS_PER_GAME} offers this game: the rest dropped"
 
 _ANSWER_EVENTS = {True: NegotiationEvent.ACCEPT, False: NegotiationEvent.REJECT}
 
@@ -179,6 +182,24 @@ class WorldStats:
     bad_replies: int = 0
     refused_transfers: int = 0
     counts: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(slots=True)
+class _Round:
+    """What one game's negotiation has seen so far (the world's own record)."""
+
+    game: int
+    states: Mapping[str, int]
+    ids: set[str] = field(default_factory=set)  # contract ids used
+    made: dict[tuple[str, str], int] = field(default_factory=dict)  # (observer, mentor) -> n
+    received: dict[str, int] = field(default_factory=dict)  # offers per observer, any
+    busy: set[str] = field(default_factory=set)  # mentors that accepted this game
+    contracts: list[Contract] = field(default_factory=list)
+
+    def note(self, o: Offer) -> None:
+        """A forwarded offer."""
+        self.ids.add(o.contract_id)
+        self.made[o.observer, o.mentor] = self.made.get((o.observer, o.mentor), 0) + 1
 
 
 class World:
@@ -303,30 +324,27 @@ class World:
     ) -> tuple[Contract, ...]:
         """Phase 1 (module docstring): rounds of offers, proposals and answers."""
         first = self.hub.game_start(GameStart(self.run_id, game, dict(states)))
+        book = _Round(game, states)
         pending = {s.name: first.get(s.name, ()) for s in self.seats if s.kind.observes}
-        made: dict[tuple[str, str], int] = {}  # (observer, mentor) -> offers so far
-        per_observer: dict[str, int] = {}
-        ids: set[str] = set()
-        busy: set[str] = set()  # mentors that accepted an offer this game
-        contracts: list[Contract] = []
         while any(pending.values()):
-            answers: dict[str, list[OfferReply]] = {}
+            answers: dict[str, list[OfferReply]] = {obs: [] for obs, o in pending.items() if o}
             proposals: dict[str, list[Offer]] = {}
             for observer, offers in pending.items():
                 for o in offers:
-                    problem = self._offer_problem(game, observer, states, o, made, ids)
-                    if not problem and per_observer.get(observer, 0) >= MAX_OFFERS_PER_GAME:
-                        problem = f"more than {MAX_OFFERS_PER_GAME} offers this game"
+                    book.received[observer] = book.received.get(observer, 0) + 1
+                    if book.received[observer] > MAX_OFFERS_PER_GAME:  # dropped, unanswered:
+                        answers.pop(observer, None)  # a flood ends the observer's game here
+                        if book.received[observer] == MAX_OFFERS_PER_GAME + 1:
+                            self.stats.bad_offers += 1
+                            self._emit(game, BadMessage(observer, "offer", _FLOOD))
+                        continue
+                    problem = self._offer_problem(observer, o, book)
                     if problem:
                         self.stats.bad_offers += 1
                         self._emit(game, BadMessage(observer, "offer", problem))
-                        answers.setdefault(observer, []).append(
-                            OfferReply(o, False, Reason.INVALID)
-                        )
+                        answers[observer].append(OfferReply(o, False, Reason.INVALID))
                         continue
-                    ids.add(o.contract_id)
-                    made[observer, o.mentor] = made.get((observer, o.mentor), 0) + 1
-                    per_observer[observer] = per_observer.get(observer, 0) + 1
+                    book.note(o)
                     self._emit(game, o)
                     rec[o.observer].offers += 1
                     rec[o.mentor].offers += 1
@@ -334,44 +352,39 @@ class World:
             got = self.hub.propose(
                 {m: Proposals(self.run_id, game, tuple(offers)) for m, offers in proposals.items()}
             )
-            for mentor, offers in proposals.items():
-                replies = self._check_replies(game, mentor, offers, got.get(mentor))
-                for o, reply in zip(offers, replies, strict=True):
-                    if reply.accepted and mentor in busy:  # its own word, but one per game
-                        reply = OfferReply(o, False, Reason.BUSY)
-                    self._emit(game, Answer(o.contract_id, reply.accepted, reply.reason))
-                    negotiation = Negotiation.open(Contract.of(o))
-                    if reply.reason is Reason.TIMEOUT:
-                        negotiation.handle(NegotiationEvent.TIMEOUT)
-                    else:
-                        negotiation.handle(_ANSWER_EVENTS[reply.accepted], reason=str(reply.reason))
-                    if reply.accepted:
-                        busy.add(mentor)
-                        rec[o.observer].accepted += 1
-                        rec[o.mentor].accepted += 1
-                        self.negotiations[o.contract_id] = negotiation
-                        contracts.append(negotiation.contract)
-                        self._emit(game, negotiation.contract)
-                    answers.setdefault(o.observer, []).append(reply)
-            batches = {
-                obs: Answers(self.run_id, game, tuple(answers[obs]))
-                for obs in pending
-                if obs in answers
-            }
-            again = self.hub.answer(batches)
-            pending = {obs: again.get(obs, ()) for obs in batches}
-        return tuple(contracts)
+            for mentor, forwarded in proposals.items():
+                for reply in self._check_replies(game, mentor, forwarded, got.get(mentor), book):
+                    self._record(game, reply, book, rec)
+                    if reply.offer.observer in answers:
+                        answers[reply.offer.observer].append(reply)
+            again = self.hub.answer(
+                {obs: Answers(self.run_id, game, tuple(a)) for obs, a in answers.items()}
+            )
+            pending = {obs: again.get(obs, ()) for obs in answers}
+        return tuple(book.contracts)
 
-    def _offer_problem(
-        self,
-        game: int,
-        sender: str,
-        states: Mapping[str, int],
-        o: Offer,
-        made: Mapping[tuple[str, str], int],
-        ids: set[str],
-    ) -> str:
+    def _record(
+        self, game: int, reply: OfferReply, book: _Round, rec: Mapping[str, AgentGame]
+    ) -> None:
+        """A checked answer: the event, the state machine, and the contract if accepted."""
+        o = reply.offer
+        self._emit(game, Answer(o.contract_id, reply.accepted, reply.reason))
+        negotiation = Negotiation.open(Contract.of(o))
+        if reply.reason is Reason.TIMEOUT:
+            negotiation.handle(NegotiationEvent.TIMEOUT)
+        else:
+            negotiation.handle(_ANSWER_EVENTS[reply.accepted], reason=str(reply.reason))
+        if reply.accepted:
+            book.busy.add(o.mentor)
+            rec[o.observer].accepted += 1
+            rec[o.mentor].accepted += 1
+            self.negotiations[o.contract_id] = negotiation
+            book.contracts.append(negotiation.contract)
+            self._emit(game, negotiation.contract)
+
+    def _offer_problem(self, sender: str, o: Offer, book: _Round) -> str:
         """Why an observer's offer is not forwarded ('' if it is)."""
+        game, states = book.game, book.states
         if o.observer != sender:
             return f"offer.observer is {o.observer!r}, expected the sender {sender!r}"
         mentor = self._seat.get(o.mentor)
@@ -379,7 +392,7 @@ class World:
             return f"offer.mentor {o.mentor!r} is not another agent that mentors"
         if o.game != game:
             return f"offer.game is {o.game}, expected {game}"
-        if o.contract_id in ids:
+        if o.contract_id in book.ids:
             return f"duplicate contract_id {o.contract_id!r}"
         n_states = self.dynamics(sender).mdp.n_states
         if not 0 <= o.s < n_states:
@@ -392,16 +405,22 @@ class World:
             return f"offer.cell is {o.cell}, expected the cell of s"
         if not (np.isfinite(o.price) and o.price > 0):
             return f"offer.price must be a finite number > 0, got {o.price!r}"
-        expected_probe = made.get((sender, o.mentor), 0)
+        expected_probe = book.made.get((sender, o.mentor), 0)
         if o.probe != expected_probe:
             return f"offer.probe is {o.probe}, expected {expected_probe} (offers so far)"
         return ""
 
     def _check_replies(
-        self, game: int, mentor: str, offers: Sequence[Offer], replies: Sequence[OfferReply] | None
+        self,
+        game: int,
+        mentor: str,
+        offers: Sequence[Offer],
+        replies: Sequence[OfferReply] | None,
+        book: _Round,
     ) -> list[OfferReply]:
         """The mentor's answers, position by position; one that does not answer exactly the
-        offer forwarded (or none at all) is a timeout."""
+        offer forwarded (or none at all) is a timeout; a second acceptance in one game is
+        ``busy`` (a mentor sells one visit per game, whatever it answers)."""
         out: list[OfferReply] = []
         given = list(replies or ())
         if replies is not None and len(given) != len(offers):
@@ -418,7 +437,11 @@ class World:
                     problem = f"answer {i}: only the world answers {r.reason}"
                 if problem:
                     self._bad_reply(game, mentor, problem)
-            out.append(r if r is not None and not problem else OfferReply(o, False, Reason.TIMEOUT))
+            if r is None or problem:
+                r = OfferReply(o, False, Reason.TIMEOUT)
+            elif r.accepted and (mentor in book.busy or any(x.accepted for x in out)):
+                r = OfferReply(o, False, Reason.BUSY)
+            out.append(r)
         return out
 
     def _bad_reply(self, game: int, mentor: str, problem: str) -> None:

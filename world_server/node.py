@@ -23,9 +23,10 @@ from protocol import codec, keys
 from protocol.errors import ProtocolError, RemoteProtocolError
 from protocol.messages import GameEnd, GameStart, Kind, Message, RunStart, StepRequest, WorldEvent
 from protocol.zconfig import query_payload
-from world_server.wire import Deadlines, HubStats, Refused, Reply, Seating, WireHub
+from world_server.wire import Deadlines, HubStats, RefusedError, Reply, Seating, WireHub
 
 log = logging.getLogger("ail.world")
+DEADLINES = Deadlines()
 
 
 class ZenohHub(WireHub):
@@ -38,7 +39,7 @@ class ZenohHub(WireHub):
         agents: Sequence[str],
         seating: Seating,
         *,
-        deadlines: Deadlines = Deadlines(),
+        deadlines: Deadlines = DEADLINES,
         stats: HubStats | None = None,
     ) -> None:
         super().__init__(agents, seating, stats)
@@ -97,7 +98,9 @@ class ZenohHub(WireHub):
 
     # -- control queries -----------------------------------------------------------
 
-    def _collect(self, replies: Any, only: str | None = None) -> dict[str, list[bytes | codec.ErrorReply]]:
+    def _collect(
+        self, replies: Any, only: str | None = None
+    ) -> dict[str, list[bytes | codec.ErrorReply]]:
         """Every reply of one query, by the agent whose control key it came on."""
         out: dict[str, list[bytes | codec.ErrorReply]] = {}
         for r in replies:
@@ -172,7 +175,7 @@ class WorldNode:
                 with self._cv:
                     reply = self.seating.join(agent, query_payload(query))
                     self._cv.notify_all()
-            except Refused as err:
+            except RefusedError as err:
                 self.bad_joins += 1
                 query.reply_err(codec.encode_error(err, "refused"))
                 return

@@ -95,21 +95,21 @@ class Seating:
 
     def join(self, key_agent: str, data: bytes) -> bytes:
         """The reply (a Joined) to a join query arriving on ``key_agent``'s join key;
-        raises RemoteProtocolError (malformed) or a refusal (:class:`Refused`)."""
+        raises RemoteProtocolError (malformed) or a refusal (:class:`RefusedError`)."""
         req = codec.decode(data, JoinRequest)
         if req.agent != key_agent:
-            raise Refused("a join for another seat", field="b.agent", expected=key_agent,
+            raise RefusedError("a join for another seat", field="b.agent", expected=key_agent,
                           got=req.agent)  # fmt: skip
         kind = self.seats.get(req.agent)
         if kind is None:
-            raise Refused("no such seat in this run", field="b.agent",
+            raise RefusedError("no such seat in this run", field="b.agent",
                           expected=" | ".join(sorted(self.seats)), got=req.agent)  # fmt: skip
         if not req.kind.hosts(kind):
-            raise Refused("this process cannot host the seat", field="b.kind",
+            raise RefusedError("this process cannot host the seat", field="b.kind",
                           expected=f"{kind} (or a process that hosts it)",
                           got=str(req.kind))  # fmt: skip
         if req.agent in self.secrets:
-            raise Refused("the seat is taken", field="b.agent",
+            raise RefusedError("the seat is taken", field="b.agent",
                           expected="a seat nobody holds", got=req.agent)  # fmt: skip
         secret = os.urandom(SECRET_BYTES)
         self.secrets[req.agent] = secret
@@ -124,7 +124,7 @@ class Seating:
         return set(self.secrets) == set(self.seats)
 
 
-class Refused(RemoteProtocolError):
+class RefusedError(RemoteProtocolError):
     """A well-formed request that is not allowed (error code ``refused``)."""
 
 
@@ -173,8 +173,10 @@ class WireHub:
         try:
             msg = codec.decode(reply, expected, secret=self._secret if signed else None)
             if getattr(msg, "agent", agent) != agent:
-                raise RemoteProtocolError("an answer in another agent's name", field="b.agent",
-                                          expected=agent, got=getattr(msg, "agent", None))  # fmt: skip
+                raise RemoteProtocolError(
+                    "an answer in another agent's name", field="b.agent",
+                    expected=agent, got=getattr(msg, "agent", None),
+                )  # fmt: skip
             for name in ("run_id", "game"):
                 if hasattr(msg, name) and getattr(msg, name) != getattr(about, name):
                     raise RemoteProtocolError(f"an answer for another {name}", field=f"b.{name}",
@@ -265,8 +267,7 @@ class WireHub:
         msg = Shutdown()
         acks = self._ask_all(codec.encode(msg))
         return {
-            a: self._decode(a, r, Ack, signed=False, about=msg) is not None
-            for a, r in acks.items()
+            a: self._decode(a, r, Ack, signed=False, about=msg) is not None for a, r in acks.items()
         }
 
 

@@ -1,0 +1,301 @@
+"""The world brokers every offer (world_server.game, phase 1), checked with scripted brains.
+
+On the hand-checked corridor of test_world (``O M . G``, deterministic moves): what the
+world forwards, to whom and in which order, what it answers itself, and what it records,
+whatever the agents claim. Expected values follow from the rules in the module docstring
+of ``world_server.game`` and docs/PROTOCOL.md, not from running the code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import msgspec
+import numpy as np
+import pytest
+from test_world import CORRIDOR, GAMMA, E, N, Scripted
+
+from agent.brain import Brain
+from mdp.domain import parse_map
+from protocol.messages import (
+    Answer,
+    Answers,
+    BadMessage,
+    Contract,
+    Event,
+    GameStart,
+    Kind,
+    Offer,
+    OfferReply,
+    Proposals,
+    Reason,
+)
+from world_server.game import MAX_OFFERS_PER_GAME, Seat, World
+from world_server.ledger import Ledger
+from world_server.ports import InProcessHub
+
+Answerer = Callable[[Proposals], tuple[OfferReply, ...]]
+
+
+class Mentor(Brain):
+    """A mentor whose answers are scripted by a function; it records what it was proposed."""
+
+    def __init__(self, name: str, answer: Answerer | None = None) -> None:
+        super().__init__(name)
+        self.proposals: list[Proposals] = []
+        self.answer = answer or (
+            lambda p: tuple(OfferReply(o, True, Reason.ACCEPTED) for o in p.offers)
+        )
+
+    def answer_offers(self, msg: Proposals) -> tuple[OfferReply, ...]:
+        self.proposals.append(msg)
+        return self.answer(msg)
+
+    def act(self, msg: object) -> int:
+        return E
+
+
+class Prober(Scripted):
+    """An observer that offers ``first`` at game start and ``then(answers)`` afterwards."""
+
+    def __init__(
+        self,
+        name: str,
+        first: Callable[[GameStart], tuple[Offer, ...]],
+        then: Callable[[Answers], tuple[Offer, ...]] | None = None,
+    ) -> None:
+        super().__init__(name, [N])
+        self.first, self.then = first, then or (lambda a: ())
+
+    def game_start(self, msg: GameStart) -> tuple[Offer, ...]:
+        return self.first(msg)
+
+    def offers_answered(self, msg: Answers) -> tuple[Offer, ...]:
+        self.answers.extend(msg.replies)
+        return self.then(msg)
+
+
+def offer(msg: GameStart, sender: str, mentor: str = "mentor", **kw: object) -> Offer:
+    """A valid offer of ``sender`` for its own state (Alg. 1), with overrides."""
+    observer = sender
+    s = msg.states[observer]
+    terms: dict[str, object] = {
+        "contract_id": f"{observer}-{mentor}-g{msg.game}", "game": msg.game,
+        "observer": observer, "mentor": mentor, "s": s, "cell": s % 4,
+        "s_m": msg.states.get(mentor, 0), "price": 0.5, "probe": 0,
+    }  # fmt: skip
+    terms.update(kw)
+    return Offer(**terms)  # type: ignore[arg-type]
+
+
+def world(brains: Sequence[Brain], kinds: dict[str, Kind]) -> tuple[World, list[Event]]:
+    events: list[Event] = []
+    seats = [
+        Seat(b.name, "mentor" if kinds[b.name] is Kind.MENTOR else "observer", kinds[b.name])
+        for b in brains
+    ]
+    w = World(
+        parse_map(CORRIDOR), seats, InProcessHub({b.name: b for b in brains}),
+        np.random.default_rng(0), run_id="run", gamma=GAMMA,
+        ledger=Ledger([b.name for b in brains]), endowment=10.0,
+        on_event=lambda game, e: events.append(e),
+    )  # fmt: skip
+    return w, events
+
+
+OBS, MEN = Kind.OBSERVER, Kind.MENTOR
+
+
+def answers(events: Sequence[Event]) -> list[tuple[str, bool, Reason]]:
+    return [(e.contract_id, e.accepted, e.reason) for e in events if isinstance(e, Answer)]
+
+
+def contracts(events: Sequence[Event]) -> list[str]:
+    return [e.contract_id for e in events if isinstance(e, Contract)]
+
+
+# ------------------------------------------------------------ order and consistency
+
+
+def test_two_observers_one_mentor_in_seat_order_and_one_sale_per_game() -> None:
+    """Both offers reach the mentor in ONE proposal, in seat order; the mentor (here one
+    that accepts everything) sells one visit: the second acceptance is answered busy."""
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a"),))
+    b = Prober("obs_b", lambda m: (offer(m, "obs_b"),))
+    men = Mentor("mentor")
+    w, events = world([b, men, a], {"obs_a": OBS, "obs_b": OBS, "mentor": MEN})  # seats b, a
+    w.play(0)
+    (p,) = men.proposals
+    assert [o.observer for o in p.offers] == ["obs_b", "obs_a"]
+    assert answers(events) == [
+        ("obs_b-mentor-g0", True, Reason.ACCEPTED),
+        ("obs_a-mentor-g0", False, Reason.BUSY),
+    ]
+    assert contracts(events) == ["obs_b-mentor-g0"]
+    assert [(r.accepted, r.reason) for r in a.answers] == [(False, Reason.BUSY)]
+    assert [(r.accepted, r.reason) for r in b.answers] == [(True, Reason.ACCEPTED)]
+
+
+def test_a_mentor_that_accepted_in_an_earlier_round_is_busy_for_the_rest_of_the_game() -> None:
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a"),))
+
+    # obs_b's first offer is refused on price; its probe arrives in round 2
+    def probe(ans: Answers) -> tuple[Offer, ...]:
+        (r,) = ans.replies
+        if r.reason is not Reason.PRICE_TOO_LOW:
+            return ()
+        return (msgspec.structs.replace(r.offer, contract_id="b2", price=0.9, probe=1),)
+
+    b = Prober("obs_b", lambda m: (offer(m, "obs_b", price=0.1),), probe)
+
+    def mentor(p: Proposals) -> tuple[OfferReply, ...]:
+        return tuple(
+            OfferReply(
+                o, o.price >= 0.5, Reason.ACCEPTED if o.price >= 0.5 else Reason.PRICE_TOO_LOW
+            )
+            for o in p.offers
+        )
+
+    men = Mentor("mentor", mentor)
+    w, events = world([a, b, men], {"obs_a": OBS, "obs_b": OBS, "mentor": MEN})
+    w.play(0)
+    assert [[o.contract_id for o in p.offers] for p in men.proposals] == [
+        ["obs_a-mentor-g0", "obs_b-mentor-g0"],
+        ["b2"],
+    ]
+    assert answers(events) == [
+        ("obs_a-mentor-g0", True, Reason.ACCEPTED),
+        ("obs_b-mentor-g0", False, Reason.PRICE_TOO_LOW),
+        ("b2", False, Reason.BUSY),  # the mentor's own yes, overruled: one visit per game
+    ]
+    assert contracts(events) == ["obs_a-mentor-g0"]
+
+
+def test_each_mentor_gets_only_its_own_offers() -> None:
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a", "m1"), offer(m, "obs_a", "m2")))
+    m1, m2 = Mentor("m1"), Mentor("m2")
+    w, events = world([a, m1, m2], {"obs_a": OBS, "m1": MEN, "m2": MEN})
+    w.play(0)
+    assert [o.mentor for p in m1.proposals for o in p.offers] == ["m1"]
+    assert [o.mentor for p in m2.proposals for o in p.offers] == ["m2"]
+    assert contracts(events) == ["obs_a-m1-g0", "obs_a-m2-g0"]
+
+
+# ------------------------------------------------------------- what the world refuses
+
+
+@pytest.mark.parametrize(
+    ("change", "why"),
+    [
+        ({"observer": "obs_b"}, "expected the sender 'obs_a'"),
+        ({"mentor": "obs_b", "s_m": 0}, "not another agent that mentors"),
+        ({"mentor": "ghost"}, "not another agent that mentors"),
+        ({"game": 3}, "offer.game is 3, expected 0"),
+        ({"s": 1}, "expected the observer's state 0"),
+        ({"s_m": 0}, "expected the mentor's state"),
+        ({"cell": 2}, "expected the cell of s"),
+        ({"price": 0.0}, "offer.price must be a finite number > 0"),
+        ({"probe": 1}, "offer.probe is 1, expected 0"),
+    ],
+)
+def test_an_invalid_offer_is_answered_invalid_by_the_world_and_never_forwarded(
+    change: dict[str, object], why: str
+) -> None:
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a", **change),))
+    b = Prober("obs_b", lambda m: ())
+    men = Mentor("mentor")
+    w, events = world([a, b, men], {"obs_a": OBS, "obs_b": OBS, "mentor": MEN})
+    w.play(0)
+    assert men.proposals == []
+    (bad,) = [e for e in events if isinstance(e, BadMessage)]
+    assert (bad.agent, bad.what) == ("obs_a", "offer") and why in bad.reason
+    assert [(r.accepted, r.reason) for r in a.answers] == [(False, Reason.INVALID)]
+    assert contracts(events) == [] and w.stats.bad_offers == 1
+
+
+def test_duplicate_ids_are_invalid() -> None:
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a"), offer(m, "obs_a", probe=1)))
+    men = Mentor(
+        "mentor", lambda p: tuple(OfferReply(o, False, Reason.PRICE_TOO_LOW) for o in p.offers)
+    )
+    w, events = world([a, men], {"obs_a": OBS, "mentor": MEN})
+    w.play(0)
+    assert [o.contract_id for p in men.proposals for o in p.offers] == ["obs_a-mentor-g0"]
+    (bad,) = [e.reason for e in events if isinstance(e, BadMessage)]
+    assert "duplicate contract_id 'obs_a-mentor-g0'" in bad
+
+
+def test_an_observer_that_never_stops_offering_is_cut_off_at_the_cap() -> None:
+    """Offers past the cap (valid or not) are dropped unanswered: the game goes on."""
+    count = iter(range(10**6))
+
+    def again(ans: Answers | GameStart) -> tuple[Offer, ...]:
+        return tuple(
+            Offer(f"x{next(count)}", 0, "obs_a", "mentor", 0, 0, 1, 0.5, 99) for _ in range(3)
+        )
+
+    a = Prober("obs_a", again, again)  # probe 99: every offer is invalid
+    men = Mentor("mentor")
+    w, events = world([a, men], {"obs_a": OBS, "mentor": MEN})
+    w.play(0)
+    assert men.proposals == []
+    bad = [e.reason for e in events if isinstance(e, BadMessage)]
+    assert len(bad) == MAX_OFFERS_PER_GAME + 1 and "the rest dropped" in bad[-1]
+    # rounds of 3: the 22nd brings offers 64 to 66 and crosses the cap, so it gets no
+    # answers at all (and no further round): 21 x 3 answered
+    assert len(a.answers) == 63
+
+
+# ------------------------------------------------------ what the world believes of a mentor
+
+
+def _forged(change: dict[str, object]) -> Answerer:
+    def answer(p: Proposals) -> tuple[OfferReply, ...]:
+        out = []
+        for o in p.offers:
+            terms = {k: v for k, v in change.items() if k in Offer.__struct_fields__}
+            rest = {k: v for k, v in change.items() if k not in terms}
+            forged = msgspec.structs.replace(o, **terms)  # type: ignore[arg-type]
+            reply = OfferReply(forged, True, Reason.ACCEPTED)
+            out.append(msgspec.structs.replace(reply, **rest))  # type: ignore[arg-type]
+        return tuple(out)
+
+    return answer
+
+
+@pytest.mark.parametrize(
+    ("change", "why"),
+    [
+        ({"price": 5.0}, "other terms than the offer"),  # a changed price
+        ({"observer": "obs_b"}, "other terms than the offer"),  # for another observer
+        ({"mentor": "m2"}, "other terms than the offer"),  # in another mentor's name
+        ({"game": 7}, "other terms than the offer"),  # an acceptance of another game
+        ({"reason": Reason.PRICE_TOO_LOW}, "accepted=True with reason price_too_low"),
+        ({"reason": Reason.TIMEOUT, "accepted": False}, "only the world answers timeout"),
+    ],
+)
+def test_an_answer_that_is_not_to_the_offer_forwarded_makes_no_contract(
+    change: dict[str, object], why: str
+) -> None:
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a"),))
+    men = Mentor("mentor", _forged(change))
+    w, events = world([a, men], {"obs_a": OBS, "mentor": MEN})
+    rec = {r.agent: r for r in w.play(0)}
+    assert contracts(events) == []
+    (bad,) = [e for e in events if isinstance(e, BadMessage)]
+    assert (bad.agent, bad.what) == ("mentor", "replies") and why in bad.reason
+    assert answers(events) == [("obs_a-mentor-g0", False, Reason.TIMEOUT)]
+    assert (rec["obs_a"].accepted, rec["mentor"].accepted) == (0, 0)
+
+
+def test_missing_and_surplus_answers() -> None:
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a", "m1"),))
+    b = Prober("obs_b", lambda m: (offer(m, "obs_b", "m1"),))
+    m1 = Mentor("m1", lambda p: (OfferReply(p.offers[0], True, Reason.ACCEPTED),))  # one of two
+    w, events = world([a, b, m1], {"obs_a": OBS, "obs_b": OBS, "m1": MEN})
+    w.play(0)
+    assert answers(events) == [
+        ("obs_a-m1-g0", True, Reason.ACCEPTED),
+        ("obs_b-m1-g0", False, Reason.TIMEOUT),
+    ]
+    assert [e.reason for e in events if isinstance(e, BadMessage)] == ["1 answers to 2 offers"]
