@@ -1,11 +1,17 @@
-"""Round-trip time of a raw Zenoh get/queryable between two processes on loopback.
+"""The floors under a networked step: raw Zenoh round trips between two processes (loopback).
 
-The echo side runs as a subprocess (``sys.executable``); this process waits for its
-liveliness token (no sleep as readiness), then times ``n`` gets with a ~100-byte msgpack
-payload (an encoded StepRequest) using QueryTarget.ALL + ConsolidationMode.NONE, exactly
-as the world's lockstep step will. It is the floor under one networked step: later
-measurements (e.g. one lockstep step of the world over Zenoh) register in
-:data:`MEASUREMENTS` and are printed with their ratio to this baseline.
+An echo process (this file, ``--serve``) answers both patterns the protocol uses:
+
+- ``raw_pubsub``: it subscribes to ``bench/<k>/ping`` and publishes every payload back on
+  ``bench/<k>/pong`` (reliable, blocking congestion control), the pattern of a lockstep
+  step (the world publishes the states, each agent publishes its action);
+- ``raw_get``: a queryable that replies with the query's payload (QueryTarget.ALL,
+  ConsolidationMode.NONE), the pattern of the control exchanges (and of v1's step).
+
+This process waits for the echo's liveliness token (no sleep as readiness), then times
+``n`` round trips with a ~120-byte payload (an encoded StepRequest) after a warm-up. The
+receiving side of ``raw_pubsub`` is a subscriber callback that wakes the timing thread
+through a ``threading.Event``, exactly as ``world_server.node.ZenohHub`` collects actions.
 
 Run: ``.venv/bin/python benchmarks/bench_zenoh_rtt.py [--n 2000] [--json]``.
 """
@@ -20,7 +26,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any, Final
 
 import numpy as np
@@ -34,15 +41,16 @@ ECHO: Final = "echo"
 START_TIMEOUT_S: Final = 20.0  # a cold start imports numpy, scipy and zenoh
 STOP_TIMEOUT_S: Final = 5.0
 SIGNAL_POLL_S: Final = 0.05
+ROUND_TRIP_TIMEOUT_S: Final = 5.0
 
 Measurement = Callable[[int], dict[str, float]]
 
 
 def bench_payload() -> bytes:
-    """A realistic small message: one step request of a three-agent run (~110 bytes)."""
+    """A realistic small message: one step request of a three-agent run (~120 bytes)."""
     agents = ("observer", "mentor", "mentor2")
-    msg = StepRequest(12, 37, {"observer": 1017, "mentor": 9101, "mentor2": 44}, agents)
-    return codec.encode(msg)
+    states = {"observer": 1017, "mentor": 9101, "mentor2": 44}
+    return codec.encode(StepRequest("fig2b__side_payments__seed1", 12, 37, states, agents))
 
 
 def summarize(samples_ns: Sequence[int]) -> dict[str, float]:
@@ -59,11 +67,26 @@ def summarize(samples_ns: Sequence[int]) -> dict[str, float]:
     }
 
 
+def ping(run: str, k: int) -> str:
+    return keys.bench(run, f"ping{k}")
+
+
+def pong(run: str, k: int) -> str:
+    return keys.bench(run, f"pong{k}")
+
+
+def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A publisher as the protocol declares them for states and actions."""
+    return session.declare_publisher(
+        key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+    )
+
+
 # ------------------------------------------------------------------ the echo process
 
 
-def serve(conf: zenoh.Config, run: str) -> None:
-    """Echo every query's payload until SIGTERM / SIGINT or stdin closes (the parent
+def serve(conf: zenoh.Config, run: str, k: int) -> None:
+    """Echo queries and publications until SIGTERM / SIGINT or stdin closes (the parent
     died), then close the session: a session left open hangs the exit (ZENOH.md)."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -77,32 +100,38 @@ def serve(conf: zenoh.Config, run: str) -> None:
         stop.set()
 
     threading.Thread(target=watch_stdin, daemon=True).start()
-    key = keys.bench(run, ECHO)
+    key = keys.bench(run, f"{ECHO}{k}")
     with open_session(conf) as session:
+        back = reliable(session, pong(run, k))
 
         def on_query(query: zenoh.Query) -> None:
             with query:  # finish the query, or the caller waits for its timeout
                 query.reply(key, query.payload if query.payload is not None else b"")
 
-        # Hold the token (a dropped token is undeclared at once). It comes after the
-        # queryable: seeing it means the queryable is routable.
+        def on_ping(sample: zenoh.Sample) -> None:
+            back.put(sample.payload)
+
+        # The token after the queryable and the subscriber: seeing it means they are
+        # routable. Hold it: a dropped token is undeclared at once.
         with (
             session.declare_queryable(key, on_query),
-            session.liveliness().declare_token(keys.alive(run, "bench", ECHO)),
+            session.declare_subscriber(ping(run, k), on_ping),
+            session.liveliness().declare_token(keys.alive(run, "bench", f"{ECHO}{k}")),
         ):
             # Poll: the OS may deliver SIGTERM to one of Zenoh's threads, and Python runs
-            # the handler only when the main thread next runs bytecode; a bare wait()
-            # could then sleep through it.
+            # the handler only when the main thread next runs bytecode.
             while not stop.wait(SIGNAL_POLL_S):
                 pass
+        back.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
 
 
 # --------------------------------------------------------------------- the measuring side
 
 
-def start_echo(run: str, endpoint: str) -> subprocess.Popen[bytes]:
-    """The echo process of ``run``, listening on ``endpoint`` (stop it with :func:`stop`)."""
-    cmd = [sys.executable, os.path.abspath(__file__), "--serve", run, "--listen", endpoint]
+def start_echo(run: str, endpoint: str, k: int = 0) -> subprocess.Popen[bytes]:
+    """Echo process ``k`` of ``run``, connecting to ``endpoint`` (stop it with :func:`stop`)."""
+    cmd = [sys.executable, os.path.abspath(__file__), "--serve", run, "--connect", endpoint,
+           "--index", str(k)]  # fmt: skip
     return subprocess.Popen(cmd, stdin=subprocess.PIPE)
 
 
@@ -121,63 +150,124 @@ def stop(proc: subprocess.Popen[bytes], timeout: float = STOP_TIMEOUT_S) -> None
             continue
 
 
+@contextmanager
+def echoes(
+    count: int = 1, on_start: Callable[[subprocess.Popen[bytes]], None] | None = None
+) -> Iterator[tuple[zenoh.Session, str]]:
+    """A listening session with ``count`` ready echo processes; every child stopped after."""
+    run = f"bench-{os.getpid()}-{time.monotonic_ns()}"
+    endpoint = free_tcp_endpoint()
+    with open_session(zenoh_config(listen=[endpoint])) as session:
+        procs = [start_echo(run, endpoint, k) for k in range(count)]
+        try:
+            for p in procs:
+                if on_start is not None:
+                    on_start(p)
+            selector = keys.alive_role(run, "bench")
+            try:
+                wait_for_tokens(session, selector, count, START_TIMEOUT_S)
+            except TimeoutError as err:
+                codes = [p.poll() for p in procs]
+                raise RuntimeError(f"echo processes not ready (exit codes {codes})") from err
+            yield session, run
+        finally:
+            for p in procs:
+                stop(p)
+
+
+def time_get(session: zenoh.Session, run: str, n: int, warmup: int) -> dict[str, float]:
+    """``n`` gets to echo 0's queryable."""
+    payload, samples = bench_payload(), []
+    with session.declare_querier(
+        keys.bench(run, f"{ECHO}0"), target=zenoh.QueryTarget.ALL,
+        consolidation=zenoh.ConsolidationMode.NONE, timeout=ROUND_TRIP_TIMEOUT_S,
+    ) as querier:  # fmt: skip
+        for i in range(warmup + n):
+            t0 = time.perf_counter_ns()
+            replies = list(querier.get(payload=payload))
+            dt = time.perf_counter_ns() - t0
+            if len(replies) != 1 or replies[0].ok is None:
+                raise RuntimeError(f"get {i}: expected one ok reply, got {len(replies)}")
+            if i >= warmup:
+                samples.append(dt)
+    return summarize(samples)
+
+
+def time_pubsub(
+    session: zenoh.Session, run: str, n: int, warmup: int, fanout: int = 1
+) -> dict[str, float]:
+    """``n`` publications to ``fanout`` echoes, each timed until every echo's copy is back."""
+    payload, samples = bench_payload(), []
+    lock, done = threading.Lock(), threading.Event()
+    waiting = [0]
+
+    def on_pong(sample: zenoh.Sample) -> None:
+        with lock:
+            waiting[0] -= 1
+            if waiting[0] == 0:
+                done.set()
+
+    subs = [session.declare_subscriber(pong(run, k), on_pong) for k in range(fanout)]
+    pubs = [reliable(session, ping(run, k)) for k in range(fanout)]
+    try:
+        for i in range(warmup + n):
+            with lock:
+                waiting[0] = fanout
+                done.clear()
+            t0 = time.perf_counter_ns()
+            for p in pubs:
+                p.put(payload)
+            if not done.wait(ROUND_TRIP_TIMEOUT_S):
+                raise RuntimeError(f"publication {i}: an echo did not come back")
+            dt = time.perf_counter_ns() - t0
+            if i >= warmup:
+                samples.append(dt)
+    finally:
+        for e in (*subs, *pubs):
+            e.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
+    return summarize(samples)
+
+
 def measure_raw_rtt(
     n: int = 2000,
     *,
     warmup: int = 200,
-    timeout: float = 5.0,
     on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
 ) -> dict[str, float]:
-    """Time ``n`` gets to an echo queryable in another process (after ``warmup`` gets).
-
-    ``on_start`` sees the child process (tests check that it was stopped). Raises
-    RuntimeError if a get does not come back with exactly one reply.
-    """
+    """Time ``n`` gets to an echo queryable in another process (after ``warmup`` gets)."""
     if n < 1 or warmup < 0:
         raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
-    run = f"bench-{os.getpid()}-{time.monotonic_ns()}"
-    endpoint = free_tcp_endpoint()
-    proc = start_echo(run, endpoint)
-    if on_start is not None:
-        on_start(proc)
-    payload = bench_payload()
-    samples: list[int] = []
-    try:
-        with open_session(zenoh_config(connect=[endpoint])) as session:
-            try:
-                wait_for_tokens(session, keys.alive(run, "bench", ECHO), 1, START_TIMEOUT_S)
-            except TimeoutError as err:
-                raise RuntimeError(f"echo process not ready (exit code {proc.poll()})") from err
-            with session.declare_querier(
-                keys.bench(run, ECHO),
-                target=zenoh.QueryTarget.ALL,
-                consolidation=zenoh.ConsolidationMode.NONE,
-                timeout=timeout,
-            ) as querier:
-                for i in range(warmup + n):
-                    t0 = time.perf_counter_ns()
-                    replies = list(querier.get(payload=payload))
-                    dt = time.perf_counter_ns() - t0
-                    if len(replies) != 1 or replies[0].ok is None:
-                        raise RuntimeError(f"get {i}: expected one ok reply, got {len(replies)}")
-                    if i >= warmup:
-                        samples.append(dt)
-    finally:
-        stop(proc)
-    return summarize(samples)
+    with echoes(1, on_start) as (session, run):
+        return time_get(session, run, n, warmup)
 
 
-MEASUREMENTS: dict[str, Measurement] = {"raw_get": measure_raw_rtt}
+def measure_raw_pubsub(
+    n: int = 2000,
+    *,
+    warmup: int = 200,
+    on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
+) -> dict[str, float]:
+    """Time ``n`` publish → subscribe → publish round trips to another process."""
+    if n < 1 or warmup < 0:
+        raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
+    with echoes(1, on_start) as (session, run):
+        return time_pubsub(session, run, n, warmup)
+
+
+MEASUREMENTS: dict[str, Measurement] = {
+    "raw_pubsub": measure_raw_pubsub,
+    "raw_get": measure_raw_rtt,
+}
 """Name → measurement of ``n`` round trips; the first is the baseline of the ratios."""
 
 
 def report(results: Mapping[str, Mapping[str, float]]) -> str:
     """A table of the results with each median's ratio to the first (the baseline)."""
-    lines = [f"{'measurement':<16}{'n':>7}{'median':>10}{'p90':>10}{'p99':>10}{'ratio':>8}  (µs)"]
+    lines = [f"{'measurement':<22}{'n':>7}{'median':>10}{'p90':>10}{'p99':>10}{'ratio':>8}  (µs)"]
     base = next(iter(results.values()))["median_us"] if results else 1.0
     for name, r in results.items():
         lines.append(
-            f"{name:<16}{int(r['n']):>7}{r['median_us']:>10.1f}{r['p90_us']:>10.1f}"
+            f"{name:<22}{int(r['n']):>7}{r['median_us']:>10.1f}{r['p90_us']:>10.1f}"
             f"{r['p99_us']:>10.1f}{r['median_us'] / base:>8.2f}"
         )
     return "\n".join(lines)
@@ -189,10 +279,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--only", action="append", choices=sorted(MEASUREMENTS), default=None)
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--serve", metavar="RUN", help=argparse.SUPPRESS)  # the echo child
-    ap.add_argument("--listen", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--connect", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.serve:
-        serve(zenoh_config(listen=[args.listen] if args.listen else []), args.serve)
+        serve(zenoh_config(connect=[args.connect] if args.connect else []), args.serve, args.index)
         return 0
     names = args.only or list(MEASUREMENTS)
     results: dict[str, Any] = {name: MEASUREMENTS[name](args.n) for name in names}

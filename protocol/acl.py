@@ -60,7 +60,7 @@ def access_control(run: str, agents: Sequence[str]) -> dict[str, object]:
     root = keys.run_all(run)[: -len("/**")]
     rules: list[dict[str, object]] = [
         {"id": "world-commands", "permission": "deny", "flows": ["ingress"], "messages": _SPEAK,
-         "key_exprs": [keys.control_all(run), keys.act_all(run)]},
+         "key_exprs": [keys.control_all(run)]},
         {"id": "world-publishes", "permission": "deny", "flows": ["ingress"],
          "messages": ["put", "delete"], "key_exprs": [f"{root}/world/**"]},
         {"id": "world-serves", "permission": "deny", "flows": ["ingress"], "messages": _SERVE,
@@ -77,11 +77,11 @@ def access_control(run: str, agents: Sequence[str]) -> dict[str, object]:
                 "id": f"agent-{a}",
                 "permission": "deny",
                 "flows": ["ingress"],
-                "messages": _SERVE,
+                "messages": [*_SPEAK, *_SERVE],
                 "key_exprs": [
                     f"{root}/agent/{a}/**",
-                    f"{root}/mentor/{a}/**",
                     f"{root}/alive/*/{a}",
+                    keys.join(run, a),
                 ],
             }
         )

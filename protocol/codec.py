@@ -298,22 +298,24 @@ _FIELD: Final = re.compile(
 def _remote(err: msgspec.MsgspecError, root: str, message: str) -> RemoteProtocolError:
     """msgspec's complaint as (field path, expected, got)."""
     text, where = split_validation(err)
-    path = root + where
+    path = root + where  # "" for the envelope itself
     if (f := _FIELD.match(text)) is not None:
         if f["what"] == "contains unknown":
             return RemoteProtocolError(
-                f"{message}: unknown field", field=f"{path}.{f['f']}"[:200],
+                f"{message}: unknown field", field=f"{path}.{f['f']}".lstrip(".")[:200],
                 expected="no such field", got=f["f"][:100],
             )  # fmt: skip
         return RemoteProtocolError(
-            f"{message}: missing field", field=f"{path}.{f['f']}",
+            f"{message}: missing field", field=f"{path}.{f['f']}".lstrip("."),
             expected="the field to be present",
         )  # fmt: skip
     if (e := _EXPECTED_GOT.match(text)) is not None:
         got: object = e["got"] if e["got"] is not None else UNSET
-        return RemoteProtocolError(message, field=path, expected=e["exp"].replace("`", ""), got=got)
+        expected = e["exp"].replace("`", "")
+        return RemoteProtocolError(message, field=path or None, expected=expected, got=got)
     if (v := _INVALID.match(text)) is not None:
-        return RemoteProtocolError(message, field=path, expected="a known value", got=v["v"][:100])
+        got = v["v"][:100]
+        return RemoteProtocolError(message, field=path or None, expected="a known value", got=got)
     return RemoteProtocolError(f"{message}: {text}"[:MAX_ERROR_TEXT], field=path or None)
 
 

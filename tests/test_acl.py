@@ -84,8 +84,7 @@ def net(tmp_path: Path) -> Iterator[Net]:
             n = Net(world, clients, files)
             mentor = clients["mentor"]
             entities = []
-            for key in (keys.act(RUN, "mentor"), keys.agent_control(RUN, "mentor"),
-                        keys.offer(RUN, "mentor")):  # fmt: skip
+            for key in (keys.agent_control(RUN, "mentor"),):
                 n.seen[key] = []
 
                 def serve(q: zenoh.Query, key: str = key) -> None:
@@ -103,6 +102,12 @@ def net(tmp_path: Path) -> Iterator[Net]:
                 s.close()
 
 
+def sync(session: zenoh.Session) -> None:
+    """A round trip on ``session``'s link to the router: had the router taken an earlier
+    message of this session, it would have forwarded it before this answer came back."""
+    assert list(session.liveliness().get(keys.alive_all(RUN), timeout=WAIT_S))
+
+
 def replies(session: zenoh.Session, key: str, payload: bytes) -> list[bytes]:
     return [
         r.ok.payload.to_bytes()
@@ -113,29 +118,21 @@ def replies(session: zenoh.Session, key: str, payload: bytes) -> list[bytes]:
     ]
 
 
-@pytest.mark.parametrize("which", ["act", "control"])
-def test_only_the_world_commands_an_agent(net: Net, which: str) -> None:
-    key = keys.act(RUN, "mentor") if which == "act" else keys.agent_control(RUN, "mentor")
+def test_only_the_world_commands_an_agent(net: Net) -> None:
+    key = keys.agent_control(RUN, "mentor")
     assert replies(net.world, key, b"step") == [b"from mentor"]
     for forger in ("observer", WATCHER):
         assert replies(net[forger], key, b"forged") == []
     assert net.seen[key] == [b"step"]  # the forged queries never reached the mentor
 
 
-def test_anyone_may_send_an_offer_but_the_watcher(net: Net) -> None:
-    key = keys.offer(RUN, "mentor")
-    assert replies(net["observer"], key, b"offer") == [b"from mentor"]
-    assert replies(net[WATCHER], key, b"offer") == []
-    assert net.seen[key] == [b"offer"]
-
-
 def test_no_one_answers_in_another_agents_name(net: Net) -> None:
-    key = keys.offer(RUN, "mentor")
+    key = keys.agent_control(RUN, "mentor")
     impostor = net["observer"].declare_queryable(key, lambda q: q.reply(key, b"from impostor"))
     try:
         token = net["observer"].liveliness().declare_token(keys.alive(RUN, "observer", "x"))
         wait_for_tokens(net.world, keys.alive(RUN, "observer", "x"), timeout=WAIT_S)
-        assert replies(net.world, key, b"offer") == [b"from mentor"]
+        assert replies(net.world, key, b"welcome") == [b"from mentor"]
         token.undeclare()
     finally:
         impostor.undeclare()
@@ -161,11 +158,31 @@ def test_only_the_world_publishes_world_keys(net: Net) -> None:
         net["observer"].put(key, b"forged")
         # a round trip on the observer's link: had the router taken the put, it would
         # have forwarded it to the mentor before this reply came back
-        assert replies(net["observer"], keys.offer(RUN, "mentor"), b"sync") == [b"from mentor"]
+        sync(net["observer"])
         pub.put(b"real")
         assert real.wait(WAIT_S)
         listener.undeclare()
         pub.undeclare()
+    assert got == [b"real"]
+
+
+def test_only_an_agent_publishes_its_actions(net: Net) -> None:
+    got: list[bytes] = []
+    real = threading.Event()
+
+    def on_sample(s: zenoh.Sample) -> None:
+        got.append(s.payload.to_bytes())
+        if got[-1] == b"real":
+            real.set()
+
+    key = keys.act(RUN, "mentor")
+    with net.world.declare_subscriber(keys.act_all(RUN), on_sample):
+        # each client's put crosses the router, which had the world's subscriber declared
+        for forger in ("observer", WATCHER):
+            net[forger].put(key, b"forged")
+            sync(net[forger])
+        net["mentor"].put(key, b"real")
+        assert real.wait(WAIT_S)
     assert got == [b"real"]
 
 

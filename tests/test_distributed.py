@@ -33,6 +33,7 @@ from conftest import (
     process_group,
     processes_matching,
     read_csv,
+    read_events,
     run_sim,
     wait_until,
     write_experiment,
@@ -53,6 +54,7 @@ AGENTS = """
 [[agents]]
 name = "observer"
 kind = "observer"
+[agents.observer]
 pricing = "bayes"
 delta = 0.7
 
@@ -60,10 +62,11 @@ delta = 0.7
 name = "mentor"
 kind = "mentor"
 """
+MARKETS = Path(__file__).resolve().parent / "experiments"
 
 
 def events(out: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    return read_events(out)
 
 
 def summary(out: Path) -> dict[str, Any]:
@@ -73,11 +76,11 @@ def summary(out: Path) -> dict[str, Any]:
 
 def negotiations(evs: list[dict[str, Any]]) -> list[tuple[int, str, str]]:
     """(game, contract id, reply reason) of every offer, in event order."""
-    offers = {e["contract_id"]: e["game"] for e in evs if e["type"] == "offer"}
+    offers = {e["contract_id"]: e["game"] for e in evs if e["type"] == "Offer"}
     return [
         (offers[e["contract_id"]], e["contract_id"], e["reason"])
         for e in evs
-        if e["type"] in ("accept", "reject")
+        if e["type"] == "Answer"
     ]
 
 
@@ -87,25 +90,37 @@ def negotiations(evs: list[dict[str, Any]]) -> list[tuple[int, str, str]]:
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize(
     ("experiment", "games", "secure"),
-    [("fig2b", 15, False), ("flags", 8, False), ("fig2b", 6, True)],
+    [
+        ("fig2b", 15, False),
+        ("flags", 8, False),  # two agents of kind both
+        ("fig2b", 6, True),
+        (str(MARKETS / "obs2_men1.toml"), 10, False),  # two observers, one mentor
+        (str(MARKETS / "obs1_men3.toml"), 10, False),  # one observer, three mentors
+        (str(MARKETS / "obs3_men2.toml"), 8, False),  # three observers, two mentors
+    ],
+    ids=["fig2b", "flags", "fig2b-secure", "obs2_men1", "obs1_men3", "obs3_men2"],
 )
 def test_run_writes_what_sim_writes(
     tmp_path: Path, experiment: str, games: int, secure: bool
 ) -> None:
-    """Same experiment, same seeds: the Zenoh run's files equal the in-process run's
-    (also with ``--secure``: the world as router, passwords and access control)."""
+    """Same experiment, same seeds: the Zenoh run's files equal the in-process run's, for
+    any number of observers and mentors (the world brokers every offer in one order), also
+    with ``--secure`` (the world as router, passwords and access control)."""
     zen, sim = tmp_path / "run", tmp_path / "sim"
-    flags = ["--seeds", "1", "--games", str(games), "--quiet", *(["--secure"] if secure else [])]
+    flags = ["--games", str(games), "--quiet", *(["--secure"] if secure else [])]
+    if not experiment.endswith(".toml"):
+        flags += ["--seeds", "1"]
     assert main(["run", experiment, "--out", str(zen), *flags]) == 0
+    name = load_experiment(experiment).name
     # the launcher's run id is "<experiment>-<our pid>-..."; its world got --out zen
-    for marker in (f"{experiment}-{os.getpid()}-", str(zen)):
+    for marker in (f"{name}-{os.getpid()}-", str(zen)):
         assert processes_matching(marker) == [], f"ail run left processes behind ({marker})"
-    run_sim(experiment, sim, "--seeds", "1", "--games", str(games))
+    run_sim(experiment, sim, *[f for f in flags if f not in ("--quiet", "--secure")])
     assert_same_results(zen, sim)
     rows = read_csv(zen / "games.csv")
     cfg = load_experiment(experiment)
-    assert len(rows) == len(cfg.conditions) * games * len(cfg.agents)
     info = summary(zen)
+    assert len(rows) == len(cfg.conditions) * len(info["seeds"]) * games * len(cfg.agents)
     assert info["transport"] == "zenoh"
     wire = info["wire"]
     assert (wire["missing_actions"], wire["bad_replies"], wire["missing_replies"]) == (0, 0, 0)
@@ -125,15 +140,15 @@ NEGOTIATION = (
 name = "refused"
 description = "A tiny VOD ceiling (ng_beta): every offer is below the mentor's price."
 [conditions.agents.observer]
-ng_beta = 0.0001
+observer.ng_beta = 0.0001
 
 [[conditions]]
 name = "cheater"
 description = "The observer never pays; the mentor plays grim trigger."
 [conditions.agents.observer]
-honesty = "always_cheat"
+observer.honesty = "always_cheat"
 [conditions.agents.mentor]
-trust = "grim_trigger"
+mentor.trust = "grim_trigger"
 """
 )
 NEG_GAMES = 6  # --games on the command line overrides the file's 50
@@ -196,11 +211,11 @@ def test_refused_offer_on_price_over_zenoh(negotiation_run: tuple[Path, Path]) -
     """With a tiny VOD ceiling every offer is rejected as price_too_low; no contract."""
     zen, _ = negotiation_run
     evs = [e for e in events(zen) if e["condition"] == "refused"]
-    offers = [e for e in evs if e["type"] == "offer"]
+    offers = [e for e in evs if e["type"] == "Offer"]
     assert offers, "the observer made no offer: nothing was tested"
     assert {r for _, _, r in negotiations(evs)} == {"price_too_low"}
     assert len(negotiations(evs)) == len(offers)
-    assert not [e for e in evs if e["type"] in ("accept", "contract", "attest", "transfer")]
+    assert not [e for e in evs if e["type"] in ("Contract", "Attestation", "Transfer")]
     rows = [r for r in read_csv(zen / "games.csv") if r["condition"] == "refused"]
     assert sum(int(r["offers"]) for r in rows if r["agent"] == "mentor") == len(offers)
     assert all(r["accepted"] == "0" and float(r["paid"]) == 0.0 for r in rows)
@@ -210,16 +225,16 @@ def test_grim_trigger_refuses_a_cheater_over_zenoh(negotiation_run: tuple[Path, 
     """After the first contract settled as cheated, every later offer gets 'distrust'."""
     zen, sim = negotiation_run
     evs = [e for e in events(zen) if e["condition"] == "cheater"]
-    cheats = [e for e in evs if e["type"] == "settle" and e["outcome"] == "cheated"]
+    cheats = [e for e in evs if e["type"] == "Settled" and e["outcome"] == "cheated"]
     assert cheats, "no contract was cheated: nothing was tested"
     first_cheat = cheats[0]["game"]
-    assert not [e for e in evs if e["type"] == "transfer"]  # always_cheat never pays
+    assert not [e for e in evs if e["type"] == "Transfer"]  # always_cheat never pays
     before = [(g, r) for g, _, r in negotiations(evs) if g <= first_cheat]
     after = [(g, r) for g, _, r in negotiations(evs) if g > first_cheat]
     assert "distrust" not in {r for _, r in before}
     assert after, "no offer after the cheat: nothing was tested"
     assert {r for _, r in after} == {"distrust"}
-    assert not [e for e in evs if e["type"] == "contract" and e["game"] > first_cheat]
+    assert not [e for e in evs if e["type"] == "Contract" and e["game"] > first_cheat]
     sim_evs = [e for e in events(sim) if e["condition"] == "cheater"]
     assert evs == sim_evs
 
@@ -235,7 +250,7 @@ KILL = (
 name = "ignored"
 description = "The mentor ignores offers, so the observer offers every game."
 [conditions.agents.mentor]
-responds = false
+mentor.responds = false
 """
 )
 KILL_GAMES = 40
@@ -289,8 +304,9 @@ def test_ail_run_stops_everything_when_an_agent_dies(procs: ProcessGroup, tmp_pa
     def seated() -> bool:
         for pid in children_of(launcher.pid):
             cmd = cmdline(pid).split()
-            if len(cmd) > 3:
-                kids[cmd[3]] = pid  # python -m ail.cli <command> ...
+            # python -m ail.cli <command> ...; a child not yet exec'd shows "run", ours
+            if len(cmd) > 3 and cmd[3] in ("world", "observer", "mentor"):
+                kids[cmd[3]] = pid
         return len(kids) == 3 or launcher.proc.poll() is not None
 
     wait_until(seated, EXIT_TIMEOUT_S, "the world and both agents of ail run")

@@ -1,8 +1,9 @@
 """Malformed bytes on every key a live process serves: an error reply, never a crash.
 
-Against a real ``ail world`` waiting for its agents (``world/join``) and a real
-``ail mentor`` (``agent/<name>/control``, ``agent/<name>/act``, ``mentor/<name>/offer``)
-before its Welcome and between phases of a run, every ``session.get`` with garbage —
+Against a real ``ail world`` waiting for its agents (``world/join/<name>``) and a real
+``ail mentor`` (its ``agent/<name>/control`` queryable, and the ``world/states`` it
+subscribes to) before its Welcome and between phases of a run, every ``session.get`` with
+garbage —
 no payload, empty, random, truncated, trailing bytes, not a map, a wrong protocol
 version, an unknown or unexpected message type, a wrong field type, a missing or
 unknown field, an oversize payload — comes back as exactly one error reply whose
@@ -27,29 +28,34 @@ from conftest import (
     READY_TIMEOUT_S,
     ProcessGroup,
     assert_same_results,
+    read_events,
     run_sim,
     write_experiment,
 )
 
 from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, load_experiment
-from ail.processes import agent_config_toml
 from ail.session import run_experiment, welcomes
 from mdp.domain import load_domain
 from protocol import codec, keys
 from protocol.codec import PROTOCOL_VERSION, ErrorReply
 from protocol.messages import (
+    Answers,
     GameEnd,
-    GameReady,
     GameStart,
     JoinRequest,
+    Kind,
+    Message,
     Offer,
+    Proposals,
+    RunStart,
     Settlement,
     Shutdown,
     StepRequest,
     Welcome,
 )
 from protocol.zconfig import free_tcp_endpoint, open_session, wait_for_tokens, zenoh_config
-from world_server.node import Deadlines, WorldNode, ZenohHub
+from world_server.node import WorldNode, ZenohHub
+from world_server.wire import Deadlines
 
 pytestmark = pytest.mark.usefixtures("no_stray_children")
 
@@ -63,6 +69,7 @@ max_steps = 150
 [[agents]]
 name = "observer"
 kind = "observer"
+[agents.observer]
 pricing = "bayes"
 delta = 0.7
 
@@ -94,7 +101,7 @@ def garbage(valid: bytes, field: str, bad: object, cap: int, seed: int) -> list[
     """
     env = msgpack.unpackb(valid, raw=False)
     body = env["b"]
-    assert field in body, f"{field} is not a field of {env['t']}"
+    assert field in body, f"{field} is not a field of {body['type']}"
     rng = np.random.default_rng(seed)
     return [
         Case("no payload", None, None),
@@ -104,8 +111,12 @@ def garbage(valid: bytes, field: str, bad: object, cap: int, seed: int) -> list[
         Case("trailing bytes", valid + b"\xc0", None),
         Case("not a map", _pack([1, 2, 3]), None),
         Case("wrong protocol version", _pack({**env, "v": PROTOCOL_VERSION + 1}), "v"),
-        Case("unknown message type", _pack({**env, "t": "NoSuchMessage"}), "t"),
-        Case("unexpected message type", _pack({**env, "t": "Ack"}), "t"),
+        Case("unknown message type", _pack({**env, "b": {**body, "type": "NoSuch"}}), "b.type"),
+        Case(
+            "unexpected message type",
+            _pack({**env, "b": {"type": "Ack", "agent": "x", "note": ""}}),
+            "b.type",
+        ),
         Case("wrong field type", _pack({**env, "b": {**body, field: bad}}), f"b.{field}"),
         Case(
             "missing field",
@@ -119,8 +130,8 @@ def garbage(valid: bytes, field: str, bad: object, cap: int, seed: int) -> list[
     ]
 
 
-def cap_of(*types: type) -> int:
-    return max(codec.limit_of(codec.type_name(t)) for t in types)
+def cap_of(*types: type[Message]) -> int:
+    return max(codec.limit_of(t) for t in types)
 
 
 def ask(session: zenoh.Session, key: str, payload: bytes | None) -> list[Any]:
@@ -168,19 +179,25 @@ def test_world_join_refuses_garbage_and_still_runs(procs: ProcessGroup, tmp_path
     exp = write_experiment(tmp_path, "robust_world", EXPERIMENT, domain="maze12")
     out = tmp_path / "zenoh"
     world = procs.world(exp, out)
-    key = keys.join(world.run)
-    valid = codec.encode(JoinRequest("mentor", "mentor"))
+    key = keys.join(world.run, "mentor")
+    valid = codec.encode(JoinRequest("mentor", Kind.MENTOR))
     with open_session(zenoh_config(connect=[world.endpoint])) as s:
         wait_for_tokens(s, keys.alive(world.run, "world", "world"), 1, READY_TIMEOUT_S)
         sent = assert_refused(s, key, garbage(valid, "agent", 7, cap_of(JoinRequest), 1))
-        err = error_reply(s, key, codec.encode(JoinRequest("mallory", "observer")))
-        assert (err.field, err.expected, err.got) == ("b.agent", "mentor | observer", "'mallory'")
-        err = error_reply(s, key, codec.encode(JoinRequest("mentor", "observer")))
-        assert (err.field, err.expected, err.got) == ("b.kind", "mentor", "'observer'")
-        sent += 2
+        refusals = [
+            # (key's seat, request) -> (field, expected, got)
+            ("mallory", JoinRequest("mallory", Kind.OBSERVER), "b.agent", "mentor | observer"),
+            ("mentor", JoinRequest("observer", Kind.OBSERVER), "b.agent", "mentor"),
+            ("mentor", JoinRequest("mentor", Kind.OBSERVER), "b.kind", "mentor (or a process "
+             "that hosts it)"),
+        ]  # fmt: skip
+        for seat, req, field, expected in refusals:
+            err = error_reply(s, keys.join(world.run, seat), codec.encode(req))
+            assert (err.code, err.field, err.expected) == ("refused", field, expected), err
+        sent += len(refusals)
         assert world.proc.poll() is None, "the world died of garbage"
-    observer = procs.agent("observer", world.run, "observer", world.endpoint)
     mentor = procs.agent("mentor", world.run, "mentor", world.endpoint)
+    observer = procs.agent("observer", world.run, "observer", world.endpoint)
     assert (world.wait(), observer.wait(), mentor.wait()) == (0, 0, 0), world.stderr()
     assert summary(out)["wire"]["bad_joins"] == sent
     sim = tmp_path / "sim"
@@ -191,46 +208,48 @@ def test_world_join_refuses_garbage_and_still_runs(procs: ProcessGroup, tmp_path
 # ------------------------------------------------------------ a live mentor agent
 
 
-def agent_cases(name: str, cap_control: int, seed: int) -> dict[str, list[Case]]:
-    """Garbage for each of one agent's three queryables, keyed by its key builder."""
-    start = codec.encode(GameStart(0, {name: 5}))
-    step = codec.encode(StepRequest(0, 0, {name: 5}, (name,)))
-    offer = codec.encode(Offer("observer-g0-x", 0, "observer", name, 1, 1, 1, 1.0))
-    return {
-        "control": garbage(start, "game", "zero", cap_control, seed),
-        "act": garbage(step, "t", 1.5, cap_of(StepRequest), seed + 1),
-        "offer": garbage(offer, "price", "cheap", cap_of(Offer), seed + 2),
-    }
+CONTROL: Final = (Welcome, GameStart, Proposals, Answers, GameEnd, Settlement, Shutdown)
 
 
-def agent_keys(run: str, name: str) -> dict[str, str]:
-    return {
-        "control": keys.agent_control(run, name),
-        "act": keys.act(run, name),
-        "offer": keys.offer(run, name),
-    }
+def control_cases(name: str, seed: int) -> list[Case]:
+    """Garbage for one agent's control queryable."""
+    start = codec.encode(GameStart("r", 0, {name: 5}))
+    return garbage(start, "game", "zero", cap_of(*CONTROL), seed)
+
+
+def step_garbage(run_id: str, name: str, seed: int) -> list[bytes]:
+    """Garbage published on the states key: no reply comes; the agent must drop it."""
+    step = codec.encode(StepRequest(run_id, 0, 0, {name: 5}, (name,)))
+    cases = garbage(step, "t", 1.5, cap_of(StepRequest), seed)
+    stale = codec.encode(StepRequest(run_id, 10**6, 0, {name: 5}, (name,)))  # another game
+    other_run = codec.encode(StepRequest("another-run", 0, 0, {name: 5}, (name,)))
+    return [c.payload for c in cases if c.payload is not None] + [stale, other_run]
 
 
 class ProbingHub(ZenohHub):
     """The real Zenoh hub; after every Welcome, and before game 1 (between phases), it
-    fires every garbage request at one agent and checks each error reply."""
+    fires every garbage request at one agent's control key and garbage states at every
+    agent, and checks each error reply."""
 
     def __init__(self, *args: Any, target: str, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.target = target
         self.probes = 0
-        control = (Welcome, GameStart, GameEnd, Settlement, Shutdown)
-        self.cases = agent_cases(target, cap_of(*control), seed=3)
+        self.cases = control_cases(target, seed=3)
+        self.run_id = ""
 
     def probe(self) -> None:
-        for kind, key in agent_keys(self.run, self.target).items():
-            self.probes += assert_refused(self.session, key, self.cases[kind])
+        key = keys.agent_control(self.run, self.target)
+        self.probes += assert_refused(self.session, key, self.cases)
+        for data in step_garbage(self.run_id, self.target, seed=4):
+            self.session.put(keys.states(self.run), data)
 
-    def welcome(self, msgs: Mapping[str, Welcome]) -> None:
-        super().welcome(msgs)
+    def welcome(self, run: RunStart, msgs: Mapping[str, Welcome]) -> None:
+        self.run_id = run.run_id
+        super().welcome(run, msgs)
         self.probe()
 
-    def game_start(self, msg: GameStart) -> dict[str, GameReady]:
+    def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
         if msg.game == 1:
             self.probe()
         return super().game_start(msg)
@@ -255,15 +274,15 @@ def test_agent_queryables_refuse_garbage_and_the_run_is_unchanged(
         try:
             node.wait_for_agents(READY_TIMEOUT_S)
             before = probe_before_welcome(session, run, cfg)
-            hub = ProbingHub(session, run, [a.name for a in cfg.agents], {}, target="mentor",
-                             deadlines=Deadlines(step=5.0, phase=30.0, welcome=30.0))  # fmt: skip
+            deadlines = Deadlines(step=5.0, phase=30.0)
+            hub = ProbingHub(session, run, [a.name for a in cfg.agents], node.seating,
+                             target="mentor", deadlines=deadlines)  # fmt: skip
             live = hub
 
             def factory(
                 c: ExperimentConfig, cond: ConditionConfig, seed: int,
                 agents: tuple[AgentConfig, ...],
             ) -> ZenohHub:  # fmt: skip
-                live.configs = {a.name: agent_config_toml(a) for a in agents}
                 return live
 
             run_experiment(cfg, out, hub_factory=factory, transport="zenoh", show_progress=False)
@@ -274,33 +293,32 @@ def test_agent_queryables_refuse_garbage_and_the_run_is_unchanged(
                 hub.undeclare()
             node.close()
     assert (observer.wait(EXIT_TIMEOUT_S), mentor.wait(EXIT_TIMEOUT_S)) == (0, 0)
-    per_probe = sum(len(c) for c in agent_cases("mentor", 1, 0).values())
+    per_probe = len(control_cases("mentor", 0))
     assert before > 0
     assert hub is not None and hub.probes == 2 * per_probe  # after the Welcome, before game 1
     assert hub.stats.bad_replies == 0 and hub.stats.missing_actions == 0
     sim = tmp_path / "sim"
     run_sim(exp, sim)
     assert_same_results(out, sim)
-    answers = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-    answers = [e for e in answers if e["type"] in ("accept", "reject")]
-    assert answers, "no offer reached the mentor: its offer key was not tested afterwards"
+    answers = [e for e in read_events(out) if e["type"] == "Answer"]
+    assert answers, "no offer reached the mentor: its control key was not tested afterwards"
     assert all(e["reason"] != "timeout" for e in answers)
 
 
 def probe_before_welcome(session: zenoh.Session, run: str, cfg: ExperimentConfig) -> int:
-    """Joined but not welcomed: garbage, and valid messages it cannot take yet."""
-    control = (Welcome, GameStart, GameEnd, Settlement, Shutdown)
-    cases = agent_cases("mentor", cap_of(*control), seed=11)
-    sent = 0
-    for kind, key in agent_keys(run, "mentor").items():
-        sent += assert_refused(session, key, cases[kind])
+    """Joined but not welcomed: garbage, valid messages it cannot take yet, a second join."""
+    sent = assert_refused(session, keys.agent_control(run, "mentor"), control_cases("mentor", 11))
     # well-formed, but before the Welcome: refused, naming what is missing
-    step = codec.encode(StepRequest(0, 0, {"mentor": 5}, ("mentor",)))
-    err = error_reply(session, keys.act(run, "mentor"), step)
-    assert (err.code, err.field, err.expected) == ("bad_message", "t", "Welcome first")
+    start = codec.encode(GameStart("r", 0, {"mentor": 5}))
+    err = error_reply(session, keys.agent_control(run, "mentor"), start)
+    assert (err.code, err.field, err.expected) == ("bad_message", "b.type", "Welcome first")
     # a Welcome meant for another agent
     domain = load_domain(cfg.domain, failure=cfg.failure)
     other = welcomes(cfg, domain, cfg.agents, "probe", 1)["observer"]
     err = error_reply(session, keys.agent_control(run, "mentor"), codec.encode(other))
     assert (err.field, err.expected, err.got) == ("b.agent", "mentor", "'observer'")
+    # a second join for a seat that is held (the real mentor keeps it)
+    taken = codec.encode(JoinRequest("mentor", Kind.MENTOR))
+    err = error_reply(session, keys.join(run, "mentor"), taken)
+    assert (err.code, err.field, err.message) == ("refused", "b.agent", "the seat is taken")
     return sent + 2

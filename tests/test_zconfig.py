@@ -282,9 +282,10 @@ def _bench() -> ModuleType:
     return module
 
 
-def test_rtt_across_two_processes_stops_its_child() -> None:
+@pytest.mark.parametrize("measure", ["measure_raw_rtt", "measure_raw_pubsub"])
+def test_rtt_across_two_processes_stops_its_child(measure: str) -> None:
     started: list[subprocess.Popen[bytes]] = []
-    result = _bench().measure_raw_rtt(30, warmup=5, on_start=started.append)
+    result = getattr(_bench(), measure)(30, warmup=5, on_start=started.append)
     assert result["n"] == 30
     assert 0 < result["min_us"] <= result["median_us"] <= result["p90_us"] <= result["p99_us"]
     assert result["p99_us"] <= result["max_us"] < 1e6  # loopback: well under a second
@@ -296,10 +297,10 @@ def test_rtt_across_two_processes_stops_its_child() -> None:
 def test_echo_process_exits_cleanly_on_sigterm() -> None:
     bench = _bench()
     run, endpoint = f"sig{os.getpid()}", free_tcp_endpoint()
-    proc = bench.start_echo(run, endpoint)
     try:
-        with open_session(zenoh_config(connect=[endpoint])) as s:
-            wait_for_tokens(s, keys.alive(run, "bench", "echo"), 1, bench.START_TIMEOUT_S)
+        with open_session(zenoh_config(listen=[endpoint])) as s:
+            proc = bench.start_echo(run, endpoint)
+            wait_for_tokens(s, keys.alive(run, "bench", "echo0"), 1, bench.START_TIMEOUT_S)
             proc.send_signal(signal.SIGTERM)
             assert proc.wait(TIMEOUT) == 0  # not -15: the handler closed the session
     finally:

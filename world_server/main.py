@@ -49,7 +49,9 @@ def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> in
                 deadlines = Deadlines(step=args.step_timeout, phase=args.phase_timeout)
                 hub = ZenohHub(session, args.run, [a.name for a in cfg.agents], node.seating,
                                deadlines=deadlines, stats=stats)  # fmt: skip
-                live = hub
+                node.hub = live = hub
+                for gone in node.left:  # left between its join and now
+                    hub.presence(gone, False)
 
                 def factory(
                     c: ExperimentConfig, cond: ConditionConfig, seed: int,
@@ -69,6 +71,7 @@ def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> in
                 )  # fmt: skip
             finally:
                 if hub is not None:
+                    node.closing = True
                     hub.shutdown()  # every agent acknowledges before the token goes
                     hub.undeclare()
                 node.close()

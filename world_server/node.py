@@ -59,6 +59,7 @@ class ZenohHub(WireHub):
         # the step in flight: who must still answer, and what they answered
         self._lock = threading.Lock()
         self._current: StepRequest | None = None
+        self._absent: set[str] = set()  # agents whose liveliness token is gone
         self._waiting: set[str] = set()
         self._actions: dict[str, int] = {}
         self._complete = threading.Event()
@@ -86,10 +87,25 @@ class ZenohHub(WireHub):
                 if not self._waiting:
                     self._complete.set()
 
+    def presence(self, agent: str, present: bool) -> None:
+        """An agent's token came or went: a step never waits for an agent that is gone."""
+        with self._lock:
+            if present:
+                self._absent.discard(agent)
+                return
+            self._absent.add(agent)
+            if agent in self._waiting:
+                self._waiting.discard(agent)
+                if not self._waiting:
+                    self._complete.set()
+
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
         with self._lock:
-            self._current, self._waiting, self._actions = msg, set(msg.active), {}
+            self._current, self._actions = msg, {}
+            self._waiting = set(msg.active) - self._absent
             self._complete.clear()
+            if not self._waiting:
+                self._complete.set()
         self._states.put(data)
         self._complete.wait(self.deadlines.step)
         with self._lock:
@@ -160,6 +176,8 @@ class WorldNode:
         self.seating = Seating(seats)
         self.left: set[str] = set()
         self.bad_joins = 0
+        self.closing = False  # set once Shutdown is sent: departures are then expected
+        self.hub: ZenohHub | None = None  # told who comes and goes (it must not wait for them)
         self._cv = threading.Condition()
         self._entities: list[Any] = [
             session.declare_queryable(keys.join_all(self.run), self._on_join),
@@ -186,13 +204,16 @@ class WorldNode:
             query.reply(keys.join(self.run, agent), reply)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.DELETE:
-            return
         try:
             _run, role, agent = keys.parse_alive(str(sample.key_expr))
         except RemoteProtocolError:
             return
-        if role != "world" and agent in self.seating.seats:
+        if role == "world" or agent not in self.seating.seats:
+            return
+        present = sample.kind != zenoh.SampleKind.DELETE
+        if self.hub is not None:
+            self.hub.presence(agent, present)
+        if not present and not self.closing:
             with self._cv:
                 self.left.add(agent)
             log.warning("world: agent %s left the run", agent)
