@@ -179,12 +179,15 @@ def _lease_arg(text: str) -> int:
 
 
 def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
-    """The Zenoh flags every process takes (``ail world`` / ``observer`` / ``mentor``)."""
+    """The Zenoh flags every process takes (``ail world`` / ``observer`` / ``mentor``),
+    with zenoh-python's examples' short forms (``-m``, ``-l``, ``-e``, ``-c``)."""
     g = parser.add_argument_group("zenoh")
     g.add_argument(
-        "--mode", choices=MODES, default=None, help="session mode (default: peer, or the file's)"
-    )
+        "-m", "--mode", choices=MODES, default=None,
+        help="session mode (default: peer, or the file's)",
+    )  # fmt: skip
     g.add_argument(
+        "-l",
         "--listen",
         metavar="ENDPOINT",
         action="append",
@@ -193,6 +196,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         help=f"endpoint to listen on, repeatable (default for a peer: {DEFAULT_PEER_LISTEN})",
     )
     g.add_argument(
+        "-e",
         "--connect",
         metavar="ENDPOINT",
         action="append",
@@ -200,7 +204,9 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         type=_endpoint_arg(listen=False),
         help="endpoint to connect to, repeatable (e.g. tcp/127.0.0.1:7447)",
     )
-    g.add_argument("--config", metavar="FILE", default=None, help="a Zenoh JSON5 config file")
+    g.add_argument(
+        "-c", "--config", metavar="FILE", default=None, help="a Zenoh JSON5 config file"
+    )
     g.add_argument(
         "--multicast",
         action=argparse.BooleanOptionalAction,

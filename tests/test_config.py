@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 
@@ -227,3 +228,35 @@ def test_overrides() -> None:
     assert isinstance(cfg, ExperimentConfig)
     assert isinstance(cfg.agents[0], AgentConfig)
     assert tomllib.loads(dump_experiment(cfg))["seeds"] == [7]
+
+
+def _settings_rows() -> dict[str, str]:
+    """docs/PROTOCOL.md §4.2: key -> documented default (the table's third column)."""
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "PROTOCOL.md").read_text()
+    table = doc.split("### 4.2 Agent settings", 1)[1].split("\n### ", 1)[0]
+    rows = {}
+    for line in table.splitlines():
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line.strip().strip("|"))]
+        if len(cells) == 4 and cells[0].startswith("`"):
+            rows[cells[0].strip("`")] = cells[2].strip("`")
+    return rows
+
+
+def test_protocol_md_documents_every_agent_setting_with_its_default() -> None:
+    """What an agent written from docs/PROTOCOL.md alone must know of Welcome.config."""
+    import json
+
+    import msgspec
+
+    rows = _settings_rows()
+    expected: dict[str, str] = {"name": "(required)", "kind": "(required)"}
+    info = msgspec.inspect.type_info(AgentConfig)
+    assert isinstance(info, msgspec.inspect.StructType)
+    for f in info.fields:
+        if isinstance(f.type, msgspec.inspect.StructType):  # a part: its own keys
+            for sub in msgspec.structs.fields(f.type.cls):
+                default = sub.default_factory() if sub.default is msgspec.NODEFAULT else sub.default
+                expected[f"{f.name}.{sub.name}"] = json.dumps(default)
+        elif f.name not in expected:
+            expected[f.name] = json.dumps(f.default)
+    assert rows == expected

@@ -114,11 +114,9 @@ class ZenohHub(WireHub):
 
     # -- control queries -----------------------------------------------------------
 
-    def _collect(
-        self, replies: Any, only: str | None = None
-    ) -> dict[str, list[bytes | codec.ErrorReply]]:
+    def _collect(self, replies: Any, only: str | None = None) -> dict[str, Reply]:
         """Every reply of one query, by the agent whose control key it came on."""
-        out: dict[str, list[bytes | codec.ErrorReply]] = {}
+        out: dict[str, Reply] = {}
         for r in replies:
             ok = r.ok  # each access builds a new wrapper: read it once
             if ok is None:
@@ -135,10 +133,14 @@ class ZenohHub(WireHub):
 
     def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
         pending = {
-            a: self.session.get(self._control_keys[a], payload=data, timeout=self.deadlines.phase)
+            a: self.session.get(
+                self._control_keys[a], payload=data, target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE, timeout=self.deadlines.phase,
+            )  # fmt: skip
             for a, data in requests.items()
-        }  # every query is under way before the first answer is awaited
-        return {a: self._first(self._collect(h, only=a).get(a)) for a, h in pending.items()}
+        }  # every query is under way before the first answer is awaited; ALL: were another
+        # process serving the key too (peer mode), the agent's own answer still comes
+        return {a: self._collect(h, only=a).get(a, []) for a, h in pending.items()}
 
     def _ask_all(self, data: bytes) -> dict[str, Reply]:
         replies = self.session.get(
@@ -146,15 +148,7 @@ class ZenohHub(WireHub):
             consolidation=zenoh.ConsolidationMode.NONE, timeout=self.deadlines.phase,
         )  # fmt: skip
         got = self._collect(replies)
-        return {a: self._first(got.get(a)) for a in self.agents}
-
-    @staticmethod
-    def _first(replies: list[bytes | codec.ErrorReply] | None) -> Reply:
-        """An agent's answer: its (first) payload if it sent one, else its error, else None."""
-        if not replies:
-            return None
-        payloads = [r for r in replies if isinstance(r, bytes)]
-        return payloads[0] if payloads else replies[0]
+        return {a: got.get(a, []) for a in self.agents}
 
     def _announce(self, msg: Message) -> None:
         if isinstance(msg, WorldEvent):

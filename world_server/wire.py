@@ -76,8 +76,10 @@ class Deadlines:
     phase: float = 60.0
 
 
-Reply = bytes | codec.ErrorReply | None
-"""One agent's answer to a control query: its payload, its error reply, or nothing."""
+Reply = list[bytes | codec.ErrorReply]
+"""Every answer that came on one agent's control key to one query, in arrival order:
+payloads and error replies (in peer mode another process may answer on the key too:
+the first answer that is the agent's own, authenticated, wins)."""
 
 
 class Seating:
@@ -159,17 +161,28 @@ class WireHub:
         return self.seating.secrets.get(getattr(msg, "agent", ""))
 
     def _decode(
-        self, agent: str, reply: Reply, expected: type[M], *, signed: bool, about: Message
+        self, agent: str, replies: Reply, expected: type[M], *, signed: bool, about: Message
     ) -> M | None:
-        """``agent``'s answer to ``about`` if it is one, else None (dropped and counted)."""
-        if reply is None:
+        """``agent``'s answer to ``about``: the first of ``replies`` that is one, else None
+        (every other one dropped and counted)."""
+        if not replies:
             self.stats.missing_replies += 1
             self.stats.count(f"missing_{type(about).__name__}")
             return None
-        if isinstance(reply, codec.ErrorReply):
-            self.stats.bad_replies += 1
-            self.stats.count(f"error_{reply.code}")
-            return None
+        for reply in replies:
+            if isinstance(reply, codec.ErrorReply):
+                self.stats.bad_replies += 1
+                self.stats.count(f"error_{reply.code}")
+                continue
+            msg = self._check(agent, reply, expected, signed=signed, about=about)
+            if msg is not None:
+                return msg
+        return None
+
+    def _check(
+        self, agent: str, reply: bytes, expected: type[M], *, signed: bool, about: Message
+    ) -> M | None:
+        """One payload as ``agent``'s answer to ``about``, or None (dropped and counted)."""
         try:
             msg = codec.decode(reply, expected, secret=self._secret if signed else None)
             if getattr(msg, "agent", agent) != agent:
@@ -287,9 +300,9 @@ class LoopbackHub(WireHub):
         out: dict[str, Reply] = {}
         for agent, data in requests.items():
             try:
-                out[agent] = self.endpoints[agent].control(data)
+                out[agent] = [self.endpoints[agent].control(data)]
             except ProtocolError as err:
-                out[agent] = codec.decode_error(codec.encode_error(err))
+                out[agent] = [codec.decode_error(codec.encode_error(err))]
         return out
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
