@@ -67,6 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("sim", help="run an experiment in this process")
     _add_run_flags(p)
+    p.add_argument(
+        "--wire",
+        action="store_true",
+        help="pass every message through the codec as bytes to each agent's own protocol "
+        "endpoint, as over the network (slower; the same results)",
+    )
     p = sub.add_parser("run", help="an experiment with every agent its own process over Zenoh")
     _add_run_flags(p)
     p.add_argument(
@@ -168,11 +174,15 @@ def summary_table(summary: dict[str, Any]) -> str:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from ail.session import run_experiment
+    from ail.session import in_process_hub, loopback_hub, run_experiment
 
     cfg = _load(args)
     out = args.out or Path("results") / cfg.name
-    info = run_experiment(cfg, out, show_progress=not args.quiet)
+    hub = loopback_hub if args.wire else in_process_hub
+    transport = "in-process (wire)" if args.wire else "in-process"
+    info = run_experiment(
+        cfg, out, hub_factory=hub, transport=transport, show_progress=not args.quiet
+    )
     print(summary_table(info.summary))
     print(f"\n{cfg.name}: {info.seconds:.1f} s; results in {out}")
     return 0

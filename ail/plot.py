@@ -55,7 +55,6 @@ __all__ = [
     "cmd_plot",
     "combined_cumulative",
     "combined_final",
-    "settings_of",
     "cumulative_by_agent",
     "cumulative_by_condition",
     "end_state_label",
@@ -74,6 +73,7 @@ __all__ = [
     "plot_generic",
     "plot_results",
     "run_totals",
+    "settings_of",
     "state_grid",
 ]
 

@@ -77,9 +77,8 @@ def pong(run: str, k: int) -> str:
 
 def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """A publisher as the protocol declares them for states and actions."""
-    return session.declare_publisher(
-        key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
-    )
+    block, reliable = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
+    return session.declare_publisher(key, congestion_control=block, reliability=reliable)
 
 
 # ------------------------------------------------------------------ the echo process

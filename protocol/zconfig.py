@@ -204,9 +204,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         type=_endpoint_arg(listen=False),
         help="endpoint to connect to, repeatable (e.g. tcp/127.0.0.1:7447)",
     )
-    g.add_argument(
-        "-c", "--config", metavar="FILE", default=None, help="a Zenoh JSON5 config file"
-    )
+    g.add_argument("-c", "--config", metavar="FILE", default=None, help="a Zenoh JSON5 config file")
     g.add_argument(
         "--multicast",
         action=argparse.BooleanOptionalAction,

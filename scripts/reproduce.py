@@ -16,8 +16,9 @@ from pathlib import Path
 from ail.claims import check, report
 from ail.config import load_experiment
 from ail.session import run_experiment
+from mdp.registry import REGISTRY
 
-ALL = ("fig2b", "fig2c", "fig2d", "fig3", "fig4", "flags")
+ALL = tuple(REGISTRY.names("experiment"))
 
 
 def main() -> int:

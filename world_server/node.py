@@ -132,22 +132,20 @@ class ZenohHub(WireHub):
         return out
 
     def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
-        pending = {
-            a: self.session.get(
-                self._control_keys[a], payload=data, target=zenoh.QueryTarget.ALL,
-                consolidation=zenoh.ConsolidationMode.NONE, timeout=self.deadlines.phase,
-            )  # fmt: skip
-            for a, data in requests.items()
-        }  # every query is under way before the first answer is awaited; ALL: were another
+        # every query is under way before the first answer is awaited; ALL: were another
         # process serving the key too (peer mode), the agent's own answer still comes
+        pending = {a: self._get(self._control_keys[a], data) for a, data in requests.items()}
         return {a: self._collect(h, only=a).get(a, []) for a, h in pending.items()}
 
-    def _ask_all(self, data: bytes) -> dict[str, Reply]:
-        replies = self.session.get(
-            keys.control_all(self.run), payload=data, target=zenoh.QueryTarget.ALL,
+    def _get(self, selector: str, data: bytes) -> Any:
+        """A query that collects every reply (not only the "best" queryable's)."""
+        return self.session.get(
+            selector, payload=data, target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE, timeout=self.deadlines.phase,
         )  # fmt: skip
-        got = self._collect(replies)
+
+    def _ask_all(self, data: bytes) -> dict[str, Reply]:
+        got = self._collect(self._get(keys.control_all(self.run), data))
         return {a: got.get(a, []) for a in self.agents}
 
     def _announce(self, msg: Message) -> None:

@@ -1,0 +1,1 @@
+"""The fig3 experiment: its ``experiment.toml`` and its claims (``claims.py``)."""

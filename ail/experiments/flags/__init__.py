@@ -1,0 +1,1 @@
+"""The flags experiment: its ``experiment.toml`` and its claims (``claims.py``)."""
