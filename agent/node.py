@@ -50,7 +50,7 @@ class AgentNode:
 
     # -- lifecycle -----------------------------------------------------------------
 
-    def serve(self, *, join_timeout: float = 30.0) -> None:
+    def serve(self, *, join_timeout: float) -> None:
         """Declare everything, join, and serve until stopped."""
         s = self.session
         self._act = s.declare_publisher(

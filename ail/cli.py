@@ -102,8 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--join-timeout",
         type=float,
-        default=120.0,
-        help="seconds to wait for every agent to join (default 120)",
+        default=DEADLINES.join,
+        help=f"seconds to wait for every agent to join (default {DEADLINES.join:g})",
     )
     p.add_argument(
         "--step-timeout",
@@ -125,8 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--join-timeout",
             type=float,
-            default=120.0,
-            help="seconds to keep trying to join the world (default 120)",
+            default=DEADLINES.join,
+            help=f"seconds to keep trying to join the world (default {DEADLINES.join:g})",
         )
     p = sub.add_parser("demo", help="a short fig2b run, then a summary table")
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")

@@ -87,18 +87,27 @@ def read_games(path: Path) -> list[GameRow]:
     """The rows of a ``games.csv`` (validated by the same definition that wrote them)."""
     with path.open(encoding="utf-8", newline="") as f:
         rows = list(csv.reader(f))
-    if not rows or tuple(rows[0]) != GAME_COLUMNS:
-        raise ValueError(f"{path}: expected the columns {', '.join(GAME_COLUMNS)}")
+    header = tuple(rows[0]) if rows else ()
+    if header != GAME_COLUMNS:
+        missing = [c for c in GAME_COLUMNS if c not in header]
+        extra = [c for c in header if c not in GAME_COLUMNS]
+        raise ValueError(
+            f"{path}: missing column(s) {', '.join(missing) or '-'}; "
+            f"unknown column(s) {', '.join(extra) or '-'} (expected {', '.join(GAME_COLUMNS)})"
+        )
     out = []
     for line, r in enumerate(rows[1:], start=2):
+        if len(r) != len(GAME_COLUMNS):
+            raise ValueError(f"{path}:{line}: expected {len(GAME_COLUMNS)} cells, got {len(r)}")
+        cells = dict(zip(GAME_COLUMNS, r, strict=True))
         try:
-            if len(r) != len(GAME_COLUMNS):
-                raise msgspec.ValidationError(f"expected {len(GAME_COLUMNS)} cells, got {len(r)}")
-            out.append(msgspec.convert(dict(zip(GAME_COLUMNS, r, strict=True)), GameRow,
-                                       strict=False))  # fmt: skip
+            out.append(msgspec.convert(cells, GameRow, strict=False))
         except msgspec.ValidationError as err:
             text, where = split_validation(err)
-            raise ValueError(f"{path}:{line}: {where.lstrip('.') or 'row'}: {text}") from None
+            column = where.lstrip(".")
+            got = cells.get(column, "")
+            expected = text.replace("`", "").split(", got ")[0]
+            raise ValueError(f"{path}:{line}: column {column!r}: {expected}, got {got!r}") from None
     return out
 
 

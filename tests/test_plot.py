@@ -60,7 +60,7 @@ def write_games(path: Path, games: Sequence[tuple[Any, ...]] = GAMES) -> None:
         for cond, seed, game, agent, role, net, cum, paid, acc, end, term in games:
             row = dict.fromkeys(GAME_COLUMNS, "0")
             row.update(
-                condition=cond, seed=str(seed), game=str(game), agent=agent, role=role,
+                condition=cond, seed=str(seed), game=str(game), agent=agent, kind=role, role=role,
                 net=repr(net), cum_net=repr(cum), paid=repr(paid), accepted=str(acc),
                 end_state=str(end), terminal=str(term), env_return=repr(net + paid),
             )  # fmt: skip
@@ -177,26 +177,33 @@ def test_metric_by_demos_takes_the_first_game_with_n_demonstrations() -> None:
     assert close(mean2, [4.5, 2.5, 2.0, 0.75])
 
 
-def test_condition_value_prefers_the_condition_override() -> None:
-    import tomllib
+def test_settings_of_prefer_the_condition_override(tmp_path: Path) -> None:
+    from ail.config import parse_experiment
 
-    cfg = tomllib.loads(
-        """
-        [[agents]]
-        name = "observer"
-        delta = 0.9
-        [[conditions]]
-        name = "low"
-        [conditions.agents.observer]
-        delta = 0.1
-        [[conditions]]
-        name = "base"
-        """
-    )
-    assert plot.condition_value(cfg, "low", "observer", "delta") == 0.1
-    assert plot.condition_value(cfg, "base", "observer", "delta") == 0.9
-    assert plot.condition_value(cfg, "low", "observer", "pricing") is None
-    assert plot.condition_value(cfg, "low", "nobody", "delta") is None
+    text = """
+name = "t"
+domain = "open10"
+games = 2
+[[agents]]
+name = "observer"
+kind = "observer"
+[agents.observer]
+delta = 0.9
+[[conditions]]
+name = "low"
+[conditions.agents.observer]
+observer.delta = 0.1
+[[conditions]]
+name = "base"
+"""
+    res = plot.Results(tmp_path, "t", {}, (), experiment=parse_experiment(text))
+    low, base = plot.settings_of(res, "low", "observer"), plot.settings_of(res, "base", "observer")
+    assert low is not None and base is not None
+    assert (low.observer.delta, base.observer.delta) == (0.1, 0.9)
+    assert low.observer.pricing == "bayes"  # not overridden: the default
+    assert plot.settings_of(res, "low", "nobody") is None
+    assert plot.settings_of(res, "nowhere", "observer") is None
+    assert plot.settings_of(plot.Results(tmp_path, "t", {}, ()), "low", "observer") is None
 
 
 def test_state_grid_places_values_and_leaves_nan_elsewhere() -> None:
@@ -250,7 +257,9 @@ def test_bad_number_names_line_and_column(tmp_path: Path) -> None:
     fields[header.index("net")] = "lots"
     text[2] = ",".join(fields)
     (tmp_path / "games.csv").write_text("\n".join(text) + "\n")
-    with pytest.raises(plot.PlotError, match=r"games\.csv:3: column 'net': expected a number"):
+    with pytest.raises(
+        plot.PlotError, match=r"games\.csv:3: column 'net': Expected float, got 'lots'"
+    ):
         plot.read_games(tmp_path / "games.csv")
 
 

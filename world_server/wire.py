@@ -74,6 +74,8 @@ class Deadlines:
     step: float = 5.0
     #: one control query (a Welcome, a game's start, a negotiation round, its end)
     phase: float = 60.0
+    #: how long the world waits for every seat to be taken, and an agent tries to join
+    join: float = 120.0
 
 
 Reply = list[bytes | codec.ErrorReply]
