@@ -235,6 +235,13 @@ def _body_decoder(expected: tuple[type[Message], ...]) -> msgspec.msgpack.Decode
     return msgspec.msgpack.Decoder(union, dec_hook=_dec_hook)
 
 
+@functools.lru_cache(maxsize=128)
+def _reader(expected: tuple[type[Message], ...]) -> tuple[int, msgspec.msgpack.Decoder[Any]]:
+    """What decoding one of ``expected`` needs, once per set of types: the size cap
+    before parsing, and the body's decoder."""
+    return max(limit_of(t) for t in expected), _body_decoder(expected)
+
+
 # ------------------------------------------------------------------ authentication
 
 
@@ -352,7 +359,7 @@ def decode(
     types = expected if isinstance(expected, tuple) else (expected,)
     if not isinstance(data, bytes | bytearray | memoryview):
         raise LocalProtocolError("decode takes bytes", expected="bytes", got=type(data).__name__)
-    cap = max(limit_of(t) for t in types)
+    cap, body = _reader(types)
     if len(data) > cap:
         raise RemoteProtocolError("message too large", expected=f"at most {cap} bytes",
                                   got=len(data))  # fmt: skip
@@ -367,7 +374,7 @@ def decode(
         raise RemoteProtocolError("malformed auth", field="auth",
                                   expected=f"{AUTH_BYTES} bytes", got=len(env.auth))  # fmt: skip
     try:
-        msg: Message = _body_decoder(types).decode(env.b)
+        msg: Message = body.decode(env.b)
     except msgspec.MsgspecError as err:
         bad = _remote(err, "b", "bad message")
         if bad.field == "b.type":

@@ -72,11 +72,10 @@ class ZenohHub(WireHub):
         if agent is None:
             self.stats.count("foreign_action_key")
             return
-        with self._lock:
-            msg = self._current
-            if msg is None or agent not in self._waiting:
-                self.stats.count("late_Action")
-                return
+        msg = self._current  # read once: the step this action should belong to
+        if msg is None or agent not in self._waiting:
+            self.stats.count("late_Action")
+            return
         action = self.action_of(agent, sample.payload.to_bytes(), msg)
         if action is None:
             return

@@ -205,8 +205,12 @@ class WireHub:
 
     def action_of(self, agent: str, data: bytes, msg: StepRequest) -> int | None:
         """The action in ``agent``'s published ``data`` for step ``msg``, or None."""
-        try:
-            a = codec.decode(data, Action, secret=self._secret)
+        secret = self.seating.secrets.get(agent)
+        if secret is None:
+            self.stats.count("unseated_Action")
+            return None
+        try:  # signed with the secret of the agent whose key it came on
+            a = codec.decode(data, Action, secret=secret)
         except ProtocolError:
             self.stats.bad_replies += 1
             self.stats.count("bad_Action")
