@@ -302,7 +302,8 @@ def cmd_acl(args: argparse.Namespace) -> int:
 
     cfg = load_experiment(args.experiment)
     try:
-        files = write_deployment(args.run, [a.name for a in cfg.agents], args.listen, args.out)
+        seats = {a.name: a.kind for a in cfg.agents}
+        files = write_deployment(args.run, seats, args.listen, args.out)
     except InvalidValueError as err:
         print(f"ail acl: error: {err}", file=sys.stderr)
         return 2

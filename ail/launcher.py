@@ -106,8 +106,8 @@ def launch(
     try:
         files: dict[str, Path] = {}
         if secrets is not None:
-            names = [a.name for a in cfg.agents]
-            files = write_deployment(run, names, endpoint, Path(secrets.name))
+            seats = {a.name: a.kind for a in cfg.agents}
+            files = write_deployment(run, seats, endpoint, Path(secrets.name))
         py = [sys.executable, "-m", "ail.cli"]
         world_cmd = [*py, "world", experiment, "--run", run, "--listen", endpoint,
                      "--out", str(out), *extra_world_args]  # fmt: skip

@@ -1,24 +1,29 @@
 """Who may say what on a run's keys: Zenoh authentication and access control for one run.
 
-Agents sign what they send the world (HMAC, PROTOCOL.md §6), but nothing the world sends
-is signed: an agent trusts a ``StepRequest``, ``GameStart`` or ``Shutdown`` because only
-the world can send it. That holds when the world is the run's router and enforces it:
-every process logs in with its own user name and password (Zenoh ``usrpwd``), and the
-world's ``access_control`` drops, at ingress, whatever a process sends in another's name:
+Agents sign what they send the world (HMAC, docs/PROTOCOL.md §6), but nothing the world
+sends is signed, and Zenoh never tells a receiver who sent a message: who may serve,
+publish, query, subscribe or hold a token on which key must be enforced by the router
+the run's processes connect through. Every process logs in with its own user name and
+password (Zenoh ``usrpwd``); the router's ``access_control`` denies everything by
+default and allows each subject exactly what its role needs, per message and flow:
 
-- only the world queries the agents' ``control`` and ``act`` keys and publishes under
-  ``world/**``; no one else declares a queryable there (the join), replies there, or
-  holds the world's liveliness token (so no one forges a step, a game, a Welcome or a
-  Shutdown, nor seats an agent);
-- only agent X declares queryables on, replies on and holds liveliness tokens for
-  ``agent/X/**``, ``mentor/X/**`` and ``alive/*/X`` (so no one answers an offer, a step
-  or a phase in X's name);
-- the ``watcher`` (``ail watch``) may only listen.
+- agent X may serve and answer its own ``agent/X/control``, publish its own
+  ``agent/X/act``, subscribe to ``world/states``, ask for its own seat
+  (``world/join/X``), hold its own token (``alive/<kind>/X``) and watch the world's;
+  the router passes to it only the states, the world's queries to its control key, the
+  replies to its own join and the world's token;
+- the world may serve the join keys, publish ``world/**``, query the agents' control
+  keys, subscribe to their actions and hold the world's token (when the world is the
+  router itself, its own operations are local and need no rule);
+- the ``watcher`` (``ail watch``) may only subscribe to ``world/game``, ``world/states``,
+  ``world/events`` and the run's tokens.
 
-Default permission is ``allow``: the rules deny exactly the above, so Zenoh's own traffic
-and everything the protocol needs pass. :func:`write_deployment` writes the files for one
-run (the user dictionary and one Zenoh config per process); ``ail run --secure`` uses
-them, as does a deployment by hand (``ail acl``).
+Zenoh grants a message only if an allow rule's key expression *includes* the message's
+key (a subscriber on ``**`` or a query on ``agent/*/control`` is included in no agent's
+rule), so wide selectors get nothing (tests/test_acl.py probes every subject with a
+matrix of concrete keys and wildcards). :func:`write_deployment` writes the files for
+one run (the user dictionary and one Zenoh config per process); ``ail run --secure``
+uses them, as does a deployment by hand (``ail acl``).
 """
 
 from __future__ import annotations
@@ -26,12 +31,13 @@ from __future__ import annotations
 import json
 import os
 import secrets
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Final
 
 from protocol import keys
 from protocol.errors import InvalidValueError
+from protocol.messages import Kind
 from protocol.zconfig import check_endpoint
 
 __all__ = ["WATCHER", "WORLD", "access_control", "write_deployment"]
@@ -39,63 +45,90 @@ __all__ = ["WATCHER", "WORLD", "access_control", "write_deployment"]
 WORLD: Final = "world"
 WATCHER: Final = "watcher"
 RESERVED: Final = (WORLD, WATCHER)
-_SPEAK: Final = ["put", "delete", "query"]
-_SERVE: Final = ["declare_queryable", "reply", "liveliness_token"]
+Grant = tuple[str, tuple[str, ...], tuple[str, ...]]
+"""(flow, messages, key expressions): what one rule allows."""
 
 
-def _check_agents(agents: Sequence[str]) -> tuple[str, ...]:
+def _check_agents(agents: Mapping[str, Kind]) -> dict[str, Kind]:
     names = tuple(keys.check_name("agent", a) for a in agents)
     for a in names:
         if a in RESERVED:
             raise InvalidValueError("deployment", "agents", f"agent names other than {RESERVED}", a)
-    if len(set(names)) != len(names):
-        raise InvalidValueError("deployment", "agents", "distinct agent names", list(names))
-    return names
+    return dict(agents)
 
 
-def access_control(run: str, agents: Sequence[str]) -> dict[str, object]:
-    """The world's ``access_control`` block for ``run`` with these agents (user names are
-    agent names, plus :data:`WORLD` and :data:`WATCHER`)."""
-    names = _check_agents(agents)
+def _agent_grants(run: str, agent: str, kind: Kind) -> list[Grant]:
+    control, act, join = keys.agent_control(run, agent), keys.act(run, agent), keys.join(run, agent)
+    tokens = tuple(keys.alive(run, str(k), agent) for k in (Kind.OBSERVER, Kind.MENTOR) if k.hosts(kind))
+    world_token = keys.alive(run, "world", "world")
+    return [
+        ("ingress", ("declare_queryable", "reply"), (control,)),
+        ("ingress", ("put",), (act,)),
+        ("ingress", ("declare_subscriber",), (keys.states(run),)),
+        ("ingress", ("query",), (join,)),
+        ("ingress", ("liveliness_token",), tokens),
+        ("ingress", ("declare_liveliness_subscriber",), (keys.alive_role(run, "world"),)),
+        ("egress", ("put",), (keys.states(run),)),
+        ("egress", ("query",), (control,)),
+        ("egress", ("reply",), (join,)),
+        # the world's subscriber to every action (``agent/*/act``): without its declaration
+        # the agent's publisher would believe nobody listens and send nothing
+        ("egress", ("declare_subscriber",), (keys.act_all(run),)),
+        ("egress", ("declare_queryable",), (join,)),
+        ("egress", ("liveliness_token",), (world_token,)),
+    ]
+
+
+def _world_grants(run: str) -> list[Grant]:
     root = keys.run_all(run)[: -len("/**")]
-    rules: list[dict[str, object]] = [
-        {"id": "world-commands", "permission": "deny", "flows": ["ingress"], "messages": _SPEAK,
-         "key_exprs": [keys.control_all(run)]},
-        {"id": "world-publishes", "permission": "deny", "flows": ["ingress"],
-         "messages": ["put", "delete"], "key_exprs": [f"{root}/world/**"]},
-        {"id": "world-serves", "permission": "deny", "flows": ["ingress"], "messages": _SERVE,
-         "key_exprs": [f"{root}/world/**", keys.alive_role(run, WORLD)]},
-        {"id": "listen-only", "permission": "deny", "flows": ["ingress"],
-         "messages": [*_SPEAK, *_SERVE], "key_exprs": [keys.run_all(run)]},
-    ]  # fmt: skip
-    applies: dict[str, list[str]] = {u: ["world-commands", "world-publishes", "world-serves"]
-                                     for u in (*names, WATCHER)}  # fmt: skip
-    applies[WATCHER].append("listen-only")
-    for a in names:
-        rules.append(
-            {
-                "id": f"agent-{a}",
-                "permission": "deny",
-                "flows": ["ingress"],
-                "messages": [*_SPEAK, *_SERVE],
-                "key_exprs": [
-                    f"{root}/agent/{a}/**",
-                    f"{root}/alive/*/{a}",
-                    keys.join(run, a),
-                ],
-            }
-        )
-        for u, rs in applies.items():
-            if u != a:
-                rs.append(f"agent-{a}")
-    # one subject per user, one policy per subject: plain to read and to audit
-    subjects = [{"id": f"user-{u}", "usernames": [u]} for u in applies]
-    policies = [{"rules": r, "subjects": [f"user-{u}"]} for u, r in applies.items()]
+    published = (keys.game(run), keys.states(run), keys.events(run))
+    return [
+        ("ingress", ("declare_queryable", "reply"), (keys.join_all(run),)),
+        ("ingress", ("put",), published),
+        ("ingress", ("query",), (keys.control_all(run),)),
+        ("ingress", ("declare_subscriber",), (keys.act_all(run),)),
+        ("ingress", ("liveliness_token",), (keys.alive(run, "world", "world"),)),
+        ("ingress", ("declare_liveliness_subscriber",), (keys.alive_all(run),)),
+        ("egress", ("put",), (keys.act_all(run),)),
+        ("egress", ("reply",), (keys.control_all(run),)),
+        ("egress", ("query",), (keys.join_all(run),)),
+        ("egress", ("declare_queryable",), (keys.control_all(run),)),
+        ("egress", ("declare_subscriber",), (keys.states(run),)),
+        ("egress", ("liveliness_token",), (f"{root}/alive/*/*",)),
+    ]
+
+
+def _watcher_grants(run: str) -> list[Grant]:
+    published = (keys.game(run), keys.states(run), keys.events(run))
+    return [
+        ("ingress", ("declare_subscriber",), published),
+        ("ingress", ("declare_liveliness_subscriber", "liveliness_query"), (keys.alive_all(run),)),
+        ("egress", ("put",), published),
+        ("egress", ("liveliness_token", "reply"), (keys.alive_all(run),)),
+    ]
+
+
+def access_control(run: str, agents: Mapping[str, Kind]) -> dict[str, object]:
+    """The ``access_control`` block of the router of ``run`` (user names are the agents'
+    names, plus :data:`WORLD` and :data:`WATCHER`): deny by default, allow per subject."""
+    seats = _check_agents(agents)
+    keys.check_name("run", run)
+    grants = {WORLD: _world_grants(run), WATCHER: _watcher_grants(run)}
+    grants |= {a: _agent_grants(run, a, k) for a, k in seats.items()}
+    rules: list[dict[str, object]] = []
+    policies: list[dict[str, object]] = []
+    for user, granted in grants.items():
+        ids = []
+        for i, (flow, messages, exprs) in enumerate(granted):
+            ids.append(f"{user}-{i}")
+            rules.append({"id": ids[-1], "permission": "allow", "flows": [flow],
+                          "messages": list(messages), "key_exprs": list(exprs)})  # fmt: skip
+        policies.append({"rules": ids, "subjects": [f"user-{user}"]})
     return {
         "enabled": True,
-        "default_permission": "allow",
+        "default_permission": "deny",
         "rules": rules,
-        "subjects": subjects,
+        "subjects": [{"id": f"user-{u}", "usernames": [u]} for u in grants],
         "policies": policies,
     }
 
@@ -123,7 +156,7 @@ def _write(path: Path, text: str) -> Path:
 
 def write_deployment(
     run: str,
-    agents: Sequence[str],
+    agents: Mapping[str, Kind],
     endpoint: str,
     directory: Path,
     *,

@@ -1,8 +1,8 @@
 """The world over Zenoh: the same game loop and the same checks, with agents in other processes.
 
 :class:`ZenohHub` is the world's :class:`~world_server.wire.WireHub` on Zenoh: control
-queries to ``agent/<name>/control`` (concurrently, one per agent, or one broadcast to
-``agent/*/control``), every step's StepRequest published on ``world/states`` (reliable,
+queries to ``agent/<name>/control`` (one per agent, concurrently: a query names exactly the agent
+it is for, so that access control can pass it to that agent alone), every step's StepRequest published on ``world/states`` (reliable,
 blocking congestion control: a state is never dropped), actions collected from
 ``agent/*/act`` by a subscriber until every active agent has answered or the step's
 deadline passes. :class:`WorldNode` owns the session side of the world process: the
@@ -142,10 +142,6 @@ class ZenohHub(WireHub):
             selector, payload=data, target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE, timeout=self.deadlines.phase,
         )  # fmt: skip
-
-    def _ask_all(self, data: bytes) -> dict[str, Reply]:
-        got = self._collect(self._get(keys.control_all(self.run), data))
-        return {a: got.get(a, []) for a in self.agents}
 
     def _announce(self, msg: Message) -> None:
         if isinstance(msg, WorldEvent):

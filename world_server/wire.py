@@ -147,7 +147,7 @@ class WireHub:
         raise NotImplementedError
 
     def _ask_all(self, data: bytes) -> dict[str, Reply]:
-        """One control query to every agent (the same message); their answers."""
+        """The same control query to every agent; their answers."""
         return self._ask(dict.fromkeys(self.agents, data))
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
