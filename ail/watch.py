@@ -1,22 +1,32 @@
-"""``ail watch``: attach to a running world over Zenoh and draw the grid live.
+"""``ail watch``: attach to a running world over Zenoh and show it live (``rich``) or as lines.
 
-A monitor sees only what the world publishes for monitors (docs/PROTOCOL.md §2):
-``RunStart`` / ``GameStart`` / ``GameEnd`` on ``world/game``, the ``StepRequest`` of
-every step on ``world/states``, one ``WorldEvent`` per negotiation / contract / transfer
-event on ``world/events``, and the liveliness tokens under ``alive/``. It never talks to
-the world, so watching cannot change a run.
+A monitor sees only what the world publishes for monitors (``protocol.keys``):
+``RunStart`` / ``GameStart`` / ``GameEnd`` on ``world/game``, every step's ``StepRequest``
+on ``world/states``, one ``WorldEvent`` per negotiation, contract and payment event on
+``world/events``, and the liveliness tokens under ``alive/``. It never talks to the
+world, so watching cannot change a run, and the world never waits for it.
 
 Pure core, thin shell (STYLE.md §1, h11): :class:`WatchState` is fed decoded messages
-(:meth:`WatchState.apply`) and liveliness changes, with no Zenoh, no clock and no
-terminal; :func:`render` turns it into a text frame of at most ``width`` × ``height``
-characters. :func:`cmd_watch` is the shell: it subscribes, queues what arrives on the
-callback threads, applies it on the main thread and redraws at most ``--fps`` times a
-second (ANSI cursor-home redraw on a terminal, appended frames with ``--plain``).
+and liveliness changes (no Zenoh, no clock, no terminal) and returns the log lines each
+one produces; :class:`Frame` renders it as a ``rich`` renderable that fits the console
+it is drawn on; :func:`run_lines` and the log lines are the plain mode. :func:`watch` is
+the shell: it subscribes, queues what the callback threads receive, decodes and applies
+it on the main thread (a bad sample is counted and dropped), and redraws at most
+``--speed`` times a second. Every message is applied (returns need every step), but only
+the latest state is drawn: the watcher drops frames, never falls behind.
 
-States are ``aux * n_cells + cell`` in every agent's own state space (DESIGN.md §3), so an
-agent's cell is ``s % n_cells`` whatever its flags; cell k is the k-th non-wall, non-warp
-cell of the grid in row-major order (``mdp.domain``). The grid comes from ``RunStart``;
-attached in the middle of a run (after its ``RunStart``), ``--domain`` supplies it.
+What the watcher shows, and the conventions it keeps:
+
+- The board is the world's own map: ``RunStart.map_text`` parsed by
+  :func:`mdp.domain.parse_map`, so cells, warps and rewards follow the project's one
+  rule. A watcher attached mid-run waits for the next ``RunStart`` (one per condition
+  and seed) and says so.
+- Games are numbered from 0, as on the wire, in ``games.csv``, ``events.jsonl`` and in the
+  observers' contract ids (``observer-g0-mentor-p0``).
+- ``Σr`` is an agent's undiscounted sum of rewards so far in the current game, counted
+  from its states and the map's rewards (``R`` of the start state, then of every state
+  entered): monitors are not told γ. ``return`` is the world's own discounted return,
+  from each ``GameEnd``, summed over the games of this run seen so far.
 """
 
 from __future__ import annotations
@@ -26,26 +36,38 @@ import contextlib
 import math
 import os
 import queue
-import shutil
+import select
 import signal
 import sys
+import termios
+import threading
 import time
+import tty
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any, Final, TextIO
 
-from mdp.domain import Domain, MapError, load_domain, parse_map
-from mdp.registry import UnknownNameError
+import numpy as np
+import numpy.typing as npt
+from rich.columns import Columns
+from rich.console import Console, ConsoleOptions, Group, RenderResult
+from rich.segment import Segment
+from rich.table import Table
+from rich.text import Text
+
+from mdp.domain import Domain, MapError, Symbol, parse_map
 from protocol import codec, keys
 from protocol.errors import InvalidValueError, ProtocolError
 from protocol.messages import (
     Answer,
     Attestation,
+    BadMessage,
     Contract,
     GameEnd,
     GameStart,
+    Message,
     Offer,
     RunStart,
     Settled,
@@ -56,188 +78,229 @@ from protocol.messages import (
 )
 
 __all__ = [
-    "CONTRACT",
-    "SHARED",
-    "WALL",
-    "WARP",
+    "DEFAULT_SPEED",
+    "DEFAULT_WAIT",
     "AgentView",
-    "Board",
+    "Frame",
+    "Pacer",
     "WatchState",
     "add_watch_parser",
-    "assign_letter",
-    "board_for",
+    "assign_glyphs",
+    "board_text",
     "cmd_watch",
     "format_event",
-    "render",
+    "map_key",
+    "nothing_answers",
+    "plain_lines",
+    "run_lines",
 ]
 
-WALL: Final = "#"
-WARP: Final = "*"
-SHARED: Final = "&"  # two or more agents on one cell
-CONTRACT: Final = "$"  # the cell of one of this game's contracts (the mentor must pass it)
-FLOOR: Final = "."
-DEFAULT_FPS: Final = 20.0
-MAX_EVENTS: Final = 500  # the log keeps this many lines; a frame shows what fits
+DEFAULT_SPEED: Final = 10.0  # frames per second
+DEFAULT_WAIT: Final = 10.0  # seconds for the world's token before saying nothing answers
+MAX_LOG: Final = 500  # the live view keeps this many log lines; a frame shows what fits
+MAX_BAD_LOGGED: Final = 3  # bad samples logged one by one; the rest only counted
 _AFTER_GAME: Final = 1 << 62  # GameEnd's place on the (game, t) clock: after every step
-_FALLBACK_SIZE: Final = (80, 24)
+_GLYPH_POOL: Final = "123456789@%&=~^?!"  # after the letters of an agent's name
+_SHARED_POOL: Final = "&%@=~^?!+"  # for a cell with several agents
+_AGENT_COLOURS: Final = (
+    "bright_red", "bright_cyan", "bright_yellow", "bright_green", "bright_magenta",
+    "bright_blue", "orange1", "white",
+)  # fmt: skip
+_PARTITION_BACKGROUNDS: Final = (
+    "grey19", "navy_blue", "dark_green", "dark_red", "purple4", "deep_sky_blue4", "orange4",
+    "grey35",
+)  # fmt: skip
+CONTRACT_STYLE: Final = "underline bold"
+COLUMN_NOTE: Final = "Σr: this game, undiscounted (γ is not sent); return: the world's, discounted"
 
 WatchMessage = RunStart | GameStart | StepRequest | GameEnd | WorldEvent
-_GAME_TYPES: Final = (RunStart, GameStart, GameEnd)
+FloatArray = npt.NDArray[np.float64]
 
 
-# ------------------------------------------------------------------------------ board
+# ------------------------------------------------------------------------ the map
+
+
+def _money(x: float) -> str:
+    return f"{x:+.2f}"
+
+
+def _symbol_text(sym: Symbol, d: Domain) -> str:
+    """What one legend symbol means, in words (its reward where it has one)."""
+    reward = d.step_reward if sym.reward is None else sym.reward
+    if sym.kind == "wall":
+        return "wall"
+    if sym.kind == "warp":
+        return "warp to " + ",".join(sym.to)
+    if sym.kind == "terminal":
+        return f"terminal {_money(reward)}"
+    if sym.kind == "start":
+        weight = f" weight {sym.weight:g}" if sym.weight != 1.0 else ""
+        own = f" {_money(reward)}" if reward != d.step_reward else ""
+        return f"start of {','.join(sym.roles)}{weight}{own}"
+    if sym.kind == "flag":
+        goal = d.role(sym.roles[0]).goal
+        return f"flag of {sym.roles[0]} {_money(reward)} (all: {_money(goal or 0.0)})"
+    return f"floor {_money(reward)}"
+
+
+_SYMBOL_STYLES: Final = {
+    "wall": "bright_black",
+    "warp": "magenta",
+    "start": "cyan",
+    "flag": "bold yellow",
+}
+
+
+def _symbol_style(sym: Symbol, d: Domain) -> str:
+    """Terminals green or red by the sign of their reward, floors dim unless they pay."""
+    if sym.kind in _SYMBOL_STYLES:
+        return _SYMBOL_STYLES[sym.kind]
+    reward = d.step_reward if sym.reward is None else sym.reward
+    if sym.kind == "terminal":
+        return "bold green" if reward > 0 else "bold red"
+    return "green" if reward > d.step_reward else "dim"
 
 
 @dataclass(frozen=True, slots=True)
-class Board:
-    """The map as drawn: a background character per grid cell and the state cells.
+class KeyEntry:
+    """One line of the map's key: a symbol, what it means, how it is drawn."""
 
-    ``cells[k]`` is the (row, col) of state cell k. ``exact`` says whether the cells come
-    from the registered domain's legend (walls and warps as the map declares them) or
-    from the fallback rule "every cell except ``#`` and ``*``".
-    """
-
-    rows: tuple[str, ...]
-    cells: tuple[tuple[int, int], ...]
-    domain: str = ""
-    exact: bool = False
-
-    @property
-    def n_cells(self) -> int:
-        return len(self.cells)
-
-    def cell_of(self, s: int) -> int | None:
-        """The cell index of any agent's state (``s % n_cells``), None if unplaceable."""
-        if self.n_cells == 0 or s < 0:
-            return None
-        return s % self.n_cells
-
-    def position(self, cell: int) -> tuple[int, int] | None:
-        return self.cells[cell] if 0 <= cell < self.n_cells else None
-
-    @staticmethod
-    def from_domain(domain: Domain) -> Board:
-        """Walls ``#``, warps ``*``, terminals and flags as their map symbol, start and
-        lettered floor cells ``.`` (so that a start ``O`` is not mistaken for an agent)."""
-        kinds = {sym.symbol: sym.kind for sym in domain.legend}
-        rows = []
-        for row in domain.grid:
-            out = []
-            for ch in row:
-                kind = kinds.get(ch, "floor")
-                if kind == "wall":
-                    out.append(WALL)
-                elif kind == "warp":
-                    out.append(WARP)
-                elif kind == "start" or (kind == "floor" and ch.isalnum()):
-                    out.append(FLOOR)
-                else:
-                    out.append(ch)
-            rows.append("".join(out))
-        cells = tuple((int(r), int(c)) for r, c in domain.cells)
-        return Board(tuple(rows), cells, domain.name, exact=True)
-
-    @staticmethod
-    def from_grid(grid: Sequence[str], domain: str = "") -> Board:
-        """The fallback for a map the watcher does not know: every character as it is,
-        state cells = every cell except ``#`` and ``*`` (row-major); ragged rows padded."""
-        width = max((len(r) for r in grid), default=0)
-        rows = tuple(r.ljust(width, " ") for r in grid)
-        cells = tuple(
-            (r, c)
-            for r, row in enumerate(grid)
-            for c, ch in enumerate(row)
-            if ch not in (WALL, WARP)
-        )
-        return Board(rows, cells, domain, exact=False)
+    symbol: str
+    text: str
+    style: str
+    swatch: bool = False  # a partition: drawn as its background, not as its symbol
 
 
-def board_for(domain: str, map_text: str, known: Sequence[Domain] = ()) -> Board:
-    """The board of a ``RunStart``: its map text parsed (the world's own map: no second
-    cell rule); a map that does not parse is drawn by the fallback rule."""
-    for d in known:
-        if d.to_text() == map_text:
-            return Board.from_domain(d)
-    try:
-        return Board.from_domain(parse_map(map_text, source=f"RunStart of {domain}"))
-    except MapError:
-        _, _, tail = map_text.partition("\ngrid:\n")
-        grid = [ln.strip() for ln in tail.splitlines() if ln.startswith("    ")]
-        return Board.from_grid(grid, domain)
+def partition_styles(d: Domain) -> dict[str, str]:
+    """A background per partition symbol, for maps with two or more partitions."""
+    if len(d.partitions) < 2:
+        return {}
+    return {
+        p.symbol: "on " + _PARTITION_BACKGROUNDS[i % len(_PARTITION_BACKGROUNDS)]
+        for i, p in enumerate(d.partitions)
+    }
+
+
+def map_key(d: Domain) -> tuple[KeyEntry, ...]:
+    """Every symbol on this map's grid (legend order), then every partition in its
+    regions, each with its dynamics, drawn as a swatch of its background (partition
+    symbols live in the ``regions:`` grid and may repeat grid symbols)."""
+    used = set("".join(d.grid))
+    out = [
+        KeyEntry(s.symbol, _symbol_text(s, d), _symbol_style(s, d))
+        for s in d.legend
+        if s.symbol in used
+    ]
+    backgrounds = partition_styles(d)
+    if backgrounds and d.regions is not None:
+        walls = {s.symbol for s in d.legend if s.kind == "wall"}
+        in_use = {
+            rc
+            for g, reg in zip(d.grid, d.regions, strict=True)
+            for gc, rc in zip(g, reg, strict=True)
+            if gc not in walls
+        }
+        for p in d.partitions:
+            if p.symbol in in_use:
+                failure = d.failure if p.failure is None else p.failure
+                moves = f", NSEW->{p.moves}" if p.moves != "NSEW" else ""
+                text = f"region {p.name}: failure {failure:g}{moves}"
+                out.append(KeyEntry(p.symbol, text, backgrounds[p.symbol], swatch=True))
+    return tuple(out)
 
 
 # ----------------------------------------------------------------------------- agents
 
 
+def assign_glyphs(kinds: Mapping[str, str], reserved: Iterable[str]) -> dict[str, str]:
+    """One glyph per agent, never a symbol of the map (``reserved``) nor another agent's:
+    a letter of its name (upper case first for an observer or an agent with both parts,
+    lower case first for a mentor), else a digit or a sign."""
+    used = set(reserved)
+    out = {}
+    for name, kind in kinds.items():
+        letters = [ch for ch in name if ch.isalpha()]
+        first = str.lower if kind == "mentor" else str.upper
+        other = str.upper if kind == "mentor" else str.lower
+        candidates = [f(ch) for ch in letters for f in (first, other)] + list(_GLYPH_POOL)
+        glyph = next((c for c in candidates if c not in used), "?")
+        used.add(glyph)
+        out[name] = glyph
+    return out
+
+
 @dataclass(slots=True)
 class AgentView:
-    """What the watcher knows of one agent."""
+    """What the watcher knows of one agent in the current run."""
 
     name: str
-    kind: str  # observer | mentor | both | "" (not announced: attached mid-run)
-    letter: str
+    kind: str
+    role: str
+    glyph: str
+    colour: str
+    rewards: FloatArray | None = None  # R of the agent's role, by its state
     state: int | None = None
     active: bool = True
-    env_return: float = 0.0  # Σ of GameEnd.returns over this run's games seen
-    paid: float = 0.0  # side payments made (transfer events)
+    game_sum: float | None = None  # Σr of this game, None if some step was missed
+    counted_t: int | None = None  # the last step whose state is in game_sum
+    moving: bool = True  # it was active at counted_t (so the next state is an entry)
+    last_return: float | None = None  # the world's return of the last game seen
+    run_return: float = 0.0  # Σ of GameEnd.returns over this run's games seen
+    paid: float = 0.0  # accepted side payments made (Transfer events)
     received: float = 0.0
     alive: bool | None = None  # its liveliness token: None = not seen
 
+    @property
+    def style(self) -> str:
+        return f"bold black on {self.colour}"
 
-def assign_letter(name: str, kind: str, used: set[str]) -> str:
-    """The agent's letter: the first letter of its name not yet taken, upper case for
-    observers (and agents with both parts), lower case for mentors; then a digit."""
-    lower = kind == "mentor"
-    for ch in name:
-        if ch.isalpha():
-            letter = ch.lower() if lower else ch.upper()
-            if letter not in used:
-                return letter
-    for digit in "123456789":
-        if digit not in used:
-            return digit
-    return "?"
+    def reward(self, s: int) -> float | None:
+        if self.rewards is None or not 0 <= s < self.rewards.shape[0]:
+            return None
+        return float(self.rewards[s])
 
 
 # ------------------------------------------------------------------------------ events
 
 
-def _num(value: object) -> str:
-    if isinstance(value, bool):
-        return str(value)
-    if isinstance(value, float):
-        return f"{value:.2f}"
-    if isinstance(value, int):
-        return str(value)
-    return str(value)[:40]
+def _cell(d: Domain | None, role: str, s_or_cell: int, *, is_cell: bool) -> str:
+    """``(row, col)`` of a cell (or of a state of ``role``), ``#k`` if no map says."""
+    if d is not None:
+        try:
+            r, c = d.cells[s_or_cell] if is_cell else d.cell_of(role, s_or_cell)
+            return f"({int(r)},{int(c)})"
+        except (IndexError, KeyError, ValueError):
+            pass
+    return f"#{s_or_cell}" if is_cell else f"s={s_or_cell}"
 
 
-def format_event(msg: WorldEvent, board: Board | None = None) -> str:
-    """One log line: ``g12 Offer    alice -> bob  cell (2,0)  price 2.50  probe 0  [c-1]``
-    (games counted from 1, as in the status line; cells as (row, col) when placeable)."""
+def format_event(msg: WorldEvent, d: Domain | None = None) -> str:
+    """One log line, ``g0   offer     observer -> mentor at (0,5) for 2.29 [id]``:
+    the game (from 0), what happened, its terms, the contract id last."""
     e = msg.event
-    head = f"g{msg.game + 1:<3} {type(e).__name__:<8} "
 
-    def cell(v: int) -> str:
-        pos = board.position(v) if board is not None else None
-        return f"({pos[0]},{pos[1]})" if pos is not None else f"#{v}"
+    def line(what: str, text: str, cid: str = "") -> str:
+        tail = f" [{cid}]" if cid else ""
+        return f"g{msg.game:<3} {what:<9} {text}{tail}"
 
     if isinstance(e, Offer | Contract):
-        text = f"{e.observer} -> {e.mentor}  cell {cell(e.cell)}  price {_num(e.price)}"
-        if isinstance(e, Offer):
-            text += f"  probe {e.probe}"
-        return f"{head}{text}  [{e.contract_id}]"
+        where = _cell(d, "", e.cell, is_cell=True)
+        terms = f"{e.observer} -> {e.mentor} at {where} for {e.price:.2f}"
+        return line("offer" if isinstance(e, Offer) else "contract", terms, e.contract_id)
     if isinstance(e, Answer):
-        return f"{head}{e.contract_id} ({e.reason})"
+        verdict = "accepted" if e.accepted else f"rejected ({e.reason})"
+        return line("answer", verdict, e.contract_id)
     if isinstance(e, Attestation):
-        return f"{head}the mentor passed the cell at step {e.t}  [{e.contract_id}]"
+        return line("attested", f"the mentor passed the cell at step {e.t}", e.contract_id)
     if isinstance(e, Transfer):
-        return f"{head}{e.payer} -> {e.payee}  {_num(e.amount)}  [{e.contract_id}]"
+        return line("transfer", f"{e.payer} -> {e.payee}  {e.amount:.2f}", e.contract_id)
     if isinstance(e, TransferReceipt):
-        return f"{head}{e.payer}: {e.reason}  [{e.contract_id}]"
+        return line("refused", f"transfer of {e.payer}: {e.reason}", e.contract_id)
     if isinstance(e, Settled):
-        return f"{head}{e.outcome}  paid {_num(e.paid)}  [{e.contract.contract_id}]"
-    return f"{head}{e.agent} {e.what}: {e.reason[:120]}"
+        text = f"{e.outcome.upper()}  paid {e.paid:.2f}"
+        return line("settled", text, e.contract.contract_id)
+    assert isinstance(e, BadMessage)  # the last member of the Event union
+    return line("dropped", f"{e.what} of {e.agent}: {e.reason}"[:200])
 
 
 # ------------------------------------------------------------------------------- state
@@ -245,143 +308,228 @@ def format_event(msg: WorldEvent, board: Board | None = None) -> str:
 
 @dataclass
 class WatchState:
-    """Everything a frame shows, built from the world's monitor messages only (sans-I/O).
+    """Everything a frame or a plain line shows, from the world's monitor messages only.
 
-    Messages may arrive out of order across the three keys (one callback thread per
-    subscriber): positions follow a (game, t) clock and a stale one is ignored; each
-    game's returns are counted once.
+    Messages arrive on three keys (one callback thread per subscriber), so their order
+    across keys is not guaranteed: positions follow a (game, t) clock and a stale one is
+    ignored; each game's returns are counted once; messages of another run than the
+    current ``RunStart``'s are ignored. ``every`` > 0 adds a line of positions every
+    that many steps (the plain mode's ``--every``).
     """
 
     run: str  # the key run id (``--run``)
-    board: Board | None = None
-    max_events: int = MAX_EVENTS
-    known: tuple[Domain, ...] = ()  # domains to match a RunStart's grid against first
-    run_id: str = ""  # RunStart.run_id: <experiment>__<condition>__seed<k>
-    n_games: int | None = None
+    every: int = 0
+    max_log: int = MAX_LOG
+    world: str = "unseen"  # unseen | up | gone
+    start: RunStart | None = None
+    domain: Domain | None = None
+    map_error: str = ""
+    agents: dict[str, AgentView] = field(default_factory=dict)
+    shared_glyph: str = "&"
+    run_id: str = ""  # the run the latest messages belong to
     game: int | None = None
     t: int | None = None
     game_over: bool = False
-    agents: dict[str, AgentView] = field(default_factory=dict)
+    games_seen: int = 0  # GameEnds of this run
     contract_cells: set[int] = field(default_factory=set)
-    events: deque[str] = field(init=False)
-    world: str = "unseen"  # unseen | up | gone
+    log: deque[str] = field(init=False)
     present: dict[str, bool] = field(default_factory=dict)  # agents' tokens by name
-    steps_seen: int = 0
-    bad: int = 0  # undecodable or malformed samples (dropped and counted)
+    bad: int = 0  # undecodable samples and unusable maps (dropped and counted)
     _clock: tuple[int, int] = (-1, -1)
-    _ended_games: set[int] = field(default_factory=set)
+    _ended: set[int] = field(default_factory=set)
 
     def __post_init__(self) -> None:
-        self.events = deque(maxlen=self.max_events)
+        self.log = deque(maxlen=self.max_log)
 
     @property
     def ended(self) -> bool:
         """The world's token was seen and is gone: the run is over (or the world died)."""
         return self.world == "gone"
 
+    @property
+    def mid_run(self) -> bool:
+        """Messages of a run arrived, but not its RunStart: no map to draw yet."""
+        return self.start is None and bool(self.run_id)
+
     # -- inputs ------------------------------------------------------------------------
 
-    def apply(self, msg: object) -> bool:
-        """Take one decoded monitor message into account; False if it is not one."""
+    def apply(self, msg: Message) -> list[str]:
+        """Take one decoded monitor message into account; the log lines it adds."""
         if isinstance(msg, RunStart):
-            self._run_start(msg)
-        elif isinstance(msg, GameStart):
-            self._positions(msg.game, -1, msg.states, set(msg.states), start=True)
+            return self._note(self._run_start(msg))
+        if not isinstance(msg, GameStart | StepRequest | GameEnd | WorldEvent):
+            return []
+        if self.start is not None and msg.run_id != self.start.run_id:
+            return []  # a late message of the previous (condition, seed)
+        self.run_id = msg.run_id
+        if isinstance(msg, GameStart):
+            lines = self._positions(msg.game, -1, msg.states, set(msg.states))
         elif isinstance(msg, StepRequest):
-            self.steps_seen += 1
-            self._positions(msg.game, msg.t, msg.states, set(msg.active))
+            lines = self._positions(msg.game, msg.t, msg.states, set(msg.active))
         elif isinstance(msg, GameEnd):
-            self._game_end(msg)
-        elif isinstance(msg, WorldEvent):
-            self._event(msg)
+            lines = self._game_end(msg)
         else:
-            return False
-        return True
+            lines = self._event(msg)
+        return self._note(lines)
 
-    def apply_liveliness(self, role: str, name: str, alive: bool) -> bool:
-        """A liveliness token appeared (``alive``) or went; True if the frame changes."""
+    def apply_liveliness(self, role: str, name: str, alive: bool) -> list[str]:
+        """A liveliness token appeared (``alive``) or went; the log lines it adds."""
         if role == "world":
-            before = self.world
-            if alive:
+            if alive and self.world != "up":
                 self.world = "up"
-            elif self.world == "up":
+                return self._note([f"world up: run {self.run}"])
+            if not alive and self.world == "up":
                 self.world = "gone"
-            return self.world != before
+                gone = (
+                    f"world gone: the world of run {self.run} left (the run is over or it stopped)"
+                )
+                return self._note([gone])
+            return []
         self.present[name] = alive
         agent = self.agents.get(name)
-        if agent is None or agent.alive == alive:
-            return False
-        agent.alive = alive
-        return True
+        if agent is not None:
+            agent.alive = alive
+        return []
 
-    def note_bad(self) -> None:
+    def note_bad(self, key: str, err: ProtocolError) -> list[str]:
+        """A sample that did not decode: counted and dropped; the first few are logged
+        (a flood of garbage must not flood the log)."""
         self.bad += 1
+        if self.bad > MAX_BAD_LOGGED:
+            return []
+        more = "; further ones are only counted" if self.bad == MAX_BAD_LOGGED else ""
+        return self._note([f"dropped a bad message on {key}: {err}"[:300] + more])
 
     # -- internals -----------------------------------------------------------------------
 
-    def _run_start(self, msg: RunStart) -> None:
-        self.board = board_for(msg.domain, msg.map_text, self.known)
-        self.run_id, self.n_games = msg.run_id, msg.n_games
-        self.game, self.t, self.game_over = None, None, False
-        self._clock, self._ended_games = (-1, -1), set()
-        self.contract_cells = set()
-        self.agents = {}
-        self._add_agents(msg.agents)
-        self.events.append(
-            f"== {msg.run_id}: {msg.domain}, {len(msg.agents)} agents, {msg.n_games} games"
-        )
+    def _note(self, lines: list[str]) -> list[str]:
+        self.log.extend(lines)
+        return lines
 
-    def _add_agents(self, kinds: Mapping[str, str]) -> None:
-        used = {a.letter for a in self.agents.values()}
-        for name, kind in kinds.items():
-            if name not in self.agents:
-                letter = assign_letter(name, kind, used)
-                used.add(letter)
-                self.agents[name] = AgentView(name, kind, letter, alive=self.present.get(name))
+    def _run_start(self, msg: RunStart) -> list[str]:
+        self.start, self.run_id = msg, msg.run_id
+        self.game, self.t, self.game_over, self.games_seen = None, None, False, 0
+        self._clock, self._ended, self.contract_cells = (-1, -1), set(), set()
+        try:
+            self.domain, self.map_error = parse_map(msg.map_text, source="RunStart.map_text"), ""
+        except MapError as err:
+            self.domain, self.map_error = None, str(err)
+            self.bad += 1
+        symbols = {s.symbol for s in self.domain.legend} if self.domain else set()
+        glyphs = assign_glyphs({a: str(k) for a, k in msg.agents.items()}, symbols)
+        self.agents = {}
+        for i, (name, kind) in enumerate(msg.agents.items()):
+            role = msg.roles.get(name, "")
+            self.agents[name] = AgentView(
+                name, str(kind), role, glyphs[name], _AGENT_COLOURS[i % len(_AGENT_COLOURS)],
+                rewards=self._rewards(role), alive=self.present.get(name),
+            )  # fmt: skip
+        taken = symbols | set(glyphs.values())
+        self.shared_glyph = next((c for c in _SHARED_POOL if c not in taken), "?")
+        size = "x".join(map(str, self.domain.shape)) if self.domain else "?"
+        return [
+            f"== run {msg.run_id}: experiment {msg.experiment}, condition {msg.condition}, "
+            f"seed {msg.seed}; domain {msg.domain} {size}; {_games(msg.n_games)}"
+        ]
+
+    def _rewards(self, role: str) -> FloatArray | None:
+        if self.domain is None:
+            return None
+        try:
+            return self.domain.mdp(role).R
+        except KeyError:  # a role the map does not have: positions only
+            return None
+
+    def where(self, a: AgentView) -> str:
+        """An agent's cell as ``(row, col)``, ``-`` before its first state."""
+        if a.state is None:
+            return "-"
+        return _cell(self.domain, a.role, a.state, is_cell=False)
+
+    def cell_index(self, a: AgentView) -> int | None:
+        if a.state is None or self.domain is None:
+            return None
+        try:
+            return self.domain.project(a.role, a.state)
+        except (KeyError, ValueError):
+            return None
 
     def _positions(
-        self,
-        game: int,
-        t: int,
-        states: Mapping[str, int],
-        active: set[str],
-        *,
-        start: bool = False,
-    ) -> bool:
+        self, game: int, t: int, states: Mapping[str, int], active: set[str]
+    ) -> list[str]:
         if (game, t) < self._clock:
-            return False  # a late sample of an earlier step
+            return []  # a late sample of an earlier step
         self._clock = (game, t)
-        self._add_agents(dict.fromkeys(states, ""))
-        if start or game != self.game:
+        lines = []
+        if game != self.game:
             self.contract_cells = set()
+            for a in self.agents.values():
+                a.game_sum, a.counted_t = None, None
         self.game, self.t, self.game_over = game, max(t, 0), False
-        for name, a in self.agents.items():
-            if name in states:
-                a.state = int(states[name])
-            a.active = name in active
-        return True
+        for name, s in states.items():
+            if (view := self.agents.get(name)) is not None:
+                self._count(view, t, int(s), name in active)
+        if t < 0:
+            where = "  ".join(f"{a.name} {self.where(a)}" for a in self.agents.values())
+            lines.append(f"g{game:<3} {'start':<9} {where}".rstrip())
+        elif self.every and t > 0 and t % self.every == 0:
+            lines.append(self.step_line())
+        return lines
 
-    def _game_end(self, msg: GameEnd) -> None:
-        if msg.game not in self._ended_games:
-            self._ended_games.add(msg.game)
-            self._add_agents(dict.fromkeys(msg.returns, ""))
-            for name, r in msg.returns.items():
-                self.agents[name].env_return += float(r)
-        if (msg.game, _AFTER_GAME) < self._clock:
+    def _count(self, a: AgentView, t: int, s: int, active: bool) -> None:
+        """Σr: the start state's reward at GameStart (t = -1 here), then the reward of
+        each state entered by a move (a state one step after one where it was active)."""
+        a.state = s
+        if t < 0:
+            a.game_sum, a.counted_t, a.moving = a.reward(s), 0, True
             return
+        if a.counted_t is None or a.game_sum is None:
+            a.active = active
+            return  # attached mid-game: this game's sum is unknown
+        if t == a.counted_t + 1 and a.moving:
+            r = a.reward(s)
+            a.game_sum = None if r is None else a.game_sum + r
+        elif t != a.counted_t and t != a.counted_t + 1:
+            a.game_sum = None  # a step was missed
+        a.counted_t, a.moving, a.active = t, active, active
+
+    def step_line(self) -> str:
+        """``g0   t=10      observer (2,1) sum -0.40  mentor (3,2) sum -0.40`` (ASCII: plain
+        mode output may go to any file)."""
+        parts = [f"{a.name} {self.where(a)} sum {_sum(a)}" for a in self.agents.values()]
+        return f"g{self.game:<3} {f't={self.t}':<9} " + "  ".join(parts)
+
+    def _game_end(self, msg: GameEnd) -> list[str]:
+        first = msg.game not in self._ended
+        if first:
+            self._ended.add(msg.game)
+            self.games_seen += 1
+        for name, r in msg.returns.items():
+            if (view := self.agents.get(name)) is not None and first:
+                view.last_return = float(r)
+                view.run_return += float(r)
+        if (msg.game, _AFTER_GAME) < self._clock:
+            return []
         self._clock = (msg.game, _AFTER_GAME)
-        self._add_agents(dict.fromkeys(msg.histories, ""))
         self.game, self.game_over = msg.game, True
         self.t = max((len(h) - 1 for h in msg.histories.values()), default=self.t or 0)
         for name, h in msg.histories.items():
-            if h:
-                self.agents[name].state = int(h[-1])
-            self.agents[name].active = False
-        totals = "  ".join(f"{n} {float(r):+.2f}" for n, r in msg.returns.items())
-        self.events.append(f"g{msg.game + 1:<3} {'end':<8} {totals}")
+            a = self.agents.get(name)
+            if a is None or not h:
+                continue
+            a.state, a.active = int(h[-1]), False
+            rewards = [a.reward(int(s)) for s in h]
+            a.game_sum = None if None in rewards else sum(r for r in rewards if r is not None)
+        if not first:
+            return []
+        parts = []
+        for name, r in msg.returns.items():
+            a = self.agents.get(name)
+            more = f" at {self.where(a)}" if a is not None else ""
+            parts.append(f"{name} {_money(float(r))}{more}")
+        return [f"g{msg.game:<3} {'end':<9} {self.t} steps  " + "  ".join(parts)]
 
-    def _event(self, msg: WorldEvent) -> None:
-        self.events.append(format_event(msg, self.board))
+    def _event(self, msg: WorldEvent) -> list[str]:
         e = msg.event
         if isinstance(e, Transfer):
             payer, payee = self.agents.get(e.payer), self.agents.get(e.payee)
@@ -391,101 +539,263 @@ class WatchState:
                 payee.received += e.amount
         elif isinstance(e, Contract) and msg.game == self.game and not self.game_over:
             self.contract_cells.add(e.cell)
+        return [format_event(msg, self.domain)]
 
 
-# ------------------------------------------------------------------------------ render
+def _games(n: int) -> str:
+    """``3 games (0-2)``: games are numbered from 0, as on the wire and in every file."""
+    if n == 1:
+        return "1 game (0)"
+    return f"{n} games (0-{n - 1})" if n else "0 games"
 
 
-def status_line(state: WatchState) -> str:
-    """``fig2b__control__seed1  game 12/300  step 37`` (games from 1, steps as on the
-    wire, from 0), or what the watcher is waiting for."""
-    name = state.run_id or state.run
-    if state.game is None:
-        if state.world == "unseen":
-            text = f"{name}  waiting for the world"
-        elif state.run_id:
-            text = f"{name}  starting: {state.n_games} games"
+def _sum(a: AgentView) -> str:
+    return "?" if a.game_sum is None else _money(a.game_sum)
+
+
+# ---------------------------------------------------------------------------- plain
+
+
+def _pack(items: Sequence[str], width: int, indent: str) -> list[str]:
+    """``items`` two spaces apart, as many to a line of ``width`` as fit."""
+    lines: list[str] = []
+    for item in items:
+        if lines and len(lines[-1]) + 2 + len(item) <= width:
+            lines[-1] += "  " + item
         else:
-            text = f"{name}  world up, waiting for the run to start"
-    else:
-        total = "?" if state.n_games is None else str(state.n_games)
-        text = f"{name}  game {state.game + 1}/{total}  step {state.t}"
-        if state.game_over:
-            text += "  (game over)"
-    if state.world == "gone":
-        text += "  (world gone)"
-    if state.bad:
-        text += f"  ({state.bad} bad messages dropped)"
-    return text
-
-
-def grid_lines(state: WatchState) -> list[str]:
-    """The board with contract cells and agents overlaid (``&``: several agents)."""
-    board = state.board
-    if board is None:
-        return []
-    canvas = [list(row) for row in board.rows]
-
-    def put(cell: int | None, ch: str) -> None:
-        pos = board.position(cell) if cell is not None else None
-        if pos is not None and pos[0] < len(canvas) and pos[1] < len(canvas[pos[0]]):
-            canvas[pos[0]][pos[1]] = ch
-
-    for contract_cell in state.contract_cells:
-        put(contract_cell, CONTRACT)
-    count: dict[int, int] = {}
-    for a in state.agents.values():
-        cell = board.cell_of(a.state) if a.state is not None else None
-        if cell is not None:
-            count[cell] = count.get(cell, 0) + 1
-            put(cell, a.letter if count[cell] == 1 else SHARED)
-    return ["".join(row) for row in canvas]
-
-
-def legend_lines(state: WatchState) -> list[str]:
-    """One line per agent (letter, name, kind, cell, cumulative return and payments),
-    then the key of the symbols."""
-    if not state.agents:
-        return []
-    width = max(len(a.name) for a in state.agents.values())
-    kind_w = max(len(a.kind) for a in state.agents.values())
-    lines = []
-    for a in state.agents.values():
-        if a.state is None:
-            where = "-"
-        elif state.board is not None and (cell := state.board.cell_of(a.state)) is not None:
-            pos = state.board.position(cell)
-            where = f"({pos[0]},{pos[1]})" if pos else f"s={a.state}"
-        else:
-            where = f"s={a.state}"
-        line = f"{a.letter} {a.name:<{width}} {a.kind:<{kind_w}}  {where:<8}"
-        line += f"  return {a.env_return:+.2f}  payments {a.received - a.paid:+.2f}"
-        if not a.active and a.state is not None:
-            line += "  done"
-        if a.alive is False:
-            line += "  gone"
-        lines.append(line)
-    if state.board is not None:
-        lines.append(f"{WALL} wall  {WARP} warp  {CONTRACT} contract cell  {SHARED} agents share")
+            lines.append(indent + item)
     return lines
 
 
-def render(state: WatchState, width: int, height: int) -> list[str]:
-    """A text frame of at most ``height`` lines of at most ``width`` characters: the
-    status line, the grid, the legend, then as many of the latest events as fit (newest
-    last). What does not fit is cut: events first, then the legend, then grid rows."""
-    width, height = max(1, width), max(1, height)
-    out = [status_line(state)]
-    out += grid_lines(state)[: height - 1]
-    out += legend_lines(state)[: height - len(out)]
-    room = height - len(out)
-    if room >= 2 and state.events:
-        out.append("events:")
-        out += list(state.events)[-(room - 1) :]
-    return [line[:width] for line in out]
+def run_lines(state: WatchState, width: int = 80) -> list[str]:
+    """The plain mode's picture of a run, printed once after its banner: the map as
+    sent (its regions beside it), its key, and every agent with its glyph, kind and
+    role, in lines of at most ``width`` where the map allows."""
+    d = state.domain
+    if d is None:
+        return [f"   (the map does not parse: {state.map_error})"] if state.map_error else []
+    regions = d.regions if d.regions is not None and len(d.partitions) > 1 else None
+    out = [f"   {row}" + (f"   {regions[i]}" if regions else "") for i, row in enumerate(d.grid)]
+    key = [f"{k.symbol} {k.text}" for k in map_key(d)]
+    agents = [f"{a.glyph} {a.name} ({a.kind}, role {a.role})" for a in state.agents.values()]
+    return [*out, *_pack(key, width, "   "), *_pack(agents, width, "   agents: ")]
 
 
-# ------------------------------------------------------------------------------- shell
+def plain_lines(state: WatchState, msg: Message) -> list[str]:
+    """What the plain mode prints for one message: its log lines, and a run's picture
+    after the run's banner."""
+    lines = state.apply(msg)
+    if isinstance(msg, RunStart):
+        lines += run_lines(state)
+    return lines
+
+
+# ------------------------------------------------------------------------------ frame
+
+
+def _header(state: WatchState, paused: bool, keys_hint: bool) -> list[Text]:
+    """The run (from its RunStart: drawn once, not per game), where it stands now, and
+    what the watcher waits for, if it waits."""
+    s = state.start
+    top = Text("ail watch ", style="bold", no_wrap=True, overflow="ellipsis")
+    if s is None:
+        top.append(f"run {state.run}")
+    else:
+        size = "x".join(map(str, state.domain.shape)) if state.domain else "?"
+        top.append(s.run_id, style="bold")
+        top.append(f" · {s.domain} {size} · {_games(s.n_games)}")
+    parts: list[tuple[str, str]] = []  # (text, style), joined by " · "
+    note = ""
+    if state.world == "unseen" and not state.run_id:
+        parts.append(("waiting for the world", ""))
+        note = f"(its liveliness token {keys.alive(state.run, 'world', 'world')})"
+    elif s is None:
+        parts.append(("world up", ""))
+        note = (
+            "attached mid-run: the map comes with the next RunStart (the world sends one "
+            "per condition and seed)"
+            if state.mid_run
+            else "waiting for the run to start"
+        )
+    if state.game is not None:
+        parts.append((f"game {state.game} · step {state.t}", ""))
+        if state.game_over:
+            parts.append(("game over", ""))
+    elif s is not None:
+        parts.append(("starting", ""))
+    if state.ended:
+        parts.append(("world gone", "bold red"))
+    if state.bad:
+        parts.append((f"{state.bad} bad messages dropped", "yellow"))
+    now = Text(no_wrap=True, overflow="ellipsis")
+    for i, (text, style) in enumerate(parts):
+        now.append(" · " if i else "")
+        now.append(text, style=style)
+    if paused:
+        now.append("  PAUSED (the run goes on)", style="reverse bold")
+    if keys_hint:
+        now.append("  space " + ("resume" if paused else "pause") + ", q quit", style="dim")
+    return [top, now, *([Text(note, style="dim")] if note else [])]
+
+
+def board_text(state: WatchState) -> Text | None:
+    """The grid with the agents overlaid (their glyph and colour; ``shared_glyph`` for
+    several on one cell), contract cells underlined, partitions as backgrounds."""
+    d = state.domain
+    if d is None:
+        return None
+    styles = {s.symbol: _symbol_style(s, d) for s in d.legend}
+    backgrounds = partition_styles(d)
+    on_cell: dict[int, list[AgentView]] = {}
+    for a in state.agents.values():
+        k = state.cell_index(a)
+        if k is not None:
+            on_cell.setdefault(k, []).append(a)
+    text = Text(no_wrap=True, overflow="crop")
+    cell_id = {(int(r), int(c)): k for k, (r, c) in enumerate(d.cells)}
+    for r, row in enumerate(d.grid):
+        if r:
+            text.append("\n")
+        for c, ch in enumerate(row):
+            bg = backgrounds.get(d.regions[r][c], "") if d.regions is not None else ""
+            k = cell_id.get((r, c))
+            here = on_cell.get(k, []) if k is not None else []
+            if len(here) == 1:
+                text.append(here[0].glyph, style=here[0].style)
+            elif here:
+                text.append(state.shared_glyph, style="bold black on white")
+            else:
+                under = f" {CONTRACT_STYLE}" if k in state.contract_cells else ""
+                text.append(ch, style=f"{styles.get(ch, '')} {bg}{under}".strip())
+    return text
+
+
+def _key(state: WatchState) -> list[Text]:
+    """The map's key, then the board's own marks."""
+    d = state.domain
+    if d is None:
+        return []
+    out = []
+    for k in map_key(d):
+        t = Text("  ", style=k.style) if k.swatch else Text()
+        t.append(k.symbol, style="" if k.swatch else k.style)
+        t.append(f" {k.text}")
+        out.append(t)
+    marks = Text(state.shared_glyph, style="bold black on white")
+    marks.append(" agents sharing a cell, ")
+    marks.append("underlined", style=CONTRACT_STYLE)
+    marks.append(" a contract's cell")
+    return [*out, marks]
+
+
+def _agents(state: WatchState) -> Table | None:
+    if not state.agents:
+        return None
+    table = Table(box=None, pad_edge=False, padding=(0, 1), header_style="bold")
+    for name in ("", "agent", "kind", "role", "at", "Σr"):
+        table.add_column(name, no_wrap=True, overflow="ellipsis", max_width=14)
+    table.add_column(f"return ({state.games_seen} games)", justify="right", no_wrap=True)
+    table.add_column("payments", justify="right", no_wrap=True)
+    table.add_column("", no_wrap=True)
+    for a in state.agents.values():
+        status = "gone" if a.alive is False else ("done" if not a.active else "")
+        table.add_row(
+            Text(a.glyph, style=a.style), a.name, a.kind, a.role, state.where(a), _sum(a),
+            _money(a.run_return), _money(a.received - a.paid), status,
+        )  # fmt: skip
+    return table
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One screen of the live view, fitted to the console it is rendered on: header,
+    board and key (side by side when they fit), agents, then the newest log lines in
+    whatever height is left (a board taller than the console is cut at the bottom)."""
+
+    state: WatchState
+    paused: bool = False
+    keys_hint: bool = False
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        width, height = options.max_width, options.height or options.max_height
+        parts: list[Any] = list(_header(self.state, self.paused, self.keys_hint))
+        board, key = board_text(self.state), _key(self.state)
+        if board is not None:
+            columns = Columns(key, padding=(0, 3))
+            board_width = max((len(row) for row in board.plain.split("\n")), default=0)
+            side = board_width + 3 + max((k.cell_len for k in key), default=0)
+            if side <= width:
+                grid = Table.grid(padding=(0, 3))
+                grid.add_column(no_wrap=True)
+                grid.add_column()
+                grid.add_row(board, columns)
+                parts.append(grid)
+            else:
+                parts += [board, columns]
+        elif self.state.map_error:
+            parts.append(Text(f"the map does not parse: {self.state.map_error}", style="red"))
+        agents = _agents(self.state)
+        if agents is not None:
+            parts += [agents, Text(COLUMN_NOTE, style="dim", no_wrap=True, overflow="ellipsis")]
+        lines = console.render_lines(Group(*parts), options.update(height=None), pad=False)
+        lines = lines[:height]
+        for line in lines:
+            yield from line
+            yield Segment.line()
+        room = height - len(lines) - 1
+        if room > 0 and self.state.log:
+            yield Text("log", style="bold underline")
+            for entry in list(self.state.log)[-room:]:
+                yield Text(entry, no_wrap=True, overflow="ellipsis")
+
+
+# ------------------------------------------------------------------------------ shell
+
+
+class Pacer:
+    """At most ``fps`` draws a second, on the caller's clock (sans-I/O)."""
+
+    def __init__(self, fps: float) -> None:
+        self.interval = 1.0 / fps
+        self.next = -math.inf
+
+    def due(self, now: float) -> bool:
+        return now >= self.next
+
+    def wait(self, now: float) -> float:
+        """Seconds until the next draw is due (0 if it is)."""
+        return max(0.0, self.next - now)
+
+    def drew(self, now: float) -> None:
+        self.next = now + self.interval
+
+
+def nothing_answers(args: argparse.Namespace, run: str, waited: float) -> str:
+    """The message for a watcher that saw no world token: what it tried, what to do."""
+    mode = args.mode or "peer"
+    tried = [f"{mode} mode"]
+    if args.connect:
+        tried.append("connecting to " + ", ".join(args.connect))
+    else:
+        tried.append("connecting nowhere (no --connect)")
+    if args.listen:
+        tried.append("listening on " + ", ".join(args.listen))
+    if args.config:
+        tried.append(f"config {args.config}")
+    tried.append("multicast scouting " + ("on" if args.multicast else "off"))
+    endpoint = args.connect[0] if args.connect else "tcp/127.0.0.1:7447"
+    return "\n".join(
+        [
+            f"ail watch: nothing answered within {waited:g} s: no world token at "
+            f"{keys.alive(run, 'world', 'world')}",
+            f"  tried: {', '.join(tried)}",
+            "  no world listens there, or it runs under another run id. Start one with",
+            f"    ail world EXPERIMENT --run {run} --listen {endpoint}",
+            "  or run a whole experiment, which prints the run id and endpoint to watch:",
+            "    ail run EXPERIMENT      (stderr: run <RUN> world <ENDPOINT>)",
+            "  or wait longer: --wait SECONDS (0 waits for ever)",
+        ]
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -504,103 +814,126 @@ class _Token:
     alive: bool
 
 
+@dataclass(frozen=True, slots=True)
+class _Key:
+    """A key pressed on the terminal."""
+
+    char: str
+
+
 class _Stop:
     """What a signal handler queues to wake the main loop."""
 
 
 _STOP: Final = _Stop()
-_Item = _Data | _Token | _Stop
-
-
-class _Screen:
-    """Frames to a text stream: cursor-home redraw on a terminal, appended otherwise."""
-
-    def __init__(self, out: TextIO, ansi: bool) -> None:
-        self.out, self.ansi = out, ansi
-        self.frames = 0
-        self._size = (0, 0)
-
-    def size(self) -> tuple[int, int]:
-        """(columns, lines) to draw in. On a terminal, the terminal's own size (a static
-        ``COLUMNS`` / ``LINES`` in the environment would defeat resizing), one line
-        short so that the last newline does not scroll; else ``shutil``'s answer."""
-        cols, lines = shutil.get_terminal_size(_FALLBACK_SIZE)
-        if self.ansi:
-            with contextlib.suppress(OSError, ValueError):
-                cols, lines = os.get_terminal_size(self.out.fileno())
-            lines -= 1
-        return max(1, cols), max(1, lines)
-
-    def resized(self) -> bool:
-        return self.ansi and self.size() != self._size
-
-    def draw(self, state: WatchState, *, plain: bool = False) -> None:
-        self._size = self.size()
-        lines = render(state, *self._size)
-        if self.ansi and not plain:
-            home = "\x1b[H\x1b[2J" if self.frames == 0 else "\x1b[H"
-            text = home + "".join(f"{line}\x1b[K\n" for line in lines) + "\x1b[J"
-        else:
-            text = "\n".join(lines) + "\n" + ("\n" if not plain else "")
-        self.out.write(text)
-        self.out.flush()
-        self.frames += 1
-
-    def __enter__(self) -> _Screen:
-        if self.ansi:
-            self.out.write("\x1b[?25l")  # hide the cursor while redrawing
-            self.out.flush()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.ansi:
-            with contextlib.suppress(OSError, ValueError):
-                self.out.write("\x1b[?25h")
-                self.out.flush()
+_Item = _Data | _Token | _Key | _Stop
 
 
 @contextlib.contextmanager
-def _signals_to(q: queue.SimpleQueue[_Item]) -> Iterator[list[str]]:
-    """SIGINT / SIGTERM wake the main loop (which then closes the session and returns),
+def _signals_to(q: queue.SimpleQueue[_Item]) -> Iterator[None]:
+    """SIGINT / SIGTERM stop the main loop (which then closes the session and returns),
     instead of raising inside a Zenoh call; the previous handlers are restored after.
-    A ``SimpleQueue``: its ``put`` is safe in a signal handler (``Queue.put`` may deadlock
-    on the lock the interrupted ``get`` holds)."""
-    got: list[str] = []
+    A ``SimpleQueue``: its ``put`` is safe in a signal handler."""
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        got.append(signal.Signals(signum).name)
         q.put(_STOP)
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield got
+        yield
     finally:
         for s, h in old.items():
             signal.signal(s, h)
 
 
-def _decoder(expected: tuple[type, ...]) -> Callable[[bytes], object]:
+@contextlib.contextmanager
+def _keys_to(q: queue.SimpleQueue[_Item], stream: TextIO, enabled: bool) -> Iterator[bool]:
+    """Single keys from a terminal on stdin (cbreak mode, restored after), queued by a
+    thread; yields whether keys are read at all."""
+    try:
+        fd = stream.fileno()
+        enabled = enabled and os.isatty(fd)
+    except (OSError, ValueError):
+        enabled = False
+    if not enabled:
+        yield False
+        return
+    saved = termios.tcgetattr(fd)
+    stop = threading.Event()
+
+    def read() -> None:
+        while not stop.is_set():
+            ready, _, _ = select.select([fd], [], [], 0.1)
+            if ready:
+                data = os.read(fd, 32)
+                if not data:
+                    return
+                for ch in data.decode(errors="replace"):
+                    q.put(_Key(ch))
+
+    tty.setcbreak(fd)
+    reader = threading.Thread(target=read, name="watch-keys", daemon=True)
+    reader.start()
+    try:
+        yield True
+    finally:
+        stop.set()
+        reader.join(1.0)
+        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+
+def _decoder(expected: tuple[type[Message], ...]) -> Callable[[bytes], Message]:
     return lambda data: codec.decode(data, expected)
 
 
-def watch(
-    args: argparse.Namespace,
-    state: WatchState,
-    out: TextIO,
-    notices: TextIO,
-) -> int:
-    """Subscribe, then apply and draw until the world goes, ``--frames``, ``--once`` or
-    a signal. The session is closed however this ends (ZENOH.md)."""
+class _Output:
+    """Where the watch goes: a ``rich.live`` view on a terminal, lines otherwise."""
+
+    def __init__(self, out: TextIO, plain: bool, keys_hint: bool) -> None:
+        self.plain = plain
+        self.out = out
+        self.keys_hint = keys_hint
+        self.console = Console(file=out, highlight=False)
+        self.live: Any = None
+
+    def __enter__(self) -> _Output:
+        if not self.plain:
+            from rich.live import Live
+
+            self.live = Live(console=self.console, auto_refresh=False, redirect_stdout=False,
+                             redirect_stderr=False, vertical_overflow="crop")  # fmt: skip
+            self.live.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.live is not None:
+            self.live.__exit__(None, None, None)
+
+    def lines(self, lines: Sequence[str]) -> None:
+        if self.plain and lines:
+            self.out.write("".join(f"{line}\n" for line in lines))
+            self.out.flush()
+
+    def draw(self, state: WatchState, paused: bool) -> None:
+        if self.live is not None:
+            self.live.update(Frame(state, paused, self.keys_hint), refresh=True)
+
+
+def watch(args: argparse.Namespace, out: TextIO, stdin: TextIO) -> int:
+    """Subscribe, then apply and draw until the world goes, ``q`` or a signal; 1 if no
+    world token was seen within ``--wait`` seconds. The session is closed however this
+    ends (ZENOH.md)."""
     import zenoh
 
     from protocol.zconfig import config_from_args, open_session
 
-    run = state.run
-    ansi = out.isatty() and not args.plain and not args.once
-    interval = 1.0 / args.fps
+    run = args.run
+    plain = args.plain or not out.isatty()
+    state = WatchState(run, every=(args.every or 0) if plain else 0)
+    pacer = Pacer(args.speed)
     q: queue.SimpleQueue[_Item] = queue.SimpleQueue()
     decoders = {
-        keys.game(run): _decoder(_GAME_TYPES),
+        keys.game(run): _decoder((RunStart, GameStart, GameEnd)),
         keys.states(run): _decoder((StepRequest,)),
         keys.events(run): _decoder((WorldEvent,)),
     }
@@ -611,72 +944,88 @@ def watch(
     def on_alive(sample: zenoh.Sample) -> None:
         q.put(_Token(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
-    def take(item: _Item) -> bool:
+    paused = False
+
+    def take(item: _Item, output: _Output) -> bool:
         """Apply one queued item; True if the frame changes."""
+        nonlocal paused
+        if isinstance(item, _Key):
+            if item.char == " ":
+                paused = not paused
+                return True
+            if item.char in "qQ":
+                q.put(_STOP)
+            return False
         try:
             if isinstance(item, _Data):
                 decode = decoders.get(item.key)
-                return decode is not None and state.apply(decode(item.payload))
+                if decode is None:
+                    return False
+                msg = decode(item.payload)
+                output.lines(plain_lines(state, msg) if plain else state.apply(msg))
+                return True
             if isinstance(item, _Token):
                 _run, role, name = keys.parse_alive(item.key)
-                was = state.world
-                changed = state.apply_liveliness(role, name, item.alive)
-                if was == "unseen" and state.world == "up" and not ansi:
-                    print(f"ail watch: attached to the world of run {run}", file=notices,
-                          flush=True)  # fmt: skip
-                return changed
-        except ProtocolError:
-            state.note_bad()
+                output.lines(state.apply_liveliness(role, name, item.alive))
+                return True
+        except ProtocolError as err:
+            output.lines(state.note_bad(item.key if isinstance(item, _Data | _Token) else "", err))
             return True
         return False
 
     with (
-        _signals_to(q) as stopped,
+        _signals_to(q),
         open_session(config_from_args(args)) as session,
-        _Screen(out, ansi) as screen,
+        _keys_to(q, stdin, enabled=not plain) as reading_keys,
+        _Output(out, plain, reading_keys) as output,
     ):
         entities: list[Any] = [session.declare_subscriber(k, on_sample) for k in decoders]
         # declared last: seeing the world's token then means it routes our subscribers
         entities.append(
             session.liveliness().declare_subscriber(keys.alive_all(run), on_alive, history=True)
         )
+        t0 = time.monotonic()
+        size = output.console.size
         try:
-            dirty, next_draw = not args.once, 0.0
-            while not stopped:
-                wait = max(0.0, next_draw - time.monotonic()) if dirty else 0.25
+            dirty, stop, drawn_paused, forced = True, False, False, False
+            while not stop:
+                now = time.monotonic()
                 try:
-                    item = q.get(timeout=wait)
-                    dirty |= take(item)
-                    while not isinstance(item, _Stop):  # drain what is already queued
+                    item = q.get(timeout=pacer.wait(now) if dirty and not paused else 0.25)
+                    while not (stop := isinstance(item, _Stop)):  # and what is queued
+                        dirty |= take(item, output)
                         item = q.get_nowait()
-                        dirty |= take(item)
                 except queue.Empty:
                     pass
-                if stopped:
+                if stop:
                     break
                 if state.ended:  # the world is gone: what was sent is in; last frame
                     with contextlib.suppress(queue.Empty):
                         while True:
-                            take(q.get(timeout=0.1))
-                    screen.draw(state, plain=args.once)
-                    return 0 if state.steps_seen or not args.once else 1
-                if args.once:
-                    if state.steps_seen:
-                        screen.draw(state, plain=True)
-                        return 0
-                    continue
-                if screen.resized():
-                    dirty = True
-                if dirty and time.monotonic() >= next_draw:
-                    screen.draw(state)
-                    dirty, next_draw = False, time.monotonic() + interval
-                    if args.frames is not None and screen.frames >= args.frames:
-                        return 0
-            return 0  # stopped by a signal: a normal way to leave a monitor
+                            take(q.get(timeout=0.1), output)
+                    output.draw(state, paused=False)
+                    return 0
+                if state.world == "unseen" and args.wait and time.monotonic() - t0 > args.wait:
+                    output.draw(state, paused)
+                    raise _NothingAnswers(nothing_answers(args, run, args.wait))
+                if output.console.size != size:
+                    size, forced = output.console.size, True
+                now = time.monotonic()
+                # paused: the frame stays as it was, except to say so, or for a resize
+                want = (dirty and not paused) or paused != drawn_paused or forced
+                if want and not plain and pacer.due(now):
+                    output.draw(state, paused)
+                    pacer.drew(now)
+                    dirty, drawn_paused, forced = False, paused, False
+            return 0  # stopped by a signal or q: a normal way to leave a monitor
         finally:
             for e in reversed(entities):
                 with contextlib.suppress(Exception):  # the session closes them anyway
                     e.undeclare()
+
+
+class _NothingAnswers(Exception):  # noqa: N818 (a way out of the loop, not an error of ours)
+    """No world token within ``--wait``: the message to print."""
 
 
 def _positive_int(text: str) -> int:
@@ -685,14 +1034,21 @@ def _positive_int(text: str) -> int:
     return int(text)
 
 
-def _fps(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and 0 < value <= 1000):
-        raise argparse.ArgumentTypeError(f"expected frames per second in (0, 1000], got {text!r}")
-    return value
+def _number(low: float, high: float, what: str, *, zero: bool = False) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and (low < value <= high or (zero and value == 0))):
+            zero_ok = " or 0" if zero else ""
+            raise argparse.ArgumentTypeError(
+                f"expected {what} in ({low:g}, {high:g}]{zero_ok}, got {text!r}"
+            )
+        return value
+
+    parse.__name__ = what
+    return parse
 
 
 def _run_arg(text: str) -> str:
@@ -708,12 +1064,14 @@ def add_watch_parser(subparsers: Any) -> argparse.ArgumentParser:
 
     p: argparse.ArgumentParser = subparsers.add_parser(
         "watch",
-        help="attach to a running world and draw the grid live",
+        help="attach to a running world and show it live",
         description=(
-            "Attach to a running world over Zenoh (read-only) and draw the grid, every "
-            "agent's position, the game and step, cumulative returns and the negotiation "
-            "events as they happen. `ail run` prints `run <RUN> world <ENDPOINT>` on "
-            "stderr; `ail world` prints `READY <RUN> <ENDPOINT>`."
+            "Attach to a running world over Zenoh (read-only) and show the board (the "
+            "world's own map), every agent, the game and step, running returns, payments "
+            "and the negotiation events as they happen. On a terminal: a live view (space "
+            "pauses, q quits); otherwise, or with --plain: plain lines. `ail run` prints "
+            "`run <RUN> world <ENDPOINT>` on stderr; `ail world` prints "
+            "`READY <RUN> <ENDPOINT>`. Exits 0 when the world's token goes."
         ),
     )
     p.add_argument(
@@ -721,49 +1079,47 @@ def add_watch_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     add_zenoh_args(p)
     p.add_argument(
-        "--domain",
-        default=None,
-        metavar="NAME|FILE",
-        help="the map to draw until a RunStart announces one (when attaching mid-run)",
-    )
-    p.add_argument(
-        "--once", action="store_true", help="print one frame after the first step, then exit"
-    )
-    p.add_argument(
-        "--frames", type=_positive_int, default=None, metavar="N", help="exit after N frames"
+        "--speed",
+        type=_number(0.0, 1000.0, "frames per second"),
+        default=DEFAULT_SPEED,
+        metavar="FPS",
+        help=f"redraw at most FPS times a second (default {DEFAULT_SPEED:g}); the world does "
+        "not wait: states in between are skipped, never queued",
     )
     p.add_argument(
         "--plain",
         action="store_true",
-        help="append plain frames instead of redrawing (the default when not a terminal)",
+        help="plain lines, no terminal control (the default when stdout is not a terminal)",
     )
     p.add_argument(
-        "--fps",
-        type=_fps,
-        default=DEFAULT_FPS,
-        help=f"at most this many frames per second (default {DEFAULT_FPS:g})",
+        "--every",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="plain mode: also a line of every agent's cell and Σr every N steps",
+    )
+    p.add_argument(
+        "--wait",
+        type=_number(0.0, 86400.0, "seconds", zero=True),
+        default=DEFAULT_WAIT,
+        metavar="SECONDS",
+        help=f"how long to wait for the world's token before giving up (default "
+        f"{DEFAULT_WAIT:g}; 0 waits for ever)",
     )
     return p
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
-    """``ail watch``: 0 when the world ends, after ``--frames`` / ``--once``, or on
-    Ctrl-C / SIGTERM; 1 if no session could be opened (or ``--once`` saw no step before
-    the world went); 2 with one precise line for a bad ``--domain`` or Zenoh flag."""
+    """``ail watch``: 0 when the world's token goes, or on q, Ctrl-C or SIGTERM; 1 if no
+    world answered within ``--wait`` or no session could be opened; 2 for a bad Zenoh
+    flag (one precise line)."""
     import zenoh
 
-    known: tuple[Domain, ...] = ()
-    board: Board | None = None
     try:
-        if args.domain is not None:
-            d = load_domain(args.domain)
-            known, board = (d,), Board.from_domain(d)
-    except (MapError, UnknownNameError, FileNotFoundError, ValueError) as err:
-        print(f"ail watch: error: --domain: {err}", file=sys.stderr)
-        return 2
-    state = WatchState(args.run, board=board, known=known)
-    try:
-        return watch(args, state, sys.stdout, sys.stderr)
+        return watch(args, sys.stdout, sys.stdin)
+    except _NothingAnswers as err:
+        print(err, file=sys.stderr)
+        return 1
     except InvalidValueError as err:
         print(f"ail watch: error: {err}", file=sys.stderr)
         return 2

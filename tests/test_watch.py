@@ -1,21 +1,24 @@
-"""``ail watch``: the pure frame (WatchState + render) on hand-built messages, and the
-real command under a pseudo-terminal against a short distributed run.
+"""``ail watch``: the pure part (WatchState, Frame, plain lines) on hand-built messages,
+and the real command under a pseudo-terminal and on a pipe against real processes.
 
-Expected characters are worked out by hand from the grids written here: a state's cell
-is the k-th non-wall, non-warp cell in row-major order (``s % n_cells`` whatever its
-flags), and the display rule is walls ``#``, warps ``*``, start cells ``.``, terminals as
-their map symbol, agents overlaid (upper case observers, lower case mentors).
+Expected text is worked out by hand from the maps written here: a state's cell is the
+k-th non-wall, non-warp cell in row-major order (docs/MAPS.md), rewards are the legend's
+(received on entering a cell, the start cell's at the start), agents are drawn with
+their glyph over the map, games are numbered from 0.
 
-The real tests start every process with ``subprocess`` through the ``procs`` fixture (no
-fork; this process opens no Zenoh session), wait on signals with deadlines (the
-world's READY line, text appearing on the watcher's terminal, a notice in its stderr)
-and leave no process behind.
+The real tests start every process through the ``procs`` fixture (no fork; this
+process opens no Zenoh session), wait on text appearing with deadlines (never a fixed
+sleep), read the terminal through a small VT emulator (:class:`Screen`) so that what
+is asserted is what a person would see, and leave no process behind.
 """
 
 from __future__ import annotations
 
 import argparse
+import codecs
+import csv
 import fcntl
+import io
 import json
 import os
 import pty
@@ -23,329 +26,575 @@ import re
 import signal
 import struct
 import subprocess
-import sys
 import termios
 import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import IO, Any
 
 import pytest
 from conftest import CLI, Child, ProcessGroup, wait_until, write_experiment
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rich.console import Console
 
 from ail.watch import (
-    Board,
+    Frame,
+    Pacer,
     WatchState,
     add_watch_parser,
-    assign_letter,
-    board_for,
-    cmd_watch,
+    assign_glyphs,
+    board_text,
     format_event,
-    render,
+    map_key,
+    nothing_answers,
+    plain_lines,
+    run_lines,
 )
-from mdp.domain import load_domain, parse_map
-from protocol.messages import Contract, GameEnd, GameStart, RunStart, StepRequest, WorldEvent
+from mdp.domain import parse_map
+from protocol.errors import RemoteProtocolError
+from protocol.messages import (
+    Answer,
+    Attestation,
+    BadMessage,
+    Contract,
+    GameEnd,
+    GameStart,
+    Kind,
+    Offer,
+    Reason,
+    RunStart,
+    Settled,
+    StepRequest,
+    Transfer,
+    TransferReceipt,
+    WorldEvent,
+)
+from protocol.negotiation import State
 
 # ------------------------------------------------------------------ hand-built messages
 
-# fallback cells (every cell but '#' and '*', row-major):
-#   (0,1)=0 (0,2)=1 (1,0)=2 (1,2)=3 (2,0)=4 (2,1)=5 (2,2)=6   -> n_cells = 7
-TINY = ("#.T", ".*.", "O..")
-RUN_ID = "exp__cond__seed1"
+# cells (row-major, walls and warps skipped): (0,0)=0 O  (0,1)=1 .  (0,3)=2 T
+#                                            (1,0)=3 +  (1,1)=4 .  (1,2)=5 .  (1,3)=6 M
+# rewards: '.' and the starts -0.1 (step_reward), '+' +0.5, 'T' +2.0
+TINY = """\
+name: tiny
+step_reward: -0.1
+roles:
+    observer
+    mentor
+legend:
+    #  wall
+    .  floor
+    +  floor     reward=0.5
+    T  terminal  reward=2.0
+    ~  warp      to=O
+    O  start     roles=observer
+    M  start     roles=mentor
+grid:
+    O.~T
+    +..M
+"""
+RID = "exp__cond__seed1"
+CID = "obs-g0-mo-p0"
 
 
-def run_start(grid: Sequence[str] = TINY, domain: str = "tiny") -> RunStart:
-    return RunStart(RUN_ID, "exp", "cond", 1, domain, tuple(grid),
-                    {"alice": "observer", "bob": "mentor"}, 300)  # fmt: skip
+def run_start(map_text: str = TINY, run_id: str = RID) -> RunStart:
+    """Agents ``obs`` (glyph 'o': 'O' is the map's start) and ``mo`` (glyph 'm')."""
+    return RunStart(run_id, "exp", "cond", 1, "tiny", map_text,
+                    {"obs": Kind.OBSERVER, "mo": Kind.MENTOR},
+                    {"obs": "observer", "mo": "mentor"}, 3)  # fmt: skip
 
 
-def event(kind: str, game: int = 11, **detail: object) -> WorldEvent:
-    return WorldEvent(RUN_ID, game, kind, json.dumps(detail))
+def step(
+    t: int, obs: int, mo: int, active: Sequence[str] = ("obs", "mo"), game: int = 0
+) -> StepRequest:
+    return StepRequest(RID, game, t, {"obs": obs, "mo": mo}, tuple(active))
 
 
-def started() -> WatchState:
-    """Game 12 of 300 (game 11 on the wire), step 37: alice on cell 5 = (2,1); bob in
-    state 7 + 3 (a flag bit set: aux 1), i.e. cell 3 = (1,2)."""
-    s = WatchState("R")
+def ev(event: Any, game: int = 0, run_id: str = RID) -> WorldEvent:
+    return WorldEvent(run_id, game, event)
+
+
+OFFER = Offer(CID, 0, "obs", "mo", s=5, cell=5, s_m=6, price=1.25, probe=0)
+CONTRACT = Contract.of(OFFER)
+
+
+def playing(every: int = 0) -> WatchState:
+    """Game 0, step 2: obs went O -> '+' (1,0) -> '.' (1,1); mo went M -> T (0,3) at
+    step 1 and stopped there (no longer active)."""
+    s = WatchState("R", every=every)
     s.apply_liveliness("world", "world", True)
-    for msg in (
-        run_start(),
-        GameStart(11, {"alice": 4, "bob": 1}),
-        StepRequest(11, 37, {"alice": 5, "bob": 7 + 3}, ("alice", "bob")),
-    ):
-        assert s.apply(msg)
+    s.apply(run_start())
+    s.apply(GameStart(RID, 0, {"obs": 0, "mo": 6}))
+    s.apply(step(0, 0, 6))
+    s.apply(step(1, 3, 2, active=("obs",)))
+    s.apply(step(2, 4, 2, active=("obs",)))
     return s
 
 
-def test_status_grid_and_letters_on_a_tiny_grid() -> None:
-    frame = render(started(), 80, 30)
-    assert frame[0] == "exp__cond__seed1  game 12/300  step 37"
-    # the unknown domain falls back to the grid as sent: 'O' (a start) stays visible
-    assert frame[1:4] == ["#.T", ".*b", "OA."]
-    assert re.fullmatch(r"A alice observer\s+\(2,1\)\s+return \+0\.00\s+payments \+0\.00",
-                        frame[4])  # fmt: skip
-    assert re.fullmatch(r"b bob\s+mentor\s+\(1,2\)\s+return \+0\.00\s+payments \+0\.00",
-                        frame[5])  # fmt: skip
+def frame_text(state: WatchState, width: int = 80, height: int = 30, **kw: Any) -> list[str]:
+    """The frame as a terminal of that size shows it (trailing blanks dropped)."""
+    console = Console(width=width, height=height, record=True, file=io.StringIO(),
+                      force_terminal=True, color_system="truecolor")  # fmt: skip
+    console.print(Frame(state, **kw))
+    return [line.rstrip() for line in console.export_text().split("\n")][:-1]
 
 
-def test_game_start_positions_then_game_end_positions_and_returns() -> None:
+def test_board_agents_and_running_sums_on_a_tiny_map() -> None:
+    s = playing()
+    frame = frame_text(s)
+    assert frame[0] == "ail watch exp__cond__seed1 · tiny 2x4 · 3 games (0-2)"
+    assert frame[1] == "game 0 · step 2"
+    assert frame[2].startswith("O.~m   ") and frame[3].startswith("+o.M   ")  # by hand
+    text = "\n".join(frame)
+    key = (". floor -0.10", "+ floor +0.50", "T terminal +2.00", "~ warp to O",
+           "O start of observer", "M start of mentor", "& agents sharing a cell")  # fmt: skip
+    for entry in key:
+        assert entry in text, entry
+    assert "# wall" not in text  # no wall on this grid: not in its key
+    rows = {line.split()[1]: line.split() for line in frame if re.match(r"[om]  ", line)}
+    # Σr: obs -0.1 (start) +0.5 ('+') -0.1 ('.') = +0.30; mo -0.1 + 2.0 = +1.90, then done
+    assert rows["obs"] == ["o", "obs", "observer", "observer", "(1,1)", "+0.30", "+0.00", "+0.00"]
+    assert rows["mo"] == ["m", "mo", "mentor", "mentor", "(0,3)", "+1.90", "+0.00", "+0.00", "done"]
+    assert any(line.startswith("Σr: this game, undiscounted (γ is not sent)") for line in frame)
+
+
+def test_agents_are_drawn_in_their_own_colours_and_contract_cells_underlined() -> None:
+    s = playing()
+    s.apply(ev(OFFER))
+    s.apply(ev(CONTRACT))
+    board = board_text(s)
+    assert board is not None and board.plain == "O.~m\n+o.M"
+    console = Console()
+
+    def style(row: int, col: int) -> Any:
+        return board.get_style_at_offset(console, row * 5 + col)
+
+    o, m, contract, floor = style(1, 1), style(0, 3), style(1, 2), style(0, 1)
+    assert o.bgcolor is not None and m.bgcolor is not None and o.bgcolor != m.bgcolor
+    assert floor.bgcolor is None and not floor.underline
+    assert contract.underline  # (1,2) is cell 5, the contract's cell
+    s.apply(GameEnd(RID, 0, {"obs": (0, 3, 4), "mo": (6, 2)}, {"obs": 0.2, "mo": 1.9}))
+    s.apply(GameStart(RID, 1, {"obs": 0, "mo": 6}))
+    assert not style_at(s, 1, 2).underline  # a new game: no contract yet
+
+
+def style_at(s: WatchState, row: int, col: int) -> Any:
+    board = board_text(s)
+    assert board is not None
+    return board.get_style_at_offset(Console(), row * (len(board.plain.split("\n")[0]) + 1) + col)
+
+
+def test_game_end_returns_sums_and_one_line_per_game() -> None:
+    s = playing()
+    # obs: (1,1) -> (1,2) -> M (1,3) -> T (0,3); the last step is only in the histories
+    end = GameEnd(RID, 0, {"obs": (0, 3, 4, 5, 6, 2), "mo": (6, 2)}, {"obs": 1.5, "mo": 1.8})
+    assert s.apply(end) == ["g0   end       5 steps  obs +1.50 at (0,3)  mo +1.80 at (0,3)"]
+    assert s.apply(end) == []  # a duplicate is not counted twice
+    frame = frame_text(s)
+    assert frame[1] == "game 0 · step 5 · game over"
+    assert frame[2].startswith("O.~&   ")  # both on T: the shared glyph
+    row = next(x for x in frame if x.startswith("o  obs"))
+    assert row.split()[4:] == ["(0,3)", "+2.10", "+1.50", "+0.00", "done"]
+    s.apply(GameStart(RID, 1, {"obs": 0, "mo": 6}))
+    s.apply(GameEnd(RID, 1, {"obs": (0, 1), "mo": (6,)}, {"obs": -0.5, "mo": -0.1}))
+    row = next(x for x in frame_text(s) if x.startswith("o  obs"))
+    assert row.split()[5:8] == ["-0.20", "+1.00", "+0.00"]  # Σr -0.1-0.1; 1.5 - 0.5
+    assert "return (2 games)" in "\n".join(frame_text(s))
+
+
+def test_every_event_as_one_line_and_payments() -> None:
+    s = playing()
+    events = (
+        OFFER,
+        Answer(CID, False, Reason.PRICE_TOO_LOW),
+        CONTRACT,
+        Attestation(CID, 3),
+        Transfer(CID, "obs", "mo", 1.25),
+        TransferReceipt(CID, "obs", False, "not_due"),
+        Settled(CONTRACT, State.HONORED, 1.25),
+        BadMessage("obs", "offer", "duplicate contract_id"),
+    )
+    lines = [s.apply(ev(e))[0] for e in events]
+    assert lines == [
+        "g0   offer     obs -> mo at (1,2) for 1.25 [obs-g0-mo-p0]",
+        "g0   answer    rejected (price_too_low) [obs-g0-mo-p0]",
+        "g0   contract  obs -> mo at (1,2) for 1.25 [obs-g0-mo-p0]",
+        "g0   attested  the mentor passed the cell at step 3 [obs-g0-mo-p0]",
+        "g0   transfer  obs -> mo  1.25 [obs-g0-mo-p0]",
+        "g0   refused   transfer of obs: not_due [obs-g0-mo-p0]",
+        "g0   settled   HONORED  paid 1.25 [obs-g0-mo-p0]",
+        "g0   dropped   offer of obs: duplicate contract_id",
+    ]
+    assert format_event(ev(Answer(CID, True, Reason.ACCEPTED), game=12)) == (
+        "g12  answer    accepted [obs-g0-mo-p0]"
+    )
+    assert format_event(ev(OFFER)) == "g0   offer     obs -> mo at #5 for 1.25 [obs-g0-mo-p0]"
+    rows = {x.split()[1]: x.split() for x in frame_text(s) if re.match(r"[om]  ", x)}
+    assert rows["obs"][7] == "-1.25" and rows["mo"][7] == "+1.25"  # payments
+    log = frame_text(s, height=60)
+    assert log[log.index("log") + 1 :][-8:] == lines
+
+
+def test_attached_mid_run_waits_for_the_next_run_start() -> None:
     s = WatchState("R")
-    s.apply(run_start())
-    s.apply(GameStart(0, {"alice": 4, "bob": 1}))
-    assert render(s, 80, 30)[0:4] == [f"{RUN_ID}  game 1/300  step 0", "#.b", ".*.", "A.."]
-    end = GameEnd(0, {"alice": (4, 5, 6), "bob": (1, 1)}, {"alice": 1.0, "bob": 0.5})
-    s.apply(end)
-    s.apply(end)  # a duplicate is not counted twice
-    s.apply(GameStart(1, {"alice": 4, "bob": 1}))
-    s.apply(GameEnd(1, {"alice": (4, 0)}, {"alice": -0.25, "bob": 2.0}))
-    frame = render(s, 80, 30)
-    assert frame[0] == f"{RUN_ID}  game 2/300  step 1  (game over)"
-    assert frame[1:4] == ["#Ab", ".*.", "O.."]  # alice's last state is cell 0 = (0,1)
-    assert "return +0.75" in frame[4] and frame[4].endswith("done")  # 1.0 - 0.25
-    assert "return +2.50" in frame[5]  # 0.5 + 2.0
-    assert "g2   end      alice -0.25  bob +2.00" in frame
-
-
-# a map whose legend matters: '~' is a warp, 'h' a lettered floor, 'S' / 'M' starts;
-# cells: (0,0)=0 (0,2)=1 (0,3)=2 (1,0)=3 (1,1)=4 (1,2)=5
-TINYWATCH = parse_map(
-    "name: tinywatch\nroles:\n    observer\n    mentor\nlegend:\n    #  wall\n"
-    "    .  floor\n    h  floor  reward=-0.1\n    G  terminal  reward=1.0\n"
-    "    ~  warp  to=S\n    S  start  roles=observer\n    M  start  roles=mentor\n"
-    "grid:\n    S~.G\n    h.M#\n"
-)
-
-
-def test_registered_legend_draws_warps_starts_and_terminals() -> None:
-    """With the domain known, its legend decides: '~' is a warp (drawn '*', not a
-    state), 'S' / 'M' starts and the lettered floor 'h' are drawn '.', 'G' stays."""
-    domain = TINYWATCH
-    s = WatchState("R", known=(domain,))
-    s.apply(run_start(domain.grid, "tinywatch"))
-    assert s.board is not None and s.board.exact
-    assert s.board.rows == (".*.G", "...#")
-    s.apply(StepRequest(0, 3, {"alice": 4, "bob": 2}, ("alice", "bob")))
-    assert render(s, 80, 30)[1:3] == [".*.b", ".A.#"]
-    # another grid under the same name: the fallback rule, characters as sent
-    s.apply(run_start(("S~.G", "h.M."), "tinywatch"))
-    assert s.board is not None and not s.board.exact and s.board.rows == ("S~.G", "h.M.")
-
-
-def test_registered_domain_name_uses_the_shipped_map() -> None:
-    d = load_domain("maze12")
-    board = board_for("maze12", d.grid)
-    assert board.exact and board.cells == tuple((int(r), int(c)) for r, c in d.cells)
-    assert not board_for("maze12", ("#..", "...")).exact  # not the shipped grid
-
-
-def test_shared_cell_and_contract_cell() -> None:
-    s = WatchState("R")
-    s.apply(run_start())
-    contract = Contract(contract_id="c-1", observer="alice", mentor="bob", game=0, s=6,
-                        s_m=0, price=1.5, cell=6)  # fmt: skip
-    s.apply(StepRequest(0, 2, {"alice": 4, "bob": 4}, ("alice", "bob"), (contract,)))
-    assert render(s, 80, 30)[1:4] == ["#.T", ".*.", "&.$"]  # both on (2,0); cell 6 = (2,2)
-    s.apply(GameStart(1, {"alice": 5, "bob": 0}))  # a new game: no contract yet
-    assert render(s, 80, 30)[1:4] == ["#bT", ".*.", "OA."]
-
-
-def test_a_late_step_does_not_move_agents_back() -> None:
-    s = started()
-    s.apply(StepRequest(11, 30, {"alice": 0, "bob": 0}, ("alice", "bob")))
-    frame = render(s, 80, 30)
-    assert frame[0].endswith("step 37") and frame[1:4] == ["#.T", ".*b", "OA."]
-
-
-EVENTS = [
-    (event("offer", contract_id="c-1", observer="alice", mentor="bob", s=5, cell=5, s_m=10,
-           price=2.5, probe=0),
-     "g12  offer    alice -> bob  cell (2,1)  price 2.50  probe 0  [c-1]"),
-    (event("reject", contract_id="c-1", reason="price_too_low"),
-     "g12  reject   c-1 (price_too_low)"),
-    (event("accept", contract_id="c-2", reason="accepted"), "g12  accept   c-2 (accepted)"),
-    (event("contract", contract_id="c-2", observer="alice", mentor="bob", cell=6, price=3.0),
-     "g12  contract alice -> bob  cell (2,2)  price 3.00  [c-2]"),
-    (event("attest", contract_id="c-2", mentor="bob", t=4),
-     "g12  attest   bob passed the cell at step 4  [c-2]"),
-    (event("transfer", contract_id="c-2", payer="alice", payee="bob", amount=3.0),
-     "g12  transfer alice -> bob  3.00  [c-2]"),
-    (event("settle", contract_id="c-2", outcome="honored", paid=3.0),
-     "g12  settle   honored  paid 3.00  [c-2]"),
-    (event("transfer_refused", contract_id="c-9", payer="alice", reason="not_due", detail="x"),
-     "g12  transfer_refused alice: not_due  [c-9]"),
-    (event("bad_report", agent="alice", reason="offer.s is 3"),
-     "g12  bad_report alice: offer.s is 3"),
-    (event("mystery", a=1, b="x"), "g12  mystery  a=1  b=x"),
-    (WorldEvent(RUN_ID, 0, "offer", "not json"), "g1   offer    not json"),
-]  # fmt: skip
-
-
-@pytest.mark.parametrize(("msg", "line"), EVENTS, ids=[e.kind for e, _ in EVENTS])
-def test_event_lines(msg: WorldEvent, line: str) -> None:
-    assert format_event(msg, Board.from_grid(TINY)) == line
-
-
-def test_event_log_under_the_grid_and_payments_in_the_legend() -> None:
-    s = started()
-    for msg, _ in EVENTS[:7]:
-        s.apply(msg)
-    frame = render(s, 80, 30)
-    start = frame.index("events:")
-    # the RunStart line, then every event in arrival order, newest last
-    assert frame[start + 1] == f"== {RUN_ID}: tiny, 2 agents, 300 games"
-    assert frame[start + 2 :] == [line for _, line in EVENTS[:7]]
-    assert "payments -3.00" in frame[4] and "payments +3.00" in frame[5]
-    assert frame[3] == "OA$"  # the contract event marks cell 6 = (2,2) at once
-
-
-def test_narrow_and_short_terminals_cut_lines_and_events_first() -> None:
-    s = started()
-    for msg, _ in EVENTS[:5]:
-        s.apply(msg)
-    narrow = render(s, 10, 30)
-    # (EVENTS[3], a contract, marks cell 6 = (2,2))
-    assert narrow[0] == "exp__cond_" and narrow[1:4] == ["#.T", ".*b", "OA$"]
-    assert all(len(line) <= 10 for line in narrow)
-    assert render(s, 1, 30)[1:4] == ["#", ".", "O"]
-    # status + 3 grid rows + 3 legend lines = 7; 12 lines leave "events:" + the last 4
-    short = render(s, 80, 12)
-    assert len(short) == 12 and short[7] == "events:"
-    assert short[8:] == [line for _, line in EVENTS[1:5]]
-    assert len(render(s, 80, 6)) == 6 and "events:" not in render(s, 80, 6)
-    assert render(s, 80, 2) == [render(s, 80, 30)[0], "#.T"]  # grid rows before legend
-
-
-def test_waiting_and_world_liveliness() -> None:
-    s = WatchState("R")
-    assert render(s, 80, 5) == ["R  waiting for the world"]
-    s.apply_liveliness("world", "world", False)  # a DELETE before any PUT means nothing
-    assert not s.ended
     s.apply_liveliness("world", "world", True)
-    assert render(s, 80, 5) == ["R  world up, waiting for the run to start"]
-    s.apply_liveliness("observer", "alice", True)  # a token before the RunStart
+    assert s.apply(step(7, 4, 2, game=5)) == []
+    frame = frame_text(s)
+    assert frame == [
+        "ail watch run R",
+        "world up · game 5 · step 7",
+        "attached mid-run: the map comes with the next RunStart (the world sends one per",
+        "condition and seed)",
+        "log",
+        "world up: run R",
+    ]
+    s.apply(ev(OFFER, game=5))  # logged, cells by index: no map yet
+    assert s.log[-1] == "g5   offer     obs -> mo at #5 for 1.25 [obs-g0-mo-p0]"
     s.apply(run_start())
-    assert s.agents["alice"].alive is True and s.agents["bob"].alive is None
-    assert s.apply_liveliness("mentor", "bob", False)
-    s.apply_liveliness("world", "world", False)
-    assert s.ended
-    frame = render(s, 80, 30)
-    assert frame[0] == f"{RUN_ID}  starting: 300 games  (world gone)"
-    assert frame[5].endswith("gone") and not frame[4].endswith("gone")
+    frame = frame_text(s)
+    assert frame[1] == "starting" and frame[2].startswith("O.~T")  # no state yet: no agent
 
 
-def test_attached_mid_run_without_run_start() -> None:
-    """No RunStart: agents appear as states arrive; with --domain the grid is known."""
+def test_stale_late_and_missed_messages() -> None:
+    s = playing()
+    assert s.apply(ev(OFFER, run_id="exp__cond__seed0")) == []  # the previous run's
+    assert s.apply(step(1, 0, 6)) == []  # a late step: positions stay at step 2
+    assert s.t == 2 and s.agents["obs"].state == 4
+    s.apply(step(4, 5, 2, active=("obs",)))  # step 3 missed: Σr unknown for this game
+    row = next(x for x in frame_text(s) if x.startswith("o  obs"))
+    assert row.split()[4:6] == ["(1,2)", "?"]
+    s.apply(GameStart(RID, 1, {"obs": 0, "mo": 6}))
+    row = next(x for x in frame_text(s) if x.startswith("o  obs"))
+    assert row.split()[4:6] == ["(0,0)", "-0.10"]  # counted again from the start
+
+
+def test_a_map_that_does_not_parse_is_said_and_counted() -> None:
     s = WatchState("R")
-    s.apply(StepRequest(4, 9, {"x": 3}, ("x",)))
-    assert render(s, 80, 30)[0] == "R  game 5/?  step 9"
-    assert re.fullmatch(r"X x\s+s=3\s+return \+0\.00\s+payments \+0\.00", render(s, 80, 30)[1])
-    d = TINYWATCH
-    s = WatchState("R", board=Board.from_domain(d), known=(d,))
-    s.apply(StepRequest(4, 9, {"x": 5}, ("x",)))  # cell 5 = (1,2)
-    assert render(s, 80, 30)[1:3] == [".*.G", "..X#"]
+    s.apply(run_start(map_text="name: broken\n"))
+    assert s.bad == 1 and s.domain is None
+    s.apply(GameStart(RID, 0, {"obs": 0, "mo": 6}))
+    text = "\n".join(frame_text(s, width=120))
+    assert "the map does not parse: RunStart.map_text:" in text
+    assert "1 bad messages dropped" in text
+    assert re.search(r"^O\s+obs\s+observer\s+observer\s+s=0\s+\?", text, re.M)  # no map: 'O'
+    assert text.split("\n")[1] == "game 0 · step 0 · 1 bad messages dropped"  # the world is up
 
 
-def test_letters() -> None:
-    assert assign_letter("obs1", "observer", set()) == "O"
-    assert assign_letter("obs2", "observer", {"O"}) == "B"
-    assert assign_letter("mo", "mentor", {"O", "B"}) == "m"
-    assert assign_letter("mm", "mentor", {"m"}) == "1"
-    assert assign_letter("both", "both", set()) == "B"
-
-
-def test_non_message_is_ignored() -> None:
+def test_bad_messages_are_logged_then_only_counted() -> None:
     s = WatchState("R")
-    assert not s.apply(object())
-    s.note_bad()
-    assert render(s, 80, 5) == ["R  waiting for the world  (1 bad messages dropped)"]
+    err = RemoteProtocolError("malformed envelope", expected="object", got="int")
+    logged = [s.note_bad("ail/R/world/states", err) for _ in range(5)]
+    assert [len(x) for x in logged] == [1, 1, 1, 0, 0] and s.bad == 5
+    assert logged[0][0].startswith("dropped a bad message on ail/R/world/states: malformed")
+    assert logged[2][0].endswith("; further ones are only counted")
+    assert "5 bad messages dropped" in frame_text(s)[1]
+
+
+def test_world_token_up_and_gone() -> None:
+    s = WatchState("R")
+    assert s.apply_liveliness("world", "world", False) == []  # never seen: not "gone"
+    assert frame_text(s)[1:3] == ["waiting for the world",
+                                  "(its liveliness token ail/R/alive/world/world)"]  # fmt: skip
+    assert s.apply_liveliness("world", "world", True) == ["world up: run R"]
+    s.apply(run_start())
+    s.apply_liveliness("mentor", "mo", False)
+    assert s.agents["mo"].alive is False
+    assert s.apply_liveliness("world", "world", False) == [
+        "world gone: the world of run R left (the run is over or it stopped)"
+    ]
+    assert s.ended and "· world gone" in frame_text(s)[1]
+    assert next(x for x in frame_text(s) if x.startswith("m  mo")).endswith("gone")
+
+
+def test_plain_mode_prints_the_run_once_then_lines() -> None:
+    s = WatchState("R", every=2)
+    assert plain_lines(s, run_start()) == [
+        "== run exp__cond__seed1: experiment exp, condition cond, seed 1; domain tiny 2x4; "
+        "3 games (0-2)",
+        "   O.~T",
+        "   +..M",
+        "   . floor -0.10  + floor +0.50  T terminal +2.00  ~ warp to O",
+        "   O start of observer  M start of mentor",
+        "   agents: o obs (observer, role observer)  m mo (mentor, role mentor)",
+    ]
+    assert plain_lines(s, GameStart(RID, 0, {"obs": 0, "mo": 6})) == [
+        "g0   start     obs (0,0)  mo (1,3)"
+    ]
+    assert plain_lines(s, step(1, 3, 2, active=("obs",))) == []
+    assert plain_lines(s, step(2, 4, 2, active=("obs",))) == [
+        "g0   t=2       obs (1,1) sum +0.30  mo (0,3) sum +1.90"
+    ]
+    assert all(line.isascii() for line in s.log)
+
+
+# a map with flags and two partitions (regions), to check the key
+PARTS = """\
+name: parts
+step_reward: -0.1
+roles:
+    walker  expert=all  goal=1.0
+legend:
+    #  wall
+    .  floor
+    f  flag      role=walker
+    S  start     roles=walker  weight=2
+    G  terminal  reward=0.5
+partitions:
+    a  left
+    b  right  failure=0.3  moves=SNEW
+grid:
+    S.#f
+    ..G.
+regions:
+    aa#b
+    aabb
+"""
+
+
+def test_the_key_names_every_symbol_and_partition_of_the_map() -> None:
+    d = parse_map(PARTS)
+    assert [(k.symbol, k.text, k.swatch) for k in map_key(d)] == [
+        ("#", "wall", False),
+        (".", "floor -0.10", False),
+        ("f", "flag of walker -0.10 (all: +1.00)", False),
+        ("S", "start of walker weight 2", False),
+        ("G", "terminal +0.50", False),
+        ("a", "region left: failure 0.15", True),
+        ("b", "region right: failure 0.3, NSEW->SNEW", True),
+    ]
+    s = WatchState("R")
+    s.apply(RunStart(RID, "exp", "cond", 1, "parts", PARTS, {"w": Kind.BOTH}, {"w": "walker"}, 1))
+    assert run_lines(s)[:2] == ["   S.#f   aa#b", "   ..G.   aabb"]  # regions beside
+    assert style_at(s, 0, 0).bgcolor != style_at(s, 0, 3).bgcolor  # left and right
+    assert "  a region left: failure 0.15" in "\n".join(frame_text(s))  # swatch, symbol
+
+
+def test_glyphs_avoid_map_symbols_and_each_other() -> None:
+    assert assign_glyphs({"obs": "observer", "mo": "mentor"}, "#.+T~OM") == {"obs": "o", "mo": "m"}
+    assert assign_glyphs({"black": "both", "white": "both"}, "#.:bwBW*&") == {
+        "black": "L", "white": "H",
+    }  # fmt: skip
+    assert assign_glyphs({"ab": "mentor", "ba": "mentor"}, "") == {"ab": "a", "ba": "b"}
 
 
 @settings(max_examples=60, deadline=None)
 @given(
-    grid=st.integers(1, 6).flatmap(
-        lambda cols: st.lists(st.text("#*.T", min_size=cols, max_size=cols), min_size=1, max_size=6)
-    ),
-    states=st.lists(st.integers(0, 500), min_size=2, max_size=2),
-    width=st.integers(1, 30),
-    height=st.integers(1, 30),
-)
-def test_frame_fits_and_agents_sit_on_their_cells(
-    grid: list[str], states: list[int], width: int, height: int
+    names=st.lists(st.from_regex(r"[a-z][a-z0-9_]{0,5}", fullmatch=True), min_size=1,
+                   max_size=12, unique=True),
+    reserved=st.sets(st.characters(min_codepoint=33, max_codepoint=126), max_size=40),
+)  # fmt: skip
+def test_glyphs_are_distinct_and_never_a_map_symbol(names: list[str], reserved: set[str]) -> None:
+    glyphs = assign_glyphs(dict.fromkeys(names, "observer"), reserved)
+    assert len(set(glyphs.values())) == len(names)
+    assert not set(glyphs.values()) & reserved
+
+
+CELLS = [(0, 0), (0, 1), (0, 3), (1, 0), (1, 1), (1, 2), (1, 3)]  # by hand, from TINY
+
+
+@settings(max_examples=60, deadline=None)
+@given(obs=st.integers(0, 6), mo=st.integers(0, 6), width=st.integers(20, 140),
+       height=st.integers(4, 60), log=st.integers(0, 40))  # fmt: skip
+def test_a_frame_fits_its_console_and_agents_sit_on_their_cells(
+    obs: int, mo: int, width: int, height: int, log: int
 ) -> None:
     s = WatchState("R")
-    s.apply(run_start(grid))
-    s.apply(StepRequest(0, 1, {"alice": states[0], "bob": states[1]}, ()))
-    frame = render(s, width, height)
+    s.apply_liveliness("world", "world", True)
+    s.apply(run_start())
+    s.apply(step(0, obs, mo))
+    for i in range(log):
+        s.apply(ev(Attestation(f"c{i}-" + "x" * i, i)))
+    frame = frame_text(s, width, height)
     assert len(frame) <= height and all(len(line) <= width for line in frame)
-    # brute-force reference: enumerate the cells by hand
-    cells = [(r, c) for r in range(len(grid)) for c in range(len(grid[0]))
-             if grid[r][c] not in "#*"]  # fmt: skip
-    full = render(s, 100, 100)
-    if not cells:
-        assert full[1 : 1 + len(grid)] == grid
-        return
-    a, b = (cells[x % len(cells)] for x in states)
-    expect = [list(row) for row in grid]
-    expect[a[0]][a[1]] = "A"
-    expect[b[0]][b[1]] = "b" if b != a else "&"
-    assert full[1 : 1 + len(grid)] == ["".join(row) for row in expect]
+    board = board_text(s)
+    assert board is not None
+    expect = [list(row) for row in ("O.~T", "+..M")]
+    (ro, co), (rm, cm) = CELLS[obs], CELLS[mo]
+    expect[ro][co] = "o"
+    expect[rm][cm] = "m" if obs != mo else "&"
+    assert board.plain == "\n".join("".join(r) for r in expect)
 
 
-def test_help_lists_every_flag_and_flags_are_validated(
-    capsys: pytest.CaptureFixture[str],
-) -> None:
-    parser = argparse.ArgumentParser(prog="ail")
-    add_watch_parser(parser.add_subparsers(dest="command"))
+def test_pacing_draws_at_most_fps_frames_a_second() -> None:
+    p = Pacer(4.0)
+    assert p.due(100.0)
+    p.drew(100.0)
+    assert not p.due(100.1) and p.wait(100.1) == pytest.approx(0.15)
+    assert p.due(100.25) and p.wait(100.3) == 0.0
+    p, drawn = Pacer(4.0), 0
+    for ms in range(10_000):  # 1000 states a second for 10 s: 40 frames, not 10,000
+        if p.due(ms / 1000):
+            p.drew(ms / 1000)
+            drawn += 1
+    assert drawn == 40
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ail")
+    add_watch_parser(p.add_subparsers(dest="command"))
+    return p
+
+
+def test_help_lists_every_flag_and_flags_are_validated(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
-        parser.parse_args(["watch", "--help"])
+        parser().parse_args(["watch", "--help"])
     text = capsys.readouterr().out
-    for flag in ("--run", "--connect", "--listen", "--mode", "--config", "--once", "--frames",
-                 "--plain", "--domain", "--fps"):  # fmt: skip
+    for flag in ("--run", "--connect", "--listen", "--mode", "--config", "--multicast",
+                 "--speed", "--plain", "--every", "--wait"):  # fmt: skip
         assert flag in text, flag
-    args = parser.parse_args(["watch", "--run", "R", "--connect", "tcp/127.0.0.1:7447",
-                              "--frames", "3"])  # fmt: skip
-    assert (args.run, args.connect, args.frames, args.once, args.plain) == (
-        "R", ["tcp/127.0.0.1:7447"], 3, False, False,
+    assert "--domain" not in text and "--fps" not in text
+    args = parser().parse_args(["watch", "--run", "R", "--connect", "tcp/127.0.0.1:7447"])
+    assert (args.run, args.connect, args.speed, args.plain, args.every, args.wait) == (
+        "R", ["tcp/127.0.0.1:7447"], 10.0, False, None, 10.0,
     )  # fmt: skip
-    for bad in (["--run", "a/b"], ["--run", "R", "--frames", "0"], ["--run", "R", "--fps", "0"]):
+    assert parser().parse_args(["watch", "--run", "R", "--wait", "0"]).wait == 0.0
+    for bad in (["--run", "a/b"], ["--run", "R", "--speed", "0"], ["--run", "R", "--wait", "-1"],
+                ["--run", "R", "--every", "0"], ["--run", "R", "--speed", "nan"]):  # fmt: skip
         with pytest.raises(SystemExit):
-            parser.parse_args(["watch", *bad])
+            parser().parse_args(["watch", *bad])
     assert "'--run'" in capsys.readouterr().err
-    args = parser.parse_args(["watch", "--run", "R", "--domain", "no-such-map"])
-    assert cmd_watch(args) == 2  # before any session is opened
-    assert "ail watch: error: --domain:" in capsys.readouterr().err
 
 
-# --------------------------------------------------------------------- real processes
+def test_nothing_answers_says_what_was_tried_and_how_to_start_a_world() -> None:
+    args = parser().parse_args(["watch", "--run", "R", "--connect", "tcp/10.0.0.9:7447"])
+    assert nothing_answers(args, "R", 10.0).split("\n") == [
+        "ail watch: nothing answered within 10 s: no world token at ail/R/alive/world/world",
+        "  tried: peer mode, connecting to tcp/10.0.0.9:7447, multicast scouting off",
+        "  no world listens there, or it runs under another run id. Start one with",
+        "    ail world EXPERIMENT --run R --listen tcp/10.0.0.9:7447",
+        "  or run a whole experiment, which prints the run id and endpoint to watch:",
+        "    ail run EXPERIMENT      (stderr: run <RUN> world <ENDPOINT>)",
+        "  or wait longer: --wait SECONDS (0 waits for ever)",
+    ]
+    args = parser().parse_args(["watch", "--run", "R", "--mode", "client"])
+    assert "tried: client mode, connecting nowhere (no --connect)" in nothing_answers(args, "R", 2)
 
 
-def _watch_cmd() -> list[str]:
-    """``ail watch`` once the lead has wired it into ``ail.cli``; the module until then."""
-    from ail import cli
+# ------------------------------------------------------------------- real processes
 
-    if "watch" in cli.COMMANDS:
-        return [*CLI, "watch"]
-    return [sys.executable, "-m", "ail.watch"]
+WATCH = [*CLI, "watch"]
+CSI = re.compile(r"\x1b\[([?0-9;]*)([A-Za-z])")
+OTHER_ESCAPE = re.compile(r"\x1b(\][^\x07]*\x07|[()][0-9A-Za-z]|[=>78])")
 
 
-ANSI = re.compile(rb"\x1b\[[0-9;?]*[A-Za-z]")
+class Screen:
+    """The few VT100 controls ``rich.live`` writes (cursor up and down, erase, colours)
+    played onto an unbounded canvas, as a terminal of ``width`` columns would show them;
+    a line longer than that wraps, and ``wraps`` counts it (the live view never should:
+    it is drawn to the terminal's width)."""
+
+    def __init__(self, width: int) -> None:
+        self.width = width
+        self.rows: list[list[str]] = [[]]
+        self.wrapped: set[int] = set()  # rows continued on the next one
+        self.r = self.c = self.wraps = 0
+        self._pending = ""
+        self._utf8 = codecs.getincrementaldecoder("utf-8")(errors="replace")
+
+    def feed(self, data: bytes) -> None:
+        text = self._pending + self._utf8.decode(data)
+        self._pending = ""
+        i = 0
+        while i < len(text):
+            ch = text[i]
+            if ch == "\x1b":
+                m = CSI.match(text, i) or OTHER_ESCAPE.match(text, i)
+                if m is None:
+                    if len(text) - i < 16:  # an escape cut by the read: finish it later
+                        self._pending = text[i:]
+                        return
+                    i += 1
+                    continue
+                if m.re is CSI:
+                    self._csi(m.group(1), m.group(2))
+                i = m.end()
+                continue
+            if ch == "\r":
+                self.c = 0
+            elif ch == "\n":
+                self._move(1)
+            elif ch >= " ":
+                self._put(ch)
+            i += 1
+
+    def _move(self, down: int) -> None:
+        self.r = max(0, self.r + down)
+        while len(self.rows) <= self.r:
+            self.rows.append([])
+
+    def _put(self, ch: str) -> None:
+        if self.c >= self.width:
+            self.wraps += 1
+            self.wrapped.add(self.r)
+            self._move(1)
+            self.c = 0
+        row = self.rows[self.r]
+        row.extend(" " * (self.c + 1 - len(row)))
+        row[self.c] = ch
+        self.c += 1
+
+    def _csi(self, params: str, cmd: str) -> None:
+        n = int(params) if params.isdigit() else 0
+        row = self.rows[self.r]
+        if cmd == "A":
+            self._move(-max(n, 1))
+        elif cmd == "B":
+            self._move(max(n, 1))
+        elif cmd == "C":
+            self.c = min(self.width, self.c + max(n, 1))
+        elif cmd == "D":
+            self.c = max(0, self.c - max(n, 1))
+        elif cmd == "K":
+            if n == 2:
+                row.clear()
+            elif n == 0:
+                del row[self.c :]
+            else:
+                row[: self.c] = [" "] * min(self.c, len(row))
+        elif cmd == "J" and n in (0, 2):
+            del row[self.c :]
+            del self.rows[self.r + 1 :]
+        elif cmd == "G":
+            self.c = max(0, n - 1)
+
+    def lines(self) -> list[str]:
+        return ["".join(row).rstrip() for row in self.rows]
+
+    def unwrapped(self) -> list[str]:
+        """The lines as written: a wrapped row joined with its continuation."""
+        out: list[str] = []
+        for i, row in enumerate(self.rows):
+            text = "".join(row)
+            if i - 1 in self.wrapped and out:
+                out[-1] += text
+            else:
+                out.append(text)
+        return [x.rstrip() for x in out]
+
+    def text(self) -> str:
+        return "\n".join(self.lines())
 
 
 class PtyWatch:
-    """``ail watch`` with a real pseudo-terminal (100 x 40) as stdin, stdout and stderr."""
+    """``ail watch`` with a real pseudo-terminal (80 x ``rows``) as stdin, stdout, stderr."""
 
     def __init__(self, procs: ProcessGroup, args: Sequence[str], rows: int = 40) -> None:
         self.master, slave = pty.openpty()
-        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, 100, 0, 0))
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, 80, 0, 0))
+        env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES", "NO_COLOR")}
+        env["TERM"] = "xterm-256color"
         try:
-            proc = subprocess.Popen([*_watch_cmd(), *args], stdin=slave, stdout=slave,
-                                    stderr=slave, text=True)  # fmt: skip
+            proc = subprocess.Popen([*WATCH, *args], stdin=slave, stdout=slave, stderr=slave,
+                                    text=True, env=env)  # fmt: skip
         finally:
             os.close(slave)
         self.child = Child("watch-tty", proc, procs.logs / "watch-tty.none")
         procs.children.append(self.child)  # stopped by PID at teardown if still running
-        self._buf = bytearray()
+        self.screen = Screen(80)
+        self.raw = bytearray()
+        self._canonical = True
         self._lock = threading.Lock()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -359,22 +608,28 @@ class PtyWatch:
             if not data:
                 return
             with self._lock:
-                self._buf += data
+                self.raw += data
+                self.screen.feed(data)
 
-    def output(self) -> bytes:
+    def text(self) -> str:
         with self._lock:
-            return bytes(self._buf)
+            return self.screen.text()
 
-    def wait_for(self, needle: bytes, timeout: float = 60.0) -> None:
-        wait_until(lambda: needle in self.output(), timeout, f"{needle!r} on the terminal")
+    def wait_for(self, needle: str, timeout: float = 60.0) -> None:
+        try:
+            wait_until(lambda: needle in self.text(), timeout, f"{needle!r} on the terminal")
+        except AssertionError:
+            raise AssertionError(f"{needle!r} never showed; the screen:\n{self.text()}") from None
 
-    def frames(self) -> list[list[str]]:
-        """Every frame drawn (split at cursor-home), escapes and CRs removed."""
-        out = []
-        for chunk in self.output().split(b"\x1b[H")[1:]:
-            text = ANSI.sub(b"", chunk).replace(b"\r", b"").decode(errors="replace")
-            out.append(text.split("\n"))
-        return out
+    def press(self, keys: bytes) -> None:
+        os.write(self.master, keys)
+
+    def canonical(self) -> bool:
+        """Whether the terminal is in line mode (the watcher restored it), as it was
+        when the master was closed."""
+        if self.master >= 0:
+            self._canonical = bool(termios.tcgetattr(self.master)[3] & termios.ICANON)
+        return self._canonical
 
     def close(self) -> None:
         """Stop it if still running (by PID), read to the end, close the master."""
@@ -384,6 +639,7 @@ class PtyWatch:
             self.child.proc.kill()
             self.child.proc.wait(5)
         self._reader.join(5)
+        self.canonical()
         os.close(self.master)
         self.master = -1
 
@@ -396,8 +652,37 @@ def ptys() -> Iterator[list[PtyWatch]]:
         p.close()
 
 
+class PipeWatch:
+    """``ail watch`` with its stdout on a pipe (so: plain mode), read by a thread."""
+
+    def __init__(self, procs: ProcessGroup, args: Sequence[str]) -> None:
+        self.child = procs.start("watch-pipe", [*WATCH, *args], stdout=subprocess.PIPE)
+        assert self.child.proc.stdout is not None
+        self._out: IO[str] = self.child.proc.stdout
+        self._lines: list[str] = []
+        self._lock = threading.Lock()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self._out:
+            with self._lock:
+                self._lines.append(line.rstrip("\n"))
+
+    def lines(self) -> list[str]:
+        with self._lock:
+            return list(self._lines)
+
+    def wait_for(self, needle: str, timeout: float = 60.0) -> None:
+        wait_until(lambda: any(needle in x for x in self.lines()), timeout, f"{needle!r} on stdout")
+
+    def finish(self) -> list[str]:
+        self._reader.join(10)
+        return self.lines()
+
+
 # the committed maze12 (Fig. 2a) as a private map file: the test does not move when the
-# shipped map is tuned, and the watcher learns it through --domain
+# shipped map is tuned; the watchers learn it from the world's RunStart only
 MAZE_GRID = (
     ".++++T+++++.",
     ".#*#*######.",
@@ -440,6 +725,7 @@ max_steps = 40
 [[agents]]
 name = "observer"
 kind = "observer"
+[agents.observer]
 pricing = "bayes"
 delta = 0.7
 
@@ -450,18 +736,47 @@ kind = "mentor"
 [[conditions]]
 name = "side_payments"
 """
+CELLS12 = [(r, c) for r, row in enumerate(MAZE_GRID) for c, ch in enumerate(row) if ch not in "#*"]
 
 
-def row_patterns(rows: Sequence[str]) -> list[re.Pattern[str]]:
-    """Each grid row, where any state cell may also show an agent, '&' or '$'."""
-    return [
-        re.compile("".join(re.escape(ch) if ch in "#*" else f"[{re.escape(ch)}Om&$]" for ch in row))
-        for row in rows
-    ]
+def expected_event_lines(out: Path) -> list[str]:
+    """The world's own record (events.jsonl) as the watcher's lines, by hand."""
+    lines = []
+    for rec in map(json.loads, (out / "events.jsonl").read_text().splitlines()):
+        g, e = f"g{rec['game']:<3}", rec["event"]
+        kind = e["type"]
+        if kind in ("Offer", "Contract"):
+            r, c = CELLS12[e["cell"]]
+            what = "offer" if kind == "Offer" else "contract"
+            lines.append(f"{g} {what:<9} {e['observer']} -> {e['mentor']} at ({r},{c}) "
+                         f"for {e['price']:.2f} [{e['contract_id']}]")  # fmt: skip
+        elif kind == "Answer":
+            verdict = "accepted" if e["accepted"] else f"rejected ({e['reason']})"
+            lines.append(f"{g} answer    {verdict} [{e['contract_id']}]")
+        elif kind == "Attestation":
+            lines.append(f"{g} attested  the mentor passed the cell at step {e['t']} "
+                         f"[{e['contract_id']}]")  # fmt: skip
+        elif kind == "Transfer":
+            lines.append(f"{g} transfer  {e['payer']} -> {e['payee']}  {e['amount']:.2f} "
+                         f"[{e['contract_id']}]")  # fmt: skip
+        elif kind == "Settled":
+            lines.append(f"{g} settled   {e['outcome'].upper()}  paid {e['paid']:.2f} "
+                         f"[{e['contract']['contract_id']}]")  # fmt: skip
+        else:
+            raise AssertionError(f"an event this run should not have: {e}")
+    return lines
+
+
+EVENT_KINDS = ("offer", "answer", "contract", "attested", "transfer", "refused", "settled",
+               "dropped")  # fmt: skip
+
+
+def event_lines(lines: Sequence[str]) -> list[str]:
+    return [x for x in lines if re.match(r"g\d+ +(\w+)", x) and x.split()[1] in EVENT_KINDS]
 
 
 @pytest.mark.slow
-def test_watch_draws_a_live_distributed_run(
+def test_watch_shows_a_live_distributed_run_on_a_terminal_and_on_a_pipe(
     procs: ProcessGroup, ptys: list[PtyWatch], tmp_path: Path
 ) -> None:
     mp = tmp_path / "watch12.map"
@@ -469,93 +784,215 @@ def test_watch_draws_a_live_distributed_run(
     exp = write_experiment(tmp_path, "watchmini", EXPERIMENT.format(map=mp))
     run = procs.run_id("watch")
     endpoint = f"unixsock-stream/{tmp_path}/w.sock"
-    # both watchers first: they retry until the world listens, and must be attached
-    # before the agents join (the RunStart follows the joins)
-    tty = PtyWatch(procs, ["--run", run, "--connect", endpoint, "--domain", str(mp)])
+    # both watchers first (they retry until the world listens) and attached before the
+    # agents join: the run's RunStart follows the joins
+    tty = PtyWatch(procs, ["--run", run, "--connect", endpoint, "--wait", "120", "--speed", "20"])
     ptys.append(tty)
-    once = procs.start("watch-once", [*_watch_cmd(), "--run", run, "--connect", endpoint,
-                                      "--once"], stdout=subprocess.PIPE)  # fmt: skip
-    world = procs.world(exp, tmp_path / "out", run=run, endpoint=endpoint)
-    tty.wait_for(b"world up, waiting for the run to start")
-    wait_until(lambda: "attached" in once.stderr(), 60, "the --once watcher to attach")
+    pipe = PipeWatch(procs, ["--run", run, "--connect", endpoint, "--wait", "120"])
+    out = tmp_path / "out"
+    world = procs.world(exp, out, run=run, endpoint=endpoint)
+    tty.wait_for(f"world up: run {run}")
+    pipe.wait_for(f"world up: run {run}")
     agents = [procs.agent(k, run, k, endpoint) for k in ("observer", "mentor")]
 
     assert world.wait() == 0, world.stderr()
     assert [a.wait() for a in agents] == [0, 0]
-    assert tty.child.wait(30) == 0  # it left by itself: the world's token went
-    assert once.wait(30) == 0, once.stderr()
-
+    assert tty.child.wait(30) == 0  # both left by themselves: the world's token went
+    assert pipe.child.wait(30) == 0, pipe.child.stderr()
     tty.close()  # every byte it wrote is read
 
-    # the terminal: redrawn frames, status, the maze (starts drawn '.'), both letters
-    status = re.compile(r"watchmini__side_payments__seed1  game ([1-3])/3  step (\d+)")
-    shown = row_patterns([r.replace("O", ".").replace("M", ".") for r in MAZE_GRID])
-    frames = tty.frames()
-    games = set()
-    grids = []
-    for f in frames:
-        m = status.match(f[0])
-        if m and len(f) > 12 and all(p.fullmatch(x) for p, x in zip(shown, f[1:13], strict=False)):
-            games.add(m.group(1))
-            grids.append("\n".join(f[1:13]))
-    assert grids, "no frame showed the maze under the status line"
-    assert any("O" in g for g in grids) and any("m" in g for g in grids)
-    assert "3" in games and len(games) >= 2, games
-    lines = [line for f in frames for line in f]
-    assert any(re.fullmatch(r"O observer observer\s+\(\d+,\d+\)\s+return [+-]\d+\.\d\d"
-                            r"\s+payments [+-]\d+\.\d\d.*", x) for x in lines)  # fmt: skip
-    last = frames[-1]
-    assert last[0].startswith("watchmini__side_payments__seed1  game 3/3")
-    assert last[0].endswith("(world gone)")
-    assert tty.output().endswith(b"\x1b[?25h")  # the cursor is shown again
+    # the terminal, as a person sees it at the end: the banner once, the board, the
+    # key, both agents with their returns, the last game's events, the notice below
+    screen = tty.screen.lines()
+    shown = "\n".join(screen)
+    assert tty.screen.wraps == 0 and all(len(x) <= 80 for x in screen)
+    rid = "watchmini__side_payments__seed1"
+    banner = f"ail watch {rid} · watch12 12x12 · 3 games (0-2)"
+    assert screen.count(banner) == 1, shown
+    assert re.search(r"^game 2 · step \d+ · game over · world gone", shown, re.M), shown
+    board = "\n".join(x[:12] for x in screen[screen.index(banner) + 2 :][:12])
+    cell = {"#": "#", "*": r"\*"}  # an agent ('o', 'm', both: '&') only on a state cell
+    assert re.fullmatch("\n".join("".join(cell.get(ch, f"[{re.escape(ch)}om&]") for ch in row)
+                                  for row in MAZE_GRID), board), board  # fmt: skip
+    assert sorted(ch for ch in board if ch in "om&") in (["m", "o"], ["&"]), board
+    key = ("# wall", ". floor -0.04", "+ floor -0.01", "T terminal +3.00", "t terminal +0.50",
+           "* warp to O", "O start of observer", "M start of mentor")  # fmt: skip
+    for entry in key:
+        assert entry in shown, entry
+    games = read_games(out)
+    paid = sum(e["event"]["amount"] for e in map(json.loads, (out / "events.jsonl").open())
+               if e["event"]["type"] == "Transfer")  # fmt: skip
+    for name, glyph, payments in (("observer", "o", -paid), ("mentor", "m", paid)):
+        row = next(x.split() for x in screen if x.startswith(f"{glyph}  {name} "))
+        assert row[:4] == [glyph, name, name, name] and re.fullmatch(r"\(\d+,\d+\)", row[4])
+        assert re.fullmatch(r"[+-]\d+\.\d\d", row[5])  # Σr of the last game
+        assert row[6:] == [f"{sum(games[name]):+.2f}", f"{payments:+.2f}", "gone"], row
+    expected = expected_event_lines(out)
+    assert any(x.split()[1] == "offer" for x in expected), "the run made no offer"
+    last_game = [x for x in expected if x.startswith("g2 ")]
+    assert last_game and all(x in screen for x in last_game), shown
+    gone = f"world gone: the world of run {run} left (the run is over or it stopped)"
+    assert screen[-2:] == [gone, ""]  # the last line of the last frame; the cursor below
+    assert tty.raw.endswith(b"\x1b[?25h")  # the cursor is shown again
+    assert tty.canonical()  # the terminal is back in line mode
+    # during the run: frames with the agents on the board and a running Σr
+    stripped = CSI.sub("", tty.raw.decode(errors="replace"))
+    assert re.search(r"game [012] · step [1-9]\d* ", stripped)
 
-    # the event log against the world's own record (events.jsonl): each offer and its
-    # answer, in order, cells as (row, col) enumerated by hand from MAZE_GRID
-    cells = [(r, c) for r, row in enumerate(MAZE_GRID) for c, ch in enumerate(row)
-             if ch not in "#*"]  # fmt: skip
-    expected = []
-    for e in map(json.loads, (tmp_path / "out" / "events.jsonl").read_text().splitlines()):
-        g = f"g{e['game'] + 1:<3}"
-        if e["type"] == "offer":
-            r, c = cells[e["cell"]]
-            who = f"{e['observer']} -> {e['mentor']}"
-            terms = f"cell ({r},{c})  price {e['price']:.2f}  probe {e['probe']}"
-            expected.append(f"{g} offer    {who}  {terms}  [{e['contract_id']}]")
-        elif e["type"] in ("accept", "reject"):
-            expected.append(f"{g} {e['type']:<8} {e['contract_id']} ({e['reason']})")
-    assert expected, "the run made no offer: the event log was not tested"
-    logged = [x for x in last[last.index("events:") + 1 :] if x.startswith(("g", "=="))]
-    assert [x for x in logged if x.split()[1] in ("offer", "accept", "reject")] == expected
+    # the pipe: plain lines, no ANSI, the run once, every event in the world's order,
+    # one line per game with the world's returns
+    lines = pipe.finish()
+    assert not any("\x1b" in x for x in lines)
+    assert lines[0] == f"world up: run {run}"
+    assert [x for x in lines if x.startswith("== ")] == [
+        f"== run {rid}: experiment watchmini, condition side_payments, seed 1; domain watch12 "
+        "12x12; 3 games (0-2)"
+    ]
+    assert [x[3:] for x in lines[2:14]] == list(MAZE_GRID)
+    assert event_lines(lines) == expected
+    ends = [x for x in lines if re.match(r"g\d +end ", x)]
+    assert [x.split()[0] for x in ends] == ["g0", "g1", "g2"]
+    for g, line in enumerate(ends):
+        for name in ("observer", "mentor"):
+            assert f" {name} {games[name][g]:+.2f} at (" in line, (line, games)
+    assert lines[-1] == gone
 
-    # --once, not a terminal: exactly one plain frame, the grid as sent (no --domain)
-    assert once.proc.stdout is not None
-    text = once.proc.stdout.read()
-    assert "\x1b" not in text
-    frame = text.split("\n")
-    assert status.fullmatch(frame[0]) and sum(bool(status.match(x)) for x in frame) == 1
-    assert all(p.fullmatch(x) for p, x in zip(row_patterns(MAZE_GRID), frame[1:13], strict=True))
+
+def read_games(out: Path) -> dict[str, list[float]]:
+    """Each agent's env_return per game, in game order (games.csv)."""
+    with (out / "games.csv").open(encoding="utf-8", newline="") as f:
+        rows = sorted(csv.DictReader(f), key=lambda r: int(r["game"]))
+    result: dict[str, list[float]] = {}
+    for r in rows:
+        result.setdefault(r["agent"], []).append(float(r["env_return"]))
+    return result
+
+
+def test_nothing_answering_is_said_on_the_terminal_and_off_it(
+    procs: ProcessGroup, ptys: list[PtyWatch], tmp_path: Path
+) -> None:
+    run = procs.run_id("nobody")
+    endpoint = f"unixsock-stream/{tmp_path}/nobody.sock"
+    tty = PtyWatch(procs, ["--run", run, "--connect", endpoint, "--wait", "2"])
+    ptys.append(tty)
+    pipe = PipeWatch(procs, ["--run", run, "--connect", endpoint, "--wait", "2"])
+    tty.wait_for("waiting for the world")
+    assert tty.child.wait(30) == 1
+    assert pipe.child.wait(30) == 1
+    tty.close()
+    message = [
+        f"ail watch: nothing answered within 2 s: no world token at ail/{run}/alive/world/world",
+        f"  tried: peer mode, connecting to {endpoint}, multicast scouting off",
+    ]
+    screen = tty.screen.unwrapped()  # the paths are long: the terminal wraps them
+    assert screen[-8:-6] == message, "\n".join(screen)
+    assert f"    ail world EXPERIMENT --run {run} --listen {endpoint}" in screen
+    assert screen[1] == "waiting for the world  space pause, q quit"  # the last frame
+    assert tty.canonical()
+    assert pipe.finish() == []  # nothing happened: no line on stdout
+    assert pipe.child.stderr().split("\n")[:2] == message
+
+
+def test_space_pauses_and_resumes_and_q_quits(
+    procs: ProcessGroup, ptys: list[PtyWatch], tmp_path: Path
+) -> None:
+    run = procs.run_id("keys")
+    tty = PtyWatch(procs, ["--run", run, "--connect", f"unixsock-stream/{tmp_path}/k.sock",
+                           "--wait", "0"])  # fmt: skip
+    ptys.append(tty)
+    tty.wait_for("waiting for the world  space pause, q quit")
+    tty.press(b" ")
+    tty.wait_for("waiting for the world  PAUSED (the run goes on)  space resume, q quit")
+    tty.press(b" ")
+    wait_until(lambda: "PAUSED" not in tty.text(), 30, "the watcher to resume")
+    tty.press(b"q")
+    assert tty.child.wait(30) == 0
+    tty.close()
+    assert tty.raw.endswith(b"\x1b[?25h") and tty.canonical()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_ends_the_watch_cleanly(
     procs: ProcessGroup, ptys: list[PtyWatch], tmp_path: Path, sig: signal.Signals
 ) -> None:
-    """Nothing listens at the endpoint: the watcher waits; a signal ends it with 0."""
     run = procs.run_id("sig")
-    tty = PtyWatch(procs, ["--run", run, "--connect", f"unixsock-stream/{tmp_path}/no.sock"])
+    tty = PtyWatch(procs, ["--run", run, "--connect", f"unixsock-stream/{tmp_path}/no.sock",
+                           "--wait", "0"])  # fmt: skip
     ptys.append(tty)
-    tty.wait_for(f"{run}  waiting for the world".encode())
+    tty.wait_for("waiting for the world")
     tty.child.proc.send_signal(sig)
     assert tty.child.wait(15) == 0
     tty.close()
-    assert tty.output().endswith(b"\x1b[?25h")
+    assert tty.raw.endswith(b"\x1b[?25h") and tty.canonical()
 
 
-def test_frames_limit_and_plain_frames_off_a_terminal(procs: ProcessGroup, tmp_path: Path) -> None:
-    run = procs.run_id("frames")
-    c = procs.start("watch-frames", [*_watch_cmd(), "--run", run, "--connect",
-                                     f"unixsock-stream/{tmp_path}/no.sock", "--frames", "1"],
-                    stdout=subprocess.PIPE)  # fmt: skip
-    assert c.wait(30) == 0, c.stderr()
-    assert c.proc.stdout is not None
-    assert c.proc.stdout.read() == f"{run}  waiting for the world\n\n"
+# a world stand-in: the world's token, then one phase of publications each time the
+# test creates the file ``<dir>/<phase>`` (it does once the watcher printed the previous
+# phase's line: samples on different keys reach a subscriber on different threads, so
+# only this keeps their order), then it drops its token
+FAKE_WORLD = """
+import sys, time
+from pathlib import Path
+import zenoh
+from protocol import codec, keys
+from protocol.messages import *
+run, endpoint, folder, map_text = sys.argv[1:5]
+rid = "exp__cond__seed1"
+conf = zenoh.Config()
+conf.insert_json5("listen/endpoints", f'["{endpoint}"]')
+conf.insert_json5("scouting/multicast/enabled", "false")
+phases = [
+    [(keys.states(run), b"garbage")],
+    [(keys.game(run), RunStart(rid, "exp", "cond", 1, "tiny", map_text,
+      {"obs": Kind.OBSERVER, "mo": Kind.MENTOR}, {"obs": "observer", "mo": "mentor"}, 1))],
+    [(keys.game(run), GameStart(rid, 0, {"obs": 0, "mo": 6}))],
+    [(keys.states(run), StepRequest(rid, 0, 0, {"obs": 0, "mo": 6}, ("obs", "mo"))),
+     (keys.states(run), StepRequest(rid, 0, 1, {"obs": 3, "mo": 2}, ("obs",)))],
+    [(keys.events(run), WorldEvent(rid, 0, Offer("obs-g0-mo-p0", 0, "obs", "mo", 5, 5, 6,
+      1.25, 0)))],
+    [(keys.game(run), GameEnd(rid, 0, {"obs": (0, 3, 4), "mo": (6, 2)},
+      {"obs": 0.25, "mo": 1.9}))],
+]
+with zenoh.open(conf) as s:
+    token = s.liveliness().declare_token(keys.alive(run, "world", "world"))
+    for i, phase in enumerate([*phases, []]):
+        while not (Path(folder) / str(i)).exists():
+            time.sleep(0.02)
+        for key, msg in phase:
+            s.put(key, msg if isinstance(msg, bytes) else codec.encode(msg))
+    token.undeclare()
+"""
+
+
+def test_plain_lines_of_a_stand_in_world_with_a_bad_sample(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    run = procs.run_id("fake")
+    endpoint = f"unixsock-stream/{tmp_path}/f.sock"
+    world = procs.start("fake-world", [CLI[0], "-c", FAKE_WORLD, run, endpoint, str(tmp_path),
+                                       TINY])  # fmt: skip
+    pipe = PipeWatch(procs, ["--run", run, "--connect", endpoint, "--every", "1"])
+    pipe.wait_for(f"world up: run {run}")
+    # what each phase prints, by hand from TINY (obs: O -> '+', mo: M -> T)
+    phases = [
+        [f"dropped a bad message on ail/{run}/world/states: malformed envelope: expected "
+         "object, got 'int'"],
+        ["== run exp__cond__seed1: experiment exp, condition cond, seed 1; domain tiny 2x4; "
+         "1 game (0)",
+         "   O.~T",
+         "   +..M",
+         "   . floor -0.10  + floor +0.50  T terminal +2.00  ~ warp to O",
+         "   O start of observer  M start of mentor",
+         "   agents: o obs (observer, role observer)  m mo (mentor, role mentor)"],
+        ["g0   start     obs (0,0)  mo (1,3)"],
+        ["g0   t=1       obs (1,0) sum +0.40  mo (0,3) sum +1.90"],
+        ["g0   offer     obs -> mo at (1,2) for 1.25 [obs-g0-mo-p0]"],
+        ["g0   end       2 steps  obs +0.25 at (1,1)  mo +1.90 at (0,3)"],
+        [f"world gone: the world of run {run} left (the run is over or it stopped)"],
+    ]  # fmt: skip
+    for i, lines in enumerate(phases):
+        (tmp_path / str(i)).touch()
+        pipe.wait_for(lines[-1])
+    assert pipe.child.wait(30) == 0, pipe.child.stderr()
+    assert world.wait(30) == 0, world.stderr()
+    assert pipe.finish() == [f"world up: run {run}", *(x for p in phases for x in p)]
