@@ -134,7 +134,7 @@ def _symbol_text(sym: Symbol, d: Domain) -> str:
     if sym.kind == "terminal":
         return f"terminal {_money(reward)}"
     if sym.kind == "start":
-        weight = f" weight {sym.weight:g}" if sym.weight != 1.0 else ""
+        weight = f" (weight {sym.weight:g})" if sym.weight != 1.0 else ""
         own = f" {_money(reward)}" if reward != d.step_reward else ""
         return f"start of {','.join(sym.roles)}{weight}{own}"
     if sym.kind == "flag":
@@ -597,7 +597,8 @@ def _header(state: WatchState, paused: bool, keys_hint: bool) -> list[Text]:
     """The run (from its RunStart: drawn once, not per game), where it stands now, and
     what the watcher waits for, if it waits."""
     s = state.start
-    top = Text("ail watch ", style="bold", no_wrap=True, overflow="ellipsis")
+    top = Text(no_wrap=True, overflow="ellipsis")
+    top.append("ail watch ", style="bold")
     if s is None:
         top.append(f"run {state.run}")
     else:
@@ -670,22 +671,22 @@ def board_text(state: WatchState) -> Text | None:
     return text
 
 
-def _key(state: WatchState) -> list[Text]:
-    """The map's key, then the board's own marks."""
-    d = state.domain
-    if d is None:
-        return []
+def _key(d: Domain, shared_glyph: str) -> tuple[list[Text], Text]:
+    """The map's key (an entry per symbol or partition), and the board's own marks."""
     out = []
     for k in map_key(d):
-        t = Text("  ", style=k.style) if k.swatch else Text()
+        t = Text()
+        if k.swatch:
+            t.append("  ", style=k.style)
         t.append(k.symbol, style="" if k.swatch else k.style)
         t.append(f" {k.text}")
         out.append(t)
-    marks = Text(state.shared_glyph, style="bold black on white")
+    marks = Text()
+    marks.append(shared_glyph, style="bold black on white")
     marks.append(" agents sharing a cell, ")
     marks.append("underlined", style=CONTRACT_STYLE)
     marks.append(" a contract's cell")
-    return [*out, marks]
+    return out, marks
 
 
 def _agents(state: WatchState) -> Table | None:
@@ -719,19 +720,19 @@ class Frame:
     def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
         width, height = options.max_width, options.height or options.max_height
         parts: list[Any] = list(_header(self.state, self.paused, self.keys_hint))
-        board, key = board_text(self.state), _key(self.state)
-        if board is not None:
-            columns = Columns(key, padding=(0, 3))
-            board_width = max((len(row) for row in board.plain.split("\n")), default=0)
-            side = board_width + 3 + max((k.cell_len for k in key), default=0)
-            if side <= width:
+        board, d = board_text(self.state), self.state.domain
+        if board is not None and d is not None:
+            entries, marks = _key(d, self.state.shared_glyph)
+            key = Group(Columns(entries, padding=(0, 3)), marks)
+            widest = max((t.cell_len for t in (*entries, marks)), default=0)
+            if d.shape[1] + 3 + widest <= width:
                 grid = Table.grid(padding=(0, 3))
                 grid.add_column(no_wrap=True)
                 grid.add_column()
-                grid.add_row(board, columns)
+                grid.add_row(board, key)
                 parts.append(grid)
             else:
-                parts += [board, columns]
+                parts += [board, key]
         elif self.state.map_error:
             parts.append(Text(f"the map does not parse: {self.state.map_error}", style="red"))
         agents = _agents(self.state)

@@ -359,7 +359,7 @@ def test_the_key_names_every_symbol_and_partition_of_the_map() -> None:
         ("#", "wall", False),
         (".", "floor -0.10", False),
         ("f", "flag of walker -0.10 (all: +1.00)", False),
-        ("S", "start of walker weight 2", False),
+        ("S", "start of walker (weight 2)", False),
         ("G", "terminal +0.50", False),
         ("a", "region left: failure 0.15", True),
         ("b", "region right: failure 0.3, NSEW->SNEW", True),
