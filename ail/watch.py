@@ -21,6 +21,9 @@ What the watcher shows, and the conventions it keeps:
   :func:`mdp.domain.parse_map`, so cells, warps and rewards follow the project's one
   rule. A watcher attached mid-run waits for the next ``RunStart`` (one per condition
   and seed) and says so.
+- Each agent is drawn with a glyph the map does not use (a letter of its name when one
+  is free) in its own colour, so it never reads as a map symbol (the map's ``O`` start
+  stays a start); the key lists every symbol on the grid and every partition.
 - Games are numbered from 0, as on the wire, in ``games.csv``, ``events.jsonl`` and in the
   observers' contract ids (``observer-g0-mentor-p0``).
 - ``Σr`` is an agent's undiscounted sum of rewards so far in the current game, counted
@@ -113,7 +116,6 @@ _PARTITION_BACKGROUNDS: Final = (
 CONTRACT_STYLE: Final = "underline bold"
 COLUMN_NOTE: Final = "Σr: this game, undiscounted (γ is not sent); return: the world's, discounted"
 
-WatchMessage = RunStart | GameStart | StepRequest | GameEnd | WorldEvent
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -244,7 +246,6 @@ class AgentView:
     game_sum: float | None = None  # Σr of this game, None if some step was missed
     counted_t: int | None = None  # the last step whose state is in game_sum
     moving: bool = True  # it was active at counted_t (so the next state is an entry)
-    last_return: float | None = None  # the world's return of the last game seen
     run_return: float = 0.0  # Σ of GameEnd.returns over this run's games seen
     paid: float = 0.0  # accepted side payments made (Transfer events)
     received: float = 0.0
@@ -506,7 +507,6 @@ class WatchState:
             self.games_seen += 1
         for name, r in msg.returns.items():
             if (view := self.agents.get(name)) is not None and first:
-                view.last_return = float(r)
                 view.run_return += float(r)
         if (msg.game, _AFTER_GAME) < self._clock:
             return []
@@ -1097,7 +1097,7 @@ def add_watch_parser(subparsers: Any) -> argparse.ArgumentParser:
         type=_positive_int,
         default=None,
         metavar="N",
-        help="plain mode: also a line of every agent's cell and Σr every N steps",
+        help="plain mode: also a line of every agent's cell and running sum every N steps",
     )
     p.add_argument(
         "--wait",

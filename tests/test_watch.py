@@ -180,6 +180,16 @@ def test_agents_are_drawn_in_their_own_colours_and_contract_cells_underlined() -
     assert not style_at(s, 1, 2).underline  # a new game: no contract yet
 
 
+def test_only_symbols_are_coloured_in_the_key() -> None:
+    """A key entry colours its symbol as the board does, and leaves its words plain."""
+    console = Console(width=80, height=30, file=io.StringIO(), force_terminal=True)
+    segments = [seg for line in console.render_lines(Frame(playing())) for seg in line]
+    styles = {seg.text: seg.style for seg in segments if seg.text.strip()}
+    assert styles["T"] is not None and styles["T"].color is not None  # terminal: coloured
+    words = next(seg for seg in segments if "terminal +2.00" in seg.text)
+    assert words.style is None or (words.style.color is None and words.style.bgcolor is None)
+
+
 def style_at(s: WatchState, row: int, col: int) -> Any:
     board = board_text(s)
     assert board is not None
