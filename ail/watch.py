@@ -332,7 +332,7 @@ class WatchState:
     t: int | None = None
     game_over: bool = False
     games_seen: int = 0  # GameEnds of this run
-    contract_cells: set[int] = field(default_factory=set)
+    contracts: dict[int, set[int]] = field(default_factory=dict)  # game -> contract cells
     log: deque[str] = field(init=False)
     present: dict[str, bool] = field(default_factory=dict)  # agents' tokens by name
     bad: int = 0  # undecodable samples and unusable maps (dropped and counted)
@@ -410,7 +410,7 @@ class WatchState:
     def _run_start(self, msg: RunStart) -> list[str]:
         self.start, self.run_id = msg, msg.run_id
         self.game, self.t, self.game_over, self.games_seen = None, None, False, 0
-        self._clock, self._ended, self.contract_cells = (-1, -1), set(), set()
+        self._clock, self._ended, self.contracts = (-1, -1), set(), {}
         try:
             self.domain, self.map_error = parse_map(msg.map_text, source="RunStart.map_text"), ""
         except MapError as err:
@@ -463,7 +463,7 @@ class WatchState:
         self._clock = (game, t)
         lines = []
         if game != self.game:
-            self.contract_cells = set()
+            self.contracts = {g: c for g, c in self.contracts.items() if g >= game}
             for a in self.agents.values():
                 a.game_sum, a.counted_t = None, None
         self.game, self.t, self.game_over = game, max(t, 0), False
@@ -537,8 +537,8 @@ class WatchState:
                 payer.paid += e.amount
             if payee is not None:
                 payee.received += e.amount
-        elif isinstance(e, Contract) and msg.game == self.game and not self.game_over:
-            self.contract_cells.add(e.cell)
+        elif isinstance(e, Contract) and msg.game >= (self.game or 0):
+            self.contracts.setdefault(msg.game, set()).add(e.cell)
         return [format_event(msg, self.domain)]
 
 
@@ -641,12 +641,14 @@ def _header(state: WatchState, paused: bool, keys_hint: bool) -> list[Text]:
 
 def board_text(state: WatchState) -> Text | None:
     """The grid with the agents overlaid (their glyph and colour; ``shared_glyph`` for
-    several on one cell), contract cells underlined, partitions as backgrounds."""
+    several on one cell), the current game's contract cells underlined (the mentor must
+    pass them), partitions as backgrounds."""
     d = state.domain
     if d is None:
         return None
     styles = {s.symbol: _symbol_style(s, d) for s in d.legend}
     backgrounds = partition_styles(d)
+    contract_cells = state.contracts.get(state.game, set()) if state.game is not None else set()
     on_cell: dict[int, list[AgentView]] = {}
     for a in state.agents.values():
         k = state.cell_index(a)
@@ -666,7 +668,7 @@ def board_text(state: WatchState) -> Text | None:
             elif here:
                 text.append(state.shared_glyph, style="bold black on white")
             else:
-                under = f" {CONTRACT_STYLE}" if k in state.contract_cells else ""
+                under = f" {CONTRACT_STYLE}" if k in contract_cells else ""
                 text.append(ch, style=f"{styles.get(ch, '')} {bg}{under}".strip())
     return text
 

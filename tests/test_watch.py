@@ -176,8 +176,11 @@ def test_agents_are_drawn_in_their_own_colours_and_contract_cells_underlined() -
     assert floor.bgcolor is None and not floor.underline
     assert contract.underline  # (1,2) is cell 5, the contract's cell
     s.apply(GameEnd(RID, 0, {"obs": (0, 3, 4), "mo": (6, 2)}, {"obs": 0.2, "mo": 1.9}))
+    assert style_at(s, 1, 2).underline  # until the game is settled
+    s.apply(ev(Contract.of(Offer("c1", 1, "obs", "mo", 4, 4, 6, 1.0)), game=1))  # ahead
     s.apply(GameStart(RID, 1, {"obs": 0, "mo": 6}))
-    assert not style_at(s, 1, 2).underline  # a new game: no contract yet
+    assert not style_at(s, 1, 2).underline  # a new game: the old contract's cell is plain
+    assert style_at(s, 1, 1).underline  # the contract of game 1 that came before its start
 
 
 def test_only_symbols_are_coloured_in_the_key() -> None:
