@@ -59,7 +59,8 @@ def _check_agents(agents: Mapping[str, Kind]) -> dict[str, Kind]:
 
 def _agent_grants(run: str, agent: str, kind: Kind) -> list[Grant]:
     control, act, join = keys.agent_control(run, agent), keys.act(run, agent), keys.join(run, agent)
-    tokens = tuple(keys.alive(run, str(k), agent) for k in (Kind.OBSERVER, Kind.MENTOR) if k.hosts(kind))
+    hosts = [k for k in (Kind.OBSERVER, Kind.MENTOR) if k.hosts(kind)]  # its process kinds
+    tokens = tuple(keys.alive(run, str(k), agent) for k in hosts)
     world_token = keys.alive(run, "world", "world")
     return [
         ("ingress", ("declare_queryable", "reply"), (control,)),

@@ -1,9 +1,10 @@
 """The world over Zenoh: the same game loop and the same checks, with agents in other processes.
 
 :class:`ZenohHub` is the world's :class:`~world_server.wire.WireHub` on Zenoh: control
-queries to ``agent/<name>/control`` (one per agent, concurrently: a query names exactly the agent
-it is for, so that access control can pass it to that agent alone), every step's StepRequest published on ``world/states`` (reliable,
-blocking congestion control: a state is never dropped), actions collected from
+queries to ``agent/<name>/control`` (one per agent, concurrently: a query names exactly
+the agent it is for, so that access control can pass it to that agent alone), every
+step's StepRequest published on ``world/states`` (reliable, blocking congestion
+control: a state is never dropped), actions collected from
 ``agent/*/act`` by a subscriber until every active agent has answered or the step's
 deadline passes. :class:`WorldNode` owns the session side of the world process: the
 join queryables, the liveliness token and the record of who joined and who left.
