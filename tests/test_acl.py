@@ -1,37 +1,37 @@
-"""The world as router enforces who may say what (``protocol.acl``), over real sessions.
+"""The run's router enforces who may say what (``protocol.acl``), over real sessions.
 
 One router session opened from the world's generated config, client sessions from the
-agents' and the watcher's, all on loopback. What the world sends reaches the agents;
-the same message sent by another process in the world's or in another agent's name is
-dropped by the router, and a wrong password does not even open a session.
+agents' and the watcher's, all on loopback: the probe matrix (tests/acl_probe.py) tries
+every subject, action and key expression — wide selectors included — and finds each role
+gets what it needs and nothing else; the same matrix catches a weakened policy; a wrong
+password does not even open a session.
 """
 
 from __future__ import annotations
 
+import json
 import stat
-import threading
-from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 
+import acl_probe
 import pytest
 import zenoh
 
-from protocol import keys
 from protocol.acl import WATCHER, WORLD, access_control, write_deployment
 from protocol.errors import InvalidValueError
-from protocol.zconfig import free_tcp_endpoint, open_session, wait_for_tokens, zenoh_config
+from protocol.messages import Kind
+from protocol.zconfig import free_tcp_endpoint, open_session, zenoh_config
 
 RUN = "acl-test"
 AGENTS = ("observer", "mentor")
-WAIT_S = 5.0
+SEATS = {"observer": Kind.OBSERVER, "mentor": Kind.MENTOR}
 
 
 # ------------------------------------------------------------------ the files
 
 
 def test_deployment_files(tmp_path: Path) -> None:
-    files = write_deployment(RUN, AGENTS, "tcp/127.0.0.1:7447", tmp_path,
+    files = write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", tmp_path,
                              passwords={"mentor": "m-secret"})  # fmt: skip
     assert set(files) == {WORLD, WATCHER, *AGENTS}
     users = (tmp_path / "users.txt").read_text().splitlines()
@@ -44,172 +44,94 @@ def test_deployment_files(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("agents", "field"),
-    [(("world", "mentor"), "agents"), (("watcher",), "agents"), (("a", "a"), "agents"),
-     (("bad name",), "agent")],
+    [(("world", "mentor"), "agents"), (("watcher",), "agents"), (("bad name",), "agent")],
 )  # fmt: skip
 def test_bad_agent_lists_are_refused(agents: tuple[str, ...], field: str) -> None:
     with pytest.raises(InvalidValueError) as err:
-        access_control(RUN, agents)
+        access_control(RUN, dict.fromkeys(agents, Kind.OBSERVER))
     assert err.value.field == field
 
 
 def test_a_password_with_a_colon_is_refused(tmp_path: Path) -> None:
     with pytest.raises(InvalidValueError, match="passwords"):
-        write_deployment(RUN, AGENTS, "tcp/127.0.0.1:7447", tmp_path, passwords={"mentor": "a:b"})
+        write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", tmp_path, passwords={"mentor": "a:b"})
 
 
 # ------------------------------------------------------------------ enforcement
 
 
-@dataclass
-class Net:
-    world: zenoh.Session
-    sessions: dict[str, zenoh.Session]
-    files: dict[str, Path]
-    seen: dict[str, list[bytes]] = field(default_factory=dict)  # key -> payloads (mentor)
-
-    def __getitem__(self, name: str) -> zenoh.Session:
-        return self.sessions[name]
-
-
-@pytest.fixture
-def net(tmp_path: Path) -> Iterator[Net]:
-    """The world (router, ACL) and clients; the mentor serves its control and act keys."""
-    endpoint = free_tcp_endpoint()
-    files = write_deployment(RUN, AGENTS, endpoint, tmp_path)
-    with open_session(zenoh_config(config_file=str(files[WORLD]))) as world:
-        clients = {n: zenoh.open(zenoh_config(config_file=str(files[n])))
-                   for n in (*AGENTS, WATCHER)}  # fmt: skip
-        try:
-            n = Net(world, clients, files)
-            mentor = clients["mentor"]
-            entities = []
-            for key in (keys.agent_control(RUN, "mentor"),):
-                n.seen[key] = []
-
-                def serve(q: zenoh.Query, key: str = key) -> None:
-                    n.seen[key].append(q.payload.to_bytes() if q.payload else b"")
-                    q.reply(key, b"from mentor")
-
-                entities.append(mentor.declare_queryable(key, serve))
-            entities.append(mentor.liveliness().declare_token(keys.alive(RUN, "mentor", "mentor")))
-            wait_for_tokens(world, keys.alive(RUN, "mentor", "mentor"), timeout=WAIT_S)
-            yield n
-            for e in entities:
-                e.undeclare()
-        finally:
-            for s in clients.values():
-                s.close()
+def test_every_probe_of_the_matrix_gets_what_its_role_needs_and_nothing_else(
+    tmp_path: Path,
+) -> None:
+    """Every subject × action × key expression, concrete keys and wildcards alike
+    (``**``, ``ail/*/...``, ``ail/<run>/**``, ...), against real sessions."""
+    files = write_deployment(acl_probe.RUN, SEATS, free_tcp_endpoint(), tmp_path)
+    outcomes = acl_probe.run_matrix(files)
+    assert len(outcomes) > 3000
+    needed = [o for o in outcomes if o.allowed]
+    assert len(needed) >= 10  # the protocol's own flows do work through the router
+    bad = acl_probe.violations(outcomes)
+    assert bad == [], "\n".join(map(str, bad[:20]))
 
 
-def sync(session: zenoh.Session) -> None:
-    """A round trip on ``session``'s link to the router: had the router taken an earlier
-    message of this session, it would have forwarded it before this answer came back."""
-    assert list(session.liveliness().get(keys.alive_all(RUN), timeout=WAIT_S))
+def _weaken(
+    files: dict[str, Path], user: str, flows: list[str], messages: list[str], key: str
+) -> None:
+    """Add one allow rule for ``user`` to the world's policy (what a careless edit does)."""
+    conf = json.loads(files[WORLD].read_text())
+    acl = conf["access_control"]
+    acl["rules"].append({"id": "weakened", "permission": "allow", "flows": flows,
+                         "messages": messages, "key_exprs": [key]})  # fmt: skip
+    for policy in acl["policies"]:
+        if policy["subjects"] == [f"user-{user}"]:
+            policy["rules"].append("weakened")
+    files[WORLD].write_text(json.dumps(conf))
 
 
-def replies(session: zenoh.Session, key: str, payload: bytes) -> list[bytes]:
-    return [
-        r.ok.payload.to_bytes()
-        for r in session.get(
-            key, payload=payload, timeout=WAIT_S, consolidation=zenoh.ConsolidationMode.NONE
-        )  # every reply
-        if r.ok is not None
-    ]
+R = acl_probe.RUN
+IN, BOTH = ["ingress"], ["ingress", "egress"]
 
 
-def test_only_the_world_commands_an_agent(net: Net) -> None:
-    key = keys.agent_control(RUN, "mentor")
-    assert replies(net.world, key, b"step") == [b"from mentor"]
-    for forger in ("observer", WATCHER):
-        assert replies(net[forger], key, b"forged") == []
-    assert net.seen[key] == [b"step"]  # the forged queries never reached the mentor
+@pytest.mark.parametrize(
+    ("user", "flows", "messages", "key"),
+    [
+        ("observer", IN, ["put"], f"ail/{R}/world/**"),  # forge the world's states
+        # serve the mentor's control key (both flows: the router must also pass it the query)
+        ("observer", BOTH, ["declare_queryable", "reply", "query"], f"ail/{R}/agent/mentor/**"),
+        ("mentor", IN, ["query"], f"ail/{R}/agent/*/control"),  # command the agents
+        ("observer", IN, ["liveliness_token"], f"ail/{R}/alive/world/*"),  # be the world
+        (WATCHER, IN, ["put", "query"], "**"),  # the listen-only watcher speaks
+    ],
+)
+def test_the_matrix_catches_a_weakened_policy(
+    tmp_path: Path, user: str, flows: list[str], messages: list[str], key: str
+) -> None:
+    """The probe fails when the access policy is weakened: a check that can fail."""
+    files = write_deployment(R, SEATS, free_tcp_endpoint(), tmp_path)
+    _weaken(files, user, flows, messages, key)
+    bad = acl_probe.violations(acl_probe.run_matrix(files))
+    assert any(o.subject == user for o in bad), bad[:5]  # its own forbidden probe got through
 
 
-def test_no_one_answers_in_another_agents_name(net: Net) -> None:
-    key = keys.agent_control(RUN, "mentor")
-    impostor = net["observer"].declare_queryable(key, lambda q: q.reply(key, b"from impostor"))
-    try:
-        token = net["observer"].liveliness().declare_token(keys.alive(RUN, "observer", "x"))
-        wait_for_tokens(net.world, keys.alive(RUN, "observer", "x"), timeout=WAIT_S)
-        assert replies(net.world, key, b"welcome") == [b"from mentor"]
-        token.undeclare()
-    finally:
-        impostor.undeclare()
+def test_a_default_allow_policy_is_caught(tmp_path: Path) -> None:
+    files = write_deployment(acl_probe.RUN, SEATS, free_tcp_endpoint(), tmp_path)
+    conf = json.loads(files[WORLD].read_text())
+    conf["access_control"]["default_permission"] = "allow"
+    files[WORLD].write_text(json.dumps(conf))
+    bad = acl_probe.violations(acl_probe.run_matrix(files))
+    assert {o.subject for o in bad} >= {"observer", "mentor", WATCHER}
 
 
-def test_only_the_world_publishes_world_keys(net: Net) -> None:
-    got: list[bytes] = []
-    real = threading.Event()
-
-    def on_sample(s: zenoh.Sample) -> None:
-        got.append(s.payload.to_bytes())
-        if got[-1] == b"real":
-            real.set()
-
-    key = keys.states(RUN)
-    with net[WATCHER].declare_subscriber(key, on_sample):  # the watcher may listen
-        wait_for_tokens(net.world, keys.alive(RUN, "mentor", "mentor"), timeout=WAIT_S)
-        pub = net.world.declare_publisher(key)
-        # the subscription is routable once the world sees a matching subscriber
-        matched = threading.Event()
-        listener = pub.declare_matching_listener(lambda st: matched.set() if st.matching else None)
-        assert matched.wait(WAIT_S) or pub.matching_status.matching
-        net["observer"].put(key, b"forged")
-        # a round trip on the observer's link: had the router taken the put, it would
-        # have forwarded it to the mentor before this reply came back
-        sync(net["observer"])
-        pub.put(b"real")
-        assert real.wait(WAIT_S)
-        listener.undeclare()
-        pub.undeclare()
-    assert got == [b"real"]
-
-
-def test_only_an_agent_publishes_its_actions(net: Net) -> None:
-    got: list[bytes] = []
-    real = threading.Event()
-
-    def on_sample(s: zenoh.Sample) -> None:
-        got.append(s.payload.to_bytes())
-        if got[-1] == b"real":
-            real.set()
-
-    key = keys.act(RUN, "mentor")
-    with net.world.declare_subscriber(keys.act_all(RUN), on_sample):
-        # each client's put crosses the router, which had the world's subscriber declared
-        for forger in ("observer", WATCHER):
-            net[forger].put(key, b"forged")
-            sync(net[forger])
-        net["mentor"].put(key, b"real")
-        assert real.wait(WAIT_S)
-    assert got == [b"real"]
-
-
-def test_no_one_holds_the_worlds_token(net: Net) -> None:
-    seen: list[str] = []
-    token_key = keys.alive(RUN, WORLD, WORLD)
-    with (
-        net["mentor"]
-        .liveliness()
-        .declare_subscriber(
-            keys.alive_all(RUN), lambda s: seen.append(str(s.key_expr)), history=True
-        )
-    ):
-        forged = net["observer"].liveliness().declare_token(token_key)
-        own = net["observer"].liveliness().declare_token(keys.alive(RUN, "observer", "observer"))
-        wait_for_tokens(net["mentor"], keys.alive(RUN, "observer", "observer"), timeout=WAIT_S)
-        forged.undeclare()
-        own.undeclare()
-    assert token_key not in seen
-
-
-def test_a_wrong_password_does_not_open_a_session(net: Net, tmp_path: Path) -> None:
-    text = net.files["observer"].read_text()
+def test_a_wrong_password_does_not_open_a_session(tmp_path: Path) -> None:
+    files = write_deployment(acl_probe.RUN, SEATS, free_tcp_endpoint(), tmp_path)
+    text = files["observer"].read_text()
     bad = tmp_path / "bad.json5"
     bad.write_text(text.replace('"password": "', '"password": "x'))
-    with pytest.raises(zenoh.ZError):
-        zenoh.open(zenoh_config(config_file=str(bad)))
+    with open_session(zenoh_config(config_file=str(files[WORLD]))):
+        with open_session(zenoh_config(config_file=str(files["observer"]))):
+            pass  # the right password opens a session
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(zenoh_config(config_file=str(bad)))
 
 
 def test_ail_acl_writes_a_deployment(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
