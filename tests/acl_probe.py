@@ -126,8 +126,8 @@ class Net:
         """An allowed round trip on ``subject``'s link: whatever the router took from it
         before has been handled, whatever the router sent it before has arrived."""
         s = self.clients[subject]
-        if subject == WATCHER:
-            assert list(s.liveliness().get(keys.alive_all(RUN), timeout=WAIT_S))
+        if subject == WATCHER:  # the query's end is the round trip (even with no token)
+            list(s.liveliness().get(keys.alive_all(RUN), timeout=WAIT_S))
         else:
             got = list(s.get(keys.join(RUN, subject), timeout=WAIT_S))
             assert got and got[0].ok is not None, f"{subject}'s own join key is unreachable"
