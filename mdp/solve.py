@@ -9,21 +9,31 @@ sum to 0 (a terminal state: V(s) = R(s)) or, more generally, to less than 1; wit
 linear systems below are then always non-singular.
 
 Everything works on the stacked CSR ``T`` of :mod:`mdp.model`; the pymdptoolbox-style entry
-points (:func:`policy_iteration`, :func:`value_iteration`) only call :func:`mdp.model.stack`.
+points (:func:`policy_iteration`, :func:`value_iteration`) take pymdptoolbox's ``P`` (then
+:func:`mdp.model.stack` it), a ``T`` itself, or a :class:`mdp.model.SparseMDP`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse import _sparsetools  # the CSR kernels behind ``A @ x``
 
-from mdp.model import ROW_SUM_TOL, FloatArray, IntArray, Transitions, n_actions_of, stack
+from mdp.model import (
+    ROW_SUM_TOL,
+    FloatArray,
+    IntArray,
+    SparseMDP,
+    Transitions,
+    n_actions_of,
+    stack,
+)
 
 __all__ = [
     "PolicyIterationResult",
@@ -44,6 +54,14 @@ __all__ = [
 _SWEEPS = 25
 _HANDOVER = 1e-12
 _MAX_SWEEPS = 5000
+# Exact evaluation of the policy found: by sparse LU, or from this many states on by sweeps
+# to the floating-point fixed point when that is predicted within _MAX_POLISH sweeps (see
+# _polish; measured 1.7x faster than the LU at 1,024 states, 5x at 4,096). Below it the
+# two cost the same, and the LU keeps the values of earlier releases bit for bit (the
+# paper's experiments have at most a few hundred states).
+_POLISH_MIN_STATES = 1_000
+_MAX_POLISH = 1000
+_ULP = float(np.finfo(np.float64).eps)
 
 
 # ---------------------------------------------------------------------------- validation
@@ -130,27 +148,90 @@ def _check_max_iter(max_iter: int) -> int:
 # ---------------------------------------------------------------------------- kernels
 
 
-def _q(T: Transitions, Rsa: FloatArray, gamma: float, V: FloatArray) -> FloatArray:
+_Index = npt.NDArray[np.int32] | npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True, slots=True)
+class _CSR:
+    """A CSR matrix as the raw arrays of scipy's ``csr_matvec`` kernel.
+
+    ``P @ V`` on a scipy sparse array spends a few µs in dispatch and checks before the
+    kernel runs, as long as the kernel itself takes on a 1,000-state policy matrix, and a
+    solve makes hundreds of such products. :meth:`matvec` calls the same kernel into
+    zeros, so its result is bit for bit ``P @ V``.
+    """
+
+    indptr: _Index
+    indices: _Index
+    data: FloatArray
+    n_cols: int
+
+    @classmethod
+    def of(cls, M: Transitions) -> _CSR:
+        idx = np.result_type(M.indptr, M.indices)
+        return cls(
+            M.indptr.astype(idx, copy=False),
+            M.indices.astype(idx, copy=False),
+            np.ascontiguousarray(M.data, dtype=np.float64),
+            int(M.shape[1]),
+        )
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.indptr.size - 1)
+
+    def rows(self, rows: IntArray) -> _CSR:
+        """``M[rows]`` by scipy's own row-gather kernel (its fancy indexing costs ~0.1 ms
+        per call in overhead alone, which dominates small policy-evaluation loops)."""
+        idx = self.indices.dtype
+        r = cast(_Index, rows.astype(idx))
+        indptr = cast(_Index, np.zeros(rows.size + 1, dtype=idx))
+        np.cumsum(self.indptr[r + 1] - self.indptr[r], out=indptr[1:])
+        nnz = int(indptr[-1])
+        indices = cast(_Index, np.empty(nnz, dtype=idx))
+        data = np.empty(nnz)
+        _sparsetools.csr_row_index(
+            rows.size, r, self.indptr, self.indices, self.data, indices, data
+        )
+        return _CSR(indptr, indices, data, self.n_cols)
+
+    def matvec(self, x: FloatArray, out: FloatArray | None = None) -> FloatArray:
+        """``M @ x`` (into ``out`` when given, which must not be ``x``)."""
+        if out is None:
+            out = np.zeros(self.n_rows)
+        else:
+            out.fill(0.0)
+        _sparsetools.csr_matvec(
+            self.n_rows, self.n_cols, self.indptr, self.indices, self.data, x, out
+        )
+        return out
+
+    def to_scipy(self) -> Transitions:
+        shape = (self.n_rows, self.n_cols)
+        return sp.csr_array((self.data, self.indices, self.indptr), shape=shape)
+
+
+def _q(T: _CSR, Rsa: FloatArray, gamma: float, V: FloatArray) -> FloatArray:
     A, S = Rsa.shape
-    return Rsa + gamma * np.asarray(T @ V).reshape(A, S)
+    return Rsa + gamma * T.matvec(V).reshape(A, S)
 
 
-def _policy_rows(T: Transitions, Rsa: FloatArray, pi: IntArray) -> tuple[Transitions, FloatArray]:
+def _policy_rows(T: _CSR, Rsa: FloatArray, pi: IntArray) -> tuple[_CSR, FloatArray]:
     """P_π (S×S) and R_π (S,) of a deterministic policy."""
     S = Rsa.shape[1]
     s = np.arange(S, dtype=np.int64)
-    return _gather_rows(T, pi * S + s), np.ascontiguousarray(Rsa[pi, s])
+    return T.rows(pi * S + s), np.ascontiguousarray(Rsa[pi, s])
 
 
-def _gather_rows(T: Transitions, rows: IntArray) -> Transitions:
-    """``T[rows]`` as a CSR, by index arithmetic (scipy's fancy indexing costs ~0.1 ms
-    per call in overhead alone, which dominates small policy-evaluation loops)."""
-    start = T.indptr[rows].astype(np.int64)
-    length = T.indptr[rows + 1].astype(np.int64) - start
-    indptr = np.zeros(rows.size + 1, dtype=np.int64)
-    np.cumsum(length, out=indptr[1:])
-    src = np.repeat(start - indptr[:-1], length) + np.arange(indptr[-1], dtype=np.int64)
-    return sp.csr_array((T.data[src], T.indices[src], indptr), shape=(rows.size, T.shape[1]))
+def _sweeps(P: _CSR, Rpi: FloatArray, gamma: float, V: FloatArray, n: int) -> FloatArray:
+    """``n`` partial-evaluation sweeps V ← R_π + γ P_π V (two buffers, no allocation)."""
+    a, b = np.array(V), np.empty_like(V)
+    for _ in range(n):
+        P.matvec(a, b)
+        b *= gamma
+        b += Rpi
+        a, b = b, a
+    return a
 
 
 def _solve_discounted(P: Transitions, b: FloatArray, gamma: float) -> FloatArray:
@@ -169,9 +250,42 @@ def _solve_discounted(P: Transitions, b: FloatArray, gamma: float) -> FloatArray
     return np.asarray(lu.solve(b), dtype=np.float64)
 
 
-def _evaluate(T: Transitions, Rsa: FloatArray, gamma: float, pi: IntArray) -> FloatArray:
+def _evaluate(
+    T: _CSR, Rsa: FloatArray, gamma: float, pi: IntArray, V0: FloatArray | None = None
+) -> FloatArray:
+    """Exact V_π: polished from ``V0`` where :func:`_polish` applies, else by sparse LU."""
     P, Rpi = _policy_rows(T, Rsa, pi)
-    return _solve_discounted(P, Rpi, gamma)
+    if V0 is not None and gamma > 0.0 and Rsa.shape[1] >= _POLISH_MIN_STATES:
+        V = _polish(P, Rpi, gamma, V0)
+        if V is not None:
+            return V
+    return _solve_discounted(P.to_scipy(), Rpi, gamma)
+
+
+def _polish(P: _CSR, Rpi: FloatArray, gamma: float, V0: FloatArray) -> FloatArray | None:
+    """V_π by sweeps from a close ``V0`` until they stop moving, or None if too slow.
+
+    In floating point the sweeps V ← R_π + γ P_π V reach a fixed point (or move by an
+    ulp); there V is as exact as the LU's (both within a few ulps/(1−γ) of V_π, far
+    below the tie tolerance), at a fraction of an LU's cost on a large grid, whose
+    factors fill in as n^1.5. The sweeps needed are predicted from the first step's size
+    (the error shrinks by γ a sweep); past ``_MAX_POLISH`` (γ near 1, a poor ``V0``) we
+    return None and the caller factors instead.
+    """
+    a = _sweeps(P, Rpi, gamma, V0, 1)
+    floor = 2.0 * _ULP * max(1.0, float(np.abs(a).max(initial=0.0)))
+    step = float(np.abs(a - V0).max(initial=0.0))
+    if step > floor and np.log(floor / step) / np.log(gamma) > _MAX_POLISH:
+        return None
+    done = 1
+    while step > floor:
+        if done >= _MAX_POLISH:
+            return None
+        a = _sweeps(P, Rpi, gamma, a, 15)
+        b = _sweeps(P, Rpi, gamma, a, 1)
+        step = float(np.abs(b - a).max(initial=0.0))
+        a, done = b, done + 16
+    return a
 
 
 def _tie_tol(gamma: float, scale: float) -> float:
@@ -196,7 +310,7 @@ def q_values(T: Transitions, R: npt.ArrayLike, gamma: float, V: npt.ArrayLike) -
     """Q[a, s] = R[s] (or R[s, a]) + γ Σ_s' τ(s'|s, a) V(s'), shape (A, S)."""
     T = _check_T(T)
     S, A = T.shape[1], n_actions_of(T)
-    return _q(T, _rewards(R, S, A), _check_gamma(gamma), _check_V(V, S))
+    return _q(_CSR.of(T), _rewards(R, S, A), _check_gamma(gamma), _check_V(V, S))
 
 
 def greedy(
@@ -216,7 +330,7 @@ def policy_evaluation(
     T = _check_T(T)
     S, A = T.shape[1], n_actions_of(T)
     g = _check_gamma(gamma)
-    return _evaluate(T, _rewards(R, S, A), g, _check_policy(policy, S, A))
+    return _evaluate(_CSR.of(T), _rewards(R, S, A), g, _check_policy(policy, S, A))
 
 
 def evaluate_many(
@@ -241,9 +355,9 @@ def evaluate_many(
     g = _check_gamma(gamma)
     Rsa = _rewards(R, S, A)
     pi = _check_policy(policy, S, A)
-    blocks = [_policy_rows(m, Rsa, pi)[0] for m in Ts]
+    blocks = [_policy_rows(_CSR.of(m), Rsa, pi)[0] for m in Ts]
     K = len(blocks)
-    nnz = np.array([b.nnz for b in blocks], dtype=np.int64)
+    nnz = np.array([b.data.size for b in blocks], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(nnz)])
     indptr = np.concatenate(
         [[0]] + [b.indptr[1:].astype(np.int64) + offsets[k] for k, b in enumerate(blocks)]
@@ -267,8 +381,8 @@ class PolicyIterationResult:
 
 
 def _warm_start(
-    T: Transitions, Rsa: FloatArray, gamma: float, pi0: IntArray | None
-) -> tuple[IntArray, int, int]:
+    T: _CSR, Rsa: FloatArray, gamma: float, pi0: IntArray | None
+) -> tuple[IntArray, FloatArray, int, int]:
     """Modified policy iteration (Puterman §6.5) up to a loose Bellman residual.
 
     Cheap sparse mat-vecs bring the greedy policy close to optimal, so that the exact
@@ -282,9 +396,9 @@ def _warm_start(
     n_imp = n_sweeps = 0
     if pi0 is not None:
         P, Rpi = _policy_rows(T, Rsa, pi0)
-        for _ in range(_SWEEPS):
-            V = Rpi + gamma * (P @ V)
+        V = _sweeps(P, Rpi, gamma, V, _SWEEPS)
         n_sweeps += _SWEEPS
+    prev: IntArray | None = None
     while True:
         Q = _q(T, Rsa, gamma, V)
         pi = np.asarray(np.argmax(Q, axis=0), dtype=np.int64)
@@ -298,11 +412,11 @@ def _warm_start(
                 # corrects any mistake
                 err = 2.0 * gamma * resid / (1.0 - gamma) + _tie_tol(gamma, scale)
                 pi = np.where(Q[pi0, s] >= Vn - err, pi0, pi)
-            return pi, n_imp, n_sweeps
-        P, Rpi = _policy_rows(T, Rsa, pi)
-        V = Vn
-        for _ in range(_SWEEPS):
-            V = Rpi + gamma * (P @ V)
+            return pi, Vn, n_imp, n_sweeps
+        if prev is None or not np.array_equal(pi, prev):
+            P, Rpi = _policy_rows(T, Rsa, pi)
+            prev = pi
+        V = _sweeps(P, Rpi, gamma, Vn, _SWEEPS)
         n_sweeps += _SWEEPS
 
 
@@ -330,11 +444,12 @@ def run_policy_iteration(
     Rsa = _rewards(R, S, A)
     start = None if policy0 is None else _check_policy(policy0, S, A, name="policy0")
     n = _check_max_iter(max_iter)
-    pi, n_mpi, n_sweeps = _warm_start(T, Rsa, g, start)
+    K = _CSR.of(T)
+    pi, V, n_mpi, n_sweeps = _warm_start(K, Rsa, g, start)
     s = np.arange(S)
     for it in range(1, n + 1):
-        V = _evaluate(T, Rsa, g, pi)
-        Q = _q(T, Rsa, g, V)
+        V = _evaluate(K, Rsa, g, pi, V)
+        Q = _q(K, Rsa, g, V)
         qmax = Q.max(axis=0)
         tol = _tie_tol(g, float(np.abs(V).max(initial=0.0)))
         keep = Q[pi, s] >= qmax - tol
@@ -357,16 +472,27 @@ def solve_policy_iteration(
     return res.policy, res.V
 
 
+def _as_T(P: SparseMDP | Transitions | Sequence[Any] | npt.ArrayLike) -> Transitions:
+    """The stacked T of a pymdptoolbox-style ``P``, a T (A*S, S) itself, or a SparseMDP."""
+    if isinstance(P, SparseMDP):
+        return P.T
+    if sp.issparse(P):
+        return P  # any scipy.sparse format: _check_T converts it to CSR
+    return stack(P)
+
+
 def policy_iteration(
-    P: Sequence[Any] | npt.ArrayLike,
+    P: SparseMDP | Transitions | Sequence[Any] | npt.ArrayLike,
     R: npt.ArrayLike,
     gamma: float,
     *,
     policy0: npt.ArrayLike | None = None,
     max_iter: int = 1000,
 ) -> tuple[IntArray, FloatArray]:
-    """pymdptoolbox-style entry: ``P`` is A matrices S×S (dense or sparse) or (A, S, S)."""
-    return solve_policy_iteration(stack(P), R, gamma, policy0=policy0, max_iter=max_iter)
+    """pymdptoolbox-style entry: ``P`` is A matrices S×S (dense or sparse), an (A, S, S)
+    array, the stacked sparse T (A*S, S), or a :class:`~mdp.model.SparseMDP` (its T; R is
+    still the argument, in pymdptoolbox's order)."""
+    return solve_policy_iteration(_as_T(P), R, gamma, policy0=policy0, max_iter=max_iter)
 
 
 def solve_value_iteration(
@@ -393,23 +519,25 @@ def solve_value_iteration(
     thresh = np.inf if g == 0.0 else epsilon * (1.0 - g) / (2.0 * g)
     eps = float(np.finfo(np.float64).eps)
     V = np.zeros(S)
+    K = _CSR.of(T)
     for _ in range(n):
-        Vn = _q(T, Rsa, g, V).max(axis=0)
+        Vn = _q(K, Rsa, g, V).max(axis=0)
         step = float(np.abs(Vn - V).max(initial=0.0))
         V = Vn
         if step < max(thresh, 16.0 * eps * float(np.abs(V).max(initial=0.0))):
-            Q = _q(T, Rsa, g, V)
+            Q = _q(K, Rsa, g, V)
             return np.asarray(np.argmax(Q, axis=0), dtype=np.int64), V
     raise RuntimeError(f"value iteration did not reach epsilon={epsilon!r} in {n} iterations")
 
 
 def value_iteration(
-    P: Sequence[Any] | npt.ArrayLike,
+    P: SparseMDP | Transitions | Sequence[Any] | npt.ArrayLike,
     R: npt.ArrayLike,
     gamma: float,
     *,
     epsilon: float = 1e-10,
     max_iter: int = 100000,
 ) -> tuple[IntArray, FloatArray]:
-    """pymdptoolbox-style entry of :func:`solve_value_iteration`."""
-    return solve_value_iteration(stack(P), R, gamma, epsilon=epsilon, max_iter=max_iter)
+    """pymdptoolbox-style entry of :func:`solve_value_iteration`; ``P`` as in
+    :func:`policy_iteration`."""
+    return solve_value_iteration(_as_T(P), R, gamma, epsilon=epsilon, max_iter=max_iter)

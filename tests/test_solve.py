@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 from typing import Any
+from unittest.mock import patch
 
 import numpy as np
 import pytest
@@ -16,7 +17,9 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mdp.model import FloatArray, IntArray, stack
+import mdp.solve as solve_module
+from mdp.domain import open_grid
+from mdp.model import FloatArray, IntArray, stack, unstack
 from mdp.solve import (
     evaluate_many,
     greedy,
@@ -269,6 +272,91 @@ def test_larger_sparse_mdp_satisfies_the_bellman_optimality_equation() -> None:
     np.testing.assert_array_equal(pi, res.policy)  # an optimal warm start is kept
     _, Vv = solve_value_iteration(T, R, gamma, epsilon=1e-8)
     assert np.abs(Vv - res.V).max() < 0.5e-8
+
+
+# ---------------------------------------------------------------------------- polished evaluation
+# From _POLISH_MIN_STATES states on, the exact phase evaluates a policy by sweeps to their
+# floating-point fixed point instead of a sparse LU; the tests lower the threshold so that
+# small MDPs take that path too.
+
+
+def polished() -> Any:
+    """Every MDP, however small, evaluated by polishing sweeps (LU only as the fallback)."""
+    return patch.object(solve_module, "_POLISH_MIN_STATES", 1)
+
+
+def factored() -> Any:
+    """Every MDP evaluated by sparse LU."""
+    return patch.object(solve_module, "_POLISH_MIN_STATES", 2**62)
+
+
+@settings(max_examples=200, deadline=None)
+@given(mdps)
+def test_polished_policy_iteration_matches_brute_force_and_the_lu(
+    case: tuple[int, int, int, float, float, bool, str],
+) -> None:
+    S, A, seed, gamma, frac, sa, form = case
+    rng = np.random.default_rng(seed)
+    P, R = random_mdp(rng, S, A, terminal_frac=frac, sa_reward=sa)
+    pi0 = rng.integers(A, size=S) if rng.random() < 0.5 else None
+    V_star = brute_optimum(P, R, gamma)
+    with polished():
+        pi, V = policy_iteration(as_input(P, form), R, gamma, policy0=pi0)
+    with factored():
+        pi_lu, V_lu = policy_iteration(as_input(P, form), R, gamma, policy0=pi0)
+    np.testing.assert_allclose(V, V_star, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(V, dense_value(P, R, gamma, pi), rtol=0, atol=1e-9)
+    # the same decisions as with the LU, ties included: V differs by ulps only
+    np.testing.assert_array_equal(pi, pi_lu)
+    np.testing.assert_allclose(V, V_lu, rtol=0, atol=1e-12 * max(1.0, np.abs(V_lu).max()))
+
+
+def test_polished_two_state_chain_by_hand() -> None:
+    # as test_two_state_chain_by_hand: V1 = 1/(1−γ) = 10, V0 = γ·10 = 9
+    with polished():
+        pi, V = policy_iteration(two_state_chain(), np.array([0.0, 1.0]), 0.9)
+    np.testing.assert_array_equal(pi, [1, 0])
+    np.testing.assert_allclose(V, [9.0, 10.0], rtol=0, atol=1e-12)
+
+
+def test_gridworld_above_the_threshold_polishes_like_the_lu() -> None:
+    m = open_grid(40).mdp("observer")  # 1,600 states: the default takes the polish
+    assert m.n_states >= solve_module._POLISH_MIN_STATES
+    res = run_policy_iteration(m.T, m.R, 0.95)
+    with factored():
+        lu = run_policy_iteration(m.T, m.R, 0.95)
+    np.testing.assert_array_equal(res.policy, lu.policy)
+    np.testing.assert_allclose(res.V, lu.V, rtol=0, atol=1e-13)
+    # Bellman certificate on the polished values
+    Q = q_values(m.T, m.R, 0.95, res.V)
+    assert np.abs(Q.max(axis=0) - res.V).max() < 1e-13
+
+
+def test_polish_declines_when_gamma_is_close_to_one() -> None:
+    # at γ = 0.999 the sweeps to the fixed point would number ~10⁴: the LU is used, bit
+    # for bit the same as with the LU forced
+    m = open_grid(40).mdp("observer")
+    V = solve_policy_iteration(m.T, m.R, 0.999)[1]
+    with factored():
+        V_lu = solve_policy_iteration(m.T, m.R, 0.999)[1]
+    np.testing.assert_array_equal(V, V_lu)
+
+
+# ---------------------------------------------------------------------------- input forms
+
+
+def test_sparse_mdp_and_its_T_are_accepted_as_P() -> None:
+    m = open_grid(4, 5).mdp("observer")
+    expected = policy_iteration(unstack(m.T, m.n_actions), m.R, 0.95)
+    for P in (m, m.T, sp.coo_array(m.T)):
+        pi, V = policy_iteration(P, m.R, 0.95)
+        np.testing.assert_array_equal(pi, expected[0])
+        np.testing.assert_array_equal(V, expected[1])
+        piv, Vv = value_iteration(P, m.R, 0.95, epsilon=1e-9)
+        np.testing.assert_array_equal(piv, expected[0])
+        assert np.abs(Vv - expected[1]).max() < 0.5e-9
+    with pytest.raises(ValueError, match=r"T must have shape \(A\*S, S\), got \(3, 2\)"):
+        policy_iteration(sp.csr_array(np.ones((3, 2)) / 2), np.zeros(2), 0.9)
 
 
 # ---------------------------------------------------------------------------- validation
