@@ -37,12 +37,14 @@ from mdp.model import (
 
 __all__ = [
     "PolicyIterationResult",
+    "ValueIterationResult",
     "evaluate_many",
     "greedy",
     "policy_evaluation",
     "policy_iteration",
     "q_values",
     "run_policy_iteration",
+    "run_value_iteration",
     "solve_policy_iteration",
     "solve_value_iteration",
     "value_iteration",
@@ -201,6 +203,10 @@ class _CSR:
             out = np.zeros(self.n_rows)
         else:
             out.fill(0.0)
+        return self.accumulate(x, out)
+
+    def accumulate(self, x: FloatArray, out: FloatArray) -> FloatArray:
+        """``out += M @ x``, in place (``out`` must not be ``x``)."""
         _sparsetools.csr_matvec(
             self.n_rows, self.n_cols, self.indptr, self.indices, self.data, x, out
         )
@@ -296,6 +302,11 @@ def _tie_tol(gamma: float, scale: float) -> float:
     """
     eps = float(np.finfo(np.float64).eps)
     return max(1.0, scale) * max(1e-12, 100.0 * eps / (1.0 - gamma))
+
+
+def _argmax0(Q: FloatArray) -> IntArray:
+    """``np.argmax(Q, axis=0)`` (the first best action) for (A, S) arrays."""
+    return np.asarray(np.argmax(Q, axis=0), dtype=np.int64)
 
 
 def _first_within(Q: FloatArray, qmax: FloatArray, tol: float) -> IntArray:
@@ -401,7 +412,7 @@ def _warm_start(
     prev: IntArray | None = None
     while True:
         Q = _q(T, Rsa, gamma, V)
-        pi = np.asarray(np.argmax(Q, axis=0), dtype=np.int64)
+        pi = _argmax0(Q)
         n_imp += 1
         Vn = Q[pi, s]
         resid = float(np.abs(Vn - V).max(initial=0.0))
@@ -495,6 +506,56 @@ def policy_iteration(
     return solve_policy_iteration(_as_T(P), R, gamma, policy0=policy0, max_iter=max_iter)
 
 
+@dataclass(frozen=True, slots=True)
+class ValueIterationResult:
+    """What :func:`run_value_iteration` found, with its work count (for benchmarks)."""
+
+    policy: IntArray
+    V: FloatArray
+    n_iterations: int  # Bellman backups V ← max_a Q(V)
+
+
+def run_value_iteration(
+    T: Transitions,
+    R: npt.ArrayLike,
+    gamma: float,
+    *,
+    epsilon: float = 1e-10,
+    max_iter: int = 100000,
+) -> ValueIterationResult:
+    """Value iteration V ← max_a Q(V) to an ε-optimal policy (Puterman Thm 6.3.1).
+
+    Stops once ‖V_{n+1} − V_n‖∞ < ε(1−γ)/(2γ); then the returned V (= V_{n+1}) is within
+    ε/2 of V* and its greedy policy within ε of optimal. The threshold is floored at a few
+    ulps of ‖V‖∞, below which the iterates cannot move. RuntimeError past ``max_iter``.
+    A backup is one kernel call on γT into a copy of R (one pass over the nonzeros, two
+    over the A·S values), so it runs near the mat-vec's memory-bandwidth limit.
+    """
+    T = _check_T(T)
+    S, A = T.shape[1], n_actions_of(T)
+    g = _check_gamma(gamma)
+    Rflat = np.ascontiguousarray(_rewards(R, S, A)).ravel()
+    if not (np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"epsilon must be a positive float, got {epsilon!r}")
+    n = _check_max_iter(max_iter)
+    thresh = np.inf if g == 0.0 else epsilon * (1.0 - g) / (2.0 * g)
+    K = _CSR.of(T)
+    gT = _CSR(K.indptr, K.indices, g * K.data, K.n_cols)
+    Q = np.empty(A * S)
+    V = np.zeros(S)
+    for it in range(1, n + 1):
+        np.copyto(Q, Rflat)
+        gT.accumulate(V, Q)
+        Vn = Q.reshape(A, S).max(axis=0)
+        step = float(np.abs(Vn - V).max(initial=0.0))
+        V = Vn
+        if step < max(thresh, 16.0 * _ULP * float(np.abs(V).max(initial=0.0))):
+            np.copyto(Q, Rflat)
+            gT.accumulate(V, Q)
+            return ValueIterationResult(_argmax0(Q.reshape(A, S)), V, it)
+    raise RuntimeError(f"value iteration did not reach epsilon={epsilon!r} in {n} iterations")
+
+
 def solve_value_iteration(
     T: Transitions,
     R: npt.ArrayLike,
@@ -503,31 +564,9 @@ def solve_value_iteration(
     epsilon: float = 1e-10,
     max_iter: int = 100000,
 ) -> tuple[IntArray, FloatArray]:
-    """Value iteration V ← max_a Q(V) to an ε-optimal policy (Puterman Thm 6.3.1).
-
-    Stops once ‖V_{n+1} − V_n‖∞ < ε(1−γ)/(2γ); then the returned V (= V_{n+1}) is within
-    ε/2 of V* and its greedy policy within ε of optimal. The threshold is floored at a few
-    ulps of ‖V‖∞, below which the iterates cannot move. RuntimeError past ``max_iter``.
-    """
-    T = _check_T(T)
-    S, A = T.shape[1], n_actions_of(T)
-    g = _check_gamma(gamma)
-    Rsa = _rewards(R, S, A)
-    if not (np.isfinite(epsilon) and epsilon > 0):
-        raise ValueError(f"epsilon must be a positive float, got {epsilon!r}")
-    n = _check_max_iter(max_iter)
-    thresh = np.inf if g == 0.0 else epsilon * (1.0 - g) / (2.0 * g)
-    eps = float(np.finfo(np.float64).eps)
-    V = np.zeros(S)
-    K = _CSR.of(T)
-    for _ in range(n):
-        Vn = _q(K, Rsa, g, V).max(axis=0)
-        step = float(np.abs(Vn - V).max(initial=0.0))
-        V = Vn
-        if step < max(thresh, 16.0 * eps * float(np.abs(V).max(initial=0.0))):
-            Q = _q(K, Rsa, g, V)
-            return np.asarray(np.argmax(Q, axis=0), dtype=np.int64), V
-    raise RuntimeError(f"value iteration did not reach epsilon={epsilon!r} in {n} iterations")
+    """``(policy, V)`` of :func:`run_value_iteration`: an ε-optimal policy, V within ε/2."""
+    res = run_value_iteration(T, R, gamma, epsilon=epsilon, max_iter=max_iter)
+    return res.policy, res.V
 
 
 def value_iteration(
