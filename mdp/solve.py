@@ -56,12 +56,20 @@ __all__ = [
 _SWEEPS = 25
 _HANDOVER = 1e-12
 _MAX_SWEEPS = 5000
-# Exact evaluation of the policy found: by sparse LU, or from this many states on by sweeps
-# to the floating-point fixed point when that is predicted within _MAX_POLISH sweeps (see
-# _polish; measured 1.7x faster than the LU at 1,024 states, 5x at 4,096). Below it the
-# two cost the same, and the LU keeps the values of earlier releases bit for bit (the
-# paper's experiments have at most a few hundred states).
-_POLISH_MIN_STATES = 1_000
+# From this many states on, policy iteration takes the large-MDP path: its products are
+# rounded the faster (fused) way, and it evaluates the policy it found exactly by sweeps
+# to their floating-point fixed point, when that is predicted within _MAX_POLISH sweeps
+# (_polish: measured 1.9x faster than the LU at 1,024 states, 4x at 4,096), instead of
+# by a sparse LU. Below it the two cost the same, and the classic path keeps earlier
+# releases' results bit for bit: the paper's experiments (at most a few hundred states)
+# break near-ties by its last bits. The large path hands over at a tighter residual: on
+# a large grid the far side is a sea of near-ties (the goal's pull γ^d there is about
+# the tie tolerance), which a V with the classic residual's error gets wrong by more
+# than the tolerance, and every exact step that fixes some moves others over it (20
+# steps on a 316×316 grid); sweeps to the tighter residual cost about what the polish
+# then saves.
+_LARGE = 1_000
+_HANDOVER_LARGE = 1e-14
 _MAX_POLISH = 1000
 _ULP = float(np.finfo(np.float64).eps)
 
@@ -217,11 +225,6 @@ class _CSR:
         return sp.csr_array((self.data, self.indices, self.indptr), shape=shape)
 
 
-def _q(T: _CSR, Rsa: FloatArray, gamma: float, V: FloatArray) -> FloatArray:
-    A, S = Rsa.shape
-    return Rsa + gamma * T.matvec(V).reshape(A, S)
-
-
 def _policy_rows(T: _CSR, Rsa: FloatArray, pi: IntArray) -> tuple[_CSR, FloatArray]:
     """P_π (S×S) and R_π (S,) of a deterministic policy."""
     S = Rsa.shape[1]
@@ -229,15 +232,53 @@ def _policy_rows(T: _CSR, Rsa: FloatArray, pi: IntArray) -> tuple[_CSR, FloatArr
     return T.rows(pi * S + s), np.ascontiguousarray(Rsa[pi, s])
 
 
-def _sweeps(P: _CSR, Rpi: FloatArray, gamma: float, V: FloatArray, n: int) -> FloatArray:
-    """``n`` partial-evaluation sweeps V ← R_π + γ P_π V (two buffers, no allocation)."""
-    a, b = np.array(V), np.empty_like(V)
-    for _ in range(n):
-        P.matvec(a, b)
-        b *= gamma
-        b += Rpi
-        a, b = b, a
-    return a
+class _Backups:
+    """Q = R + γ T V and the sweep V ← R_π + γ P_π V of one MDP, rounded one of two ways.
+
+    Unfused: R + γ·(T V), scipy's product times γ, as every earlier release computed it;
+    the paper's experiments (a few hundred states) depend on its last bit, through the
+    near-ties that the warm start breaks. Fused: γ folded into the matrix once and the
+    kernel accumulating onto a copy of R, two passes over the values fewer a sweep (a
+    fifth of a 100,000-state solve).
+    """
+
+    __slots__ = ("Rsa", "T", "fused", "gamma")
+
+    def __init__(self, T: _CSR, Rsa: FloatArray, gamma: float, *, fused: bool) -> None:
+        self.T = _CSR(T.indptr, T.indices, gamma * T.data, T.n_cols) if fused else T
+        self.Rsa, self.gamma, self.fused = Rsa, gamma, fused
+
+    def q(self, V: FloatArray) -> FloatArray:
+        """Q, shape (A, S)."""
+        A, S = self.Rsa.shape
+        if self.fused:
+            Q = np.empty((A, S))  # C order: the flat view below is Q itself, not a copy
+            np.copyto(Q, self.Rsa)
+            self.T.accumulate(V, Q.reshape(A * S))
+            return Q
+        return self.Rsa + self.gamma * self.T.matvec(V).reshape(A, S)
+
+    def policy(self, pi: IntArray) -> tuple[_CSR, FloatArray]:
+        """P_π (γP_π when fused) and R_π, for :meth:`sweeps` and :meth:`solve`."""
+        return _policy_rows(self.T, self.Rsa, pi)
+
+    def sweeps(self, P: _CSR, Rpi: FloatArray, V: FloatArray, n: int) -> FloatArray:
+        """``n`` partial-evaluation sweeps from V (two buffers, no allocation)."""
+        a, b = np.array(V), np.empty_like(V)
+        for _ in range(n):
+            if self.fused:
+                np.copyto(b, Rpi)
+                P.accumulate(a, b)
+            else:
+                P.matvec(a, b)
+                b *= self.gamma
+                b += Rpi
+            a, b = b, a
+        return a
+
+    def solve(self, P: _CSR, Rpi: FloatArray) -> FloatArray:
+        """V_π by sparse LU (the same matrix I − γP_π either way: γ·p is one product)."""
+        return _solve_discounted(P.to_scipy(), Rpi, 1.0 if self.fused else self.gamma)
 
 
 def _solve_discounted(P: Transitions, b: FloatArray, gamma: float) -> FloatArray:
@@ -256,41 +297,42 @@ def _solve_discounted(P: Transitions, b: FloatArray, gamma: float) -> FloatArray
     return np.asarray(lu.solve(b), dtype=np.float64)
 
 
-def _evaluate(
-    T: _CSR, Rsa: FloatArray, gamma: float, pi: IntArray, V0: FloatArray | None = None
-) -> FloatArray:
-    """Exact V_π: polished from ``V0`` where :func:`_polish` applies, else by sparse LU."""
-    P, Rpi = _policy_rows(T, Rsa, pi)
-    if V0 is not None and gamma > 0.0 and Rsa.shape[1] >= _POLISH_MIN_STATES:
-        V = _polish(P, Rpi, gamma, V0)
+def _evaluate(B: _Backups, pi: IntArray, V0: FloatArray | None = None) -> FloatArray:
+    """Exact V_π: polished from ``V0`` on large MDPs (:func:`_polish`), else by sparse LU."""
+    P, Rpi = B.policy(pi)
+    if V0 is not None and B.gamma > 0.0 and B.Rsa.shape[1] >= _LARGE:
+        V = _polish(B, P, Rpi, V0)
         if V is not None:
             return V
-    return _solve_discounted(P.to_scipy(), Rpi, gamma)
+    return B.solve(P, Rpi)
 
 
-def _polish(P: _CSR, Rpi: FloatArray, gamma: float, V0: FloatArray) -> FloatArray | None:
+def _polish(B: _Backups, P: _CSR, Rpi: FloatArray, V0: FloatArray) -> FloatArray | None:
     """V_π by sweeps from a close ``V0`` until they stop moving, or None if too slow.
 
-    In floating point the sweeps V ← R_π + γ P_π V reach a fixed point (or move by an
-    ulp); there V is as exact as the LU's (both within a few ulps/(1−γ) of V_π, far
-    below the tie tolerance), at a fraction of an LU's cost on a large grid, whose
-    factors fill in as n^1.5. The sweeps needed are predicted from the first step's size
-    (the error shrinks by γ a sweep); past ``_MAX_POLISH`` (γ near 1, a poor ``V0``) we
-    return None and the caller factors instead.
+    In floating point the sweeps V ← R_π + γ P_π V end at a fixed point or in a cycle a
+    few ulps wide (each sweep rounds once per term of a row); we stop once a sweep moves
+    V by less than that rounding, L+2 ulps of ‖V‖ for rows of at most L terms. V is then
+    within γ/(1−γ) times that of V_π, about as exact as an LU's answer (both some ulps
+    over 1−γ, far below the tie tolerance), at a fraction of its cost on a large grid,
+    whose factors fill in as n^1.5. The sweeps needed are predicted from the first step
+    (the error shrinks by γ a sweep); past ``_MAX_POLISH`` of them (γ near 1, a poor
+    ``V0``, a wider cycle) we return None and the caller factors instead.
     """
-    a = _sweeps(P, Rpi, gamma, V0, 1)
-    floor = 2.0 * _ULP * max(1.0, float(np.abs(a).max(initial=0.0)))
+    a = B.sweeps(P, Rpi, V0, 1)
+    L = int(np.diff(P.indptr).max(initial=0))
+    floor = (L + 2) * _ULP * max(1.0, float(np.abs(a).max(initial=0.0)))
     step = float(np.abs(a - V0).max(initial=0.0))
-    if step > floor and np.log(floor / step) / np.log(gamma) > _MAX_POLISH:
+    if step > floor and np.log(floor / step) / np.log(B.gamma) > _MAX_POLISH:
         return None
     done = 1
     while step > floor:
         if done >= _MAX_POLISH:
             return None
-        a = _sweeps(P, Rpi, gamma, a, 15)
-        b = _sweeps(P, Rpi, gamma, a, 1)
+        a = B.sweeps(P, Rpi, a, 7)
+        b = B.sweeps(P, Rpi, a, 1)
         step = float(np.abs(b - a).max(initial=0.0))
-        a, done = b, done + 16
+        a, done = b, done + 8
     return a
 
 
@@ -321,7 +363,8 @@ def q_values(T: Transitions, R: npt.ArrayLike, gamma: float, V: npt.ArrayLike) -
     """Q[a, s] = R[s] (or R[s, a]) + γ Σ_s' τ(s'|s, a) V(s'), shape (A, S)."""
     T = _check_T(T)
     S, A = T.shape[1], n_actions_of(T)
-    return _q(_CSR.of(T), _rewards(R, S, A), _check_gamma(gamma), _check_V(V, S))
+    B = _Backups(_CSR.of(T), _rewards(R, S, A), _check_gamma(gamma), fused=False)
+    return B.q(_check_V(V, S))
 
 
 def greedy(
@@ -341,7 +384,8 @@ def policy_evaluation(
     T = _check_T(T)
     S, A = T.shape[1], n_actions_of(T)
     g = _check_gamma(gamma)
-    return _evaluate(_CSR.of(T), _rewards(R, S, A), g, _check_policy(policy, S, A))
+    B = _Backups(_CSR.of(T), _rewards(R, S, A), g, fused=False)
+    return _evaluate(B, _check_policy(policy, S, A))
 
 
 def evaluate_many(
@@ -392,31 +436,33 @@ class PolicyIterationResult:
 
 
 def _warm_start(
-    T: _CSR, Rsa: FloatArray, gamma: float, pi0: IntArray | None
+    B: _Backups, pi0: IntArray | None, handover: float
 ) -> tuple[IntArray, FloatArray, int, int]:
-    """Modified policy iteration (Puterman §6.5) up to a loose Bellman residual.
+    """Modified policy iteration (Puterman §6.5) down to a relative Bellman residual.
 
     Cheap sparse mat-vecs bring the greedy policy close to optimal, so that the exact
-    phase needs only a few LU factorisations. A given ``pi0`` seeds V and is kept where
-    it stays optimal, so that ties resolve toward it.
+    phase needs only one or a few exact evaluations. A given ``pi0`` seeds V and is kept
+    where it stays optimal, so that ties resolve toward it. Returns the policy, the last
+    V (the polish's start), and the work counts.
     """
+    Rsa, gamma = B.Rsa, B.gamma
     S = Rsa.shape[1]
     s = np.arange(S)
     scale = max(1.0, float(np.abs(Rsa).max(initial=0.0))) / (1.0 - gamma)
     V = Rsa.max(axis=0) if pi0 is None else Rsa[pi0, s].copy()
     n_imp = n_sweeps = 0
     if pi0 is not None:
-        P, Rpi = _policy_rows(T, Rsa, pi0)
-        V = _sweeps(P, Rpi, gamma, V, _SWEEPS)
+        P, Rpi = B.policy(pi0)
+        V = B.sweeps(P, Rpi, V, _SWEEPS)
         n_sweeps += _SWEEPS
     prev: IntArray | None = None
     while True:
-        Q = _q(T, Rsa, gamma, V)
+        Q = B.q(V)
         pi = _argmax0(Q)
         n_imp += 1
         Vn = Q[pi, s]
         resid = float(np.abs(Vn - V).max(initial=0.0))
-        if resid <= _HANDOVER * scale or n_sweeps >= _MAX_SWEEPS or gamma == 0.0:
+        if resid <= handover * scale or n_sweeps >= _MAX_SWEEPS or gamma == 0.0:
             if pi0 is not None:
                 # keep policy0 wherever it is optimal up to the error of this V
                 # (‖V − V*‖ ≤ resid/(1−γ), so Q errs by γ times that); the exact phase
@@ -425,9 +471,9 @@ def _warm_start(
                 pi = np.where(Q[pi0, s] >= Vn - err, pi0, pi)
             return pi, Vn, n_imp, n_sweeps
         if prev is None or not np.array_equal(pi, prev):
-            P, Rpi = _policy_rows(T, Rsa, pi)
+            P, Rpi = B.policy(pi)
             prev = pi
-        V = _sweeps(P, Rpi, gamma, Vn, _SWEEPS)
+        V = B.sweeps(P, Rpi, Vn, _SWEEPS)
         n_sweeps += _SWEEPS
 
 
@@ -442,8 +488,9 @@ def run_policy_iteration(
     """Policy iteration that is exact for the policy it returns.
 
     A modified-PI warm start gets near the optimum with sparse mat-vecs; then Howard's
-    policy iteration with exact evaluation (sparse LU) and greedy improvement runs until
-    no action beats the current one by more than a few ulps (:func:`_tie_tol`). Among
+    policy iteration with exact evaluation (sparse LU, or on large MDPs sweeps to their
+    floating-point fixed point: :func:`_polish`) and greedy improvement runs until no
+    action beats the current one by more than a few ulps (:func:`_tie_tol`). Among
     tied actions a switch goes to the lowest index, and the current action is kept
     unless beaten, so the loop terminates. ``policy0`` warm-starts the search and wins
     ties (an agent that replans keeps its actions where they are still optimal);
@@ -455,12 +502,18 @@ def run_policy_iteration(
     Rsa = _rewards(R, S, A)
     start = None if policy0 is None else _check_policy(policy0, S, A, name="policy0")
     n = _check_max_iter(max_iter)
+    large = S >= _LARGE
     K = _CSR.of(T)
-    pi, V, n_mpi, n_sweeps = _warm_start(K, Rsa, g, start)
+    handover = _HANDOVER
+    if large:  # not below the rounding of a sweep over rows of up to L terms
+        L = int(np.diff(K.indptr).max(initial=0))
+        handover = max(_HANDOVER_LARGE, 4.0 * (L + 2) * _ULP)
+    B = _Backups(K, Rsa, g, fused=large)
+    pi, V, n_mpi, n_sweeps = _warm_start(B, start, handover)
     s = np.arange(S)
     for it in range(1, n + 1):
-        V = _evaluate(K, Rsa, g, pi, V)
-        Q = _q(K, Rsa, g, V)
+        V = _evaluate(B, pi, V)
+        Q = B.q(V)
         qmax = Q.max(axis=0)
         tol = _tie_tol(g, float(np.abs(V).max(initial=0.0)))
         keep = Q[pi, s] >= qmax - tol
@@ -528,31 +581,24 @@ def run_value_iteration(
     Stops once ‖V_{n+1} − V_n‖∞ < ε(1−γ)/(2γ); then the returned V (= V_{n+1}) is within
     ε/2 of V* and its greedy policy within ε of optimal. The threshold is floored at a few
     ulps of ‖V‖∞, below which the iterates cannot move. RuntimeError past ``max_iter``.
-    A backup is one kernel call on γT into a copy of R (one pass over the nonzeros, two
-    over the A·S values), so it runs near the mat-vec's memory-bandwidth limit.
+    A backup is one kernel call on γT onto a copy of R (one pass over the nonzeros, two
+    over the A·S values: fused :class:`_Backups`), near the mat-vec's bandwidth limit.
     """
     T = _check_T(T)
     S, A = T.shape[1], n_actions_of(T)
     g = _check_gamma(gamma)
-    Rflat = np.ascontiguousarray(_rewards(R, S, A)).ravel()
+    B = _Backups(_CSR.of(T), _rewards(R, S, A), g, fused=True)
     if not (np.isfinite(epsilon) and epsilon > 0):
         raise ValueError(f"epsilon must be a positive float, got {epsilon!r}")
     n = _check_max_iter(max_iter)
     thresh = np.inf if g == 0.0 else epsilon * (1.0 - g) / (2.0 * g)
-    K = _CSR.of(T)
-    gT = _CSR(K.indptr, K.indices, g * K.data, K.n_cols)
-    Q = np.empty(A * S)
     V = np.zeros(S)
     for it in range(1, n + 1):
-        np.copyto(Q, Rflat)
-        gT.accumulate(V, Q)
-        Vn = Q.reshape(A, S).max(axis=0)
+        Vn = B.q(V).max(axis=0)
         step = float(np.abs(Vn - V).max(initial=0.0))
         V = Vn
         if step < max(thresh, 16.0 * _ULP * float(np.abs(V).max(initial=0.0))):
-            np.copyto(Q, Rflat)
-            gT.accumulate(V, Q)
-            return ValueIterationResult(_argmax0(Q.reshape(A, S)), V, it)
+            return ValueIterationResult(_argmax0(B.q(V)), V, it)
     raise RuntimeError(f"value iteration did not reach epsilon={epsilon!r} in {n} iterations")
 
 

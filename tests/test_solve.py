@@ -274,20 +274,32 @@ def test_larger_sparse_mdp_satisfies_the_bellman_optimality_equation() -> None:
     assert np.abs(Vv - res.V).max() < 0.5e-8
 
 
-# ---------------------------------------------------------------------------- polished evaluation
-# From _POLISH_MIN_STATES states on, the exact phase evaluates a policy by sweeps to their
-# floating-point fixed point instead of a sparse LU; the tests lower the threshold so that
-# small MDPs take that path too.
+# ---------------------------------------------------------------------------- large-MDP path
+# From _LARGE states on, policy iteration rounds its sweeps the fused way and evaluates
+# the policy it found by sweeps to their floating-point fixed point instead of a sparse
+# LU; the tests move the threshold so that small MDPs take that path too, or large ones
+# the classic path.
 
 
 def polished() -> Any:
-    """Every MDP, however small, evaluated by polishing sweeps (LU only as the fallback)."""
-    return patch.object(solve_module, "_POLISH_MIN_STATES", 1)
+    """Every MDP, however small, on the large-MDP path (LU only as its fallback)."""
+    return patch.object(solve_module, "_LARGE", 1)
 
 
 def factored() -> Any:
-    """Every MDP evaluated by sparse LU."""
-    return patch.object(solve_module, "_POLISH_MIN_STATES", 2**62)
+    """Every MDP on the classic path: unfused sweeps, exact evaluation by sparse LU."""
+    return patch.object(solve_module, "_LARGE", 2**62)
+
+
+def same_up_to_ties(P: FloatArray, R: FloatArray, gamma: float, a: IntArray, b: IntArray) -> None:
+    """Policies ``a`` and ``b`` differ only where both actions are optimal (to 1e-9)."""
+    S = P.shape[1]
+    s = np.arange(S)
+    V = brute_optimum(P, R, gamma)
+    Rsa = np.broadcast_to(R[:, None], (S, P.shape[0])) if R.ndim == 1 else R
+    Q = Rsa.T + gamma * P @ V  # (A, S)
+    diff = a != b
+    assert (Q[a, s][diff] >= V[diff] - 1e-9).all() and (Q[b, s][diff] >= V[diff] - 1e-9).all()
 
 
 @settings(max_examples=200, deadline=None)
@@ -306,9 +318,10 @@ def test_polished_policy_iteration_matches_brute_force_and_the_lu(
         pi_lu, V_lu = policy_iteration(as_input(P, form), R, gamma, policy0=pi0)
     np.testing.assert_allclose(V, V_star, rtol=0, atol=1e-8)
     np.testing.assert_allclose(V, dense_value(P, R, gamma, pi), rtol=0, atol=1e-9)
-    # the same decisions as with the LU, ties included: V differs by ulps only
-    np.testing.assert_array_equal(pi, pi_lu)
-    np.testing.assert_allclose(V, V_lu, rtol=0, atol=1e-12 * max(1.0, np.abs(V_lu).max()))
+    # the same optimum as the classic path; near-ties may break the other way (the warm
+    # start's last bits decide them), exact ones do not
+    same_up_to_ties(P, R, gamma, pi, pi_lu)
+    np.testing.assert_allclose(V, V_lu, rtol=0, atol=1e-8)
 
 
 def test_polished_two_state_chain_by_hand() -> None:
@@ -321,25 +334,30 @@ def test_polished_two_state_chain_by_hand() -> None:
 
 def test_gridworld_above_the_threshold_polishes_like_the_lu() -> None:
     m = open_grid(40).mdp("observer")  # 1,600 states: the default takes the polish
-    assert m.n_states >= solve_module._POLISH_MIN_STATES
+    assert m.n_states >= solve_module._LARGE
     res = run_policy_iteration(m.T, m.R, 0.95)
     with factored():
         lu = run_policy_iteration(m.T, m.R, 0.95)
-    np.testing.assert_array_equal(res.policy, lu.policy)
-    np.testing.assert_allclose(res.V, lu.V, rtol=0, atol=1e-13)
-    # Bellman certificate on the polished values
+    # the far side of an open grid is full of near-ties (the goal's pull there is below
+    # the tie tolerance, 1e-12 of max |V|): they may break the other way, each choice
+    # optimal to that tolerance (plus the ulps between the two V)
+    Q_lu = q_values(m.T, m.R, 0.95, lu.V)
+    s = np.arange(m.n_states)
+    diff = res.policy != lu.policy
+    assert (Q_lu[res.policy, s][diff] >= lu.V[diff] - 1.5e-12).all()
+    # so their values agree to that tolerance over 1 − γ
+    np.testing.assert_allclose(res.V, lu.V, rtol=0, atol=1.5e-12 / (1 - 0.95))
+    # Bellman certificate on the polished values: no action better by the tie tolerance
     Q = q_values(m.T, m.R, 0.95, res.V)
-    assert np.abs(Q.max(axis=0) - res.V).max() < 1e-13
+    assert np.abs(Q.max(axis=0) - res.V).max() <= 1e-12
 
 
 def test_polish_declines_when_gamma_is_close_to_one() -> None:
-    # at γ = 0.999 the sweeps to the fixed point would number ~10⁴: the LU is used, bit
-    # for bit the same as with the LU forced
+    # at γ = 0.999 the sweeps to the fixed point would number ~10⁴: the policy found is
+    # evaluated by the LU instead, bit for bit what policy_evaluation returns for it
     m = open_grid(40).mdp("observer")
-    V = solve_policy_iteration(m.T, m.R, 0.999)[1]
-    with factored():
-        V_lu = solve_policy_iteration(m.T, m.R, 0.999)[1]
-    np.testing.assert_array_equal(V, V_lu)
+    pi, V = solve_policy_iteration(m.T, m.R, 0.999)
+    np.testing.assert_array_equal(V, policy_evaluation(m.T, m.R, 0.999, pi))
 
 
 # ---------------------------------------------------------------------------- input forms
