@@ -248,15 +248,16 @@ class _Backups:
         self.T = _CSR(T.indptr, T.indices, gamma * T.data, T.n_cols) if fused else T
         self.Rsa, self.gamma, self.fused = Rsa, gamma, fused
 
-    def q(self, V: FloatArray) -> FloatArray:
-        """Q, shape (A, S)."""
+    def q(self, V: FloatArray, out: FloatArray | None = None) -> FloatArray:
+        """Q, shape (A, S), into ``out`` (C-ordered, that shape) when given."""
         A, S = self.Rsa.shape
+        Q = np.empty((A, S)) if out is None else out  # C order: its flat view is itself
         if self.fused:
-            Q = np.empty((A, S))  # C order: the flat view below is Q itself, not a copy
             np.copyto(Q, self.Rsa)
             self.T.accumulate(V, Q.reshape(A * S))
-            return Q
-        return self.Rsa + self.gamma * self.T.matvec(V).reshape(A, S)
+        else:
+            np.add(self.Rsa, self.gamma * self.T.matvec(V).reshape(A, S), out=Q)
+        return Q
 
     def policy(self, pi: IntArray) -> tuple[_CSR, FloatArray]:
         """P_π (γP_π when fused) and R_π, for :meth:`sweeps` and :meth:`solve`."""
@@ -592,13 +593,17 @@ def run_value_iteration(
         raise ValueError(f"epsilon must be a positive float, got {epsilon!r}")
     n = _check_max_iter(max_iter)
     thresh = np.inf if g == 0.0 else epsilon * (1.0 - g) / (2.0 * g)
-    V = np.zeros(S)
+    # the ulp floor of the step is 16 ulps of ‖V‖ ≤ max|R|/(1−γ): ‖V‖ is needed only near it
+    near = 16.0 * _ULP * float(np.abs(B.Rsa).max(initial=0.0)) / (1.0 - g)
+    Q, diff, V = np.empty((A, S)), np.empty(S), np.zeros(S)
     for it in range(1, n + 1):
-        Vn = B.q(V).max(axis=0)
-        step = float(np.abs(Vn - V).max(initial=0.0))
+        Vn = B.q(V, Q).max(axis=0)
+        step = float(np.abs(np.subtract(Vn, V, out=diff), out=diff).max(initial=0.0))
         V = Vn
-        if step < max(thresh, 16.0 * _ULP * float(np.abs(V).max(initial=0.0))):
-            return ValueIterationResult(_argmax0(B.q(V)), V, it)
+        if step < thresh or (
+            step <= near and step < 16.0 * _ULP * float(np.abs(V).max(initial=0.0))
+        ):
+            return ValueIterationResult(_argmax0(B.q(V, Q)), V, it)
     raise RuntimeError(f"value iteration did not reach epsilon={epsilon!r} in {n} iterations")
 
 
