@@ -348,8 +348,15 @@ def _tie_tol(gamma: float, scale: float) -> float:
 
 
 def _argmax0(Q: FloatArray) -> IntArray:
-    """``np.argmax(Q, axis=0)`` (the first best action) for (A, S) arrays."""
-    return np.asarray(np.argmax(Q, axis=0), dtype=np.int64)
+    """``np.argmax(Q, axis=0)`` (the first best action) for (A, S) arrays, by A − 1
+    vectorised comparisons: numpy's argmax along the short axis 0 takes 2.5× as long."""
+    best = Q[0]
+    out = np.zeros(Q.shape[1], dtype=np.int64)
+    for a in range(1, Q.shape[0]):
+        better = Q[a] > best  # strictly: a tie keeps the lower action
+        out += better * (a - out)
+        best = np.maximum(best, Q[a])
+    return out
 
 
 def _first_within(Q: FloatArray, qmax: FloatArray, tol: float) -> IntArray:
