@@ -56,18 +56,17 @@ __all__ = [
 _SWEEPS = 25
 _HANDOVER = 1e-12
 _MAX_SWEEPS = 5000
-# From this many states on, policy iteration takes the large-MDP path: its products are
-# rounded the faster (fused) way, and it evaluates the policy it found exactly by sweeps
-# to their floating-point fixed point, when that is predicted within _MAX_POLISH sweeps
-# (_polish: measured 1.9x faster than the LU at 1,024 states, 4x at 4,096), instead of
-# by a sparse LU. Below it the two cost the same, and the classic path keeps earlier
-# releases' results bit for bit: the paper's experiments (at most a few hundred states)
-# break near-ties by its last bits. The large path hands over at a tighter residual: on
-# a large grid the far side is a sea of near-ties (the goal's pull γ^d there is about
-# the tie tolerance), which a V with the classic residual's error gets wrong by more
-# than the tolerance, and every exact step that fixes some moves others over it (20
-# steps on a 316×316 grid); sweeps to the tighter residual cost about what the polish
-# then saves.
+# The large-MDP path of policy iteration, from _LARGE states on. Below it the classic
+# path, which keeps earlier releases' results bit for bit (the paper's experiments, at
+# most a few hundred states, break near-ties by its last bits); there both cost the same.
+# - Sweeps rounded the fused way (_Backups): a fifth faster.
+# - The policy found is evaluated by sweeps to their floating-point fixed point (_polish:
+#   measured 1.9x faster than the sparse LU at 1,024 states, 4x at 4,096); the LU stays
+#   the fallback past _MAX_POLISH sweeps.
+# - A tighter handover: the far side of a large grid is a sea of near-ties (the goal's
+#   pull γ^d there is about the tie tolerance), which a V at the classic handover gets
+#   wrong by more than the tolerance, and each exact step that fixes some moves others
+#   over it (20 steps on a 316×316 grid); the extra sweeps cost what the polish saves.
 _LARGE = 1_000
 _HANDOVER_LARGE = 1e-14
 _MAX_POLISH = 1000
@@ -299,9 +298,10 @@ def _solve_discounted(P: Transitions, b: FloatArray, gamma: float) -> FloatArray
 
 
 def _evaluate(B: _Backups, pi: IntArray, V0: FloatArray | None = None) -> FloatArray:
-    """Exact V_π: polished from ``V0`` on large MDPs (:func:`_polish`), else by sparse LU."""
+    """Exact V_π: on the large-MDP path (fused ``B``) polished from ``V0`` (:func:`_polish`),
+    else, or if that would take too long, by sparse LU."""
     P, Rpi = B.policy(pi)
-    if V0 is not None and B.gamma > 0.0 and B.Rsa.shape[1] >= _LARGE:
+    if V0 is not None and B.fused and B.gamma > 0.0:
         V = _polish(B, P, Rpi, V0)
         if V is not None:
             return V

@@ -360,6 +360,22 @@ def test_polish_declines_when_gamma_is_close_to_one() -> None:
     np.testing.assert_array_equal(V, policy_evaluation(m.T, m.R, 0.999, pi))
 
 
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(1, 5).flatmap(
+        lambda A: st.lists(
+            st.lists(st.sampled_from([-1.0, -0.0, 0.0, 0.5, 2.0]), min_size=A, max_size=A),
+            min_size=1,
+            max_size=12,
+        )
+    )
+)
+def test_argmax_over_actions_is_numpys_first_best(columns: list[list[float]]) -> None:
+    # small value sets make ties (and signed zeros) common: the lowest best action wins
+    Q = np.array(columns).T  # (A, S)
+    np.testing.assert_array_equal(solve_module._argmax0(Q), np.argmax(Q, axis=0))
+
+
 # ---------------------------------------------------------------------------- input forms
 
 
