@@ -214,10 +214,12 @@ class _CSR:
 
     def accumulate(self, x: FloatArray, out: FloatArray) -> FloatArray:
         """``out += M @ x``, in place (``out`` must not be ``x``)."""
-        _sparsetools.csr_matvec(
-            self.n_rows, self.n_cols, self.indptr, self.indices, self.data, x, out
-        )
+        _sparsetools.csr_matvec(*self.kernel_args(), x, out)
         return out
+
+    def kernel_args(self) -> tuple[int, int, _Index, _Index, FloatArray]:
+        """The arguments of ``csr_matvec`` before x and out."""
+        return self.n_rows, self.n_cols, self.indptr, self.indices, self.data
 
     def to_scipy(self) -> Transitions:
         shape = (self.n_rows, self.n_cols)
@@ -263,15 +265,18 @@ class _Backups:
         return _policy_rows(self.T, self.Rsa, pi)
 
     def sweeps(self, P: _CSR, Rpi: FloatArray, V: FloatArray, n: int) -> FloatArray:
-        """``n`` partial-evaluation sweeps from V (two buffers, no allocation)."""
+        """``n`` partial-evaluation sweeps from V (two buffers, no allocation; the
+        kernel called directly, a sweep costs little more than its nonzeros)."""
         a, b = np.array(V), np.empty_like(V)
+        kernel, args, gamma = _sparsetools.csr_matvec, P.kernel_args(), self.gamma
         for _ in range(n):
             if self.fused:
                 np.copyto(b, Rpi)
-                P.accumulate(a, b)
+                kernel(*args, a, b)
             else:
-                P.matvec(a, b)
-                b *= self.gamma
+                b.fill(0.0)
+                kernel(*args, a, b)
+                b *= gamma
                 b += Rpi
             a, b = b, a
         return a
