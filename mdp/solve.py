@@ -9,30 +9,42 @@ sum to 0 (a terminal state: V(s) = R(s)) or, more generally, to less than 1; wit
 linear systems below are then always non-singular.
 
 Everything works on the stacked CSR ``T`` of :mod:`mdp.model`; the pymdptoolbox-style entry
-points (:func:`policy_iteration`, :func:`value_iteration`) only call :func:`mdp.model.stack`.
+points (:func:`policy_iteration`, :func:`value_iteration`) take pymdptoolbox's ``P`` (then
+:func:`mdp.model.stack` it), a ``T`` itself, or a :class:`mdp.model.SparseMDP`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse import _sparsetools  # the CSR kernels behind ``A @ x``
 
-from mdp.model import ROW_SUM_TOL, FloatArray, IntArray, Transitions, n_actions_of, stack
+from mdp.model import (
+    ROW_SUM_TOL,
+    FloatArray,
+    IntArray,
+    SparseMDP,
+    Transitions,
+    n_actions_of,
+    stack,
+)
 
 __all__ = [
     "PolicyIterationResult",
+    "ValueIterationResult",
     "evaluate_many",
     "greedy",
     "policy_evaluation",
     "policy_iteration",
     "q_values",
     "run_policy_iteration",
+    "run_value_iteration",
     "solve_policy_iteration",
     "solve_value_iteration",
     "value_iteration",
@@ -44,6 +56,21 @@ __all__ = [
 _SWEEPS = 25
 _HANDOVER = 1e-12
 _MAX_SWEEPS = 5000
+# The large-MDP path of policy iteration, from _LARGE states on. Below it the classic
+# path, which keeps earlier releases' results bit for bit (the paper's experiments, at
+# most a few hundred states, break near-ties by its last bits); there both cost the same.
+# - Sweeps rounded the fused way (_Backups): a fifth faster.
+# - The policy found is evaluated by sweeps to their floating-point fixed point (_polish:
+#   measured 1.9x faster than the sparse LU at 1,024 states, 4x at 4,096); the LU stays
+#   the fallback past _MAX_POLISH sweeps.
+# - A tighter handover: the far side of a large grid is a sea of near-ties (the goal's
+#   pull γ^d there is about the tie tolerance), which a V at the classic handover gets
+#   wrong by more than the tolerance, and each exact step that fixes some moves others
+#   over it (20 steps on a 316×316 grid); the extra sweeps cost what the polish saves.
+_LARGE = 1_000
+_HANDOVER_LARGE = 1e-14
+_MAX_POLISH = 1000
+_ULP = float(np.finfo(np.float64).eps)
 
 
 # ---------------------------------------------------------------------------- validation
@@ -130,27 +157,133 @@ def _check_max_iter(max_iter: int) -> int:
 # ---------------------------------------------------------------------------- kernels
 
 
-def _q(T: Transitions, Rsa: FloatArray, gamma: float, V: FloatArray) -> FloatArray:
-    A, S = Rsa.shape
-    return Rsa + gamma * np.asarray(T @ V).reshape(A, S)
+_Index = npt.NDArray[np.int32] | npt.NDArray[np.int64]
 
 
-def _policy_rows(T: Transitions, Rsa: FloatArray, pi: IntArray) -> tuple[Transitions, FloatArray]:
+@dataclass(frozen=True, slots=True)
+class _CSR:
+    """A CSR matrix as the raw arrays of scipy's ``csr_matvec`` kernel.
+
+    ``P @ V`` on a scipy sparse array spends a few µs in dispatch and checks before the
+    kernel runs, as long as the kernel itself takes on a 1,000-state policy matrix, and a
+    solve makes hundreds of such products. :meth:`matvec` calls the same kernel into
+    zeros, so its result is bit for bit ``P @ V``.
+    """
+
+    indptr: _Index
+    indices: _Index
+    data: FloatArray
+    n_cols: int
+
+    @classmethod
+    def of(cls, M: Transitions) -> _CSR:
+        idx = np.result_type(M.indptr, M.indices)
+        return cls(
+            M.indptr.astype(idx, copy=False),
+            M.indices.astype(idx, copy=False),
+            np.ascontiguousarray(M.data, dtype=np.float64),
+            int(M.shape[1]),
+        )
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.indptr.size - 1)
+
+    def rows(self, rows: IntArray) -> _CSR:
+        """``M[rows]`` by scipy's own row-gather kernel (its fancy indexing costs ~0.1 ms
+        per call in overhead alone, which dominates small policy-evaluation loops)."""
+        idx = self.indices.dtype
+        r = cast(_Index, rows.astype(idx))
+        indptr = cast(_Index, np.zeros(rows.size + 1, dtype=idx))
+        np.cumsum(self.indptr[r + 1] - self.indptr[r], out=indptr[1:])
+        nnz = int(indptr[-1])
+        indices = cast(_Index, np.empty(nnz, dtype=idx))
+        data = np.empty(nnz)
+        _sparsetools.csr_row_index(
+            rows.size, r, self.indptr, self.indices, self.data, indices, data
+        )
+        return _CSR(indptr, indices, data, self.n_cols)
+
+    def matvec(self, x: FloatArray, out: FloatArray | None = None) -> FloatArray:
+        """``M @ x`` (into ``out`` when given, which must not be ``x``)."""
+        if out is None:
+            out = np.zeros(self.n_rows)
+        else:
+            out.fill(0.0)
+        return self.accumulate(x, out)
+
+    def accumulate(self, x: FloatArray, out: FloatArray) -> FloatArray:
+        """``out += M @ x``, in place (``out`` must not be ``x``)."""
+        _sparsetools.csr_matvec(*self.kernel_args(), x, out)
+        return out
+
+    def kernel_args(self) -> tuple[int, int, _Index, _Index, FloatArray]:
+        """The arguments of ``csr_matvec`` before x and out."""
+        return self.n_rows, self.n_cols, self.indptr, self.indices, self.data
+
+    def to_scipy(self) -> Transitions:
+        shape = (self.n_rows, self.n_cols)
+        return sp.csr_array((self.data, self.indices, self.indptr), shape=shape)
+
+
+def _policy_rows(T: _CSR, Rsa: FloatArray, pi: IntArray) -> tuple[_CSR, FloatArray]:
     """P_π (S×S) and R_π (S,) of a deterministic policy."""
     S = Rsa.shape[1]
     s = np.arange(S, dtype=np.int64)
-    return _gather_rows(T, pi * S + s), np.ascontiguousarray(Rsa[pi, s])
+    return T.rows(pi * S + s), np.ascontiguousarray(Rsa[pi, s])
 
 
-def _gather_rows(T: Transitions, rows: IntArray) -> Transitions:
-    """``T[rows]`` as a CSR, by index arithmetic (scipy's fancy indexing costs ~0.1 ms
-    per call in overhead alone, which dominates small policy-evaluation loops)."""
-    start = T.indptr[rows].astype(np.int64)
-    length = T.indptr[rows + 1].astype(np.int64) - start
-    indptr = np.zeros(rows.size + 1, dtype=np.int64)
-    np.cumsum(length, out=indptr[1:])
-    src = np.repeat(start - indptr[:-1], length) + np.arange(indptr[-1], dtype=np.int64)
-    return sp.csr_array((T.data[src], T.indices[src], indptr), shape=(rows.size, T.shape[1]))
+class _Backups:
+    """Q = R + γ T V and the sweep V ← R_π + γ P_π V of one MDP, rounded one of two ways.
+
+    Unfused: R + γ·(T V), scipy's product times γ, as every earlier release computed it;
+    the paper's experiments (a few hundred states) depend on its last bit, through the
+    near-ties that the warm start breaks. Fused: γ folded into the matrix once and the
+    kernel accumulating onto a copy of R, two passes over the values fewer a sweep (a
+    fifth of a 100,000-state solve).
+    """
+
+    __slots__ = ("Rsa", "T", "fused", "gamma")
+
+    def __init__(self, T: _CSR, Rsa: FloatArray, gamma: float, *, fused: bool) -> None:
+        self.T = _CSR(T.indptr, T.indices, gamma * T.data, T.n_cols) if fused else T
+        self.Rsa, self.gamma, self.fused = Rsa, gamma, fused
+
+    def q(self, V: FloatArray, out: FloatArray | None = None) -> FloatArray:
+        """Q, shape (A, S), into ``out`` (C-ordered, that shape) when given."""
+        A, S = self.Rsa.shape
+        Q = np.empty((A, S)) if out is None else out  # C order: its flat view is itself
+        if self.fused:
+            np.copyto(Q, self.Rsa)
+            self.T.accumulate(V, Q.reshape(A * S))
+        else:
+            np.add(self.Rsa, self.gamma * self.T.matvec(V).reshape(A, S), out=Q)
+        return Q
+
+    def policy(self, pi: IntArray) -> tuple[_CSR, FloatArray]:
+        """P_π (γP_π when fused) and R_π, for :meth:`sweeps` and :meth:`solve`."""
+        return _policy_rows(self.T, self.Rsa, pi)
+
+    def sweeps(self, P: _CSR, Rpi: FloatArray, V: FloatArray, n: int) -> FloatArray:
+        """``n`` partial-evaluation sweeps from V (two buffers, no allocation; the
+        kernel called directly, a sweep costs little more than its nonzeros)."""
+        a, b = np.array(V), np.empty_like(V)
+        kernel, args, gamma = _sparsetools.csr_matvec, P.kernel_args(), self.gamma
+        for _ in range(n):
+            if self.fused:
+                np.copyto(b, Rpi)
+                kernel(*args, a, b)
+            else:
+                b.fill(0.0)
+                kernel(*args, a, b)
+                b *= gamma
+                b += Rpi
+            a, b = b, a
+        return a
+
+    def solve(self, P: _CSR, Rpi: FloatArray) -> FloatArray:
+        """V_π by sparse LU (the same matrix I − γP_π either way: γ·p is one product)."""
+        return _solve_discounted(P.to_scipy(), Rpi, 1.0 if self.fused else self.gamma)
 
 
 def _solve_discounted(P: Transitions, b: FloatArray, gamma: float) -> FloatArray:
@@ -169,9 +302,44 @@ def _solve_discounted(P: Transitions, b: FloatArray, gamma: float) -> FloatArray
     return np.asarray(lu.solve(b), dtype=np.float64)
 
 
-def _evaluate(T: Transitions, Rsa: FloatArray, gamma: float, pi: IntArray) -> FloatArray:
-    P, Rpi = _policy_rows(T, Rsa, pi)
-    return _solve_discounted(P, Rpi, gamma)
+def _evaluate(B: _Backups, pi: IntArray, V0: FloatArray | None = None) -> FloatArray:
+    """Exact V_π: on the large-MDP path (fused ``B``) polished from ``V0`` (:func:`_polish`),
+    else, or if that would take too long, by sparse LU."""
+    P, Rpi = B.policy(pi)
+    if V0 is not None and B.fused and B.gamma > 0.0:
+        V = _polish(B, P, Rpi, V0)
+        if V is not None:
+            return V
+    return B.solve(P, Rpi)
+
+
+def _polish(B: _Backups, P: _CSR, Rpi: FloatArray, V0: FloatArray) -> FloatArray | None:
+    """V_π by sweeps from a close ``V0`` until they stop moving, or None if too slow.
+
+    In floating point the sweeps V ← R_π + γ P_π V end at a fixed point or in a cycle a
+    few ulps wide (each sweep rounds once per term of a row); we stop once a sweep moves
+    V by less than that rounding, L+2 ulps of ‖V‖ for rows of at most L terms. V is then
+    within γ/(1−γ) times that of V_π, about as exact as an LU's answer (both some ulps
+    over 1−γ, far below the tie tolerance), at a fraction of its cost on a large grid,
+    whose factors fill in as n^1.5. The sweeps needed are predicted from the first step
+    (the error shrinks by γ a sweep); past ``_MAX_POLISH`` of them (γ near 1, a poor
+    ``V0``, a wider cycle) we return None and the caller factors instead.
+    """
+    a = B.sweeps(P, Rpi, V0, 1)
+    L = int(np.diff(P.indptr).max(initial=0))
+    floor = (L + 2) * _ULP * max(1.0, float(np.abs(a).max(initial=0.0)))
+    step = float(np.abs(a - V0).max(initial=0.0))
+    if step > floor and np.log(floor / step) / np.log(B.gamma) > _MAX_POLISH:
+        return None
+    done = 1
+    while step > floor:
+        if done >= _MAX_POLISH:
+            return None
+        a = B.sweeps(P, Rpi, a, 7)
+        b = B.sweeps(P, Rpi, a, 1)
+        step = float(np.abs(b - a).max(initial=0.0))
+        a, done = b, done + 8
+    return a
 
 
 def _tie_tol(gamma: float, scale: float) -> float:
@@ -182,6 +350,18 @@ def _tie_tol(gamma: float, scale: float) -> float:
     """
     eps = float(np.finfo(np.float64).eps)
     return max(1.0, scale) * max(1e-12, 100.0 * eps / (1.0 - gamma))
+
+
+def _argmax0(Q: FloatArray) -> IntArray:
+    """``np.argmax(Q, axis=0)`` (the first best action) for (A, S) arrays, by A − 1
+    vectorised comparisons: numpy's argmax along the short axis 0 takes 2.5× as long."""
+    best = Q[0]
+    out = np.zeros(Q.shape[1], dtype=np.int64)
+    for a in range(1, Q.shape[0]):
+        better = Q[a] > best  # strictly: a tie keeps the lower action
+        out += better * (a - out)
+        best = np.maximum(best, Q[a])
+    return out
 
 
 def _first_within(Q: FloatArray, qmax: FloatArray, tol: float) -> IntArray:
@@ -196,7 +376,8 @@ def q_values(T: Transitions, R: npt.ArrayLike, gamma: float, V: npt.ArrayLike) -
     """Q[a, s] = R[s] (or R[s, a]) + γ Σ_s' τ(s'|s, a) V(s'), shape (A, S)."""
     T = _check_T(T)
     S, A = T.shape[1], n_actions_of(T)
-    return _q(T, _rewards(R, S, A), _check_gamma(gamma), _check_V(V, S))
+    B = _Backups(_CSR.of(T), _rewards(R, S, A), _check_gamma(gamma), fused=False)
+    return B.q(_check_V(V, S))
 
 
 def greedy(
@@ -216,7 +397,8 @@ def policy_evaluation(
     T = _check_T(T)
     S, A = T.shape[1], n_actions_of(T)
     g = _check_gamma(gamma)
-    return _evaluate(T, _rewards(R, S, A), g, _check_policy(policy, S, A))
+    B = _Backups(_CSR.of(T), _rewards(R, S, A), g, fused=False)
+    return _evaluate(B, _check_policy(policy, S, A))
 
 
 def evaluate_many(
@@ -241,9 +423,9 @@ def evaluate_many(
     g = _check_gamma(gamma)
     Rsa = _rewards(R, S, A)
     pi = _check_policy(policy, S, A)
-    blocks = [_policy_rows(m, Rsa, pi)[0] for m in Ts]
+    blocks = [_policy_rows(_CSR.of(m), Rsa, pi)[0] for m in Ts]
     K = len(blocks)
-    nnz = np.array([b.nnz for b in blocks], dtype=np.int64)
+    nnz = np.array([b.data.size for b in blocks], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(nnz)])
     indptr = np.concatenate(
         [[0]] + [b.indptr[1:].astype(np.int64) + offsets[k] for k, b in enumerate(blocks)]
@@ -267,42 +449,44 @@ class PolicyIterationResult:
 
 
 def _warm_start(
-    T: Transitions, Rsa: FloatArray, gamma: float, pi0: IntArray | None
-) -> tuple[IntArray, int, int]:
-    """Modified policy iteration (Puterman §6.5) up to a loose Bellman residual.
+    B: _Backups, pi0: IntArray | None, handover: float
+) -> tuple[IntArray, FloatArray, int, int]:
+    """Modified policy iteration (Puterman §6.5) down to a relative Bellman residual.
 
     Cheap sparse mat-vecs bring the greedy policy close to optimal, so that the exact
-    phase needs only a few LU factorisations. A given ``pi0`` seeds V and is kept where
-    it stays optimal, so that ties resolve toward it.
+    phase needs only one or a few exact evaluations. A given ``pi0`` seeds V and is kept
+    where it stays optimal, so that ties resolve toward it. Returns the policy, the last
+    V (the polish's start), and the work counts.
     """
+    Rsa, gamma = B.Rsa, B.gamma
     S = Rsa.shape[1]
     s = np.arange(S)
     scale = max(1.0, float(np.abs(Rsa).max(initial=0.0))) / (1.0 - gamma)
     V = Rsa.max(axis=0) if pi0 is None else Rsa[pi0, s].copy()
     n_imp = n_sweeps = 0
     if pi0 is not None:
-        P, Rpi = _policy_rows(T, Rsa, pi0)
-        for _ in range(_SWEEPS):
-            V = Rpi + gamma * (P @ V)
+        P, Rpi = B.policy(pi0)
+        V = B.sweeps(P, Rpi, V, _SWEEPS)
         n_sweeps += _SWEEPS
+    prev: IntArray | None = None
     while True:
-        Q = _q(T, Rsa, gamma, V)
-        pi = np.asarray(np.argmax(Q, axis=0), dtype=np.int64)
+        Q = B.q(V)
+        pi = _argmax0(Q)
         n_imp += 1
         Vn = Q[pi, s]
         resid = float(np.abs(Vn - V).max(initial=0.0))
-        if resid <= _HANDOVER * scale or n_sweeps >= _MAX_SWEEPS or gamma == 0.0:
+        if resid <= handover * scale or n_sweeps >= _MAX_SWEEPS or gamma == 0.0:
             if pi0 is not None:
                 # keep policy0 wherever it is optimal up to the error of this V
                 # (‖V − V*‖ ≤ resid/(1−γ), so Q errs by γ times that); the exact phase
                 # corrects any mistake
                 err = 2.0 * gamma * resid / (1.0 - gamma) + _tie_tol(gamma, scale)
                 pi = np.where(Q[pi0, s] >= Vn - err, pi0, pi)
-            return pi, n_imp, n_sweeps
-        P, Rpi = _policy_rows(T, Rsa, pi)
-        V = Vn
-        for _ in range(_SWEEPS):
-            V = Rpi + gamma * (P @ V)
+            return pi, Vn, n_imp, n_sweeps
+        if prev is None or not np.array_equal(pi, prev):
+            P, Rpi = B.policy(pi)
+            prev = pi
+        V = B.sweeps(P, Rpi, Vn, _SWEEPS)
         n_sweeps += _SWEEPS
 
 
@@ -317,8 +501,9 @@ def run_policy_iteration(
     """Policy iteration that is exact for the policy it returns.
 
     A modified-PI warm start gets near the optimum with sparse mat-vecs; then Howard's
-    policy iteration with exact evaluation (sparse LU) and greedy improvement runs until
-    no action beats the current one by more than a few ulps (:func:`_tie_tol`). Among
+    policy iteration with exact evaluation (sparse LU, or on large MDPs sweeps to their
+    floating-point fixed point: :func:`_polish`) and greedy improvement runs until no
+    action beats the current one by more than a few ulps (:func:`_tie_tol`). Among
     tied actions a switch goes to the lowest index, and the current action is kept
     unless beaten, so the loop terminates. ``policy0`` warm-starts the search and wins
     ties (an agent that replans keeps its actions where they are still optimal);
@@ -330,11 +515,18 @@ def run_policy_iteration(
     Rsa = _rewards(R, S, A)
     start = None if policy0 is None else _check_policy(policy0, S, A, name="policy0")
     n = _check_max_iter(max_iter)
-    pi, n_mpi, n_sweeps = _warm_start(T, Rsa, g, start)
+    large = S >= _LARGE
+    K = _CSR.of(T)
+    handover = _HANDOVER
+    if large:  # not below the rounding of a sweep over rows of up to L terms
+        L = int(np.diff(K.indptr).max(initial=0))
+        handover = max(_HANDOVER_LARGE, 4.0 * (L + 2) * _ULP)
+    B = _Backups(K, Rsa, g, fused=large)
+    pi, V, n_mpi, n_sweeps = _warm_start(B, start, handover)
     s = np.arange(S)
     for it in range(1, n + 1):
-        V = _evaluate(T, Rsa, g, pi)
-        Q = _q(T, Rsa, g, V)
+        V = _evaluate(B, pi, V)
+        Q = B.q(V)
         qmax = Q.max(axis=0)
         tol = _tie_tol(g, float(np.abs(V).max(initial=0.0)))
         keep = Q[pi, s] >= qmax - tol
@@ -357,16 +549,74 @@ def solve_policy_iteration(
     return res.policy, res.V
 
 
+def _as_T(P: SparseMDP | Transitions | Sequence[Any] | npt.ArrayLike) -> Transitions:
+    """The stacked T of a pymdptoolbox-style ``P``, a T (A*S, S) itself, or a SparseMDP."""
+    if isinstance(P, SparseMDP):
+        return P.T
+    if sp.issparse(P):
+        return P  # any scipy.sparse format: _check_T converts it to CSR
+    return stack(P)
+
+
 def policy_iteration(
-    P: Sequence[Any] | npt.ArrayLike,
+    P: SparseMDP | Transitions | Sequence[Any] | npt.ArrayLike,
     R: npt.ArrayLike,
     gamma: float,
     *,
     policy0: npt.ArrayLike | None = None,
     max_iter: int = 1000,
 ) -> tuple[IntArray, FloatArray]:
-    """pymdptoolbox-style entry: ``P`` is A matrices S×S (dense or sparse) or (A, S, S)."""
-    return solve_policy_iteration(stack(P), R, gamma, policy0=policy0, max_iter=max_iter)
+    """pymdptoolbox-style entry: ``P`` is A matrices S×S (dense or sparse), an (A, S, S)
+    array, the stacked sparse T (A*S, S), or a :class:`~mdp.model.SparseMDP` (its T; R is
+    still the argument, in pymdptoolbox's order)."""
+    return solve_policy_iteration(_as_T(P), R, gamma, policy0=policy0, max_iter=max_iter)
+
+
+@dataclass(frozen=True, slots=True)
+class ValueIterationResult:
+    """What :func:`run_value_iteration` found, with its work count (for benchmarks)."""
+
+    policy: IntArray
+    V: FloatArray
+    n_iterations: int  # Bellman backups V ← max_a Q(V)
+
+
+def run_value_iteration(
+    T: Transitions,
+    R: npt.ArrayLike,
+    gamma: float,
+    *,
+    epsilon: float = 1e-10,
+    max_iter: int = 100000,
+) -> ValueIterationResult:
+    """Value iteration V ← max_a Q(V) to an ε-optimal policy (Puterman Thm 6.3.1).
+
+    Stops once ‖V_{n+1} − V_n‖∞ < ε(1−γ)/(2γ); then the returned V (= V_{n+1}) is within
+    ε/2 of V* and its greedy policy within ε of optimal. The threshold is floored at a few
+    ulps of ‖V‖∞, below which the iterates cannot move. RuntimeError past ``max_iter``.
+    A backup is one kernel call on γT onto a copy of R (one pass over the nonzeros, two
+    over the A·S values: fused :class:`_Backups`), near the mat-vec's bandwidth limit.
+    """
+    T = _check_T(T)
+    S, A = T.shape[1], n_actions_of(T)
+    g = _check_gamma(gamma)
+    B = _Backups(_CSR.of(T), _rewards(R, S, A), g, fused=True)
+    if not (np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"epsilon must be a positive float, got {epsilon!r}")
+    n = _check_max_iter(max_iter)
+    thresh = np.inf if g == 0.0 else epsilon * (1.0 - g) / (2.0 * g)
+    # the ulp floor of the step is 16 ulps of ‖V‖ ≤ max|R|/(1−γ): ‖V‖ is needed only near it
+    near = 16.0 * _ULP * float(np.abs(B.Rsa).max(initial=0.0)) / (1.0 - g)
+    Q, diff, V = np.empty((A, S)), np.empty(S), np.zeros(S)
+    for it in range(1, n + 1):
+        Vn = B.q(V, Q).max(axis=0)
+        step = float(np.abs(np.subtract(Vn, V, out=diff), out=diff).max(initial=0.0))
+        V = Vn
+        if step < thresh or (
+            step <= near and step < 16.0 * _ULP * float(np.abs(V).max(initial=0.0))
+        ):
+            return ValueIterationResult(_argmax0(B.q(V, Q)), V, it)
+    raise RuntimeError(f"value iteration did not reach epsilon={epsilon!r} in {n} iterations")
 
 
 def solve_value_iteration(
@@ -377,39 +627,19 @@ def solve_value_iteration(
     epsilon: float = 1e-10,
     max_iter: int = 100000,
 ) -> tuple[IntArray, FloatArray]:
-    """Value iteration V ← max_a Q(V) to an ε-optimal policy (Puterman Thm 6.3.1).
-
-    Stops once ‖V_{n+1} − V_n‖∞ < ε(1−γ)/(2γ); then the returned V (= V_{n+1}) is within
-    ε/2 of V* and its greedy policy within ε of optimal. The threshold is floored at a few
-    ulps of ‖V‖∞, below which the iterates cannot move. RuntimeError past ``max_iter``.
-    """
-    T = _check_T(T)
-    S, A = T.shape[1], n_actions_of(T)
-    g = _check_gamma(gamma)
-    Rsa = _rewards(R, S, A)
-    if not (np.isfinite(epsilon) and epsilon > 0):
-        raise ValueError(f"epsilon must be a positive float, got {epsilon!r}")
-    n = _check_max_iter(max_iter)
-    thresh = np.inf if g == 0.0 else epsilon * (1.0 - g) / (2.0 * g)
-    eps = float(np.finfo(np.float64).eps)
-    V = np.zeros(S)
-    for _ in range(n):
-        Vn = _q(T, Rsa, g, V).max(axis=0)
-        step = float(np.abs(Vn - V).max(initial=0.0))
-        V = Vn
-        if step < max(thresh, 16.0 * eps * float(np.abs(V).max(initial=0.0))):
-            Q = _q(T, Rsa, g, V)
-            return np.asarray(np.argmax(Q, axis=0), dtype=np.int64), V
-    raise RuntimeError(f"value iteration did not reach epsilon={epsilon!r} in {n} iterations")
+    """``(policy, V)`` of :func:`run_value_iteration`: an ε-optimal policy, V within ε/2."""
+    res = run_value_iteration(T, R, gamma, epsilon=epsilon, max_iter=max_iter)
+    return res.policy, res.V
 
 
 def value_iteration(
-    P: Sequence[Any] | npt.ArrayLike,
+    P: SparseMDP | Transitions | Sequence[Any] | npt.ArrayLike,
     R: npt.ArrayLike,
     gamma: float,
     *,
     epsilon: float = 1e-10,
     max_iter: int = 100000,
 ) -> tuple[IntArray, FloatArray]:
-    """pymdptoolbox-style entry of :func:`solve_value_iteration`."""
-    return solve_value_iteration(stack(P), R, gamma, epsilon=epsilon, max_iter=max_iter)
+    """pymdptoolbox-style entry of :func:`solve_value_iteration`; ``P`` as in
+    :func:`policy_iteration`."""
+    return solve_value_iteration(_as_T(P), R, gamma, epsilon=epsilon, max_iter=max_iter)
