@@ -9,12 +9,18 @@ from __future__ import annotations
 import pickle
 import re
 import time
-from collections import deque
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from domain_conformance import (
+    assert_no_failure_is_deterministic,
+    assert_role_model_conforms,
+    assert_round_trips_and_describes_itself,
+    assert_state_indexing_and_lift_agree,
+    dense_row,
+)
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -22,7 +28,6 @@ from mdp.chain import hitting_probability
 from mdp.domain import (
     ACTIONS,
     DELTAS,
-    Domain,
     MapError,
     load_domain,
     open_grid,
@@ -38,11 +43,6 @@ ROLE_CASES = [(name, role) for name in NAMES for role in load_domain(name).roles
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "MAPS.md"
 
 
-def dense_row(d: Domain, role: str, s: int, a: int) -> dict[int, float]:
-    idx, p = d.mdp(role).successors(s, a)
-    return {int(i): float(x) for i, x in zip(idx, p, strict=True)}
-
-
 # ---------------------------------------------------------------------------------------
 # Registry-wide conformance
 # ---------------------------------------------------------------------------------------
@@ -56,97 +56,25 @@ def test_the_five_paper_domains_are_registered() -> None:
 def test_domain_parses_round_trips_and_describes_itself(name: str) -> None:
     d = load_domain(name)
     assert d.name == name
-    assert len(d.description) > 80, "a map's description must say why it is laid out so"
-    text = d.to_text()
-    again = parse_map(text)
-    assert again == d and hash(again) == hash(d)
-    assert again.to_text() == text  # stable
+    assert_round_trips_and_describes_itself(d)
     assert REGISTRY.entry("domain", name).description
-    rows, cols = d.shape
-    assert all(len(r) == cols for r in d.grid) and len(d.grid) == rows
 
 
 @pytest.mark.parametrize(("name", "role"), ROLE_CASES)
 def test_role_model_conforms(name: str, role: str) -> None:
-    d = load_domain(name)
-    mdp = d.mdp(role)
-    n = d.n_states(role)
-    assert mdp.T.shape == (len(ACTIONS) * n, n) and mdp.R.shape == (n,)
-    assert np.isfinite(mdp.R).all()
-    check_rows(mdp.T, mdp.terminal)
-
-    # starts: real states, not terminal, on start cells, probabilities summing to 1
-    states, probs = d.starts(role)
-    assert states.size >= 1 and states.shape == probs.shape
-    assert np.all((states >= 0) & (states < n)) and not mdp.terminal[states].any()
-    assert np.all(probs > 0) and abs(probs.sum() - 1.0) < 1e-12
-    for s in states:
-        r, c = d.cell_of(role, int(s))
-        assert d.grid[r][c] in {x.symbol for x in d.legend if x.kind == "start"}
-
-    # the public support contains τ's support, ≤ 5 successors, 0/1, empty for terminals
-    support = d.support(role)
-    assert support.shape == mdp.T.shape
-    assert np.all(support.data == 1.0)
-    per_row = np.diff(support.indptr)
-    assert per_row.max() <= 5
-    assert np.all(per_row[np.tile(mdp.terminal, len(ACTIONS))] == 0)
-    tau = sp.csr_array(mdp.T, copy=True)
-    tau.data[:] = 1.0
-    outside = tau - tau.multiply(support)
-    assert outside.count_nonzero() == 0
-
-    # a terminal is reachable from every start (BFS over T, any action)
-    S = n
-    for s0 in states:
-        seen, queue = {int(s0)}, deque([int(s0)])
-        found = False
-        while queue and not found:
-            s = queue.popleft()
-            found = bool(mdp.terminal[s])
-            for a in range(len(ACTIONS)):
-                lo, hi = mdp.T.indptr[a * S + s], mdp.T.indptr[a * S + s + 1]
-                for s2 in mdp.T.indices[lo:hi]:
-                    if int(s2) not in seen:
-                        seen.add(int(s2))
-                        queue.append(int(s2))
-        assert found, f"no terminal reachable from start {d.cell_of(role, int(s0))}"
-
-    # known rows: exactly the states of the role's expert partitions, all actions
-    known = d.known_rows(role)
-    assert known.shape == (len(ACTIONS) * n,) and known.dtype == np.bool_
-    expected = np.array([d.partition_of(role, s) in d.expert_partitions(role) for s in range(n)])
-    assert np.array_equal(known, np.tile(expected, len(ACTIONS)))
+    assert_role_model_conforms(load_domain(name), role)
 
 
 @pytest.mark.parametrize(("name", "role"), ROLE_CASES)
 def test_state_indexing_and_lift_agree_with_the_model(name: str, role: str) -> None:
-    d = load_domain(name)
-    mdp = d.mdp(role)
-    n = d.n_states(role)
-    for s in range(n):
-        assert d.state_of(role, d.cell_of(role, s), d.aux_of(role, s)) == s
-        assert d.cells[d.project(role, s)].tolist() == list(d.cell_of(role, s))
-    # the aux update is deterministic: every successor in T is the lift of its cell
-    T = mdp.T.tocoo()
-    for row, s2 in zip(T.row, T.col, strict=True):
-        s = int(row) % n
-        assert d.lift(role, s, d.project(role, int(s2))) == s2
+    assert_state_indexing_and_lift_agree(load_domain(name), role)
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_failure_override_makes_default_partitions_deterministic(name: str) -> None:
     d = load_domain(name, failure=0.0)
-    assert d.failure == 0.0 and load_domain(name).failure != 0.0
-    for role in d.roles:
-        mdp = d.mdp(role)
-        n = d.n_states(role)
-        own = {p.name for p in d.partitions if p.failure is not None}
-        for s in range(n):
-            if mdp.terminal[s] or d.partition_of(role, s) in own:
-                continue
-            for a in range(len(ACTIONS)):
-                assert list(dense_row(d, role, s, a).values()) == [1.0]
+    assert d == load_domain(name).with_failure(0.0) and load_domain(name).failure != 0.0
+    assert_no_failure_is_deterministic(d)
 
 
 # ---------------------------------------------------------------------------------------
