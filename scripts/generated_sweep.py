@@ -1,0 +1,223 @@
+"""Side payments against the control on generated maze12-like domains (issue 12, point 7).
+
+For each of N generated domains (``mdp.generate``, seeds FIRST..FIRST+N-1) this runs, in
+process, an experiment with fig2b's two conditions — ``side_payments`` and ``control``
+(the mentor's ``responds = false``) — over K seeds, with the observer and the mentor at
+the agents' defaults (the paper's: δ = 0.9, not fig2b's 0.7), and prints per domain the
+paid and control observers' final cumulative net reward (mean ± s.d. over seeds), whether
+paid beats control, and for the domains where it does not, why: whether the observer
+offered, whether the mentor accepted, whether the control found the high terminal on its
+own. The last line is the fraction of domains where paid beats control.
+
+    python scripts/generated_sweep.py --domains 20 --seeds 5 --games 300 [--out DIR]
+
+The maps are written to a temporary folder (or DIR/maps) and passed by path: generated
+domains are not registered, and no experiment file is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from ail.config import AgentConfig, ExperimentConfig, parse_experiment
+from ail.plot import end_state_shares, load_results, per_seed_series
+from ail.session import run_experiment
+from mdp.domain import parse_map
+from mdp.generate import generate, measure
+
+# fig2b's two conditions, with the agents left at their defaults (fig2b sets delta = 0.7)
+EXPERIMENT = """\
+name = {name}
+description = "fig2b's conditions on a generated domain (scripts/generated_sweep.py)"
+domain = {domain}
+games = {games}
+seeds = {seeds}
+max_steps = 150
+
+[[agents]]
+name = "observer"
+kind = "observer"
+pricing = "bayes"
+
+[[agents]]
+name = "mentor"
+kind = "mentor"
+
+[[conditions]]
+name = "side_payments"
+description = "Algorithms 1 and 2: Bayesian VOD pricing, a selfish mentor."
+
+[[conditions]]
+name = "control"
+description = "The same learner; the mentor ignores every offer."
+[conditions.agents.mentor]
+responds = false
+"""
+
+SETTINGS = (
+    "epsilon", "prior", "prior_stay", "known_strength", "imitate", "offers", "pricing",
+    "delta", "vod_samples", "probes", "ng_mu0", "ng_lambda", "ng_alpha", "ng_beta",
+    "target", "mentor_prior", "honesty",
+)  # fmt: skip
+MENTOR_SETTINGS = ("acceptance", "rollouts", "accept_fraction", "trust")
+
+
+@dataclass(frozen=True, slots=True)
+class DomainResult:
+    name: str
+    size: int
+    paid: tuple[float, float]  # final cumulative net reward, mean and s.d. over seeds
+    control: tuple[float, float]
+    seed_wins: int  # seeds where paid > control
+    seeds: int
+    offers: int
+    accepted: int
+    paid_total: float  # mean over seeds of what the paid observer paid
+    paid_high: float  # share of the paid observer's last 50 games ending at high
+    control_high: float
+    control_high_games: int  # games (all seeds) the control ended at high
+    min_price: float | None  # least payment the mentor's Alg. 2 accepts at game 0
+
+    @property
+    def beats(self) -> bool:
+        return self.paid[0] > self.control[0]
+
+    def causes(self) -> list[str]:
+        """Why paid does not beat control, from what the run recorded."""
+        out = []
+        if self.offers == 0:
+            out.append("the observer never offered")
+        elif self.accepted == 0:
+            out.append(f"the mentor never accepted ({self.offers} offers)")
+        if self.control_high_games:
+            out.append(
+                f"the control found the high terminal on its own ({self.control_high_games} "
+                f"games; {self.control_high:.0%} of its last 50)"
+            )
+        if self.accepted and self.paid_high < 0.5:
+            out.append(
+                f"{self.accepted} demonstrations bought, yet the paid observer ends at high "
+                f"in only {self.paid_high:.0%} of its last 50 games"
+            )
+        gain = self.paid[0] + self.paid_total - self.control[0]
+        if self.accepted and self.paid_total > gain:
+            out.append(f"payments ({self.paid_total:.1f}) exceed the reward gained ({gain:.1f})")
+        return out or ["no single cause recorded"]
+
+
+def experiment(name: str, path: Path, seeds: int, games: int) -> ExperimentConfig:
+    text = EXPERIMENT.format(
+        name=json.dumps(name),
+        domain=json.dumps(str(path)),
+        games=games,
+        seeds=json.dumps(list(range(1, seeds + 1))),
+    )
+    return parse_experiment(text, source=f"generated_sweep {name}")
+
+
+def run_domain(seed: int, size: int | None, root: Path, seeds: int, games: int) -> DomainResult:
+    text = generate(seed, size=size)
+    domain = parse_map(text)
+    path = root / "maps" / f"{domain.name}.map"
+    path.write_text(text, encoding="utf-8")
+    cfg = experiment(domain.name, path, seeds, games)
+    out = root / "results" / domain.name
+    info = run_experiment(cfg, out, show_progress=False)
+    res = load_results(out)
+    m = measure(domain)
+    high = {domain.cell_index(c) for c in m.high}
+    shares = end_state_shares(res.games, "observer")
+    finals = {
+        c: [float(s[-1]) for s in per_seed_series(res.games, c, "observer").values()]
+        for c in ("side_payments", "control")
+    }
+    conds = info.summary["conditions"]
+    paid, ctrl = conds["side_payments"]["observer"], conds["control"]["observer"]
+    return DomainResult(
+        name=domain.name,
+        size=domain.shape[0],
+        paid=(paid["cum_net_mean"], paid["cum_net_sd"]),
+        control=(ctrl["cum_net_mean"], ctrl["cum_net_sd"]),
+        seed_wins=sum(
+            p > c for p, c in zip(finals["side_payments"], finals["control"], strict=True)
+        ),
+        seeds=seeds,
+        offers=paid["offers"],
+        accepted=paid["accepted"],
+        paid_total=paid["paid_mean"],
+        paid_high=sum(v for k, v in shares["side_payments"].items() if k in high),
+        control_high=sum(v for k, v in shares["control"].items() if k in high),
+        control_high_games=sum(n for k, n in ctrl["terminal_states"].items() if int(k) in high),
+        min_price=m.min_price,
+    )
+
+
+def print_settings() -> None:
+    """The settings every domain's agents run with (the defaults, as resolved)."""
+    obs = AgentConfig(name="observer", kind="observer")
+    men = AgentConfig(name="mentor", kind="mentor")
+    print("observer: " + ", ".join(f"{k}={getattr(obs, k)!r}" for k in SETTINGS))
+    print("mentor:   " + ", ".join(f"{k}={getattr(men, k)!r}" for k in MENTOR_SETTINGS))
+    cfg = ExperimentConfig(name="x", domain="maze12", games=1, agents=(obs,))
+    print(f"world:    gamma={cfg.gamma}, max_steps={cfg.max_steps}, failure={cfg.failure}")
+    print("conditions: side_payments; control (mentor responds=false), as in fig2b")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--domains", type=int, default=20, help="generated domains N")
+    p.add_argument("--first", type=int, default=0, help="generator seed of the first domain")
+    p.add_argument("--seeds", type=int, default=5, help="experiment seeds K per domain")
+    p.add_argument("--games", type=int, default=300, help="games per (condition, seed)")
+    p.add_argument("--size", type=int, default=None, help="side of every map (default random)")
+    p.add_argument("--out", type=Path, default=None, help="keep maps and results here")
+    args = p.parse_args(argv)
+
+    print(
+        f"{args.domains} generated domains (seeds {args.first}..{args.first + args.domains - 1})"
+        f" x {args.seeds} seeds x {args.games} games, 2 conditions"
+    )
+    print_settings()
+    with tempfile.TemporaryDirectory(prefix="generated_sweep_") as tmp:
+        root = Path(tmp) if args.out is None else args.out
+        (root / "maps").mkdir(parents=True, exist_ok=True)
+        print(f"maps and results in {root}" + (" (removed at exit)" if args.out is None else ""))
+        print(
+            f"{'domain':<8} {'n':>3} {'paid':>17} {'control':>17}  beats  seeds  "
+            f"offers accepted paid_sum paid@T ctrl@T min_price   s"
+        )
+        results: list[DomainResult] = []
+        for seed in range(args.first, args.first + args.domains):
+            t0 = time.perf_counter()
+            r = run_domain(seed, args.size, root, args.seeds, args.games)
+            results.append(r)
+            price = "none" if r.min_price is None else f"{r.min_price:.2f}"
+            print(
+                f"{r.name:<8} {r.size:>3} {r.paid[0]:>8.1f} ± {r.paid[1]:>6.1f} "
+                f"{r.control[0]:>8.1f} ± {r.control[1]:>6.1f}  {'yes' if r.beats else 'NO':>5}  "
+                f"{r.seed_wins}/{r.seeds}  {r.offers:>6} {r.accepted:>8} {r.paid_total:>8.1f} "
+                f"{r.paid_high:>6.0%} {r.control_high:>6.0%} {price:>9} "
+                f"{time.perf_counter() - t0:>4.0f}",
+                flush=True,
+            )
+    losers = [r for r in results if not r.beats]
+    for r in losers:
+        print(f"{r.name}: paid does not beat control: " + "; ".join(r.causes()))
+    wins = len(results) - len(losers)
+    gaps = [r.paid[0] - r.control[0] for r in results]
+    print(
+        f"paid beats control on {wins}/{len(results)} domains ({wins / len(results):.0%}); "
+        f"median gap {statistics.median(gaps):.1f}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
