@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ail.config import AgentConfig, ExperimentConfig, parse_experiment
-from ail.plot import end_state_shares, load_results, per_seed_series
+from ail.plot import Results, end_state_shares, load_results, per_seed_series
 from ail.session import run_experiment
 from mdp.domain import parse_map
 from mdp.generate import generate, measure
@@ -70,6 +70,26 @@ MENTOR_SETTINGS = ("acceptance", "rollouts", "accept_fraction", "trust")
 
 
 @dataclass(frozen=True, slots=True)
+class ControlSeed:
+    """How one control run went: whether and when it reached T, and whether the unpaid
+    mentor happened to pass O before (the control observer's ``demos_at_start``)."""
+
+    seed: int
+    first_high: int | None  # the first game it ended at T
+    shown: int | None  # the first game in which the unpaid mentor passed O
+
+    def story(self) -> str:
+        if self.first_high is None:
+            return ""
+        if self.shown is not None and self.shown < self.first_high:
+            return (
+                f"seed {self.seed}: the unpaid mentor passed O by accident in game "
+                f"{self.shown}, the control took T from game {self.first_high}"
+            )
+        return f"seed {self.seed}: the control found T on its own (first in game {self.first_high})"
+
+
+@dataclass(frozen=True, slots=True)
 class DomainResult:
     name: str
     size: int
@@ -82,12 +102,16 @@ class DomainResult:
     paid_total: float  # mean over seeds of what the paid observer paid
     paid_high: float  # share of the paid observer's last 50 games ending at high
     control_high: float
-    control_high_games: int  # games (all seeds) the control ended at high
+    control_runs: tuple[ControlSeed, ...]
     min_price: float | None  # least payment the mentor's Alg. 2 accepts at game 0
 
     @property
     def beats(self) -> bool:
         return self.paid[0] > self.control[0]
+
+    @property
+    def control_found(self) -> list[ControlSeed]:
+        return [r for r in self.control_runs if r.first_high is not None]
 
     def causes(self) -> list[str]:
         """Why paid does not beat control, from what the run recorded."""
@@ -96,11 +120,7 @@ class DomainResult:
             out.append("the observer never offered")
         elif self.accepted == 0:
             out.append(f"the mentor never accepted ({self.offers} offers)")
-        if self.control_high_games:
-            out.append(
-                f"the control found the high terminal on its own ({self.control_high_games} "
-                f"games; {self.control_high:.0%} of its last 50)"
-            )
+        out += [r.story() for r in self.control_found]
         if self.accepted and self.paid_high < 0.5:
             out.append(
                 f"{self.accepted} demonstrations bought, yet the paid observer ends at high "
@@ -122,14 +142,42 @@ def experiment(name: str, path: Path, seeds: int, games: int) -> ExperimentConfi
     return parse_experiment(text, source=f"generated_sweep {name}")
 
 
-def run_domain(seed: int, size: int | None, root: Path, seeds: int, games: int) -> DomainResult:
+def control_runs(res: Results, high: set[int]) -> tuple[ControlSeed, ...]:
+    rows = [r for r in res.games if r.condition == "control" and r.agent == "observer"]
+    shown = [
+        m
+        for m in res.metrics
+        if m.condition == "control" and m.agent == "observer"
+        and m.metric == "demos_at_start" and m.value > 0
+    ]  # fmt: skip
+    out = []
+    for seed in sorted({r.seed for r in rows}):
+        hits = [r.game for r in rows if r.seed == seed and r.terminal and r.end_state in high]
+        # demos_at_start is read at a game's start: the pass was in the game before
+        seen = [m.game - 1 for m in shown if m.seed == seed]
+        out.append(ControlSeed(seed, min(hits, default=None), min(seen, default=None)))
+    return tuple(out)
+
+
+def run_domain(
+    seed: int, size: int | None, root: Path, seeds: int, games: int, reuse: bool
+) -> DomainResult:
+    """Generate, run (unless ``reuse`` finds this very map's results) and read back."""
     text = generate(seed, size=size)
     domain = parse_map(text)
     path = root / "maps" / f"{domain.name}.map"
-    path.write_text(text, encoding="utf-8")
-    cfg = experiment(domain.name, path, seeds, games)
     out = root / "results" / domain.name
-    info = run_experiment(cfg, out, show_progress=False)
+    cfg = experiment(domain.name, path, seeds, games)
+    summary = out / "summary.json"
+    same_map = path.is_file() and path.read_text(encoding="utf-8") == text
+    done = reuse and same_map and summary.is_file()
+    if done:
+        meta = json.loads(summary.read_text(encoding="utf-8"))
+        done = meta.get("games") == games and meta.get("seeds") == list(cfg.seeds)
+    if not done:
+        path.write_text(text, encoding="utf-8")
+        run_experiment(cfg, out, show_progress=False)
+    conds = json.loads(summary.read_text(encoding="utf-8"))["conditions"]
     res = load_results(out)
     m = measure(domain)
     high = {domain.cell_index(c) for c in m.high}
@@ -138,7 +186,6 @@ def run_domain(seed: int, size: int | None, root: Path, seeds: int, games: int) 
         c: [float(s[-1]) for s in per_seed_series(res.games, c, "observer").values()]
         for c in ("side_payments", "control")
     }
-    conds = info.summary["conditions"]
     paid, ctrl = conds["side_payments"]["observer"], conds["control"]["observer"]
     return DomainResult(
         name=domain.name,
@@ -154,7 +201,7 @@ def run_domain(seed: int, size: int | None, root: Path, seeds: int, games: int) 
         paid_total=paid["paid_mean"],
         paid_high=sum(v for k, v in shares["side_payments"].items() if k in high),
         control_high=sum(v for k, v in shares["control"].items() if k in high),
-        control_high_games=sum(n for k, n in ctrl["terminal_states"].items() if int(k) in high),
+        control_runs=control_runs(res, high),
         min_price=m.min_price,
     )
 
@@ -178,6 +225,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--games", type=int, default=300, help="games per (condition, seed)")
     p.add_argument("--size", type=int, default=None, help="side of every map (default random)")
     p.add_argument("--out", type=Path, default=None, help="keep maps and results here")
+    p.add_argument(
+        "--reuse",
+        action="store_true",
+        help="read the results already in --out for the same map, seeds and games",
+    )
     args = p.parse_args(argv)
 
     print(
@@ -191,25 +243,30 @@ def main(argv: list[str] | None = None) -> int:
         print(f"maps and results in {root}" + (" (removed at exit)" if args.out is None else ""))
         print(
             f"{'domain':<8} {'n':>3} {'paid':>17} {'control':>17}  beats  seeds  "
-            f"offers accepted paid_sum paid@T ctrl@T min_price   s"
+            f"offers accepted paid_sum paid@T ctrl@T ctrl_seeds@T min_price   s"
         )
         results: list[DomainResult] = []
         for seed in range(args.first, args.first + args.domains):
             t0 = time.perf_counter()
-            r = run_domain(seed, args.size, root, args.seeds, args.games)
+            r = run_domain(seed, args.size, root, args.seeds, args.games, args.reuse)
             results.append(r)
             price = "none" if r.min_price is None else f"{r.min_price:.2f}"
             print(
                 f"{r.name:<8} {r.size:>3} {r.paid[0]:>8.1f} ± {r.paid[1]:>6.1f} "
                 f"{r.control[0]:>8.1f} ± {r.control[1]:>6.1f}  {'yes' if r.beats else 'NO':>5}  "
                 f"{r.seed_wins}/{r.seeds}  {r.offers:>6} {r.accepted:>8} {r.paid_total:>8.1f} "
-                f"{r.paid_high:>6.0%} {r.control_high:>6.0%} {price:>9} "
+                f"{r.paid_high:>6.0%} {r.control_high:>6.0%} "
+                f"{len(r.control_found)}/{r.seeds:<10} {price:>9} "
                 f"{time.perf_counter() - t0:>4.0f}",
                 flush=True,
             )
     losers = [r for r in results if not r.beats]
     for r in losers:
         print(f"{r.name}: paid does not beat control: " + "; ".join(r.causes()))
+    for r in results:
+        if r.beats and r.control_found:
+            stories = "; ".join(c.story() for c in r.control_found)
+            print(f"{r.name}: paid wins, but the control reached T too: {stories}")
     wins = len(results) - len(losers)
     gaps = [r.paid[0] - r.control[0] for r in results]
     print(
