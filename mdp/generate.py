@@ -96,7 +96,8 @@ class GenerationError(RuntimeError):
 
 @dataclass(frozen=True, slots=True)
 class Criteria:
-    """Thresholds of :func:`check`, with the reasons for their defaults."""
+    """Thresholds of :func:`check`, with the reasons for their defaults. They are the
+    project's choices, not the paper's (which describes maze12 only); maze12 passes."""
 
     observer: str = "observer"
     mentor: str = "mentor"
