@@ -4,12 +4,16 @@ and checks that fail on maps where a property is false (one hand-edited map each
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import inspect
 import random
+import re
 import subprocess
 import sys
 from collections.abc import Callable
 from functools import cache
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -21,7 +25,7 @@ from domain_conformance import (
 )
 
 import mdp.generate as gen
-from ail.config import AgentConfig, ExperimentConfig
+from ail.config import AgentConfig, ExperimentConfig, load_experiment
 from mdp.domain import DELTAS, Domain, load_domain, parse_map
 from mdp.generate import Criteria, GenerationError, check, generate, generate_domain, measure
 from mdp.learner import ModelLearner
@@ -265,3 +269,41 @@ def test_check_reports_a_domain_it_cannot_measure() -> None:
     problems = check(parse_map(edit_grid(text, {low: "."})))
     assert problems == ["structure: needs a high and a low terminal (two terminal rewards)"]
     assert check(load_domain("flags"))[0].startswith("structure: no role 'observer'")
+
+
+# ---------------------------------------------------------------------------------------
+# scripts/generated_sweep.py
+# ---------------------------------------------------------------------------------------
+
+
+def load_sweep() -> ModuleType:
+    path = Path(__file__).resolve().parents[1] / "scripts" / "generated_sweep.py"
+    spec = importlib.util.spec_from_file_location("generated_sweep", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_sweep_runs_fig2b_conditions_with_default_agents(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sweep = load_sweep()
+    cfg = sweep.experiment("gen0", tmp_path / "gen0.map", 2, 3)
+    fig2b = load_experiment("fig2b")
+    assert [c.name for c in cfg.conditions] == ["side_payments", "control"]
+    assert cfg.condition("control").agents == fig2b.condition("control").agents
+    assert cfg.condition("side_payments").agents == {}
+    default = AgentConfig(name="observer", kind="observer")
+    (observer,) = [a for a in cfg.agents if a.kind == "observer"]
+    assert observer == dataclasses.replace(default, pricing="bayes")  # not fig2b's delta
+    assert cfg.seeds == (1, 2) and cfg.games == 3
+
+    assert (
+        sweep.main(["--domains", "1", "--seeds", "1", "--games", "3", "--out", str(tmp_path)]) == 0
+    )
+    out = capsys.readouterr().out
+    assert "delta=0.9" in out and "\ngen0 " in out
+    assert re.search(r"paid beats control on [01]/1 domains", out)
+    assert (tmp_path / "maps" / "gen0.map").read_text() == text_of(0)
