@@ -9,7 +9,8 @@ paid beats control, and for the domains where it does not, why: whether the obse
 offered, whether the mentor accepted, whether the control found the high terminal on its
 own. The last line is the fraction of domains where paid beats control.
 
-    python scripts/generated_sweep.py --domains 20 --seeds 5 --games 300 [--out DIR]
+    python scripts/generated_sweep.py --domains 20 --seeds 5 --games 300 [--first S]
+        [--out DIR [--reuse]]
 
 The maps are written to a temporary folder (or DIR/maps) and passed by path: generated
 domains are not registered, and no experiment file is written.
