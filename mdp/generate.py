@@ -54,8 +54,6 @@ from mdp.domain import (
 from mdp.learner import ModelLearner
 from mdp.model import BoolArray, IntArray, Transitions, policy_matrix
 from mdp.solve import solve_policy_iteration
-from mentor_agent.acceptance import decide
-from world_server.join import public_model
 
 __all__ = [
     "MAX_ATTEMPTS",
@@ -175,6 +173,8 @@ def _prior_learner(d: Domain, role: str, gamma: float) -> ModelLearner:
     """The learner an agent of ``role`` starts with: the public model it is welcomed
     with (support from geometry, τ rows of its expertise) and the learner's defaults,
     which are the agents' defaults (a test holds them equal)."""
+    from world_server.join import public_model  # the agents' own view: judged as they see it
+
     pm = public_model(d, role, gamma=gamma, max_steps=d.max_steps)
     return ModelLearner(
         support=pm.support,
@@ -196,6 +196,8 @@ def _min_price(d: Domain, c: Criteria, cap: float, target_cell: int) -> float | 
     target = (np.arange(S) % d.n_cells) == target_cell
     s_m = _one_start(d, c.mentor)
     rng = np.random.default_rng(0)  # exact mode draws nothing; decide wants a generator
+
+    from mentor_agent.acceptance import decide  # the mentor's own Alg. 2, not a copy
 
     def accepts(price: float) -> bool:
         return decide(

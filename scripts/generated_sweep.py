@@ -27,11 +27,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ail.config import AgentConfig, ExperimentConfig, parse_experiment
+from ail.config import AgentConfig, ExperimentConfig, parse_experiment, to_table
 from ail.plot import Results, end_state_shares, load_results, per_seed_series
 from ail.session import run_experiment
 from mdp.domain import parse_map
 from mdp.generate import generate, measure
+from protocol.messages import Kind
 
 # fig2b's two conditions, with the agents left at their defaults (fig2b sets delta = 0.7)
 EXPERIMENT = """\
@@ -45,7 +46,6 @@ max_steps = 150
 [[agents]]
 name = "observer"
 kind = "observer"
-pricing = "bayes"
 
 [[agents]]
 name = "mentor"
@@ -59,15 +59,8 @@ description = "Algorithms 1 and 2: Bayesian VOD pricing, a selfish mentor."
 name = "control"
 description = "The same learner; the mentor ignores every offer."
 [conditions.agents.mentor]
-responds = false
+mentor.responds = false
 """
-
-SETTINGS = (
-    "epsilon", "prior", "prior_stay", "known_strength", "imitate", "offers", "pricing",
-    "delta", "vod_samples", "probes", "ng_mu0", "ng_lambda", "ng_alpha", "ng_beta",
-    "target", "mentor_prior", "honesty",
-)  # fmt: skip
-MENTOR_SETTINGS = ("acceptance", "rollouts", "accept_fraction", "trust")
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,12 +202,13 @@ def run_domain(
 
 def print_settings() -> None:
     """The settings every domain's agents run with (the defaults, as resolved)."""
-    obs = AgentConfig(name="observer", kind="observer")
-    men = AgentConfig(name="mentor", kind="mentor")
-    print("observer: " + ", ".join(f"{k}={getattr(obs, k)!r}" for k in SETTINGS))
-    print("mentor:   " + ", ".join(f"{k}={getattr(men, k)!r}" for k in MENTOR_SETTINGS))
+    obs = AgentConfig(name="observer", kind=Kind.OBSERVER)
+    for table in ("learner", "observer", "mentor"):
+        part = to_table(getattr(obs, table))
+        print(f"{table + ':':<10}" + ", ".join(f"{k}={v!r}" for k, v in part.items()))
     cfg = ExperimentConfig(name="x", domain="maze12", games=1, agents=(obs,))
-    print(f"world:    gamma={cfg.gamma}, max_steps={cfg.max_steps}, failure={cfg.failure}")
+    print(f"world:    gamma={cfg.gamma}, max_steps=the map's (maze-like maps: 150), "
+          f"failure=the map's (0.15)")  # fmt: skip
     print("conditions: side_payments; control (mentor responds=false), as in fig2b")
 
 

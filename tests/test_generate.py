@@ -15,6 +15,7 @@ from functools import cache
 from pathlib import Path
 from types import ModuleType
 
+import msgspec
 import numpy as np
 import pytest
 from domain_conformance import (
@@ -28,7 +29,9 @@ import mdp.generate as gen
 from ail.config import AgentConfig, ExperimentConfig, load_experiment
 from mdp.domain import DELTAS, Domain, load_domain, parse_map
 from mdp.generate import Criteria, GenerationError, check, generate, generate_domain, measure
-from mdp.learner import ModelLearner
+from mdp.learner import LearnerSettings, ModelLearner
+from mentor_agent.settings import MentorSettings
+from protocol.messages import Kind
 
 SEEDS = range(30)
 Cell = tuple[int, int]
@@ -116,12 +119,12 @@ def test_the_prior_is_the_agents_own() -> None:
     """check() builds the observer's prior with ModelLearner's defaults; they must be the
     agents' defaults, and Criteria's γ and ε those of the experiments and mentors."""
     params = inspect.signature(ModelLearner).parameters
-    agent = {f.name: f.default for f in dataclasses.fields(AgentConfig)}
+    learner, mentor = LearnerSettings(), MentorSettings()
     for key in ("prior", "known_strength", "prior_stay"):
-        assert params[key].default == agent[key], key
-    assert Criteria().accept_fraction == agent["accept_fraction"]
+        assert params[key].default == getattr(learner, key), key
+    assert Criteria().accept_fraction == mentor.accept_fraction
     assert Criteria().gamma == next(
-        f.default for f in dataclasses.fields(ExperimentConfig) if f.name == "gamma"
+        f.default for f in msgspec.structs.fields(ExperimentConfig) if f.name == "gamma"
     )
 
 
@@ -295,9 +298,9 @@ def test_the_sweep_runs_fig2b_conditions_with_default_agents(
     assert [c.name for c in cfg.conditions] == ["side_payments", "control"]
     assert cfg.condition("control").agents == fig2b.condition("control").agents
     assert cfg.condition("side_payments").agents == {}
-    default = AgentConfig(name="observer", kind="observer")
+    default = AgentConfig(name="observer", kind=Kind.OBSERVER)
     (observer,) = [a for a in cfg.agents if a.kind == "observer"]
-    assert observer == dataclasses.replace(default, pricing="bayes")  # not fig2b's delta
+    assert observer == default  # every setting the agents' default: not fig2b's delta
     assert cfg.seeds == (1, 2) and cfg.games == 3
 
     assert (
