@@ -8,6 +8,7 @@ main job; ``ail list`` shows what the registry holds. Every failure a user can c
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ail.config import ConfigError, ExperimentConfig, load_experiment, parse_seeds
+from ail.results import Mode
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
 from world_server.wire import Deadlines
@@ -33,11 +35,39 @@ def _positive_int(text: str) -> int:
     return n
 
 
+def _seconds(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return x
+
+
+def _add_loss_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--on-agent-lost",
+        choices=("continue", "stop"),
+        default="continue",
+        help="an agent process lost during the run: play on without it (a process that "
+        "joins its seat again plays from the next game) and end degraded (exit 3), or stop "
+        "before the next game (exit 4); default continue",
+    )
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        return parse_seeds(text)
+    except ConfigError as err:
+        raise argparse.ArgumentTypeError(err.message) from None
+
+
 def _add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("experiment", help="a shipped experiment (see `ail list`) or a TOML file path")
     p.add_argument(
         "--seeds",
-        type=parse_seeds,
+        type=_seeds,
         default=None,
         help="N (seeds 1..N), a,b,c or a-b; default: the experiment's seeds",
     )
@@ -51,6 +81,18 @@ def _add_run_flags(p: argparse.ArgumentParser) -> None:
         "--out", type=Path, default=None, help="results folder (default: results/<experiment>)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run in --out: keep its finished (condition, seed) runs, "
+        "play the others (the folder ends as an uninterrupted run's)",
+    )
+    g.add_argument("--force", action="store_true", help="replace the results already in --out")
+
+
+def _mode(args: argparse.Namespace) -> Mode:
+    return "resume" if args.resume else "force" if args.force else "new"
 
 
 def _add_node_flags(p: argparse.ArgumentParser) -> None:
@@ -87,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the world is the run's router: every process logs in with its own password "
         "and the world's access control drops messages sent in another's name",
     )
+    _add_loss_flag(p)
     p = sub.add_parser(
         "acl", help="write one run's passwords and Zenoh configs (router with access control)"
     )
@@ -99,21 +142,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("world", help="the world process of a distributed run")
     _add_run_flags(p)
     _add_node_flags(p)
+    _add_loss_flag(p)
     p.add_argument(
         "--join-timeout",
-        type=float,
+        type=_seconds,
         default=DEADLINES.join,
         help=f"seconds to wait for every agent to join (default {DEADLINES.join:g})",
     )
     p.add_argument(
         "--step-timeout",
-        type=float,
+        type=_seconds,
         default=DEADLINES.step,
         help=f"per-step deadline in seconds; a late action is a no-op (default {DEADLINES.step:g})",
     )
     p.add_argument(
         "--phase-timeout",
-        type=float,
+        type=_seconds,
         default=DEADLINES.phase,
         help="deadline of each control exchange (a Welcome, a game's start, a negotiation "
         f"round, its end) in seconds (default {DEADLINES.phase:g})",
@@ -124,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_node_flags(p)
         p.add_argument(
             "--join-timeout",
-            type=float,
+            type=_seconds,
             default=DEADLINES.join,
             help=f"seconds to keep trying to join the world (default {DEADLINES.join:g})",
         )
@@ -145,8 +189,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load(args: argparse.Namespace) -> ExperimentConfig:
-    cfg = load_experiment(args.experiment)
-    return cfg.with_overrides(seeds=args.seeds, games=args.games)
+    """The experiment of the command line, validated against its map before any game."""
+    from ail.config import resolve
+
+    cfg = load_experiment(args.experiment).with_overrides(seeds=args.seeds, games=args.games)
+    resolve(cfg)
+    return cfg
 
 
 def summary_table(summary: dict[str, Any]) -> str:
@@ -170,6 +218,12 @@ def summary_table(summary: dict[str, Any]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    status = summary.get("status", "complete")
+    if status != "complete":
+        from ail.results import describe_departures
+
+        lost = describe_departures(summary.get("departures", []))
+        lines.append(f"\nrun {status.upper()}" + (f": {lost}" if lost else ""))
     return "\n".join(lines)
 
 
@@ -181,8 +235,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     hub = loopback_hub if args.wire else in_process_hub
     transport = "in-process (wire)" if args.wire else "in-process"
     info = run_experiment(
-        cfg, out, hub_factory=hub, transport=transport, show_progress=not args.quiet
-    )
+        cfg, out, hub_factory=hub, transport=transport, show_progress=not args.quiet,
+        mode=_mode(args),
+    )  # fmt: skip
     print(summary_table(info.summary))
     print(f"\n{cfg.name}: {info.seconds:.1f} s; results in {out}")
     return 0
@@ -194,25 +249,35 @@ def _out_of(args: argparse.Namespace, cfg: ExperimentConfig) -> Path:
 
 def _distributed(
     command: str, experiment: str, cfg: ExperimentConfig, out: Path, *,
-    listen: str | None, quiet: bool, secure: bool = False,
-) -> dict[str, Any] | None:  # fmt: skip
-    """Run ``cfg`` with every agent its own process; its summary, or None (said why)."""
+    listen: str | None, quiet: bool, secure: bool = False, mode: Mode = "new",
+    on_agent_lost: str = "continue",
+) -> tuple[int, dict[str, Any] | None]:  # fmt: skip
+    """Run ``cfg`` with every agent its own process: the exit code (the world's: 0, or
+    3 degraded, 4 stopped; 1 if a process failed) and the summary, if one was written."""
     import json
 
+    from ail.config import dump_experiment
     from ail.launcher import LaunchError, launch
+    from ail.results import check_out, describe_departures
+    from world_server.main import EXIT_DEGRADED, EXIT_STOPPED
 
+    check_out(out, dump_experiment(cfg), mode)  # before any process starts
     try:
         code = launch(experiment, cfg, out, listen=listen, seeds=cfg.seeds, games=cfg.games,
-                      quiet=quiet, secure=secure)  # fmt: skip
+                      quiet=quiet, secure=secure, mode=mode,
+                      on_agent_lost=on_agent_lost)  # fmt: skip
     except LaunchError as err:
         print(f"ail {command}: error: {err}", file=sys.stderr)
-        return None
-    if code != 0:
+        return 1, None
+    if code not in (0, EXIT_DEGRADED, EXIT_STOPPED):
         print(f"ail {command}: the world exited with code {code}", file=sys.stderr)
-        return None
+        return (code or 1), None
     summary: dict[str, Any] = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     print(summary_table(summary))
-    return summary
+    if code != 0:
+        lost = describe_departures(summary.get("departures", []))
+        print(f"ail {command}: run {summary['status']}: {lost}", file=sys.stderr)
+    return code, summary
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -220,13 +285,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = _out_of(args, cfg)
     t0 = time.perf_counter()
     experiment = _experiment_arg(args.experiment)
-    summary = _distributed(
-        "run", experiment, cfg, out, listen=args.listen, quiet=args.quiet, secure=args.secure
-    )
-    if summary is None:
-        return 1
-    print(f"\n{cfg.name}: {time.perf_counter() - t0:.1f} s over Zenoh; results in {out}")
-    return 0
+    code, summary = _distributed(
+        "run", experiment, cfg, out, listen=args.listen, quiet=args.quiet, secure=args.secure,
+        mode=_mode(args), on_agent_lost=args.on_agent_lost,
+    )  # fmt: skip
+    if summary is not None:
+        took = time.perf_counter() - t0
+        print(f"\n{cfg.name}: {took:.1f} s over Zenoh; results in {out} ({summary['status']})")
+    return code
 
 
 def _experiment_arg(text: str) -> str:
@@ -239,7 +305,7 @@ def cmd_world(args: argparse.Namespace) -> int:
     from world_server.main import world_main
 
     cfg = _load(args)
-    return world_main(args, cfg, _out_of(args, cfg))
+    return world_main(args, cfg, _out_of(args, cfg), _mode(args))
 
 
 def cmd_observer(args: argparse.Namespace) -> int:
@@ -262,9 +328,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"ail demo: fig2b on {cfg.domain}, {args.games} games per condition, seed 1;")
     print("  one world and two agent processes over Zenoh (loopback, peer to peer)")
     t0 = time.perf_counter()
-    summary = _distributed("demo", "fig2b", cfg, args.out, listen=None, quiet=args.quiet)
-    if summary is None:
-        return 1
+    if (args.out / "summary.json").exists():
+        print(f"  (replacing the earlier demo in {args.out})")
+    code, summary = _distributed(
+        "demo", "fig2b", cfg, args.out, listen=None, quiet=args.quiet, mode="force"
+    )
+    if code != 0 or summary is None:
+        return code or 1
     blocks = summary["conditions"]
     gain = (
         blocks["side_payments"]["observer"]["cum_net_mean"]

@@ -13,12 +13,15 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import msgspec
 
 from agent.settings import AgentConfig
 from protocol.errors import UNSET, split_validation, value_at
+
+if TYPE_CHECKING:
+    from mdp.domain import Domain
 
 T = TypeVar("T")
 
@@ -32,6 +35,7 @@ __all__ = [
     "load_experiment",
     "parse_experiment",
     "parse_seeds",
+    "resolve",
     "to_table",
 ]
 
@@ -198,6 +202,43 @@ def parse_experiment(
     for cond in cfg.conditions:
         cfg.agents_for(cond)  # every override now, not when its condition starts
     return cfg
+
+
+def resolve(cfg: ExperimentConfig) -> Domain:
+    """The experiment's map, with every agent of every condition checked against it: its
+    role and start role exist there. Everything a run needs is validated here, before any
+    game (and before a results folder is touched)."""
+    from mdp.domain import MapError, load_domain
+    from mdp.registry import UnknownNameError
+
+    try:
+        domain = load_domain(cfg.domain, failure=cfg.failure)
+    except (FileNotFoundError, UnknownNameError, MapError) as err:
+        raise ConfigError("experiment.domain", str(err).strip('"')) from None
+    roles = ", ".join(domain.roles)
+    for ci, cond in enumerate(cfg.conditions):
+        for i, a in enumerate(cfg.agents_for(cond)):
+            where = (
+                f"experiment.conditions[{ci}].agents.{a.name}"
+                if cond.agents.get(a.name)
+                else f"experiment.agents[{i}]"
+            )
+            for field, role, unset in (("role", a.domain_role, not a.role),
+                                       ("start_role", a.starts_as, not a.start_role)):  # fmt: skip
+                if role not in domain.roles:
+                    why = (
+                        " (the agent's name: role is not set)" if unset and field == "role" else ""
+                    )
+                    raise ConfigError(
+                        f"{where}.{field}",
+                        f"no role {role!r} in domain {domain.name!r}{why}; roles: {roles}",
+                    )
+    names = [a.name for a in cfg.agents]
+    if cfg.record_agent and cfg.record_agent not in names:
+        raise ConfigError(
+            "experiment.record_agent", f"expected one of {names}, got {cfg.record_agent!r}"
+        )
+    return domain
 
 
 def load_experiment(name_or_path: str | Path) -> ExperimentConfig:

@@ -14,14 +14,17 @@ temporary folder, removed when the run ends.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,10 +35,56 @@ from world_server.main import READY
 
 STOP_TIMEOUT_S = 5.0
 READY_TIMEOUT_S = 60.0
+MAX_RESTARTS = 3  # per agent and run, with --on-agent-lost continue
+
+
+def _die_with_parent() -> None:  # pragma: no cover (runs in the child, before exec)
+    """In the child: SIGTERM when the launcher dies, however it dies (Linux
+    ``PR_SET_PDEATHSIG``): a SIGKILLed ``ail run`` leaves no process behind."""
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _spawn(cmd: Sequence[str], *, stdout: int) -> subprocess.Popen[str]:
+    """A child process of the run, stopped with the launcher."""
+    on_linux = sys.platform.startswith("linux")
+    # the launcher runs no threads of its own when it spawns (no Zenoh session either)
+    hook = _die_with_parent if on_linux else None
+    return subprocess.Popen(cmd, stdout=stdout, text=True, preexec_fn=hook)  # noqa: PLW1509
 
 
 class LaunchError(RuntimeError):
     """A child process failed; the message says which and how."""
+
+
+class Interrupted(Exception):  # noqa: N818 (a signal, not an error)
+    """SIGTERM, SIGINT or SIGHUP to the launcher: every child is stopped, then it exits."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def _stopped_by_signals() -> Iterator[None]:
+    """Turn SIGTERM, SIGINT and SIGHUP into :class:`Interrupted` while children run."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread may set handlers (a test calling launch() on a thread)
+        return
+    sigs = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+    before = {sig: signal.signal(sig, _interrupt) for sig in sigs}
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
 
 
 @dataclass
@@ -97,58 +146,86 @@ def launch(
     extra_world_args: Sequence[str] = (),
     handle: Launch | None = None,
     secure: bool = False,
+    mode: str = "new",
+    on_agent_lost: str = "continue",
 ) -> int:
-    """Run ``cfg`` distributed; returns the world's exit code (0 on success)."""
+    """Run ``cfg`` distributed; returns the world's exit code (0: complete; 3: complete
+    but degraded, an agent was lost; 4: stopped by ``on_agent_lost="stop"``).
+
+    An agent process that dies is the world's to judge (it sees the liveliness token
+    go): with ``continue`` the launcher starts it again (at most ``MAX_RESTARTS`` times
+    per agent), and the world seats it at its next game.
+    """
     run = run_id_for(cfg)
     endpoint = listen or free_tcp_endpoint()
     secrets = tempfile.TemporaryDirectory(prefix="ail-acl-") if secure else None
     procs = handle if handle is not None else Launch()
-    try:
-        files: dict[str, Path] = {}
-        if secrets is not None:
-            seats = {a.name: a.kind for a in cfg.agents}
-            files = write_deployment(run, seats, endpoint, Path(secrets.name))
-        py = [sys.executable, "-m", "ail.cli"]
-        world_cmd = [*py, "world", experiment, "--run", run, "--listen", endpoint,
-                     "--out", str(out), *extra_world_args]  # fmt: skip
-        if files:
-            world_cmd += ["--config", str(files["world"])]
-        if seeds is not None:
-            world_cmd += ["--seeds", ",".join(str(s) for s in seeds)]
-        if games is not None:
-            world_cmd += ["--games", str(games)]
-        if quiet:
-            world_cmd.append("--quiet")
-        procs.world = subprocess.Popen(world_cmd, stdout=subprocess.PIPE, text=True)
-        _read_ready(procs.world, READY_TIMEOUT_S)
-        # for `ail watch --run RUN --connect ENDPOINT`: the run id is the launcher's
-        print(f"run {run} world {endpoint}", file=sys.stderr, flush=True)
-        if files:  # `ail watch ... --config FILE` (the file lives as long as the run)
-            print(f"watcher config {files[WATCHER]}", file=sys.stderr, flush=True)
-        for a in cfg.agents:
-            cmd = [*py, "mentor" if a.kind == "mentor" else "observer", "--run", run,
-                   "--name", a.name, "--connect", endpoint]  # fmt: skip
-            if files:
-                cmd += ["--config", str(files[a.name])]
-            procs.agents[a.name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, text=True)
-        while True:
-            code = procs.world.poll()
-            if code is not None:
-                break
-            for name, p in procs.agents.items():
-                c = p.poll()
-                if c not in (None, 0):
-                    raise LaunchError(f"agent {name!r} exited with code {c} during the run")
-            try:
-                procs.world.wait(0.2)
-            except subprocess.TimeoutExpired:
+    files: dict[str, Path] = {}
+    py = [sys.executable, "-m", "ail.cli"]
+    with _stopped_by_signals():
+        try:
+            if secrets is not None:
+                seats = {a.name: a.kind for a in cfg.agents}
+                files = write_deployment(run, seats, endpoint, Path(secrets.name))
+            world_cmd = [*py, "world", experiment, "--run", run, "--listen", endpoint,
+                         "--out", str(out), "--on-agent-lost", on_agent_lost,
+                         *extra_world_args]  # fmt: skip
+            world_cmd += ["--config", str(files["world"])] if files else []
+            if seeds is not None:
+                world_cmd += ["--seeds", ",".join(str(s) for s in seeds)]
+            world_cmd += ["--games", str(games)] if games is not None else []
+            world_cmd += ["--quiet"] if quiet else []
+            world_cmd += [f"--{mode}"] if mode != "new" else []
+            procs.world = _spawn(world_cmd, stdout=subprocess.PIPE)
+            _read_ready(procs.world, READY_TIMEOUT_S)
+            # for `ail watch --run RUN --connect ENDPOINT`: the run id is the launcher's
+            print(f"run {run} world {endpoint}", file=sys.stderr, flush=True)
+            if files:  # `ail watch ... --config FILE` (the file lives as long as the run)
+                print(f"watcher config {files[WATCHER]}", file=sys.stderr, flush=True)
+            commands = {
+                a.name: [*py, "mentor" if a.kind == "mentor" else "observer", "--run", run,
+                         "--name", a.name, "--connect", endpoint,
+                         *(["--config", str(files[a.name])] if files else [])]
+                for a in cfg.agents
+            }  # fmt: skip
+            for name, cmd in commands.items():
+                procs.agents[name] = _spawn(cmd, stdout=subprocess.DEVNULL)
+            code = _supervise(procs, commands, restart=on_agent_lost == "continue")
+            # the world sent Shutdown: give the agents a moment to close their sessions
+            for p in procs.agents.values():
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(STOP_TIMEOUT_S)
+            return code
+        except Interrupted as sig:
+            print(f"ail run: stopped by {sig}: every process of the run is stopped",
+                  file=sys.stderr)  # fmt: skip
+            return 128 + sig.signum
+        finally:
+            procs.stop()
+            if secrets is not None:
+                secrets.cleanup()  # after the processes that read it have stopped
+
+
+def _supervise(procs: Launch, commands: Mapping[str, list[str]], *, restart: bool) -> int:
+    """Wait for the world to end; its exit code. An agent that dies is said on stderr
+    and, with ``restart``, started again (the world seats it at its next game)."""
+    assert procs.world is not None
+    restarts = dict.fromkeys(commands, 0)
+    told: set[str] = set()
+    while (code := procs.world.poll()) is None:
+        for name, p in list(procs.agents.items()):
+            c = p.poll()
+            if c in (None, 0):
                 continue
-        # the world sent Shutdown: give the agents a moment to close their sessions
-        for p in procs.agents.values():
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(STOP_TIMEOUT_S)
-        return int(code)
-    finally:
-        procs.stop()
-        if secrets is not None:
-            secrets.cleanup()  # after the processes that read it have stopped
+            if restart and restarts[name] < MAX_RESTARTS:
+                restarts[name] += 1
+                say = f"ail run: agent {name!r} exited with code {c}; started again"
+                print(f"{say} ({restarts[name]}/{MAX_RESTARTS})", file=sys.stderr, flush=True)
+                procs.agents[name] = _spawn(commands[name], stdout=subprocess.DEVNULL)
+            elif name not in told:
+                told.add(name)  # the world plays on without it, or stops: its call
+                print(f"ail run: agent {name!r} exited with code {c}", file=sys.stderr,
+                      flush=True)  # fmt: skip
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            procs.world.wait(0.2)
+    return int(code)

@@ -16,14 +16,16 @@ import statistics
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Literal
 
 import msgspec
 
+from ail.config import ConfigError
 from protocol.errors import split_validation
 from protocol.messages import Event, Kind
 from world_server.game import AgentGame
 from world_server.ledger import Entry, entry_json
+from world_server.ports import Departure
 
 
 class GameRow(msgspec.Struct, frozen=True, kw_only=True):
@@ -147,31 +149,197 @@ class _RunTotals:
     terminal_states: dict[int, int] = field(default_factory=dict)
 
 
-class ResultsWriter:
-    """Owns the results folder of one experiment invocation."""
+Mode = Literal["new", "force", "resume"]
+JOURNAL = "progress.jsonl"
 
-    def __init__(self, out: Path, config_toml: str, meta: Mapping[str, Any]) -> None:
+
+class DepartureRow(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """An agent lost (or seated again) during a (condition, seed) run, as results say it
+    (``world_server.ports.Departure`` with the run's condition and seed)."""
+
+    condition: str
+    seed: int
+    agent: str
+    run_id: str
+    game: int
+    what: Literal["lost", "rejoined"]
+
+
+def describe_departures(rows: Sequence[Mapping[str, Any]]) -> str:
+    """``mentor lost in fig2b/paid/1 at game 7; mentor rejoined ... at game 8`` (the
+    ``departures`` of a summary, for a terminal)."""
+    parts = []
+    for d in rows:
+        where = "before its first game" if d["game"] < 0 else f"at game {d['game']}"
+        parts.append(f"{d['agent']} {d['what']} in {d['condition']} seed {d['seed']} {where}")
+    return "; ".join(parts)
+
+
+class JournalEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """One line of ``progress.jsonl``: a (condition, seed) run is complete and durable."""
+
+    condition: str
+    seed: int
+    run_id: str
+    world: dict[str, Any]
+    sizes: dict[str, int]  # every data file's size in bytes once the run was written
+    departures: list[DepartureRow] = []
+
+
+_JOURNAL = msgspec.json.Decoder(JournalEntry)
+
+
+DATA_FILES = ("games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "states.csv")
+
+
+def check_out(out: Path, config_toml: str, mode: Mode) -> bool:
+    """Whether ``out`` already holds results; ConfigError if ``mode`` does not allow
+    writing there (checked before any process starts or game is played)."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", f"{out} is a file, not a results folder")
+    present = out.is_dir() and any((out / n).exists() for n in RESULT_FILES)
+    if present and mode == "new":
+        try:
+            status = json.loads((out / "summary.json").read_text()).get("status", "?")
+        except (OSError, ValueError, AttributeError):
+            status = "unreadable"
+        raise ConfigError(
+            "--out", f"{out} holds the results of an earlier run (summary.json status: "
+            f"{status}): pass --resume to finish it or --force to replace it",
+        )  # fmt: skip
+    cfg = out / "config.toml"
+    if (
+        present
+        and mode == "resume"
+        and (not cfg.is_file() or cfg.read_text(encoding="utf-8") != config_toml)
+    ):
+        raise ConfigError(
+            "--resume", f"{cfg} is not this experiment's configuration: resume with the "
+            "same experiment, seeds and games, or use --force",
+        )  # fmt: skip
+    return present
+
+
+class ResultsWriter:
+    """Owns the results folder of one experiment invocation.
+
+    ``mode``: ``new`` refuses a folder that already holds results (they are never
+    deleted silently), ``force`` replaces them, ``resume`` continues them. After every
+    finished (condition, seed) run a line is appended to ``progress.jsonl`` with the size
+    of every data file then: resuming truncates the files to the last such line (what an
+    interrupted run wrote after it, a torn last line included, goes) and plays the runs
+    not yet in the journal again from their first game, so the folder ends byte-identical
+    to an uninterrupted run's. ``summary.json`` says ``running`` until the end.
+    """
+
+    def __init__(
+        self, out: Path, config_toml: str, meta: Mapping[str, Any], *, mode: Mode = "new"
+    ) -> None:
         self.out = out
-        out.mkdir(parents=True, exist_ok=True)
-        for name in RESULT_FILES:
-            (out / name).unlink(missing_ok=True)
-        (out / "config.toml").write_text(config_toml, encoding="utf-8")
         self.meta = dict(meta)
-        self._games: IO[str] = (out / "games.csv").open("w", encoding="utf-8", newline="")
-        self._csv = csv.writer(self._games, lineterminator="\n")
-        self._csv.writerow(GAME_COLUMNS)
-        self._events: IO[str] = (out / "events.jsonl").open("w", encoding="utf-8")
-        self._ledger: IO[str] = (out / "ledger.jsonl").open("w", encoding="utf-8")
-        self._metrics: IO[str] = (out / "metrics.csv").open("w", encoding="utf-8", newline="")
-        self._metrics_csv = csv.writer(self._metrics, lineterminator="\n")
-        self._metrics_csv.writerow(METRIC_COLUMNS)
-        self._states: IO[str] | None = None
-        self._state_keys: tuple[str, ...] = ()
         self.cells: tuple[tuple[int, int], ...] = ()
         self._totals: dict[tuple[str, int, str], _RunTotals] = {}
+        self._cum: dict[tuple[str, int, str], float] = {}  # games.csv's cum_net, exact
         self._kinds: dict[str, str] = {}
         self.extra: dict[str, Any] = {}
+        self.status: Literal["running", "complete", "stopped", "interrupted"] = "running"
+        self.departures: list[DepartureRow] = []  # every agent lost (and back), in order
+        self.done: set[tuple[str, int]] = set()  # (condition, seed) runs already complete
+        self.notes: list[str] = []  # what resuming found and did, for the user
+        self._state_keys: tuple[str, ...] = ()
+        present = check_out(out, config_toml, mode)
+        out.mkdir(parents=True, exist_ok=True)
+        if mode == "resume" and present:
+            self._resume()
+        else:
+            for name in (*RESULT_FILES, JOURNAL):
+                (out / name).unlink(missing_ok=True)
+            (out / "config.toml").write_text(config_toml, encoding="utf-8")
+        self._open()
         self.flush()
+
+    def _resume(self) -> None:
+        """Truncate the folder to its last complete run; remember what is done."""
+        entries: list[JournalEntry] = []
+        journal = self.out / JOURNAL
+        lines = journal.read_text(encoding="utf-8").split("\n") if journal.is_file() else []
+        for i, line in enumerate(lines):
+            if not line:
+                continue
+            try:
+                entries.append(_JOURNAL.decode(line))
+            except msgspec.DecodeError as err:
+                if i < len(lines) - 1 and any(lines[i + 1 :]):
+                    raise ConfigError("--resume", f"{journal}: line {i + 1}: {err}") from None
+                self.notes.append(f"{journal}: a torn last line was dropped (its run is replayed)")
+        sizes = entries[-1].sizes if entries else {}
+        for name in DATA_FILES:
+            path = self.out / name
+            if path.exists():
+                cut = sizes.get(name, 0)
+                if path.stat().st_size < cut:
+                    raise ConfigError("--resume", f"{path} is shorter than the journal says")
+                if path.stat().st_size > cut:
+                    self.notes.append(f"{name}: {path.stat().st_size - cut} bytes of an "
+                                      "unfinished run removed")  # fmt: skip
+                with path.open("r+b") as f:
+                    f.truncate(cut)
+        with journal.open("w", encoding="utf-8") as f:  # without a torn line
+            f.writelines(msgspec.json.encode(e).decode() + "\n" for e in entries)
+        for e in entries:
+            self.done.add((e.condition, e.seed))
+            self.extra.setdefault("world", {})[e.run_id] = e.world
+            self.departures.extend(e.departures)
+        games = self.out / "games.csv"
+        if games.exists() and games.stat().st_size > 0:
+            for row in read_games(games):
+                self._count(row)
+        if self.done:
+            kept = ", ".join(f"{c} seed {s}" for c, s in sorted(self.done))
+            self.notes.append(f"{len(self.done)} finished run(s) kept: {kept}")
+
+    def _open(self) -> None:
+        """The data files, appended to (their headers written if they are new)."""
+
+        def open_csv(name: str, header: Sequence[str]) -> tuple[IO[str], Any]:
+            path = self.out / name
+            fresh = not path.exists() or path.stat().st_size == 0
+            f = path.open("a", encoding="utf-8", newline="")
+            w = csv.writer(f, lineterminator="\n")
+            if fresh:
+                w.writerow(header)
+            return f, w
+
+        self._games, self._csv = open_csv("games.csv", GAME_COLUMNS)
+        self._metrics, self._metrics_csv = open_csv("metrics.csv", METRIC_COLUMNS)
+        self._events: IO[str] = (self.out / "events.jsonl").open("a", encoding="utf-8")
+        self._ledger: IO[str] = (self.out / "ledger.jsonl").open("a", encoding="utf-8")
+        self._states: IO[str] | None = None
+        states = self.out / "states.csv"
+        if states.exists() and states.stat().st_size > 0:
+            with states.open(encoding="utf-8", newline="") as f:
+                header = next(csv.reader(f))
+            self._state_keys = tuple(header[len(STATE_COLUMNS) :])
+            self._states = states.open("a", encoding="utf-8", newline="")
+        else:
+            states.unlink(missing_ok=True)
+
+    def end_run(
+        self, condition: str, seed: int, run_id: str, world: Mapping[str, Any],
+        departures: Sequence[Departure] = (),
+    ) -> None:  # fmt: skip
+        """A (condition, seed) run is complete: make it durable and journal it."""
+        self.extra.setdefault("world", {})[run_id] = dict(world)
+        lost = [DepartureRow(condition, seed, d.agent, d.run_id, d.game, d.what)
+                for d in departures]  # fmt: skip
+        self.departures.extend(lost)
+        self.flush()
+        sizes = {n: (self.out / n).stat().st_size for n in DATA_FILES if (self.out / n).exists()}
+        entry = JournalEntry(condition, seed, run_id, _jsonable(dict(world)), sizes, lost)
+        with (self.out / JOURNAL).open("a", encoding="utf-8") as f:
+            f.write(msgspec.json.encode(entry).decode() + "\n")
+            f.flush()
+            os.fsync(f.fileno())
 
     # -- sinks for one (condition, seed) run ---------------------------------------
 
@@ -184,27 +352,17 @@ class ResultsWriter:
     def games(self, condition: str, seed: int, game: int, records: Iterable[AgentGame]) -> None:
         """Append one game's rows and make them durable."""
         for r in records:
-            tot = self._totals.setdefault((condition, seed, r.agent), _RunTotals())
-            self._kinds[r.agent] = str(r.kind)
-            tot.cum_net += r.net
-            tot.env_return += r.env_return
-            tot.paid += r.paid
-            tot.received += r.received
-            tot.offers += r.offers
-            tot.accepted += r.accepted
-            tot.honored += r.honored
-            tot.cheated += r.cheated
-            tot.games += 1
-            if r.terminal:
-                tot.terminal_states[r.end_state] = tot.terminal_states.get(r.end_state, 0) + 1
+            run_key = (condition, seed, r.agent)
+            cum = self._cum[run_key] = self._cum.get(run_key, 0.0) + r.net  # exact, in the run
             row = GameRow(
                 condition=condition, seed=seed, game=game, agent=r.agent, kind=r.kind,
                 role=r.role, steps=r.steps, env_return=r.env_return, paid=r.paid,
                 received=r.received, net=r.net, offers=r.offers, accepted=r.accepted,
                 honored=r.honored, cheated=r.cheated, demonstrated=r.demonstrated,
                 start_state=r.start_state, end_state=r.end_state, terminal=r.terminal,
-                noops=r.noops, cum_net=tot.cum_net, balance=r.balance,
+                noops=r.noops, cum_net=cum, balance=r.balance,
             )  # fmt: skip
+            self._count(row)
             self._csv.writerow(_cells(row))
             for key in sorted(r.metrics):
                 self._metrics_csv.writerow(
@@ -213,6 +371,24 @@ class ResultsWriter:
             if r.maps:
                 self._write_maps(condition, seed, game, r.agent, r.maps)
         self.flush()
+
+    def _count(self, row: GameRow) -> None:
+        """Add one row to its run's totals for the summary, as the row reads in the file
+        (12 significant digits): a resumed folder, which reads its finished runs back,
+        sums exactly what an uninterrupted one does."""
+        tot = self._totals.setdefault((row.condition, row.seed, row.agent), _RunTotals())
+        self._kinds[row.agent] = str(row.kind)
+        tot.cum_net += float(fmt_float(row.net))
+        tot.env_return += float(fmt_float(row.env_return))
+        tot.paid += float(fmt_float(row.paid))
+        tot.received += float(fmt_float(row.received))
+        tot.offers += row.offers
+        tot.accepted += row.accepted
+        tot.honored += row.honored
+        tot.cheated += row.cheated
+        tot.games += 1
+        if row.terminal:
+            tot.terminal_states[row.end_state] = tot.terminal_states.get(row.end_state, 0) + 1
 
     def _write_maps(
         self, condition: str, seed: int, game: int, agent: str, maps: Mapping[str, Sequence[float]]
@@ -243,7 +419,8 @@ class ResultsWriter:
 
     def summary(self) -> dict[str, Any]:
         """Per condition and agent: final cumulative net reward, mean ± s.d. over seeds."""
-        out: dict[str, Any] = {**self.meta, "conditions": {}}
+        out: dict[str, Any] = {**self.meta, "status": self.run_status, "conditions": {}}
+        out["departures"] = [msgspec.structs.asdict(d) for d in self.departures]
         conds: dict[str, dict[str, list[_RunTotals]]] = {}
         for (cond, _seed, agent), tot in sorted(self._totals.items()):
             conds.setdefault(cond, {}).setdefault(agent, []).append(tot)
@@ -274,6 +451,21 @@ class ResultsWriter:
             out["conditions"][cond] = block
         out.update(self.extra)
         return out
+
+    def stopped(self, condition: str, seed: int, departures: Sequence[Departure]) -> None:
+        """The run stops in (condition, seed), unfinished (not journaled: ``--resume``
+        plays it again), because of ``departures``."""
+        self.status = "stopped"
+        self.departures.extend(DepartureRow(condition, seed, d.agent, d.run_id, d.game, d.what)
+                               for d in departures)  # fmt: skip
+
+    @property
+    def run_status(self) -> str:
+        """``running``; ``complete``; ``degraded`` (complete, but an agent was lost on the
+        way: see ``departures``); ``stopped`` (ended early by the lost-agent policy);
+        ``interrupted`` (a crash or a signal: ``--resume`` finishes it)."""
+        lost = any(d.what == "lost" for d in self.departures)
+        return "degraded" if self.status == "complete" and lost else self.status
 
     def write_summary(self) -> dict[str, Any]:
         summary = _jsonable(self.summary())

@@ -10,6 +10,7 @@ for byte.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,15 +21,22 @@ import numpy as np
 
 from agent.brain import build_agent
 from agent.endpoint import AgentEndpoint
-from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment, to_table
+from ail.config import (
+    AgentConfig,
+    ConditionConfig,
+    ExperimentConfig,
+    dump_experiment,
+    resolve,
+    to_table,
+)
 from ail.progress import Progress
-from ail.results import ResultsWriter
-from mdp.domain import Domain, load_domain
+from ail.results import Mode, ResultsWriter
+from mdp.domain import Domain
 from protocol.messages import Event, RunStart, Welcome, WorldEvent
 from world_server.game import Seat, World
 from world_server.join import derive_seed, public_model
 from world_server.ledger import Ledger
-from world_server.ports import AgentHub, InProcessHub
+from world_server.ports import AgentHub, InProcessHub, RunStoppedError
 from world_server.wire import LoopbackHub
 
 HubFactory = Callable[[ExperimentConfig, ConditionConfig, int, tuple[AgentConfig, ...]], AgentHub]
@@ -140,13 +148,14 @@ def play_run(
             progress.advance(status=f"{cond.name} seed {seed}")
     finally:
         hub.close()
-    writer.extra.setdefault("world", {})[rid] = {
+    writer.end_run(cond.name, seed, rid, departures=[d for d in hub.departures if d.run_id == rid],
+                   world={
         "noops": world.stats.noops,
         "bad_offers": world.stats.bad_offers,
         "bad_replies": world.stats.bad_replies,
         "refused_transfers": world.stats.refused_transfers,
         "ledger_total": ledger.total(),
-    }
+    })  # fmt: skip
 
 
 def run_experiment(
@@ -157,10 +166,16 @@ def run_experiment(
     transport: str = "in-process",
     show_progress: bool = True,
     extra: Callable[[], dict[str, Any]] | None = None,
+    mode: Mode = "new",
 ) -> RunInfo:
-    """Run every condition × seed of ``cfg`` and write the results folder ``out``."""
+    """Run every condition × seed of ``cfg`` and write the results folder ``out``.
+
+    ``mode`` (``ail.results.ResultsWriter``): ``new`` refuses a folder with results,
+    ``force`` replaces them, ``resume`` keeps the runs an interrupted invocation finished
+    and plays the others.
+    """
     t0 = time.perf_counter()
-    domain = load_domain(cfg.domain, failure=cfg.failure)
+    domain = resolve(cfg)  # everything validated before the results folder is touched
     meta = {
         "experiment": cfg.name,
         "domain": domain.name,
@@ -168,7 +183,9 @@ def run_experiment(
         "games": cfg.games,
         "seeds": list(cfg.seeds),
     }
-    writer = ResultsWriter(out, dump_experiment(cfg), meta)
+    writer = ResultsWriter(out, dump_experiment(cfg), meta, mode=mode)
+    for note in writer.notes:
+        print(f"resume: {note}", file=sys.stderr)
     writer.cells = tuple((int(r), int(c)) for r, c in domain.cells)
     progress = Progress(
         cfg.games * len(cfg.seeds) * len(cfg.conditions), cfg.name, enabled=show_progress
@@ -176,13 +193,26 @@ def run_experiment(
     try:
         for cond in cfg.conditions:
             for seed in cfg.seeds:
+                if (cond.name, seed) in writer.done:
+                    progress.advance(cfg.games, status=f"{cond.name} seed {seed} (done)")
+                    continue
                 hub = hub_factory(cfg, cond, seed, cfg.agents_for(cond))
-                play_run(cfg, domain, cond, seed, hub, writer, progress)
+                try:
+                    play_run(cfg, domain, cond, seed, hub, writer, progress)
+                except RunStoppedError:
+                    rid = run_id(cfg, cond.name, seed)
+                    writer.stopped(cond.name, seed, [d for d in hub.departures if d.run_id == rid])
+                    raise
                 writer.write_summary()
+        writer.status = "complete"
+    except BaseException:
+        if writer.status == "running":  # a crash or a signal: the folder says so
+            writer.status = "interrupted"
+        raise
     finally:
         progress.close()
+        if extra is not None:
+            writer.extra.update(extra())
+        summary = writer.write_summary()
         writer.close()
-    if extra is not None:
-        writer.extra.update(extra())
-    summary = writer.write_summary()
     return RunInfo(out, summary, time.perf_counter() - t0)

@@ -32,7 +32,7 @@ def main() -> int:
         cfg = load_experiment(name)
         out = args.out / name
         t0 = time.perf_counter()
-        run_experiment(cfg, out, show_progress=False)
+        run_experiment(cfg, out, show_progress=False, mode="force")
         dt = time.perf_counter() - t0
         claims = check(out)
         failed += sum(not c.holds for c in claims)

@@ -4,8 +4,10 @@
 - a world, an observer and a mentor started by hand play a whole run and all exit 0;
 - over the wire, a mentor refuses an offer on price, and a grim-trigger mentor refuses
   every offer of an observer once it cheated — the same events as in process;
-- a SIGKILLed mentor: the world finishes, its offers time out and its actions are
-  counted missing (no-ops); under ``ail run`` the launcher stops everything instead.
+- a SIGKILLed mentor: the world finishes degraded (its offers unanswered, its actions
+  no-ops), or stops (``--on-agent-lost stop``) and ``--resume`` finishes it; a new
+  process for the seat plays from the next game; ``ail run`` restarts a dead agent;
+  a signal to ``ail run`` stops every child.
 
 Every process is started through the ``procs`` fixture (or by ``ail run``, whose
 children are found in /proc), and none may outlive its test.
@@ -24,6 +26,7 @@ import pytest
 from conftest import (
     CLI,
     EXIT_TIMEOUT_S,
+    Child,
     ProcessGroup,
     alive,
     assert_same_results,
@@ -124,7 +127,8 @@ def test_run_writes_what_sim_writes(
     assert info["transport"] == "zenoh"
     wire = info["wire"]
     assert (wire["missing_actions"], wire["bad_replies"], wire["missing_replies"]) == (0, 0, 0)
-    assert (wire["bad_joins"], wire["agents_left"]) == (0, [])
+    assert wire["bad_joins"] == 0
+    assert (info["status"], info["departures"]) == ("complete", [])
     assert all(r["noops"] == "0" for r in rows)
 
 
@@ -257,22 +261,33 @@ KILL_GAMES = 40
 KILL_AFTER = 3
 
 
-@pytest.mark.timeout(180)
-def test_world_survives_a_sigkilled_mentor(procs: ProcessGroup, tmp_path: Path) -> None:
-    """The world plays on: the dead mentor's offers time out, its actions are no-ops."""
-    exp = write_experiment(tmp_path, "kill", KILL, domain="maze12")
-    out = tmp_path / "zenoh"
-    run = HandRun(procs, exp, out)
-    wait_until(lambda: games_done(out) >= KILL_AFTER or run.world.proc.poll() is not None,
-               EXIT_TIMEOUT_S, f"{KILL_AFTER} finished games")  # fmt: skip
-    # games before `done_before` ended before the kill; games after `done_after` began
-    # after it (the game in progress at the kill lies between the two, 0-based)
+def kill_mentor_after(run: HandRun, games: int) -> tuple[int, int]:
+    """SIGKILL the mentor once ``games`` games are written: (games finished before the
+    kill, games finished right after it): the game in progress lies between the two."""
+    out = run.out
+    wait_until(lambda: games_done(out) >= games or run.world.proc.poll() is not None,
+               EXIT_TIMEOUT_S, f"{games} finished games")  # fmt: skip
     done_before = games_done(out)
     os.kill(run.mentor.pid, signal.SIGKILL)
     done_after = games_done(out)
     assert done_after < KILL_GAMES - 5, "the run ended before the kill: nothing tested"
+    return done_before, done_after
+
+
+def lost_at(info: dict[str, Any]) -> list[tuple[str, str, int]]:
+    return [(d["agent"], d["what"], d["game"]) for d in info["departures"]]
+
+
+@pytest.mark.timeout(180)
+def test_a_sigkilled_mentor_leaves_a_degraded_run(procs: ProcessGroup, tmp_path: Path) -> None:
+    """The world plays on (the dead mentor's offers unanswered, its actions no-ops) and
+    ends degraded: exit 3, stderr, summary status and departures name the agent and game."""
+    exp = write_experiment(tmp_path, "kill", KILL, domain="maze12")
+    out = tmp_path / "zenoh"
+    run = HandRun(procs, exp, out)
+    done_before, done_after = kill_mentor_after(run, KILL_AFTER)
     world_code, observer_code, mentor_code = run.finish()
-    assert (world_code, observer_code, mentor_code) == (0, 0, -signal.SIGKILL), run.world.stderr()
+    assert (world_code, observer_code, mentor_code) == (3, 0, -signal.SIGKILL), run.world.stderr()
     rows = read_csv(out / "games.csv")
     assert len(rows) == KILL_GAMES * 2
     mentor = {int(r["game"]): r for r in rows if r["agent"] == "mentor"}
@@ -286,7 +301,10 @@ def test_world_survives_a_sigkilled_mentor(procs: ProcessGroup, tmp_path: Path) 
     total_noops = sum(int(r["noops"]) for r in rows)
     assert info["wire"]["missing_actions"] == total_noops
     assert total_noops >= (KILL_GAMES - done_after - 1) * MAX_STEPS
-    assert info["wire"]["agents_left"] == ["mentor"]
+    assert info["status"] == "degraded"
+    [(agent, what, game)] = lost_at(info)
+    assert (agent, what) == ("mentor", "lost") and done_before <= game <= done_after, game
+    assert f"run degraded: mentor lost in ignored seed 1 at game {game}" in run.world.stderr()
     replies = negotiations(events(out))
     assert {r for g, _, r in replies if g < done_before} == {"ignores_offers"}
     late = {r for g, _, r in replies if g > done_after}
@@ -294,11 +312,79 @@ def test_world_survives_a_sigkilled_mentor(procs: ProcessGroup, tmp_path: Path) 
 
 
 @pytest.mark.timeout(180)
-def test_ail_run_stops_everything_when_an_agent_dies(procs: ProcessGroup, tmp_path: Path) -> None:
-    """SIGKILL one agent of ``ail run``: it exits non-zero and leaves no process behind."""
+def test_a_restarted_mentor_is_seated_at_the_next_game(procs: ProcessGroup, tmp_path: Path) -> None:
+    """A new process for the lost seat joins, is welcomed to the run and plays from the
+    next game on (no no-ops from then); the run still ends degraded, saying both."""
+    exp = write_experiment(tmp_path, "kill", KILL, domain="maze12")
+    out = tmp_path / "zenoh"
+    run = HandRun(procs, exp, out)
+    kill_mentor_after(run, KILL_AFTER)
+    wait_until(lambda: "agent mentor left the run" in run.world.stderr(), EXIT_TIMEOUT_S,
+               "the world seeing the mentor go")  # fmt: skip
+    run.mentor = procs.agent("mentor", run.world.run, "mentor", run.world.endpoint)
+    assert run.finish() == (3, 0, 0), run.world.stderr()
+    info = summary(out)
+    [(_, lost, g_lost), (agent, back, g_back)] = lost_at(info)
+    assert (agent, lost, back) == ("mentor", "lost", "rejoined") and g_back > g_lost
+    assert g_back < KILL_GAMES, "never seated again: nothing tested"
+    mentor = {int(r["game"]): r for r in read_csv(out / "games.csv") if r["agent"] == "mentor"}
+    assert all(mentor[g]["noops"] == "0" for g in range(g_back, KILL_GAMES))
+    assert all(mentor[g]["noops"] == str(MAX_STEPS) for g in range(g_lost + 1, g_back))
+    replies = negotiations(events(out))
+    assert {r for g, _, r in replies if g >= g_back} == {"ignores_offers"}
+
+
+@pytest.mark.timeout(180)
+def test_stop_policy_ends_the_run_and_resume_finishes_it(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """``--on-agent-lost stop``: the world stops before the next game (exit 4, status
+    stopped); ``--resume`` with fresh agents replays the unfinished run from its start,
+    and the folder ends byte-identical to an undisturbed in-process run."""
+    exp = write_experiment(tmp_path, "kill", KILL, domain="maze12")
+    out = tmp_path / "zenoh"
+    run = HandRun(procs, exp, out, "--on-agent-lost", "stop")
+    kill_mentor_after(run, KILL_AFTER)
+    assert run.finish()[:2] == (4, 0), run.world.stderr()
+    info = summary(out)
+    assert info["status"] == "stopped" and lost_at(info)[0][:2] == ("mentor", "lost")
+    assert "run stopped" in run.world.stderr()
+    assert games_done(out) < KILL_GAMES
+    again = HandRun(procs, exp, out, "--resume")
+    assert again.finish() == (0, 0, 0), again.world.stderr()
+    assert summary(out)["status"] == "complete"
+    sim = tmp_path / "sim"
+    run_sim(exp, sim)
+    assert_same_results(out, sim)
+
+
+@pytest.mark.timeout(180)
+def test_ail_run_restarts_a_dead_agent(procs: ProcessGroup, tmp_path: Path) -> None:
+    """SIGKILL one agent of ``ail run``: the launcher starts it again, the world seats it
+    at the next game, the run completes degraded (exit 3), and no process is left."""
     out = tmp_path / "run"
-    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--seeds", "1", "--games", "40",
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--seeds", "1", "--games", "30",
                                        "--out", str(out), "--quiet"])  # fmt: skip
+    kids = run_children(launcher)
+    wait_until(lambda: games_done(out) >= 1 or launcher.proc.poll() is not None,
+               EXIT_TIMEOUT_S, "a finished game")  # fmt: skip
+    assert launcher.proc.poll() is None, "ail run ended before the kill"
+    os.kill(kids["mentor"], signal.SIGKILL)
+    assert launcher.wait(EXIT_TIMEOUT_S) == 3, launcher.stderr()
+    err = launcher.stderr()
+    assert "agent 'mentor' exited with code -9; started again (1/3)" in err
+    assert "run degraded: mentor lost in" in err and "mentor rejoined in" in err
+    info = summary(out)
+    assert info["status"] == "degraded"
+    assert [(a, w) for a, w, _ in lost_at(info)] == [("mentor", "lost"), ("mentor", "rejoined")]
+    assert games_done(out) == 2 * 30  # every game of both conditions was played
+    for name, pid in kids.items():
+        assert not alive(pid), f"ail run left its {name} (pid {pid}) running"
+    assert processes_matching(f"fig2b-{launcher.pid}-") == []
+
+
+def run_children(launcher: Child) -> dict[str, int]:
+    """The world's and the agents' PIDs of a running ``ail run``."""
     kids: dict[str, int] = {}
 
     def seated() -> bool:
@@ -311,13 +397,26 @@ def test_ail_run_stops_everything_when_an_agent_dies(procs: ProcessGroup, tmp_pa
 
     wait_until(seated, EXIT_TIMEOUT_S, "the world and both agents of ail run")
     assert sorted(kids) == ["mentor", "observer", "world"], kids
+    return kids
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGKILL])
+def test_a_signal_to_ail_run_stops_every_child(
+    procs: ProcessGroup, tmp_path: Path, sig: signal.Signals
+) -> None:
+    """SIGTERM, SIGINT or SIGHUP: ``ail run`` stops its children and exits 128 + signal;
+    even SIGKILL, which it cannot catch, takes them along (they die with their parent)."""
+    out = tmp_path / "run"
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--seeds", "1", "--games", "400",
+                                       "--out", str(out), "--quiet"])  # fmt: skip
+    kids = run_children(launcher)
     wait_until(lambda: games_done(out) >= 1 or launcher.proc.poll() is not None,
                EXIT_TIMEOUT_S, "a finished game")  # fmt: skip
-    assert launcher.proc.poll() is None, "ail run ended before the kill"
-    os.kill(kids["mentor"], signal.SIGKILL)
-    assert launcher.wait(EXIT_TIMEOUT_S) == 1
-    assert "agent 'mentor' exited with code -9" in launcher.stderr()
-    for name, pid in kids.items():
-        assert not alive(pid), f"ail run left its {name} (pid {pid}) running"
+    launcher.proc.send_signal(sig)
+    code = launcher.wait(EXIT_TIMEOUT_S)
+    assert code == (-signal.SIGKILL if sig == signal.SIGKILL else 128 + sig), launcher.stderr()
+    wait_until(lambda: not any(alive(p) for p in kids.values()), 10.0,
+               "every child of ail run to stop")  # fmt: skip
     assert processes_matching(f"fig2b-{launcher.pid}-") == []
-    assert games_done(out) < 2 * 40  # it was stopped, not finished
+    assert summary(out)["status"] in ("interrupted", "running")

@@ -845,7 +845,8 @@ def test_watch_shows_a_live_distributed_run_on_a_terminal_and_on_a_pipe(
     last_game = [x for x in expected if x.startswith("g2 ")]
     assert last_game and all(x in screen for x in last_game), shown
     gone = f"world gone: the world of run {run} left (the run is over or it stopped)"
-    assert screen[-2:] == [gone, ""]  # the last line of the last frame; the cursor below
+    fitted = gone if len(gone) <= 80 else gone[:79] + "…"  # a long run id: cut to the width
+    assert screen[-2:] == [fitted, ""]  # the last line of the last frame; the cursor below
     assert tty.raw.endswith(b"\x1b[?25h")  # the cursor is shown again
     assert tty.canonical()  # the terminal is back in line mode
     # during the run: frames with the agents on the board and a running Σr

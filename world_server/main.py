@@ -13,10 +13,14 @@ import sys
 from pathlib import Path
 from types import FrameType
 
-from ail.config import AgentConfig, ConditionConfig, ExperimentConfig
+from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment
+from ail.results import Mode, check_out, describe_departures
 from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session
+from world_server.ports import RunStoppedError
 
 READY = "READY"  # the world's first stdout line: "READY <run> <endpoint>"
+EXIT_DEGRADED = 3  # every game played, but an agent was lost on the way
+EXIT_STOPPED = 4  # stopped early: an agent was lost and --on-agent-lost is stop
 
 
 class Terminated(Exception):  # noqa: N818 (a signal, not an error)
@@ -27,17 +31,21 @@ def _raise_terminated(signum: int, frame: FrameType | None) -> None:
     raise Terminated(signal.Signals(signum).name)
 
 
-def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> int:
+def world_main(
+    args: argparse.Namespace, cfg: ExperimentConfig, out: Path, mode: Mode = "new"
+) -> int:
     """Seat the experiment's agents, then play every condition × seed over Zenoh."""
     from ail.session import run_experiment
     from world_server.node import WorldNode, ZenohHub
     from world_server.wire import Deadlines, HubStats
 
+    check_out(out, dump_experiment(cfg), mode)  # before READY: a bad --out fails fast
     if not args.listen and not args.connect and args.mode == "peer":
         args.listen = [free_tcp_endpoint()]
     conf = config_from_args(args)
     signal.signal(signal.SIGTERM, _raise_terminated)
     stats = HubStats()
+    stop_on_loss = getattr(args, "on_agent_lost", "continue") == "stop"
     try:
         with open_session(conf) as session:
             node = WorldNode(session, args.run, {a.name: a.kind for a in cfg.agents})
@@ -48,10 +56,10 @@ def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> in
                 node.wait_for_agents(args.join_timeout)
                 deadlines = Deadlines(step=args.step_timeout, phase=args.phase_timeout)
                 hub = ZenohHub(session, args.run, [a.name for a in cfg.agents], node.seating,
-                               deadlines=deadlines, stats=stats)  # fmt: skip
-                node.hub = live = hub
-                for gone in node.left:  # left between its join and now
-                    hub.presence(gone, False)
+                               deadlines=deadlines, stats=stats,
+                               stop_on_loss=stop_on_loss)  # fmt: skip
+                node.attach(hub)
+                live = hub
 
                 def factory(
                     c: ExperimentConfig, cond: ConditionConfig, seed: int,
@@ -59,15 +67,14 @@ def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> in
                 ) -> ZenohHub:  # fmt: skip
                     return live
 
-                run_experiment(
+                info = run_experiment(
                     cfg, out, hub_factory=factory, transport="zenoh",
-                    show_progress=not args.quiet,
+                    show_progress=not args.quiet, mode=mode,
                     extra=lambda: {"wire": {"missing_actions": stats.missing_actions,
                                             "bad_replies": stats.bad_replies,
                                             "missing_replies": stats.missing_replies,
                                             "by_kind": dict(sorted(stats.by_kind.items())),
-                                            "bad_joins": node.bad_joins,
-                                            "agents_left": sorted(node.left)}},
+                                            "bad_joins": node.bad_joins}},
                 )  # fmt: skip
             finally:
                 if hub is not None:
@@ -78,4 +85,11 @@ def world_main(args: argparse.Namespace, cfg: ExperimentConfig, out: Path) -> in
     except Terminated as sig:
         print(f"ail world: stopped by {sig}", file=sys.stderr)
         return 143
+    except RunStoppedError as err:
+        print(f"ail world: run stopped: {err}; results in {out} (status stopped)", file=sys.stderr)
+        return EXIT_STOPPED
+    if info.summary["status"] == "degraded":
+        lost = describe_departures(info.summary["departures"])
+        print(f"ail world: run degraded: {lost}; results in {out}", file=sys.stderr)
+        return EXIT_DEGRADED
     return 0

@@ -42,8 +42,9 @@ class ZenohHub(WireHub):
         *,
         deadlines: Deadlines = DEADLINES,
         stats: HubStats | None = None,
+        stop_on_loss: bool = False,
     ) -> None:
-        super().__init__(agents, seating, stats)
+        super().__init__(agents, seating, stats, stop_on_loss=stop_on_loss)
         self.session = session
         self.run = run
         self.deadlines = deadlines
@@ -88,7 +89,8 @@ class ZenohHub(WireHub):
                     self._complete.set()
 
     def presence(self, agent: str, present: bool) -> None:
-        """An agent's token came or went: a step never waits for an agent that is gone."""
+        """An agent's token came or went: a step never waits for an agent that is gone,
+        whose seat is free for its return (``WireHub.agent_left``)."""
         with self._lock:
             if present:
                 self._absent.discard(agent)
@@ -98,11 +100,12 @@ class ZenohHub(WireHub):
                 self._waiting.discard(agent)
                 if not self._waiting:
                     self._complete.set()
+        self.agent_left(agent)
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
         with self._lock:
             self._current, self._actions = msg, {}
-            self._waiting = set(msg.active) - self._absent
+            self._waiting = set(msg.active) - self._absent - self._absentees()
             self._complete.clear()
             if not self._waiting:
                 self._complete.set()
@@ -162,7 +165,6 @@ class WorldNode:
         self.session = session
         self.run = keys.check_name("run", run)
         self.seating = Seating(seats)
-        self.left: set[str] = set()
         self.bad_joins = 0
         self.closing = False  # set once Shutdown is sent: departures are then expected
         self.hub: ZenohHub | None = None  # told who comes and goes (it must not wait for them)
@@ -196,15 +198,21 @@ class WorldNode:
             _run, role, agent = keys.parse_alive(str(sample.key_expr))
         except RemoteProtocolError:
             return
-        if role == "world" or agent not in self.seating.seats:
+        if role == "world" or agent not in self.seating.seats or self.closing:
             return
         present = sample.kind != zenoh.SampleKind.DELETE
         if self.hub is not None:
             self.hub.presence(agent, present)
-        if not present and not self.closing:
+        elif not present:  # before the run: its seat is free again
             with self._cv:
-                self.left.add(agent)
+                self.seating.leave(agent)
+        if not present:
             log.warning("world: agent %s left the run", agent)
+
+    def attach(self, hub: ZenohHub) -> None:
+        """From now on the run's hub is told who comes and goes (it frees their seats)."""
+        with self._cv:
+            self.hub = hub
 
     def wait_for_agents(self, timeout: float) -> None:
         """Block until every seat is taken (a ready signal, not a sleep)."""

@@ -12,8 +12,9 @@ negotiation round at once), so a networked hub needs one round trip per phase.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import TYPE_CHECKING, Protocol
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal, Protocol
 
 from protocol.messages import (
     Answers,
@@ -34,8 +35,30 @@ if TYPE_CHECKING:
     from agent.brain import Brain
 
 
+@dataclass(frozen=True, slots=True)
+class Departure:
+    """An agent's process lost during a run (its liveliness token went), or seated again.
+
+    ``game`` is the game being played (or, for a return, the first game it plays again);
+    -1: before the run's first game.
+    """
+
+    agent: str
+    run_id: str
+    game: int
+    what: Literal["lost", "rejoined"]
+
+
+class RunStoppedError(RuntimeError):
+    """A hub stops the run early: an agent was lost and the policy is to stop."""
+
+
 class AgentHub(Protocol):
     """The world's view of all its agents."""
+
+    @property
+    def departures(self) -> Sequence[Departure]:
+        """Every agent lost and seated again so far, in order (a run with one is degraded)."""
 
     def welcome(self, run: RunStart, msgs: Mapping[str, Welcome]) -> None:
         """A (condition, seed) begins: announce it, deliver each agent its Welcome."""
@@ -70,6 +93,7 @@ class InProcessHub:
 
     def __init__(self, brains: Mapping[str, Brain]) -> None:
         self.brains = dict(brains)
+        self.departures: tuple[Departure, ...] = ()  # nothing is lost in one process
 
     def welcome(self, run: RunStart, msgs: Mapping[str, Welcome]) -> None:
         for name, brain in self.brains.items():

@@ -18,8 +18,9 @@ Subclasses only move bytes:
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TypeVar
 
 from agent.endpoint import AgentEndpoint
@@ -48,6 +49,7 @@ from protocol.messages import (
     Welcome,
     WorldEvent,
 )
+from world_server.ports import Departure, RunStoppedError
 
 M = TypeVar("M", bound=Message)
 SECRET_BYTES = 32
@@ -133,12 +135,64 @@ class RefusedError(RemoteProtocolError):
 
 
 class WireHub:
-    """The game loop's hub for agents reached by bytes; subclasses move the bytes."""
+    """The game loop's hub for agents reached by bytes; subclasses move the bytes.
 
-    def __init__(self, agents: Sequence[str], seating: Seating, stats: HubStats | None = None):
+    An agent whose process is lost (``agent_left``: the transport saw its liveliness
+    token go) frees its seat; the game goes on without it (its actions are no-ops, its
+    answers missing), and a process that joins that seat again is welcomed to the
+    current run, a fresh brain, before the next game. With ``stop_on_loss`` the run
+    instead stops before the next game (:class:`RunStoppedError`). Either way the loss
+    is in ``departures``, and so in the results.
+    """
+
+    def __init__(
+        self,
+        agents: Sequence[str],
+        seating: Seating,
+        stats: HubStats | None = None,
+        *,
+        stop_on_loss: bool = False,
+    ):
         self.agents = tuple(agents)
         self.seating = seating
         self.stats = stats if stats is not None else HubStats()
+        self.stop_on_loss = stop_on_loss
+        self.departures: list[Departure] = []
+        self.run_id, self.game = "", -1
+        self._welcomes: dict[str, Welcome] = {}  # this (condition, seed)'s, for returns
+        self._unwelcomed: set[str] = set()  # not (yet) welcomed to this run: not waited for
+        self._seat_lock = threading.Lock()  # departures come on a transport's thread
+
+    # -- agents that come and go -----------------------------------------------------
+
+    def agent_left(self, agent: str) -> None:
+        """``agent``'s process is gone: its seat is free for a process that comes back."""
+        with self._seat_lock:
+            self.seating.leave(agent)
+            self._unwelcomed.add(agent)
+            self.departures.append(Departure(agent, self.run_id, self.game, "lost"))
+
+    @property
+    def degraded(self) -> bool:
+        """An agent was lost during the run (whether or not it came back)."""
+        return bool(self.departures)
+
+    def _absentees(self) -> set[str]:
+        with self._seat_lock:
+            return set(self._unwelcomed)
+
+    def _rewelcome(self, next_game: int) -> None:
+        """Welcome, before ``next_game``, every lost agent whose seat is taken again."""
+        with self._seat_lock:
+            back = sorted(a for a in self._unwelcomed if a in self.seating.secrets)
+        if not back or not self._welcomes:
+            return
+        replies = self._ask({a: codec.encode(self._welcomes[a]) for a in back})
+        for agent, reply in replies.items():
+            if self._decode(agent, reply, Ack, signed=False, about=self._welcomes[agent]):
+                with self._seat_lock:
+                    self._unwelcomed.discard(agent)
+                    self.departures.append(Departure(agent, self.run_id, next_game, "rejoined"))
 
     # -- what a transport provides ---------------------------------------------------
 
@@ -147,8 +201,10 @@ class WireHub:
         raise NotImplementedError
 
     def _ask_all(self, data: bytes) -> dict[str, Reply]:
-        """The same control query to every agent; their answers."""
-        return self._ask(dict.fromkeys(self.agents, data))
+        """The same control query to every agent in the run (not one lost and not yet
+        welcomed back); their answers."""
+        away = self._absentees()
+        return self._ask(dict.fromkeys([a for a in self.agents if a not in away], data))
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
         """Publish the states; collect each active agent's action (via :meth:`action_of`)."""
@@ -231,12 +287,39 @@ class WireHub:
     # -- AgentHub --------------------------------------------------------------------
 
     def welcome(self, run: RunStart, msgs: Mapping[str, Welcome]) -> None:
+        with self._seat_lock:
+            # a loss between runs (run_id "") is this run's, before its first game
+            self.departures = [replace(d, run_id=run.run_id) if not d.run_id else d
+                               for d in self.departures]  # fmt: skip
+            self.run_id, self.game, self._welcomes = run.run_id, -1, dict(msgs)
+            seated = [a for a in self.agents if a in self.seating.secrets]
+            returning = {a for a in self._unwelcomed if a in seated}
+            missing = set(self.agents) - set(seated)
+            for agent in sorted(missing):  # still away from an earlier run: this one lacks it
+                if not any(d.agent == agent and d.run_id == run.run_id for d in self.departures):
+                    self.departures.append(Departure(agent, run.run_id, -1, "lost"))
+            self._unwelcomed = missing
         self._announce(run)
-        replies = self._ask({a: codec.encode(msgs[a]) for a in self.agents})
+        replies = self._ask({a: codec.encode(msgs[a]) for a in seated})
         for agent, reply in replies.items():
-            self._decode(agent, reply, Ack, signed=False, about=msgs[agent])
+            ok = self._decode(agent, reply, Ack, signed=False, about=msgs[agent]) is not None
+            with self._seat_lock:
+                if not ok:  # seated, but not playing: as good as lost
+                    self._unwelcomed.add(agent)
+                    self.departures.append(Departure(agent, run.run_id, -1, "lost"))
+                elif agent in returning:
+                    self.departures.append(Departure(agent, run.run_id, 0, "rejoined"))
 
     def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
+        if self.stop_on_loss and self.degraded:
+            lost = self.departures[0]
+            raise RunStoppedError(
+                f"agent {lost.agent!r} was lost in {lost.run_id} at game {lost.game}, and "
+                "the policy is to stop (--on-agent-lost stop)"
+            )
+        self._rewelcome(msg.game)
+        with self._seat_lock:
+            self.game = msg.game
         self._announce(msg)
         return self._offers(self._ask_all(codec.encode(msg)), msg)
 
@@ -279,12 +362,15 @@ class WireHub:
         self._announce(msg)
 
     def close(self) -> None:
-        """Nothing per (condition, seed): the agents stay seated for the next one."""
+        """The agents stay seated for the next (condition, seed); a loss from now on is
+        the next run's."""
+        with self._seat_lock:
+            self.run_id, self.game = "", -1
 
     def shutdown(self) -> dict[str, bool]:
         """Tell every agent the run is over; who acknowledged."""
-        msg = Shutdown()
-        acks = self._ask_all(codec.encode(msg))
+        msg = Shutdown()  # to every seat: a process back but not yet welcomed ends too
+        acks = self._ask(dict.fromkeys(self.agents, codec.encode(msg)))
         return {
             a: self._decode(a, r, Ack, signed=False, about=msg) is not None for a, r in acks.items()
         }
