@@ -3,14 +3,22 @@
 Parse flags, open one Zenoh session (always closed, also on SIGTERM/SIGINT), serve.
 Agents learn their settings from the world's Welcome, so every agent process is launched
 the same way: a run id, a name and where to connect. Exit status: 0 after the world's
-Shutdown; 1 if the join failed or was refused; 3 if the world vanished without one.
+Shutdown; 1 if the join failed or was refused; 3 if the world vanished without one (its
+token gone for ``agent.node.WORLD_GRACE_S``: a token that comes back, as after this
+process was paused past the lease, means a rejoin instead). A client started before its
+router (the world of a secure run) retries opening its session until ``--join-timeout``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import signal
 import sys
+import threading
+import time
+from collections.abc import Iterator
 
 import zenoh
 
@@ -18,10 +26,11 @@ from agent.brain import build_agent
 from agent.endpoint import AgentEndpoint
 from agent.node import AgentNode, JoinRefusedError
 from protocol.messages import Kind
-from protocol.zconfig import config_from_args, open_session
+from protocol.zconfig import config_from_args
 
 EXIT_JOIN_FAILED = 1
 EXIT_WORLD_VANISHED = 3
+OPEN_RETRY_S = 0.25
 
 
 def agent_main(args: argparse.Namespace, kind: Kind) -> int:
@@ -29,15 +38,38 @@ def agent_main(args: argparse.Namespace, kind: Kind) -> int:
     conf = config_from_args(args)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     endpoint = AgentEndpoint(args.name, kind, build_agent)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
     try:
-        with open_session(conf) as session:
-            node = AgentNode(session, args.run, endpoint)
-            node.install_signal_handlers()
+        with _session(conf, args.join_timeout, stop) as session:
+            node = AgentNode(session, args.run, endpoint, stop=stop)
             node.serve(join_timeout=args.join_timeout)
-    except (TimeoutError, JoinRefusedError, zenoh.ZError) as err:
+    except (TimeoutError, JoinRefusedError) as err:
         print(f"ail {kind}: {err}", file=sys.stderr)
         return EXIT_JOIN_FAILED
     if node.world_gone.is_set() and not endpoint.shut_down:
         print(f"ail {kind}: the world vanished without a Shutdown", file=sys.stderr)
         return EXIT_WORLD_VANISHED
     return 0
+
+
+@contextlib.contextmanager
+def _session(conf: zenoh.Config, timeout: float, stop: threading.Event) -> Iterator[zenoh.Session]:
+    """A session, opened as soon as it can be: a client started before its router (the
+    world of a secure run) cannot open one yet, so it tries again until ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            session = zenoh.open(conf)
+            break
+        except zenoh.ZError as err:
+            if stop.is_set():
+                raise TimeoutError(f"stopped before a Zenoh session could open: {err}") from err
+            if time.monotonic() > deadline:
+                raise TimeoutError(
+                    f"could not open a Zenoh session within {timeout:g} s: {err}"
+                ) from err
+            stop.wait(OPEN_RETRY_S)
+    with session:  # Session.__exit__ closes it
+        yield session

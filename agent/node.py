@@ -28,6 +28,14 @@ log = logging.getLogger("ail.agent")
 POLL_S: Final = 0.05  # the main thread wakes this often, so SIGTERM is never slept through
 JOIN_RETRY_S: Final = 0.1
 JOIN_QUERY_S: Final = 2.0
+#: how long a held seat may stay held: the world frees the seat of a process it saw go
+#: (at once for a killed one, after the lease for a stopped one), so a restarted agent
+#: whose join races that is refused a little while before it is seated
+SEAT_GRACE_S: Final = 15.0
+#: how long the world's token may be gone before the agent believes the world is: a
+#: link closed by a lease (this process was paused) comes back at once, a dead world not
+WORLD_GRACE_S: Final = 3.0
+SEAT_TAKEN: Final = "the seat is taken"  # the world's refusal of a held seat (PROTOCOL §4.3)
 
 
 class JoinRefusedError(RuntimeError):
@@ -37,14 +45,24 @@ class JoinRefusedError(RuntimeError):
 class AgentNode:
     """Serves one agent of a run until Shutdown, SIGTERM/SIGINT, or the world's death."""
 
-    def __init__(self, session: zenoh.Session, run: str, endpoint: AgentEndpoint) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        run: str,
+        endpoint: AgentEndpoint,
+        *,
+        stop: threading.Event | None = None,
+    ) -> None:
         self.session = session
         self.run = keys.check_name("run", run)
         self.endpoint = endpoint
         self.name = keys.check_name("agent", endpoint.name)
-        self.stop = threading.Event()
+        self.stop = stop if stop is not None else threading.Event()  # set: serve() returns
         self.world_gone = threading.Event()
         self.lock = threading.Lock()
+        self.rejoins = 0  # times the world came back after its token went (and we rejoined)
+        self._world_lost_at: float | None = None  # when its token went, until it returns
+        self._world_back = threading.Event()
         self._entities: list[Any] = []
         self._control_key = keys.agent_control(self.run, self.name)
 
@@ -67,43 +85,78 @@ class AgentNode:
         self._entities.append(
             s.liveliness().declare_token(keys.alive(self.run, str(self.endpoint.kind), self.name))
         )
-        self._entities.append(
-            s.liveliness().declare_subscriber(keys.alive_role(self.run, "world"), self._on_world)
+        self._entities.append(  # history: a token declared before us is seen too
+            s.liveliness().declare_subscriber(
+                keys.alive_role(self.run, "world"), self._on_world, history=True
+            )
         )
         try:
             self._join(join_timeout)
             while not self.stop.wait(POLL_S):
-                pass
+                self._watch_world()
         finally:
             for e in reversed(self._entities):
                 e.undeclare()
             self._entities.clear()
 
     def _on_world(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.DELETE:
-            if not self.endpoint.shut_down:
-                log.warning("agent %s: the world went away without a Shutdown", self.name)
+        if sample.kind != zenoh.SampleKind.DELETE:
+            self._world_back.set()
+            return
+        if self.endpoint.shut_down:
+            self.stop.set()
+            return
+        self._world_back.clear()
+        if self._world_lost_at is None:
+            log.warning("agent %s: the world's token went without a Shutdown", self.name)
+            self._world_lost_at = time.monotonic()
+
+    def _watch_world(self) -> None:
+        """After the world's token went: rejoin when it is back (our link was closed, by
+        a lease that ran out while this process was paused, and the world may have freed
+        our seat), or end as ``world_gone`` when it stays away for ``WORLD_GRACE_S``."""
+        lost = self._world_lost_at
+        if lost is None:
+            return
+        if self._world_back.is_set():
+            self._world_lost_at = None
+            self.rejoins += 1
+            log.warning("agent %s: the world is back: joining again", self.name)
+            self._join(JOIN_QUERY_S + SEAT_GRACE_S, rejoin=True)
+        elif time.monotonic() - lost > WORLD_GRACE_S:
+            log.warning("agent %s: the world went away without a Shutdown", self.name)
             self.world_gone.set()
             self.stop.set()
 
-    def _join(self, timeout: float) -> None:
-        """Ask the world for our seat; retried until a world answers (it may start later)."""
+    def _join(self, timeout: float, *, rejoin: bool = False) -> None:
+        """Ask the world for our seat; retried until a world answers (it may start later)
+        and, for ``SEAT_GRACE_S``, while the world says the seat is taken (it may not
+        have seen the seat's last holder go yet). When rejoining, a held seat is ours."""
         key = keys.join(self.run, self.name)
         payload = self.endpoint.join_request()
         deadline = time.monotonic() + timeout
+        taken_since: float | None = None
         while not self.stop.is_set():
             for reply in self.session.get(key, payload=payload, timeout=JOIN_QUERY_S):
                 ok = reply.ok
                 if ok is not None:
-                    self.endpoint.joined(ok.payload.to_bytes())
+                    with self.lock:
+                        self.endpoint.joined(ok.payload.to_bytes())
                     return
                 err = reply.err
                 assert err is not None  # a reply is either ok or err
                 why = codec.decode_error(err.payload.to_bytes())
-                if why.code != "transport":  # Zenoh's own Timeout: no world yet, try again
-                    raise JoinRefusedError(
-                        f"the world refused agent {self.name!r}: {why.code}: {why.message}"
-                    )
+                if why.code == "transport":  # Zenoh's own Timeout: no world yet, try again
+                    continue
+                if why.code == "refused" and why.message == SEAT_TAKEN:
+                    if rejoin:
+                        return  # the world never saw us go: we still hold the seat
+                    taken_since = taken_since if taken_since is not None else time.monotonic()
+                    if time.monotonic() - taken_since < SEAT_GRACE_S:
+                        continue
+                raise JoinRefusedError(
+                    f"the world refused agent {self.name!r}: {why.code}: {why.message}"
+                )
             if time.monotonic() > deadline:
                 raise TimeoutError(
                     f"no world answered the join of {self.name!r} on run {self.run!r}"

@@ -162,6 +162,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="deadline of each control exchange (a Welcome, a game's start, a negotiation "
         f"round, its end) in seconds (default {DEADLINES.phase:g})",
     )
+    p.add_argument(
+        "--game-timeout",
+        type=_seconds,
+        default=DEADLINES.game,
+        help="all the control exchanges of one game together, in seconds: once spent, the "
+        f"game's negotiation ends (default {DEADLINES.game:g})",
+    )
     for kind in ("observer", "mentor"):
         p = sub.add_parser(kind, help=f"one {kind} agent process of a distributed run")
         p.add_argument("--name", required=True, help="the agent's name in the experiment")

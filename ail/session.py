@@ -187,6 +187,7 @@ def run_experiment(
     for note in writer.notes:
         print(f"resume: {note}", file=sys.stderr)
     writer.cells = tuple((int(r), int(c)) for r, c in domain.cells)
+    writer.write_summary()  # status "running" from the first moment
     progress = Progress(
         cfg.games * len(cfg.seeds) * len(cfg.conditions), cfg.name, enabled=show_progress
     )

@@ -11,7 +11,10 @@ what it sends is altered as ``MODE`` says, each alteration signed with its own s
 - ``replay_end``: its first ``GameEndReply`` with a payment is sent again at every later
   game end (a payment of an earlier game);
 - ``impersonate``: besides its own seat, it serves ``--victim``'s control key and accepts
-  every proposal there, in the victim's name (what an active process can do in peer mode).
+  every proposal there, in the victim's name (what an active process can do in peer mode);
+- ``hold``: every control query but its Welcome and the Shutdown is kept open, never
+  answered nor finished (the world waits for each until its deadline);
+- ``mute``: joins and answers, but never publishes an action (every step waits for it).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import argparse
 import sys
 
 import msgspec
+import zenoh
 
 from agent.brain import build_agent
 from agent.endpoint import AgentEndpoint
@@ -36,10 +40,12 @@ from protocol.messages import (
     Proposals,
     Reason,
     Replies,
+    Shutdown,
+    Welcome,
 )
 from protocol.zconfig import open_session, zenoh_config
 
-MODES = ("price", "replay", "name", "replay_end", "impersonate")
+MODES = ("price", "replay", "name", "replay_end", "impersonate", "hold", "mute")
 SENT = (Replies, GameEndReply, Offers, Ack)
 
 
@@ -85,6 +91,30 @@ class Rogue(AgentEndpoint):
         return codec.encode(Replies(p.run_id, p.game, self.victim, replies), secret=self.secret)
 
 
+class RogueNode(AgentNode):
+    """The reference node, but holding queries (``hold``) or never acting (``mute``)."""
+
+    def __init__(self, session: zenoh.Session, run: str, rogue: Rogue) -> None:
+        super().__init__(session, run, rogue)
+        self.mode = rogue.mode
+        self.held: list[zenoh.Query] = []  # never finished: the world sees no end
+
+    def _on_control(self, query: zenoh.Query) -> None:
+        if self.mode == "hold":
+            try:
+                codec.decode(
+                    query.payload.to_bytes() if query.payload else b"", (Welcome, Shutdown)
+                )
+            except ProtocolError:
+                self.held.append(query)
+                return
+        super()._on_control(query)
+
+    def _on_states(self, sample: zenoh.Sample) -> None:
+        if self.mode != "mute":
+            super()._on_states(sample)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mode", choices=MODES, required=True)
@@ -96,15 +126,12 @@ def main() -> int:
     args = ap.parse_args()
     rogue = Rogue(args.name, Kind(args.kind), args.mode, args.victim)
     with open_session(zenoh_config(connect=[args.connect])) as session:
-        node = AgentNode(session, args.run, rogue)
+        node = RogueNode(session, args.run, rogue)
         extra = []
         if args.mode == "impersonate":
             key = keys.agent_control(args.run, args.victim)
 
-            def serve(query: object) -> None:
-                import zenoh
-
-                assert isinstance(query, zenoh.Query)
+            def serve(query: zenoh.Query) -> None:
                 with query:
                     try:
                         payload = query.payload.to_bytes() if query.payload is not None else b""

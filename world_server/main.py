@@ -54,7 +54,9 @@ def world_main(
             hub: ZenohHub | None = None
             try:
                 node.wait_for_agents(args.join_timeout)
-                deadlines = Deadlines(step=args.step_timeout, phase=args.phase_timeout)
+                deadlines = Deadlines(
+                    step=args.step_timeout, phase=args.phase_timeout, game=args.game_timeout
+                )
                 hub = ZenohHub(session, args.run, [a.name for a in cfg.agents], node.seating,
                                deadlines=deadlines, stats=stats,
                                stop_on_loss=stop_on_loss)  # fmt: skip

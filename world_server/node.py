@@ -22,12 +22,25 @@ import zenoh
 
 from protocol import codec, keys
 from protocol.errors import ProtocolError, RemoteProtocolError
-from protocol.messages import GameEnd, GameStart, Kind, Message, RunStart, StepRequest, WorldEvent
+from protocol.messages import (
+    Answers,
+    GameEnd,
+    GameStart,
+    Kind,
+    Message,
+    Offer,
+    OfferReply,
+    Proposals,
+    RunStart,
+    StepRequest,
+    WorldEvent,
+)
 from protocol.zconfig import query_payload
 from world_server.wire import Deadlines, HubStats, RefusedError, Reply, Seating, WireHub
 
 log = logging.getLogger("ail.world")
 DEADLINES = Deadlines()
+FLOOR_S = 1.0  # a control query's shortest deadline, once the game's budget is spent
 
 
 class ZenohHub(WireHub):
@@ -65,6 +78,8 @@ class ZenohHub(WireHub):
         self._waiting: set[str] = set()
         self._actions: dict[str, int] = {}
         self._complete = threading.Event()
+        self._slow: set[str] = set()  # missed a step deadline: not waited for in this game
+        self._game_ends: float | None = None  # when this game's control budget is spent
         self._acts = session.declare_subscriber(keys.act_all(run), self._on_action)
 
     # -- the step --------------------------------------------------------------------
@@ -105,7 +120,7 @@ class ZenohHub(WireHub):
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
         with self._lock:
             self._current, self._actions = msg, {}
-            self._waiting = set(msg.active) - self._absent - self._absentees()
+            self._waiting = set(msg.active) - self._absent - self._absentees() - self._slow
             self._complete.clear()
             if not self._waiting:
                 self._complete.set()
@@ -113,6 +128,9 @@ class ZenohHub(WireHub):
         self._complete.wait(self.deadlines.step)
         with self._lock:
             self._current = None
+            if self._waiting:  # an agent this late is not waited for again this game
+                self._slow |= self._waiting
+                self.stats.count("slow_agent", len(self._waiting))
             return dict(self._actions)
 
     # -- control queries -----------------------------------------------------------
@@ -144,8 +162,41 @@ class ZenohHub(WireHub):
         """A query that collects every reply (not only the "best" queryable's)."""
         return self.session.get(
             selector, payload=data, target=zenoh.QueryTarget.ALL,
-            consolidation=zenoh.ConsolidationMode.NONE, timeout=self.deadlines.phase,
+            consolidation=zenoh.ConsolidationMode.NONE, timeout=self._timeout(),
         )  # fmt: skip
+
+    # -- the game's budget (Deadlines.game) -------------------------------------------
+
+    def _timeout(self) -> float:
+        """A control query's deadline: a phase, but never past the game's budget (and
+        at least ``FLOOR_S``, so that a game can still end and settle once it is spent)."""
+        phase = self.deadlines.phase
+        if self._game_ends is None:
+            return phase
+        return min(phase, max(FLOOR_S, self._game_ends - time.monotonic()))
+
+    def _spent(self) -> bool:
+        if self._game_ends is None or time.monotonic() < self._game_ends:
+            return False
+        self.stats.count("game_budget_spent")
+        return True
+
+    def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
+        with self._lock:
+            self._game_ends = time.monotonic() + self.deadlines.game
+            self._slow = set()
+        return super().game_start(msg)
+
+    def propose(self, msgs: Mapping[str, Proposals]) -> dict[str, tuple[OfferReply, ...]]:
+        return {} if self._spent() else super().propose(msgs)  # unanswered: timeout
+
+    def answer(self, msgs: Mapping[str, Answers]) -> dict[str, tuple[Offer, ...]]:
+        return {} if self._spent() else super().answer(msgs)  # no more offers: it ends
+
+    def close(self) -> None:
+        with self._lock:
+            self._game_ends = None
+        super().close()
 
     def _announce(self, msg: Message) -> None:
         if isinstance(msg, WorldEvent):

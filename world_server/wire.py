@@ -76,6 +76,10 @@ class Deadlines:
     step: float = 5.0
     #: one control query (a Welcome, a game's start, a negotiation round, its end)
     phase: float = 60.0
+    #: all the control queries of one game together: once spent, the game's negotiation
+    #: ends and its end and settlement wait at most ``FLOOR_S`` each (a peer that holds
+    #: every query costs a game this much, not a phase per round)
+    game: float = 120.0
     #: how long the world waits for every seat to be taken, and an agent tries to join
     join: float = 120.0
 

@@ -1,0 +1,230 @@
+"""Faults that must neither hang a run nor pass for success (issue 11.3-11.4).
+
+Real processes over loopback Zenoh, each started through the ``procs`` fixture:
+
+- a mentor that holds every proposal open: the game's control budget ends the
+  negotiation, so a game costs ``--game-timeout`` plus two floors, not a phase per round;
+- a mentor that never acts: one step deadline per game, then it is not waited for;
+- the world of a secure run SIGKILLed: its agents exit 3 within seconds;
+- agents started before their secure world (a router that is not there yet): they
+  wait for it and the run completes;
+- an agent paused past the lease: the world frees its seat, the agent sees the world's
+  token come back, joins again and plays from the next game; the run ends degraded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import (
+    CLI,
+    EXIT_TIMEOUT_S,
+    READY_TIMEOUT_S,
+    Child,
+    ProcessGroup,
+    _readline,
+    games_done,
+    read_csv,
+    read_events,
+    wait_until,
+    write_experiment,
+)
+
+from ail.cli import main
+from protocol.zconfig import free_tcp_endpoint
+
+ROGUE = (sys.executable, str(Path(__file__).resolve().parent / "rogue_agent.py"))
+MAX_STEPS = 150
+EXPERIMENT = """\
+seeds = [1]
+games = 3
+max_steps = 150
+
+[[agents]]
+name = "observer"
+kind = "observer"
+[agents.observer]
+pricing = "bayes"
+delta = 0.7
+
+[[agents]]
+name = "mentor"
+kind = "mentor"
+
+[[conditions]]
+name = "paid"
+description = "The observer offers; the mentor answers (or not)."
+"""
+
+
+def summary(out: Path) -> dict[str, Any]:
+    result: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    return result
+
+
+def rogue_mentor(procs: ProcessGroup, world: Any, mode: str) -> Child:
+    cmd = [*ROGUE, "--mode", mode, "--kind", "mentor", "--run", world.run, "--name", "mentor",
+           "--connect", world.endpoint]  # fmt: skip
+    return procs.start(f"rogue-{mode}", cmd)
+
+
+@pytest.mark.timeout(120)
+def test_a_mentor_holding_every_query_costs_a_game_its_budget(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """It holds each game's start, proposals, end and settlement: a phase (5 s) each, 20 s
+    a game, before the budget; with the game's budget (5 s) the negotiation ends once it
+    is spent and the end and settlement wait a floor (1 s) each: 7 s a game."""
+    games, budget, phase = 3, 5.0, 5.0
+    exp = write_experiment(tmp_path, "hold", EXPERIMENT, domain="maze12")
+    out = tmp_path / "out"
+    world = procs.world(exp, out, "--games", str(games), "--phase-timeout", str(phase),
+                        "--game-timeout", str(budget), "--step-timeout", "0.5")  # fmt: skip
+    observer = procs.agent("observer", world.run, "observer", world.endpoint)
+    t0 = time.monotonic()
+    rogue = rogue_mentor(procs, world, "hold")
+    assert (world.wait(), observer.wait(), rogue.wait()) == (0, 0, 0), world.stderr()
+    took = time.monotonic() - t0
+    by_kind = summary(out)["wire"]["by_kind"]
+    # each held query ends in Zenoh's own Timeout reply: game start, end and settlement
+    assert by_kind["error_transport"] >= 3 * games, by_kind
+    evs = read_events(out)
+    assert [e for e in evs if e["type"] == "Offer"], "the observer made no offer"
+    assert by_kind["game_budget_spent"] >= 1, by_kind  # a proposal round it cut
+    assert {e["reason"] for e in evs if e["type"] == "Answer"} == {"timeout"}
+    # 3 x 7 s held, a missed step each (0.5 s: it never learns the game), the start-up of
+    # a mentor process, the games themselves
+    assert took < games * (budget + 2 * 1.0 + 0.5) + 12.0, took  # 3 x 20 s = 60 s without
+    assert len(read_csv(out / "games.csv")) == games * 2
+
+
+@pytest.mark.timeout(120)
+def test_a_mentor_that_never_acts_costs_one_step_deadline_per_game(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """Without the rule every one of its 150 steps would wait the deadline (150 s a game)."""
+    games, step = 3, 1.0
+    exp = write_experiment(tmp_path, "mute", EXPERIMENT, domain="maze12")
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    world = procs.world(exp, out, "--games", str(games), "--step-timeout", str(step))
+    observer = procs.agent("observer", world.run, "observer", world.endpoint)
+    rogue = rogue_mentor(procs, world, "mute")
+    assert (world.wait(), observer.wait(), rogue.wait()) == (0, 0, 0), world.stderr()
+    took = time.monotonic() - t0
+    info = summary(out)
+    assert info["wire"]["by_kind"]["slow_agent"] == games  # once per game, at its first step
+    mentor = [r for r in read_csv(out / "games.csv") if r["agent"] == "mentor"]
+    assert [r["noops"] for r in mentor] == [str(MAX_STEPS)] * games
+    assert took < games * step + 40.0, took
+
+
+# ------------------------------------------------------------------- secure runs
+
+
+def secure_deployment(tmp_path: Path, run: str) -> tuple[str, Path]:
+    endpoint = free_tcp_endpoint()
+    acl = tmp_path / "acl"
+    assert main(["acl", "fig2b", "--run", run, "--listen", endpoint, "--out", str(acl)]) == 0
+    return endpoint, acl
+
+
+def secure_world(procs: ProcessGroup, run: str, acl: Path, out: Path, *flags: str) -> Child:
+    procs.markers.append(str(out))
+    cmd = [*CLI, "world", "fig2b", "--run", run, "--config", str(acl / "world.json5"),
+           "--out", str(out), "--quiet", "--seeds", "1", *flags]  # fmt: skip
+    world = procs.start("world", cmd, stdout=subprocess.PIPE)
+    line = _readline(world.proc.stdout, READY_TIMEOUT_S)
+    assert line.startswith(f"READY {run} "), f"world said {line!r}; stderr:\n{world.stderr()}"
+    return world
+
+
+def secure_agents(procs: ProcessGroup, run: str, acl: Path) -> list[Child]:
+    configs = {n: str(acl / f"{n}.json5") for n in ("observer", "mentor")}
+    return [procs.start(n, [*CLI, n, "--run", run, "--name", n, "--config", c])
+            for n, c in configs.items()]  # fmt: skip
+
+
+@pytest.mark.timeout(120)
+def test_agents_exit_3_soon_after_their_secure_world_dies(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    run = procs.run_id("secure-kill")
+    _, acl = secure_deployment(tmp_path, run)
+    out = tmp_path / "out"
+    world = secure_world(procs, run, acl, out, "--games", "400")
+    agents = secure_agents(procs, run, acl)
+    wait_until(lambda: games_done(out) >= 1 or world.proc.poll() is not None, EXIT_TIMEOUT_S,
+               "a finished game")  # fmt: skip
+    os.kill(world.pid, signal.SIGKILL)
+    t0 = time.monotonic()
+    codes = [a.wait(20.0) for a in agents]
+    assert codes == [3, 3], [a.stderr() for a in agents]
+    assert time.monotonic() - t0 < 15.0
+    assert all("the world vanished without a Shutdown" in a.stderr() for a in agents)
+
+
+@pytest.mark.timeout(120)
+def test_agents_started_before_their_secure_world_wait_for_it(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    run = procs.run_id("secure-late")
+    _, acl = secure_deployment(tmp_path, run)
+    out = tmp_path / "out"
+    agents = secure_agents(procs, run, acl)  # no router yet: they cannot open a session
+    time.sleep(0)  # (no readiness to wait for: the point is that nothing is there yet)
+    assert [a.proc.poll() for a in agents] == [None, None]
+    world = secure_world(procs, run, acl, out, "--games", "4")
+    assert (world.wait(), *[a.wait() for a in agents]) == (0, 0, 0), world.stderr()
+    assert summary(out)["status"] == "complete"
+
+
+# ---------------------------------------------------------------- a paused agent
+
+PAUSE = EXPERIMENT.replace('name = "paid"', 'name = "ignored"') + "[conditions.agents.mentor]\n"
+PAUSE += "mentor.responds = false\n"
+
+
+@pytest.mark.timeout(180)
+def test_an_agent_paused_past_the_lease_rejoins_at_a_later_game(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """SIGSTOP the mentor for three leases: the world frees its seat (its token went)
+    and plays on; on SIGCONT the mentor sees the world's token again, joins again and is
+    welcomed before the next game; the run ends degraded and every process exits."""
+    games, lease_ms = 300, 1000
+    exp = write_experiment(tmp_path, "pause", PAUSE, domain="maze12")
+    out = tmp_path / "out"
+    lease = ("--lease-ms", str(lease_ms))
+    world = procs.world(exp, out, "--games", str(games), *lease)
+    observer = procs.agent("observer", world.run, "observer", world.endpoint, *lease)
+    mentor = procs.agent("mentor", world.run, "mentor", world.endpoint, *lease)
+    wait_until(lambda: games_done(out) >= 2 or world.proc.poll() is not None, EXIT_TIMEOUT_S,
+               "two finished games")  # fmt: skip
+    os.kill(mentor.pid, signal.SIGSTOP)
+    try:
+        wait_until(lambda: "agent mentor left the run" in world.stderr(), 10 * lease_ms / 1000,
+                   "the world seeing the paused mentor go")  # fmt: skip
+        paused_at = games_done(out)
+    finally:
+        os.kill(mentor.pid, signal.SIGCONT)
+    assert paused_at < games - 20, "the run ended during the pause: nothing tested"
+    assert (world.wait(EXIT_TIMEOUT_S * 2), observer.wait(), mentor.wait()) == (3, 0, 0), (
+        world.stderr()
+    )
+    info = summary(out)
+    assert info["status"] == "degraded"
+    moves = [(d["agent"], d["what"]) for d in info["departures"]]
+    assert moves == [("mentor", "lost"), ("mentor", "rejoined")], info["departures"]
+    back = info["departures"][1]["game"]
+    rows = {int(r["game"]): r for r in read_csv(out / "games.csv") if r["agent"] == "mentor"}
+    assert all(rows[g]["noops"] == "0" for g in range(back, games))
+    assert "joining again" in mentor.stderr()

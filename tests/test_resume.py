@@ -1,0 +1,162 @@
+"""Results are never lost nor silently replaced, and an interrupted run resumes exactly.
+
+- ``ail sim`` and ``ail run`` SIGKILLed at three points of a fig2b run (in its first,
+  second and last (condition, seed) run), then ``--resume``: every file byte-identical to
+  an undisturbed run's (``ail sim``: the whole folder, summary and journal included);
+- a folder with results is refused without ``--resume`` or ``--force``, and left as it
+  was; ``--force`` replaces it; ``--resume`` of another experiment is refused;
+- a torn last line (a write cut by the kill) is dropped and reported, a corrupt journal
+  line before the last one is an error;
+- ``summary.json`` says ``running`` while the folder is written, ``interrupted`` after a
+  signal, ``complete`` at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+from conftest import (
+    CLI,
+    EXIT_TIMEOUT_S,
+    Child,
+    ProcessGroup,
+    assert_same_results,
+    children_of,
+    cmdline,
+    games_done,
+    wait_until,
+)
+
+from ail.cli import main
+
+GAMES = 40  # per (condition, seed) run: fig2b has 2 conditions, seeds 1,2: 4 runs
+FLAGS = ("--seeds", "1,2", "--games", str(GAMES), "--quiet")
+# in the first, the second and the last of the four runs (games finished when killed)
+KILL_AT = {"first": GAMES // 2, "second": GAMES + GAMES // 2, "last": 3 * GAMES + GAMES // 4}
+EVERY_FILE = ("games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "config.toml",
+              "progress.jsonl", "summary.json")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """fig2b undisturbed, in process."""
+    out = tmp_path_factory.mktemp("reference") / "out"
+    assert main(["sim", "fig2b", "--out", str(out), *FLAGS]) == 0
+    return out
+
+
+def status(out: Path) -> str:
+    return str(json.loads((out / "summary.json").read_text())["status"])
+
+
+def kill_when(child: Child, out: Path, games: int, pid: int | None = None) -> None:
+    """SIGKILL ``pid`` (default: the child) once ``games`` games are in ``out``."""
+    wait_until(lambda: games_done(out) >= games or child.proc.poll() is not None,
+               EXIT_TIMEOUT_S * 2, f"{games} finished games")  # fmt: skip
+    os.kill(pid or child.pid, signal.SIGKILL)
+    assert child.wait() != 0
+    assert games_done(out) < 4 * GAMES, "the run finished before the kill: nothing tested"
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("point", list(KILL_AT))
+def test_a_sigkilled_sim_resumes_byte_identical(
+    procs: ProcessGroup, tmp_path: Path, reference: Path, point: str
+) -> None:
+    out = tmp_path / "out"
+    procs.markers.append(str(out))
+    sim = procs.start("sim", [*CLI, "sim", "fig2b", "--out", str(out), *FLAGS])
+    kill_when(sim, out, KILL_AT[point])
+    assert status(out) == "running"  # SIGKILL: nothing could say otherwise
+    assert main(["sim", "fig2b", "--out", str(out), *FLAGS]) == 2  # refused: --resume?
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *FLAGS]) == 0
+    assert_same_results(out, reference, EVERY_FILE)
+
+
+def world_of(launcher: Child) -> int:
+    found: list[int] = []
+
+    def seen() -> bool:
+        found[:] = [p for p in children_of(launcher.pid) if " world " in f" {cmdline(p)} "]
+        return bool(found) or launcher.proc.poll() is not None
+
+    wait_until(seen, EXIT_TIMEOUT_S, "the world process of ail run")
+    assert found, launcher.stderr()
+    return found[0]
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("point", list(KILL_AT))
+def test_ail_run_with_its_world_sigkilled_resumes_byte_identical(
+    procs: ProcessGroup, tmp_path: Path, reference: Path, point: str
+) -> None:
+    """The world dies; its agents see its token go and exit 3; ``ail run`` says the world
+    failed (exit 1) and stops. ``ail run --resume`` finishes the folder."""
+    out = tmp_path / "out"
+    procs.markers.append(str(out))
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
+    kill_when(launcher, out, KILL_AT[point], pid=world_of(launcher))
+    assert "the world exited with code -9" in launcher.stderr()
+    assert main(["run", "fig2b", "--out", str(out), "--resume", *FLAGS]) == 0
+    assert status(out) == "complete"
+    assert_same_results(out, reference)  # the data; summary.json says transport zenoh
+
+
+def test_results_are_never_replaced_silently(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    flags = ("--seeds", "1", "--games", "3", "--quiet")
+    assert main(["sim", "fig2b", "--out", str(out), *flags]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert status(out) == "complete"
+    assert main(["sim", "fig2b", "--out", str(out), *flags]) == 2
+    assert main(["run", "fig2b", "--out", str(out), *flags]) == 2  # before any process
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # another experiment (here: more games) cannot resume this folder
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", "--seeds", "1", "--games",
+                 "4", "--quiet"]) == 2  # fmt: skip
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # resuming a complete folder plays nothing and changes nothing
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *flags]) == 0
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert main(["sim", "fig2b", "--out", str(out), "--force", "--seeds", "1", "--games", "2",
+                 "--quiet"]) == 0  # fmt: skip
+    assert json.loads((out / "summary.json").read_text())["games"] == 2
+    file = tmp_path / "file"
+    file.write_text("x")
+    assert main(["sim", "fig2b", "--out", str(file), *flags]) == 2
+
+
+def test_a_torn_last_line_is_dropped_and_reported(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """What a kill can leave: half a row in games.csv after the last journaled run, half
+    a journal line. Both go, the note says so, the folder ends as an undisturbed one."""
+    flags = ("--seeds", "1,2", "--games", "3", "--quiet")
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    assert main(["sim", "fig2b", "--out", str(ref), *flags]) == 0
+    assert main(["sim", "fig2b", "--out", str(out), *flags]) == 0
+    journal = (out / "progress.jsonl").read_text().splitlines(keepends=True)
+    assert len(journal) == 4  # one line per (condition, seed)
+    sizes = json.loads(journal[0])["sizes"]
+    for name, size in sizes.items():  # back to the end of the first run...
+        with (out / name).open("r+b") as f:
+            f.truncate(size)
+    with (out / "games.csv").open("a") as f:
+        f.write("side_payments,2,0,observer,obs")  # ...plus a torn row
+    (out / "progress.jsonl").write_text(journal[0] + journal[1][: len(journal[1]) // 2])
+    capsys.readouterr()
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *flags]) == 0
+    err = capsys.readouterr().err
+    assert "a torn last line was dropped" in err and "bytes of an unfinished run removed" in err
+    assert_same_results(out, ref, EVERY_FILE)
+    # a corrupt line that is not the last is not a torn write: refuse, change nothing
+    lines = (out / "progress.jsonl").read_text().splitlines(keepends=True)
+    (out / "progress.jsonl").write_text(lines[0] + '{"condition": 1}\n' + "".join(lines[1:]))
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *flags]) == 2
+    assert "line 2" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
