@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 import tomllib
@@ -120,3 +121,49 @@ def test_console_script_lists_the_registry() -> None:
     ).stdout
     for name in ("maze12", "fig2b", "grim_trigger", "honest"):
         assert name in out
+
+
+BAD_FILES = {
+    # what is wrong -> (the text of the file after its name and map, the precise message)
+    "honesty": ('[agents.observer]\nhonesty = "sometimes"\n', "unknown honesty 'sometimes'"),
+    "condition trust": (
+        '\n[[conditions]]\nname = "c"\ndescription = "d"\n[conditions.agents.mentor]\n'
+        'mentor.trust = "nope"\n',
+        "unknown trust 'nope'",
+    ),
+    "role": ('role = "purple"\n', "purple"),
+}
+
+
+@pytest.mark.parametrize("command", ["sim", "run", "world"])
+@pytest.mark.parametrize("bad", list(BAD_FILES))
+def test_every_launcher_refuses_a_bad_experiment_before_any_game(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str, bad: str
+) -> None:
+    """A bad strategy name, a bad override in a later condition, a role the map lacks:
+    exit 2 with one precise line, before any process starts or any file is written
+    (``ail run`` used to exit 0 after 3,000 lines of no-op games)."""
+    text, message = BAD_FILES[bad]
+    head = (
+        'name = "bad"\ndomain = "maze12"\ngames = 3\nseeds = [1]\n\n[[agents]]\n'
+        'name = "observer"\nkind = "observer"\n'
+    )
+    tail = '\n[[agents]]\nname = "mentor"\nkind = "mentor"\n'
+    body = head + tail + text if bad == "condition trust" else head + text + tail
+    path = tmp_path / "bad.toml"
+    path.write_text(body)
+    out = tmp_path / "out"
+    extra = ["--run", "r"] if command == "world" else []
+    before = set(live_children())
+    assert run([command, str(path), "--out", str(out), "--quiet", *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+    assert set(live_children()) == before  # no world, no agent was started
+
+
+def live_children() -> list[int]:
+    from conftest import children_of
+
+    return children_of(os.getpid())

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -228,3 +229,31 @@ def test_an_agent_paused_past_the_lease_rejoins_at_a_later_game(
     rows = {int(r["game"]): r for r in read_csv(out / "games.csv") if r["agent"] == "mentor"}
     assert all(rows[g]["noops"] == "0" for g in range(back, games))
     assert "joining again" in mentor.stderr()
+
+
+# ------------------------------------------------------------- a world that cannot run
+
+
+@pytest.mark.timeout(60)
+def test_a_world_that_cannot_run_says_why_in_one_line(procs: ProcessGroup, tmp_path: Path) -> None:
+    """Its agents never come (the join timeout), or its endpoint is taken: exit 1 and one
+    line on stderr, no traceback; nothing is written."""
+    out = tmp_path / "out"
+    run = procs.run_id("lonely")
+    lonely = procs.start("world", [*CLI, "world", "fig2b", "--run", run, "--out", str(out),
+                                   "--quiet", "--join-timeout", "1"])  # fmt: skip
+    assert lonely.wait() == 1
+    said = "ail world: agents ['mentor', 'observer'] did not join within 1 s"
+    assert lonely.stderr().strip() == said
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        taken = procs.start("world", [*CLI, "world", "fig2b", "--run", procs.run_id("taken"),
+                                      "--listen", f"tcp/127.0.0.1:{port}", "--out", str(out),
+                                      "--quiet"])  # fmt: skip
+        assert taken.wait() == 1
+    err = taken.stderr().strip()
+    assert err.startswith("ail world: Zenoh: ") and "Address already in use" in err, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not (out / "games.csv").exists()

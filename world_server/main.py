@@ -13,12 +13,15 @@ import sys
 from pathlib import Path
 from types import FrameType
 
+import zenoh
+
 from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment
 from ail.results import Mode, check_out, describe_departures
 from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session
 from world_server.ports import RunStoppedError
 
 READY = "READY"  # the world's first stdout line: "READY <run> <endpoint>"
+EXIT_FAILED = 1  # no run: the agents did not all join in time, or Zenoh would not open
 EXIT_DEGRADED = 3  # every game played, but an agent was lost on the way
 EXIT_STOPPED = 4  # stopped early: an agent was lost and --on-agent-lost is stop
 
@@ -40,10 +43,12 @@ def world_main(
     from world_server.wire import Deadlines, HubStats
 
     check_out(out, dump_experiment(cfg), mode)  # before READY: a bad --out fails fast
-    if not args.listen and not args.connect and args.mode == "peer":
+    peer = args.mode == "peer" or (args.mode is None and not args.config)
+    if not args.listen and not args.connect and peer:  # somewhere agents can reach
         args.listen = [free_tcp_endpoint()]
     conf = config_from_args(args)
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, _raise_terminated)
     stats = HubStats()
     stop_on_loss = getattr(args, "on_agent_lost", "continue") == "stop"
     try:
@@ -86,7 +91,13 @@ def world_main(
                 node.close()
     except Terminated as sig:
         print(f"ail world: stopped by {sig}", file=sys.stderr)
-        return 143
+        return 128 + signal.Signals[str(sig)].value
+    except TimeoutError as err:  # the seats were not all taken in time: no game was played
+        print(f"ail world: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    except zenoh.ZError as err:  # e.g. the --listen endpoint is in use
+        print(f"ail world: Zenoh: {str(err).split(' at /')[0]}", file=sys.stderr)
+        return EXIT_FAILED
     except RunStoppedError as err:
         print(f"ail world: run stopped: {err}; results in {out} (status stopped)", file=sys.stderr)
         return EXIT_STOPPED
