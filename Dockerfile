@@ -7,6 +7,8 @@ COPY protocol protocol
 COPY world_server world_server
 COPY observer_agent observer_agent
 COPY mentor_agent mentor_agent
+COPY agent agent
+COPY router router
 COPY ail ail
 RUN pip install --no-cache-dir '.[plot]'
 ENTRYPOINT ["ail"]

@@ -1,7 +1,11 @@
-# A distributed fig2b across containers: a Zenoh router (the official image, pinned to
-# the Python package's version), the world and one process per agent, all connecting
-# to the router (multicast does not cross Docker networks, so every service names it).
-# Start: docker compose up --build ; results land in ./results/compose on the host.
+# A distributed fig2b across containers, secured: a Zenoh router (the official image,
+# pinned to the Python package's version) holds every process's password and the run's
+# access policy (docs/PROTOCOL.md §6); the world and one process per agent log in to it
+# as clients. Multicast does not cross Docker networks, so every config names the router.
+#
+# Once, on the host (writes ./secrets, mode 0600; the configs name /secrets, the mount):
+#   ail acl fig2b --run compose --listen tcp/router:7447 --router --out secrets --mounted-at /secrets
+# Then: docker compose up --build ; results land in ./results/compose on the host.
 version: "3.8"
 
 x-agent: &agent
@@ -10,28 +14,33 @@ x-agent: &agent
   depends_on:
     - router
   restart: "no"
+  volumes:
+    - ./secrets:/secrets:ro
 
 services:
   router:
     image: eclipse/zenoh:1.10.2
-    command: ["--no-multicast-scouting", "--listen", "tcp/0.0.0.0:7447"]
+    command: ["-c", "/secrets/router.json5"]
+    volumes:
+      - ./secrets:/secrets:ro
     ports:
       - "7447:7447"
 
   world:
     <<: *agent
     command: ["world", "fig2b", "--run", "compose", "--seeds", "1", "--games", "60",
-              "--out", "/results/compose", "--quiet",
-              "--mode", "client", "--connect", "tcp/router:7447"]
+              "--out", "/results/compose", "--quiet", "--force",
+              "--config", "/secrets/world.json5"]
     volumes:
       - ./results:/results
+      - ./secrets:/secrets:ro
 
   observer:
     <<: *agent
     command: ["observer", "--run", "compose", "--name", "observer",
-              "--mode", "client", "--connect", "tcp/router:7447"]
+              "--config", "/secrets/observer.json5"]
 
   mentor:
     <<: *agent
     command: ["mentor", "--run", "compose", "--name", "mentor",
-              "--mode", "client", "--connect", "tcp/router:7447"]
+              "--config", "/secrets/mentor.json5"]

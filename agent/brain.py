@@ -13,10 +13,14 @@ and adds an observer part (``observer_agent.brain``: imitate, price, pay), a men
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import cast
+
 import numpy as np
 
 from agent.settings import AgentConfig
 from mdp.learner import ModelLearner
+from mdp.registry import REGISTRY, UnknownNameError
 from mentor_agent.brain import MentorRole
 from observer_agent.brain import ObserverRole
 from observer_agent.empirical import EmpiricalPriorObserver
@@ -35,7 +39,7 @@ from protocol.messages import (
     Welcome,
 )
 
-__all__ = ["Agent", "Brain", "build_agent"]
+__all__ = ["Agent", "Brain", "brain_class", "build_agent"]
 
 
 class Brain:
@@ -141,7 +145,7 @@ class Agent(Brain):
     def answer_offers(self, msg: Proposals) -> tuple[OfferReply, ...]:
         if self.mentor is None:
             return super().answer_offers(msg)
-        return tuple(self.mentor.answer(o, self.rng) for o in msg.offers)
+        return tuple(self.mentor.answer_all(msg.offers, self.rng))
 
     def offers_answered(self, msg: Answers) -> tuple[Offer, ...]:
         if self.observer is None:
@@ -176,6 +180,25 @@ class Agent(Brain):
             self.mentor.settlement(msg)
 
 
-def build_agent(cfg: AgentConfig) -> Agent:
-    """The brain for one configured agent."""
-    return Agent(cfg)
+REGISTRY.add("brain", "agent", Agent, "The shipped agent: learner, observer and mentor parts.")
+
+
+def brain_class(name: str) -> Callable[[AgentConfig], Brain]:
+    """What builds the brain ``name`` (``AgentConfig.brain``) from an agent's table: a
+    Brain subclass whose constructor takes it (or a function returning one); ValueError
+    if ``name`` names nothing of the kind."""
+    try:
+        obj = REGISTRY.get("brain", name)
+    except UnknownNameError as err:
+        raise ValueError(str(err)) from None
+    if (isinstance(obj, type) and not issubclass(obj, Brain)) or not callable(obj):
+        raise ValueError(f"brain {name!r} is {obj!r}, not a subclass of agent.brain.Brain")
+    return cast("Callable[[AgentConfig], Brain]", obj)
+
+
+def build_agent(cfg: AgentConfig) -> Brain:
+    """The brain for one configured agent (its ``brain``, built with its table)."""
+    brain = brain_class(cfg.brain)(cfg)
+    if not isinstance(brain, Brain):
+        raise TypeError(f"brain {cfg.brain!r} built {brain!r}, not an agent.brain.Brain")
+    return brain

@@ -51,6 +51,11 @@ class AgentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_on
     observer: ObserverSettings = ObserverSettings()
     #: its mentor part (used when kind is mentor or both)
     mentor: MentorSettings = MentorSettings()
+    #: the brain class that plays it: "agent" (the shipped composite agent of
+    #: agent.brain), or a plugin "module:Class" / "path/to/file.py:Class" (a subclass of
+    #: agent.brain.Brain built with this table), or an entry point of the group
+    #: active_imitation.brain
+    brain: str = "agent"
 
     def __post_init__(self) -> None:
         if len(self.name) > MAX_NAME_LENGTH or not NAME_PATTERN.fullmatch(self.name):
@@ -60,6 +65,9 @@ class AgentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_on
             )
         if set(self.name) == {"."}:
             raise ValueError(f"name must not be only dots, got {self.name!r}")
+        from agent.brain import brain_class  # (agent.brain imports this module)
+
+        brain_class(self.brain)  # an unknown or broken plugin fails here, before any game
 
     @property
     def domain_role(self) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -106,9 +107,24 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ail", description="Active imitation learning (Shon, Verma & Rao 2007) over Zenoh."
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("sim", help="run an experiment in this process")
     _add_run_flags(p)
+    p.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=os.cpu_count() or 1,
+        help="play the (condition, seed) runs in this many worker processes, with results "
+        "byte-identical to --jobs 1 (default: the machine's cores, %(default)s)",
+    )
+    p.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="play the runs on a Dask cluster instead (tcp://scheduler:8786, or local:N for "
+        "N local workers; extra 'cluster'), with the same results",
+    )
     p.add_argument(
         "--wire",
         action="store_true",
@@ -129,6 +145,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="the world is the run's router: every process logs in with its own password "
         "and the world's access control drops messages sent in another's name",
     )
+    p.add_argument(
+        "--tls",
+        action="store_true",
+        help="with --secure: TLS links with the run's own CA and a certificate per process "
+        "(needs the 'tls' extra)",
+    )
     _add_loss_flag(p)
     p = sub.add_parser(
         "acl", help="write one run's passwords and Zenoh configs (router with access control)"
@@ -139,6 +161,29 @@ def build_parser() -> argparse.ArgumentParser:
         "--listen", required=True, metavar="ENDPOINT", help="where the world (router) listens"
     )
     p.add_argument("--out", type=Path, required=True, help="folder for the files (created)")
+    p.add_argument(
+        "--tls",
+        action="store_true",
+        help="for cross-host runs: a tls/HOST:PORT endpoint, a fresh CA for the run, a server "
+        "certificate for HOST and a client certificate per process (needs the 'tls' extra)",
+    )
+    p.add_argument(
+        "--router",
+        action="store_true",
+        help="a router process of its own (ail router -c router.json5, or eclipse/zenoh) holds "
+        "the passwords and the access policy; the world is a client like the agents",
+    )
+    p.add_argument(
+        "--mounted-at",
+        default=None,
+        metavar="PATH",
+        help="the folder as the processes will see it (e.g. a container's mount point): the "
+        "configs name their files there",
+    )
+    p = sub.add_parser("router", help="a Zenoh router (JSON5 config, e.g. from ail acl --router)")
+    from protocol.zconfig import add_zenoh_args
+
+    add_zenoh_args(p)
     p = sub.add_parser("world", help="the world process of a distributed run")
     _add_run_flags(p)
     _add_node_flags(p)
@@ -188,11 +233,29 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_plot_parser(sub)
     add_watch_parser(sub)
+    from ail.tournament import add_parser as add_tournament_parser
+
+    add_tournament_parser(sub)
     p = sub.add_parser("list", help="list registered domains, experiments and strategies")
-    p.add_argument(
-        "kind", nargs="?", default=None, help="domain | experiment | honesty | trust (default: all)"
-    )
+    p.add_argument("kind", nargs="?", default=None, choices=LIST_KINDS,
+                   help=f"{' | '.join(LIST_KINDS)} (default: all)")  # fmt: skip
+    for action in sub._choices_actions:  # every subcommand's --help opens with its summary
+        command = sub.choices[action.dest]
+        if command.description is None:
+            command.description = action.help
     return parser
+
+
+LIST_KINDS = ("domain", "experiment", "honesty", "trust", "brain")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("active-imitation")
+    except PackageNotFoundError:  # a source tree that was never installed
+        return "(not installed)"
 
 
 def _load(args: argparse.Namespace) -> ExperimentConfig:
@@ -241,9 +304,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
     out = args.out or Path("results") / cfg.name
     hub = loopback_hub if args.wire else in_process_hub
     transport = "in-process (wire)" if args.wire else "in-process"
+    executor = None
+    if args.cluster:
+        from ail.cluster import dask_executor
+
+        executor = dask_executor(args.cluster)
     info = run_experiment(
         cfg, out, hub_factory=hub, transport=transport, show_progress=not args.quiet,
-        mode=_mode(args),
+        mode=_mode(args), jobs=args.jobs, executor=executor,
     )  # fmt: skip
     print(summary_table(info.summary))
     print(f"\n{cfg.name}: {info.seconds:.1f} s; results in {out}")
@@ -256,8 +324,8 @@ def _out_of(args: argparse.Namespace, cfg: ExperimentConfig) -> Path:
 
 def _distributed(
     command: str, experiment: str, cfg: ExperimentConfig, out: Path, *,
-    listen: str | None, quiet: bool, secure: bool = False, mode: Mode = "new",
-    on_agent_lost: str = "continue",
+    listen: str | None, quiet: bool, secure: bool = False, tls: bool = False,
+    mode: Mode = "new", on_agent_lost: str = "continue",
 ) -> tuple[int, dict[str, Any] | None]:  # fmt: skip
     """Run ``cfg`` with every agent its own process: the exit code (the world's: 0, or
     3 degraded, 4 stopped; 1 if a process failed) and the summary, if one was written."""
@@ -271,7 +339,7 @@ def _distributed(
     check_out(out, dump_experiment(cfg), mode)  # before any process starts
     try:
         code = launch(experiment, cfg, out, listen=listen, seeds=cfg.seeds, games=cfg.games,
-                      quiet=quiet, secure=secure, mode=mode,
+                      quiet=quiet, secure=secure, tls=tls, mode=mode,
                       on_agent_lost=on_agent_lost)  # fmt: skip
     except LaunchError as err:
         print(f"ail {command}: error: {err}", file=sys.stderr)
@@ -288,18 +356,37 @@ def _distributed(
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    if args.tls and (err := _tls_problem(args)):
+        print(f"ail run: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
     cfg = _load(args)
     out = _out_of(args, cfg)
     t0 = time.perf_counter()
     experiment = _experiment_arg(args.experiment)
     code, summary = _distributed(
         "run", experiment, cfg, out, listen=args.listen, quiet=args.quiet, secure=args.secure,
-        mode=_mode(args), on_agent_lost=args.on_agent_lost,
+        tls=args.tls, mode=_mode(args), on_agent_lost=args.on_agent_lost,
     )  # fmt: skip
     if summary is not None:
         took = time.perf_counter() - t0
         print(f"\n{cfg.name}: {took:.1f} s over Zenoh; results in {out} ({summary['status']})")
     return code
+
+
+def _tls_problem(args: argparse.Namespace) -> str:
+    """Why ``ail run --tls`` cannot start, said before any process starts ("" if it can)."""
+    from protocol.acl import TLSUnavailableError, check_tls_available, tls_endpoint
+    from protocol.errors import InvalidValueError
+
+    if not args.secure:
+        return "--tls needs --secure (the certificates go with the run's logins)"
+    try:
+        check_tls_available()
+        if args.listen is not None:
+            tls_endpoint(args.listen)
+    except (InvalidValueError, TLSUnavailableError) as err:
+        return str(err)
+    return ""
 
 
 def _experiment_arg(text: str) -> str:
@@ -313,6 +400,12 @@ def cmd_world(args: argparse.Namespace) -> int:
 
     cfg = _load(args)
     return world_main(args, cfg, _out_of(args, cfg), _mode(args))
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from router.main import router_main
+
+    return router_main(args)
 
 
 def cmd_observer(args: argparse.Namespace) -> int:
@@ -373,36 +466,75 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return watch(args)
 
 
+def cmd_tournament(args: argparse.Namespace) -> int:
+    from ail.tournament import cmd_tournament as tournament
+
+    return tournament(args)
+
+
 def cmd_acl(args: argparse.Namespace) -> int:
-    from protocol.acl import write_deployment
+    from protocol.acl import TLSUnavailableError, write_deployment
     from protocol.errors import InvalidValueError
 
     cfg = load_experiment(args.experiment)
     try:
         seats = {a.name: a.kind for a in cfg.agents}
-        files = write_deployment(args.run, seats, args.listen, args.out)
-    except InvalidValueError as err:
+        files = write_deployment(args.run, seats, args.listen, args.out, tls=args.tls,
+                                 router=args.router, mounted_at=args.mounted_at)  # fmt: skip
+    except (InvalidValueError, TLSUnavailableError) as err:
         print(f"ail acl: error: {err}", file=sys.stderr)
         return 2
-    print(f"wrote {args.out / 'users.txt'} (the world's user dictionary) and one config each:")
+    holder = "the router's" if args.router else "the world's"
+    print(f"wrote {args.out / 'users.txt'} ({holder} user dictionary) and one config each:")
     for name, path in files.items():
         print(f"  {name:<12} --config {path}")
+    if args.tls:
+        ca = args.out / "ca.crt"
+        print(f"and the run's CA certificate {ca} (its key was not kept), NAME.crt and NAME.key")
+        print("each: a host needs ca.crt and the files of the processes it runs")
     return 0
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    kinds = [args.kind] if args.kind else ["domain", "experiment", "honesty", "trust"]
-    for kind in kinds:
-        print(f"{kind}:")
-        for e in REGISTRY.entries(kind):
-            print(f"  {e.name:<22} {e.description}")
+    """What the registry holds, one table per kind (experiments with domain, agents and
+    conditions; domains with size and roles)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=max(100, Console().width))
+    for kind in [args.kind] if args.kind else LIST_KINDS:
+        table = Table(title=kind, title_justify="left", show_lines=False)
+        if kind == "experiment":
+            for col in ("name", "domain", "agents", "conditions", "description"):
+                table.add_column(col, overflow="fold")
+            for e in REGISTRY.entries(kind):
+                cfg = load_experiment(e.name)
+                agents = ", ".join(f"{a.name} ({a.kind})" for a in cfg.agents)
+                conds = ", ".join(c.name for c in cfg.conditions)
+                table.add_row(e.name, Path(cfg.domain).stem, agents, conds, e.description)
+        elif kind == "domain":
+            from mdp.domain import load_domain
+
+            for col in ("name", "size", "roles", "description"):
+                table.add_column(col, overflow="fold")
+            for e in REGISTRY.entries(kind):
+                d = load_domain(e.name)
+                size = "x".join(str(n) for n in d.shape)
+                table.add_row(e.name, size, ", ".join(d.roles), e.description)
+        else:
+            table.add_column("name")
+            table.add_column("description", overflow="fold")
+            for e in REGISTRY.entries(kind):
+                table.add_row(e.name, e.description)
+        console.print(table)
     return 0
 
 
 COMMANDS = {
     "sim": cmd_sim, "run": cmd_run, "world": cmd_world, "observer": cmd_observer,
     "mentor": cmd_mentor, "demo": cmd_demo, "list": cmd_list, "plot": cmd_plot,
-    "watch": cmd_watch, "acl": cmd_acl,
+    "watch": cmd_watch, "acl": cmd_acl, "tournament": cmd_tournament,
+    "router": cmd_router,
 }  # fmt: skip
 
 

@@ -198,10 +198,32 @@ def parse_experiment(
     if base is not None and isinstance(domain, str) and domain.endswith(".map"):
         p = Path(domain)
         data["domain"] = str(p if p.is_absolute() else (base / p).resolve())
+    if base is not None:
+        _anchor_plugins(data, base)
     cfg = convert(data, ExperimentConfig, "experiment")
     for cond in cfg.conditions:
         cfg.agents_for(cond)  # every override now, not when its condition starts
     return cfg
+
+
+PLUGIN_KEYS = frozenset({"honesty", "trust", "brain"})  # settings that may name a plugin
+
+
+def _anchor_plugins(table: Any, base: Path) -> None:
+    """A plugin named by a relative file (``strategies.py:Mine``) is read beside the
+    experiment file, as a map is: the path is made absolute, in agents and overrides."""
+    if isinstance(table, list):
+        for item in table:
+            _anchor_plugins(item, base)
+    if not isinstance(table, dict):
+        return
+    for key, value in table.items():
+        if key in PLUGIN_KEYS and isinstance(value, str) and ".py:" in value:
+            path, _, name = value.rpartition(":")
+            if not Path(path).is_absolute():
+                table[key] = f"{(base / path).resolve()}:{name}"
+        else:
+            _anchor_plugins(value, base)
 
 
 def resolve(cfg: ExperimentConfig) -> Domain:

@@ -8,14 +8,14 @@ process it started is stopped by PID with a timeout (SIGTERM, then SIGKILL).
 
 With ``secure``, the world is instead the run's router and enforces who may say what
 (``protocol.acl``): every process logs in with its own password from a private
-temporary folder, removed when the run ends.
+temporary folder, removed when the run ends. With ``tls`` as well, the links are TLS
+with a certificate per process (``ail run --secure --tls``: the cross-host setup, tried
+on loopback).
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import ctypes.util
 import os
 import re
 import signal
@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ail.config import ExperimentConfig
-from protocol.acl import WATCHER, write_deployment
+from ail.lifetime import die_with_parent
+from protocol.acl import WATCHER, tls_endpoint, write_deployment
 from protocol.zconfig import free_tcp_endpoint
 from world_server.main import READY
 
@@ -38,22 +39,10 @@ READY_TIMEOUT_S = 60.0
 MAX_RESTARTS = 3  # per agent and run, with --on-agent-lost continue
 
 
-def _die_with_parent() -> None:  # pragma: no cover (runs in the child, before exec)
-    """In the child: SIGTERM when the launcher dies, however it dies (Linux
-    ``PR_SET_PDEATHSIG``): a SIGKILLed ``ail run`` leaves no process behind."""
-    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-PR_SET_PDEATHSIG = 1
-
-
 def _spawn(cmd: Sequence[str], *, stdout: int) -> subprocess.Popen[str]:
     """A child process of the run, stopped with the launcher."""
-    on_linux = sys.platform.startswith("linux")
     # the launcher runs no threads of its own when it spawns (no Zenoh session either)
-    hook = _die_with_parent if on_linux else None
-    return subprocess.Popen(cmd, stdout=stdout, text=True, preexec_fn=hook)  # noqa: PLW1509
+    return subprocess.Popen(cmd, stdout=stdout, text=True, preexec_fn=die_with_parent)  # noqa: PLW1509
 
 
 class LaunchError(RuntimeError):
@@ -146,6 +135,7 @@ def launch(
     extra_world_args: Sequence[str] = (),
     handle: Launch | None = None,
     secure: bool = False,
+    tls: bool = False,
     mode: str = "new",
     on_agent_lost: str = "continue",
 ) -> int:
@@ -156,8 +146,11 @@ def launch(
     go): with ``continue`` the launcher starts it again (at most ``MAX_RESTARTS`` times
     per agent), and the world seats it at its next game.
     """
+    if tls and not secure:
+        raise ValueError("tls needs secure: the certificates are part of the run's logins")
     run = run_id_for(cfg)
     endpoint = listen or free_tcp_endpoint()
+    endpoint = tls_endpoint(endpoint) if tls else endpoint  # the flags override the files
     secrets = tempfile.TemporaryDirectory(prefix="ail-acl-") if secure else None
     procs = handle if handle is not None else Launch()
     files: dict[str, Path] = {}
@@ -166,7 +159,7 @@ def launch(
         try:
             if secrets is not None:
                 seats = {a.name: a.kind for a in cfg.agents}
-                files = write_deployment(run, seats, endpoint, Path(secrets.name))
+                files = write_deployment(run, seats, endpoint, Path(secrets.name), tls=tls)
             world_cmd = [*py, "world", experiment, "--run", run, "--listen", endpoint,
                          "--out", str(out), "--on-agent-lost", on_agent_lost,
                          *extra_world_args]  # fmt: skip

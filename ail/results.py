@@ -165,6 +165,13 @@ class DepartureRow(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     what: Literal["lost", "rejoined"]
 
 
+def _lines(path: Path) -> list[str]:
+    """A file's lines, each with its newline (none if the file does not exist)."""
+    if not path.exists():
+        return []
+    return path.read_text(encoding="utf-8").splitlines(keepends=True)
+
+
 def describe_departures(rows: Sequence[Mapping[str, Any]]) -> str:
     """``mentor lost in fig2b/paid/1 at game 7; mentor rejoined ... at game 8`` (the
     ``departures`` of a summary, for a terminal)."""
@@ -340,6 +347,44 @@ class ResultsWriter:
             f.write(msgspec.json.encode(entry).decode() + "\n")
             f.flush()
             os.fsync(f.fileno())
+
+    def absorb(self, part: Path) -> None:
+        """Append a finished run written in ``part`` (its own folder, by a worker of
+        ``--jobs``) as if it had been written here: the same bytes, the same totals and
+        the same journal line, so the order of absorbing, not of finishing, decides."""
+        [entry] = [_JOURNAL.decode(line) for line in _lines(part / JOURNAL)]
+        games = part / "games.csv"
+        for row in read_games(games) if games.stat().st_size else []:
+            self._count(row)
+        for name, handle in (
+            ("games.csv", self._games),
+            ("metrics.csv", self._metrics),
+            ("events.jsonl", self._events),
+            ("ledger.jsonl", self._ledger),
+        ):
+            lines = _lines(part / name)
+            handle.writelines(lines[1:] if name.endswith(".csv") else lines)  # fmt: skip
+        states = part / "states.csv"
+        if states.exists():
+            self._absorb_states(states)
+        departures = [Departure(d.agent, d.run_id, d.game, d.what) for d in entry.departures]
+        self.end_run(entry.condition, entry.seed, entry.run_id, entry.world, departures)
+
+    def _absorb_states(self, path: Path) -> None:
+        with path.open(encoding="utf-8", newline="") as f:
+            rows = list(csv.reader(f))
+        if not rows:
+            return
+        header, body = tuple(rows[0]), rows[1:]
+        if self._states is None:  # its maps name the columns, as the first run's would
+            self._state_keys = header[len(STATE_COLUMNS) :]
+            self._states = (self.out / "states.csv").open("w", encoding="utf-8", newline="")
+            csv.writer(self._states, lineterminator="\n").writerow(header)
+        keys = header[len(STATE_COLUMNS) :]
+        w = csv.writer(self._states, lineterminator="\n")
+        for r in body:  # columns in this folder's order ("" for a map this run lacks)
+            vals = dict(zip(keys, r[len(STATE_COLUMNS) :], strict=True))
+            w.writerow((*r[: len(STATE_COLUMNS)], *(vals.get(k, "") for k in self._state_keys)))
 
     # -- sinks for one (condition, seed) run ---------------------------------------
 

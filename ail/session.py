@@ -10,13 +10,17 @@ for byte.
 
 from __future__ import annotations
 
+import multiprocessing
+import shutil
 import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from agent.brain import build_agent
@@ -29,13 +33,14 @@ from ail.config import (
     resolve,
     to_table,
 )
+from ail.lifetime import die_with_parent
 from ail.progress import Progress
 from ail.results import Mode, ResultsWriter
 from mdp.domain import Domain
 from protocol.messages import Event, RunStart, Welcome, WorldEvent
-from world_server.game import Seat, World
+from world_server.game import EventSink, Seat, World
 from world_server.join import derive_seed, public_model
-from world_server.ledger import Ledger
+from world_server.ledger import Entry, Ledger
 from world_server.ports import AgentHub, InProcessHub, RunStoppedError
 from world_server.wire import LoopbackHub
 
@@ -68,6 +73,82 @@ def loopback_hub(
 ) -> AgentHub:
     """Every message as bytes through the codec to each agent's own protocol endpoint."""
     return LoopbackHub({a.name: AgentEndpoint(a.name, a.kind, build_agent) for a in agents})
+
+
+PARALLEL_HUBS: dict[HubFactory, str] = {in_process_hub: "direct", loopback_hub: "wire"}
+PARTS = ".parts"  # under the results folder: one folder per run being absorbed
+Task = tuple[ExperimentConfig, str, int, str]  # the experiment, condition, seed, hub
+Part = dict[str, bytes]  # a finished run's results folder: file name -> contents
+
+
+def play_part(task: Task) -> Part:
+    """In a worker (a process of the pool, or of a cluster): one (condition, seed) run
+    in a folder of its own, returned as bytes (a cluster's worker shares no disk)."""
+    cfg, cond_name, seed, hub = task
+    [cond] = [c for c in cfg.conditions if c.name == cond_name]
+    one = msgspec.structs.replace(cfg, conditions=(cond,), seeds=(seed,))
+    factory = next(f for f, name in PARALLEL_HUBS.items() if name == hub)
+    with tempfile.TemporaryDirectory(prefix="ail-part-") as tmp:
+        folder = Path(tmp) / "run"
+        run_experiment(one, folder, hub_factory=factory, show_progress=False, mode="force")
+        return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+
+
+OrderedMap = Callable[[Callable[[Task], Part], list[Task]], Iterator[Part]]
+"""Runs tasks somewhere, yielding their results in the tasks' order (``--jobs``: a local
+pool; ``--cluster``: ``ail.cluster``)."""
+
+
+def _play_parallel(
+    cfg: ExperimentConfig,
+    todo: list[tuple[ConditionConfig, int]],
+    hub_factory: HubFactory,
+    writer: ResultsWriter,
+    progress: Progress,
+    ordered_map: OrderedMap,
+) -> None:
+    """Every run of ``todo`` played by ``ordered_map``'s workers, each absorbed into
+    ``writer`` in ``todo``'s order."""
+    parts = writer.out / PARTS
+    shutil.rmtree(parts, ignore_errors=True)
+    hub = PARALLEL_HUBS[hub_factory]
+    tasks: list[Task] = [(cfg, c.name, s, hub) for c, s in todo]
+    try:
+        for (cond, seed), part in zip(todo, ordered_map(play_part, tasks), strict=True):
+            folder = parts / f"{cond.name}__seed{seed}"
+            folder.mkdir(parents=True)
+            for name, data in part.items():
+                (folder / name).write_bytes(data)
+            writer.absorb(folder)
+            shutil.rmtree(folder)
+            progress.advance(cfg.games, status=f"{cond.name} seed {seed}")
+            writer.write_summary()
+    finally:
+        shutil.rmtree(parts, ignore_errors=True)
+
+
+def local_pool(jobs: int) -> OrderedMap:
+    """``jobs`` spawned worker processes on this machine (no fork: a parent may hold
+    threads), which die with their parent."""
+
+    def ordered_map(fn: Callable[[Task], Part], tasks: list[Task]) -> Iterator[Part]:
+        pool = multiprocessing.get_context("spawn").Pool(
+            min(jobs, len(tasks)), initializer=die_with_parent
+        )
+        finished = False
+        try:
+            yield from pool.imap(fn, tasks)
+            finished = True
+        finally:
+            # close() then join() when every task is done; terminate() only to abandon
+            # work (after close(), terminate() can deadlock on the task queue's lock)
+            if finished:
+                pool.close()
+            else:
+                pool.terminate()
+            pool.join()
+
+    return ordered_map
 
 
 def max_steps_of(cfg: ExperimentConfig, domain: Domain) -> int:
@@ -108,6 +189,36 @@ def run_start(cfg: ExperimentConfig, domain: Domain, cond: ConditionConfig, seed
     )  # fmt: skip
 
 
+def open_run(
+    cfg: ExperimentConfig,
+    domain: Domain,
+    cond: ConditionConfig,
+    seed: int,
+    hub: AgentHub,
+    *,
+    on_event: EventSink | None = None,
+    on_entry: Callable[[Entry], None] | None = None,
+) -> World:
+    """A (condition, seed) ready to play: its world (generator, seats, ledger) and its
+    agents welcomed through ``hub``. ``play_run`` and ``ail.env`` both start here."""
+    agents = cfg.agents_for(cond)
+    rid = run_id(cfg, cond.name, seed)
+    world = World(
+        domain,
+        [Seat(a.name, a.domain_role, a.kind, a.start_role, a.observer.target) for a in agents],
+        hub,
+        np.random.default_rng(derive_seed(seed, "world")),
+        run_id=rid,
+        gamma=cfg.gamma,
+        max_steps=max_steps_of(cfg, domain),
+        ledger=Ledger([a.name for a in agents], sink=on_entry),
+        endowment=cfg.endowment,
+        on_event=on_event,
+    )
+    hub.welcome(run_start(cfg, domain, cond, seed), welcomes(cfg, domain, agents, rid, seed))
+    return world
+
+
 def play_run(
     cfg: ExperimentConfig,
     domain: Domain,
@@ -118,29 +229,14 @@ def play_run(
     progress: Progress,
 ) -> None:
     """One (condition, seed): every game through the world's loop, rows written per game."""
-    agents = cfg.agents_for(cond)
     rid = run_id(cfg, cond.name, seed)
 
     def on_event(game: int, event: Event) -> None:
         writer.event(cond.name, seed, game, event)
         hub.monitor(WorldEvent(rid, game, event))
 
-    ledger = Ledger(
-        [a.name for a in agents], sink=lambda e: writer.ledger_entry(cond.name, seed, e)
-    )
-    world = World(
-        domain,
-        [Seat(a.name, a.domain_role, a.kind, a.start_role, a.observer.target) for a in agents],
-        hub,
-        np.random.default_rng(derive_seed(seed, "world")),
-        run_id=rid,
-        gamma=cfg.gamma,
-        max_steps=max_steps_of(cfg, domain),
-        ledger=ledger,
-        endowment=cfg.endowment,
-        on_event=on_event,
-    )
-    hub.welcome(run_start(cfg, domain, cond, seed), welcomes(cfg, domain, agents, rid, seed))
+    world = open_run(cfg, domain, cond, seed, hub, on_event=on_event,
+                     on_entry=lambda e: writer.ledger_entry(cond.name, seed, e))  # fmt: skip
     try:
         for g in range(cfg.games):
             records = world.play(g, record=g in cfg.record_games)
@@ -154,7 +250,7 @@ def play_run(
         "bad_offers": world.stats.bad_offers,
         "bad_replies": world.stats.bad_replies,
         "refused_transfers": world.stats.refused_transfers,
-        "ledger_total": ledger.total(),
+        "ledger_total": world.ledger.total(),
     })  # fmt: skip
 
 
@@ -167,13 +263,21 @@ def run_experiment(
     show_progress: bool = True,
     extra: Callable[[], dict[str, Any]] | None = None,
     mode: Mode = "new",
+    jobs: int = 1,
+    executor: OrderedMap | None = None,
 ) -> RunInfo:
     """Run every condition × seed of ``cfg`` and write the results folder ``out``.
 
     ``mode`` (``ail.results.ResultsWriter``): ``new`` refuses a folder with results,
     ``force`` replaces them, ``resume`` keeps the runs an interrupted invocation finished
-    and plays the others.
+    and plays the others. ``jobs`` > 1 plays the (condition, seed) runs in that many
+    worker processes (in-process hubs only): every run is independent (its generators
+    derive from its seed alone), and each is appended in this order as it completes in
+    it, so the folder is byte-identical to ``jobs = 1``'s. ``executor`` plays them
+    elsewhere instead (``ail.cluster``: a Dask cluster), absorbed the same way.
     """
+    if (jobs > 1 or executor is not None) and hub_factory not in PARALLEL_HUBS:
+        raise ValueError("workers play in process: in_process_hub or loopback_hub only")
     t0 = time.perf_counter()
     domain = resolve(cfg)  # everything validated before the results folder is touched
     meta = {
@@ -191,12 +295,15 @@ def run_experiment(
     progress = Progress(
         cfg.games * len(cfg.seeds) * len(cfg.conditions), cfg.name, enabled=show_progress
     )
+    todo = [(c, s) for c in cfg.conditions for s in cfg.seeds if (c.name, s) not in writer.done]
+    if writer.done:
+        progress.advance(cfg.games * len(writer.done), status="finished runs kept")
     try:
-        for cond in cfg.conditions:
-            for seed in cfg.seeds:
-                if (cond.name, seed) in writer.done:
-                    progress.advance(cfg.games, status=f"{cond.name} seed {seed} (done)")
-                    continue
+        if executor is not None or (jobs > 1 and len(todo) > 1):
+            where = executor if executor is not None else local_pool(jobs)
+            _play_parallel(cfg, todo, hub_factory, writer, progress, where)
+        else:
+            for cond, seed in todo:
                 hub = hub_factory(cfg, cond, seed, cfg.agents_for(cond))
                 try:
                     play_run(cfg, domain, cond, seed, hub, writer, progress)

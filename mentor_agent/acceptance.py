@@ -68,6 +68,7 @@ class Decision:
     reach: float  # fraction of rollouts (or exact probability) that pass the target
     policy: IntArray  # the two-phase policy, executed on acceptance
     mdp: TwoPhase
+    value: float  # V of the two-phase MDP at s_m: what accepting is worth, payment included
 
 
 def decide(
@@ -88,13 +89,13 @@ def decide(
     """Alg. 2: re-plan with the payment and accept if the target is reached often enough."""
     tp = two_phase_mdp(T, R, target, price)
     p0 = None if policy0 is None else np.concatenate([policy0, policy0])
-    policy, _ = solve_policy_iteration(tp.T, tp.R, gamma, policy0=p0)
+    policy, V = solve_policy_iteration(tp.T, tp.R, gamma, policy0=p0)
     if mode == "exact":
         chain = sp.csr_array(tp.T[policy * tp.n_states + np.arange(tp.n_states), :])
         reach = float(hitting_probability(chain, tp.targets, horizon=horizon)[s_m])
     else:
         reach = rollout_reach(tp, policy, s_m, horizon, n_rollouts, rng)
-    return Decision(reach >= fraction, reach, policy, tp)
+    return Decision(reach >= fraction, reach, policy, tp, float(V[s_m]))
 
 
 def rollout_reach(

@@ -9,6 +9,7 @@ cell, then its own policy. Settlements tell it who honored and who cheated.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,15 +68,56 @@ class MentorRole:
         return ""
 
     def answer(self, offer: Offer, rng: np.random.Generator) -> OfferReply:
-        """Alg. 2, after the trust and availability checks."""
+        """Alg. 2 for one offer (:meth:`answer_all` of a round of one)."""
+        return self.answer_all([offer], rng)[0]
+
+    def answer_all(self, offers: Sequence[Offer], rng: np.random.Generator) -> list[OfferReply]:
+        """One round's offers to this mentor, answered together: each passes the trust and
+        availability checks and Alg. 2 on its own, and of those it would accept the mentor
+        takes the best one — the highest value of its two-phase re-plan at its state,
+        payment included (ties: the world's order) — and answers the others ``busy``. It
+        sells one visit per game: once it accepted, every later offer is ``busy``."""
+        replies: list[OfferReply | None] = []
+        acceptable: list[tuple[float, int, Decision]] = []
+        for i, offer in enumerate(offers):
+            early = self._screen(offer, rng)
+            if early is not None:
+                replies.append(OfferReply(offer, False, early))
+                continue
+            decision = self._decide(offer, rng)
+            if not decision.accept:
+                replies.append(OfferReply(offer, False, Reason.PRICE_TOO_LOW))
+                continue
+            replies.append(None)
+            acceptable.append((decision.value, -i, decision))
+        chosen = -1
+        if acceptable:
+            _, neg_index, decision = max(acceptable, key=lambda x: (x[0], x[1]))
+            chosen = -neg_index
+            best = offers[chosen]
+            self.plan = _Plan(best.contract_id, best.cell, decision)
+        taken = OfferReply  # acceptable: the chosen one is accepted, the others busy
+        return [
+            r if r is not None
+            else taken(o, True, Reason.ACCEPTED) if i == chosen
+            else taken(o, False, Reason.BUSY)
+            for i, (o, r) in enumerate(zip(offers, replies, strict=True))
+        ]  # fmt: skip
+
+    def _screen(self, offer: Offer, rng: np.random.Generator) -> Reason | None:
+        """Why an offer is declined before Alg. 2 (None: it goes to Alg. 2)."""
         if not self.settings.responds:
-            return OfferReply(offer, False, Reason.IGNORES_OFFERS)
+            return Reason.IGNORES_OFFERS
         if self._invalid(offer):  # the world forwards only valid offers: a defence in depth
-            return OfferReply(offer, False, Reason.INVALID)
+            return Reason.INVALID
         if self.plan is not None:
-            return OfferReply(offer, False, Reason.BUSY)
+            return Reason.BUSY
         if not self.trust.will_negotiate(offer.observer, rng):
-            return OfferReply(offer, False, Reason.DISTRUST)
+            return Reason.DISTRUST
+        return None
+
+    def _decide(self, offer: Offer, rng: np.random.Generator) -> Decision:
+        """Alg. 2: re-plan with the payment on the offer's cell, then rollouts (or exact)."""
         m = self.model
         target = (np.arange(m.n_states) % m.n_cells) == offer.cell
         decision = decide(
@@ -93,10 +135,7 @@ class MentorRole:
             policy0=self.learner.policy,
         )
         self.last_reach = decision.reach
-        if not decision.accept:
-            return OfferReply(offer, False, Reason.PRICE_TOO_LOW)
-        self.plan = _Plan(offer.contract_id, offer.cell, decision)
-        return OfferReply(offer, True, Reason.ACCEPTED)
+        return decision
 
     def action(self, s: int) -> int | None:
         """The demonstration's action at ``s``, or None once the cell has been passed."""

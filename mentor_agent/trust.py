@@ -54,9 +54,15 @@ from typing import ClassVar, TypedDict
 
 import numpy as np
 
-from mdp.registry import REGISTRY
-from protocol.errors import LocalProtocolError, check_int, check_name, check_probability
-from protocol.negotiation import TERMINAL_STATES, State, Strategy, make_strategy
+from mdp.registry import REGISTRY, PluginError
+from protocol.errors import (
+    InvalidValueError,
+    LocalProtocolError,
+    check_int,
+    check_name,
+    check_probability,
+)
+from protocol.negotiation import TERMINAL_STATES, AxelrodPlay, State, Strategy, make_strategy
 
 __all__ = [
     "AlwaysTrust",
@@ -283,3 +289,52 @@ class TrustBook:
         """Forget every observer (a new experiment condition)."""
         self._histories.clear()
         self._players.clear()
+
+
+# ------------------------------------------------------------- axelrod's players
+
+
+class AxelrodTrust(TrustStrategy):
+    """An ``axelrod`` strategy as trust (``trust = "axelrod:TitForTat"``).
+
+    A round per mark of the history: a settled contract is (C, the observer's move: C
+    if HONORED, D if CHEATED); a refusal for distrust is (D, C). The player's next move C
+    negotiates, D refuses (reason ``distrust``).
+    """
+
+    name: ClassVar[str] = "axelrod"
+    axelrod_strategy: ClassVar[str] = "TitForTat"
+
+    def __init__(self) -> None:
+        self._play = AxelrodPlay(self.axelrod_strategy)
+
+    @property
+    def classifier(self) -> TrustClassifier:
+        """Axelrod's memory and stochasticity; retaliation and forgiveness probed on the
+        canonical histories (a cheat; a cheat then up to 10 refusals)."""
+        rng = np.random.default_rng(0)
+        punished = not self.will_negotiate([State.CHEATED], rng)
+        forgives = any(
+            self.will_negotiate([State.CHEATED, *[State.REJECTED] * k], rng) for k in range(11)
+        )
+        depth = self._play.classifier.get("memory_depth", math.inf)
+        return TrustClassifier(memory_depth=float(depth),
+                               stochastic=bool(self._play.classifier.get("stochastic")),
+                               retaliates=punished, forgives=forgives)  # fmt: skip
+
+    def will_negotiate(self, history: Sequence[State], rng: np.random.Generator) -> bool:
+        own = [move is not State.REJECTED for move in history]
+        other = [move is not State.CHEATED for move in history]
+        return self._play.cooperates(own, other, rng)
+
+
+def _axelrod_trust(strategy: str) -> type[AxelrodTrust]:
+    try:
+        AxelrodPlay(strategy)
+    except InvalidValueError as err:
+        raise PluginError(KIND, f"axelrod:{strategy}", str(err)) from None
+    attrs = {"axelrod_strategy": strategy, "__doc__": f"axelrod's {strategy} as trust."}
+    return type(f"Axelrod{strategy}Trust", (AxelrodTrust,), attrs)
+
+
+REGISTRY.prefix(KIND, "axelrod", _axelrod_trust)

@@ -44,9 +44,9 @@ from typing import ClassVar, TypedDict
 
 import numpy as np
 
-from mdp.registry import REGISTRY
+from mdp.registry import REGISTRY, PluginError
 from protocol.errors import InvalidValueError, check_int, check_probability, check_real
-from protocol.negotiation import Strategy, make_strategy
+from protocol.negotiation import AxelrodPlay, Strategy, make_strategy
 
 __all__ = [
     "AlwaysCheat",
@@ -228,3 +228,51 @@ def make(name: str, **params: object) -> HonestyStrategy:
     if not isinstance(strategy, HonestyStrategy):
         raise TypeError(f"{KIND} {name!r} built {strategy!r}, not a HonestyStrategy")
     return strategy
+
+
+# ------------------------------------------------------------- axelrod's players
+
+
+class AxelrodHonesty(HonestyStrategy):
+    """An ``axelrod`` strategy as honesty (``honesty = "axelrod:TitForTat"``).
+
+    A round per payment decision with this mentor: the observer's move C if it paid, D
+    if it cheated; the mentor's C (it demonstrated: a payment falls due only then). The
+    player's next move C pays, D cheats.
+    """
+
+    name: ClassVar[str] = "axelrod"
+    axelrod_strategy: ClassVar[str] = "TitForTat"
+
+    def __init__(self) -> None:
+        self._play = AxelrodPlay(self.axelrod_strategy)
+
+    @property
+    def classifier(self) -> HonestyClassifier:
+        """Axelrod's memory and stochasticity; ``cheats`` probed over the first 20
+        decisions against a mentor that always demonstrates."""
+        rng = np.random.default_rng(0)
+        history: list[bool] = []
+        for _ in range(20):
+            history.append(self._play.cooperates(history, [True] * len(history), rng))
+        depth = self._play.classifier.get("memory_depth", float("inf"))
+        return HonestyClassifier(memory_depth=float(depth),
+                                 stochastic=bool(self._play.classifier.get("stochastic")),
+                                 cheats=not all(history), uses_horizon=False,
+                                 uses_value=False)  # fmt: skip
+
+    def will_pay(self, context: PaymentContext, rng: np.random.Generator) -> bool:
+        own = list(context.history)
+        return self._play.cooperates(own, [True] * len(own), rng)
+
+
+def _axelrod_honesty(strategy: str) -> type[AxelrodHonesty]:
+    try:
+        AxelrodPlay(strategy)
+    except InvalidValueError as err:
+        raise PluginError(KIND, f"axelrod:{strategy}", str(err)) from None
+    attrs = {"axelrod_strategy": strategy, "__doc__": f"axelrod's {strategy} as honesty."}
+    return type(f"Axelrod{strategy}Honesty", (AxelrodHonesty,), attrs)
+
+
+REGISTRY.prefix(KIND, "axelrod", _axelrod_honesty)

@@ -24,27 +24,48 @@ rule), so wide selectors get nothing (tests/test_acl.py probes every subject wit
 matrix of concrete keys and wildcards). :func:`write_deployment` writes the files for
 one run (the user dictionary and one Zenoh config per process); ``ail run --secure``
 uses them, as does a deployment by hand (``ail acl``).
+
+Across hosts, add ``tls``: the endpoint becomes ``tls/HOST:PORT``, the run gets its own CA
+(``protocol.tls``) and every link is mutually authenticated and encrypted, so passwords
+and payloads do not cross the network in clear and a client logs in only to the run's
+router. The login stays on top of the certificate (defence in depth: a stolen key file
+alone is not a login, a stolen password alone does not open a link), and each subject of
+the access control names both: a process whose certificate and login disagree matches no
+subject and is allowed nothing.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import secrets
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
-from protocol import keys
+from protocol import codec, keys
 from protocol.errors import InvalidValueError
 from protocol.messages import Kind
 from protocol.zconfig import check_endpoint
 
-__all__ = ["WATCHER", "WORLD", "access_control", "write_deployment"]
+if TYPE_CHECKING:
+    from protocol.tls import KeyType
+
+__all__ = [
+    "WATCHER",
+    "WORLD",
+    "TLSUnavailableError",
+    "access_control",
+    "check_tls_available",
+    "tls_endpoint",
+    "write_deployment",
+]
 
 WORLD: Final = "world"
 WATCHER: Final = "watcher"
-RESERVED: Final = (WORLD, WATCHER)
+ROUTER: Final = "router"  # the router's config (and certificate) when it runs on its own
+RESERVED: Final = (WORLD, WATCHER, ROUTER)
 Grant = tuple[str, tuple[str, ...], tuple[str, ...]]
 """(flow, messages, key expressions): what one rule allows."""
 
@@ -109,9 +130,16 @@ def _watcher_grants(run: str) -> list[Grant]:
     ]
 
 
-def access_control(run: str, agents: Mapping[str, Kind]) -> dict[str, object]:
+def access_control(
+    run: str, agents: Mapping[str, Kind], *, certificates: bool = False
+) -> dict[str, object]:
     """The ``access_control`` block of the router of ``run`` (user names are the agents'
-    names, plus :data:`WORLD` and :data:`WATCHER`): deny by default, allow per subject."""
+    names, plus :data:`WORLD` and :data:`WATCHER`): deny by default, allow per subject.
+
+    With ``certificates`` (TLS links with client certificates), a subject is the user
+    name *and* the certificate's common name (Zenoh matches a subject only if every
+    attribute it lists matches), so one process's certificate with another's password
+    gets nothing."""
     seats = _check_agents(agents)
     keys.check_name("run", run)
     grants = {WORLD: _world_grants(run), WATCHER: _watcher_grants(run)}
@@ -129,22 +157,99 @@ def access_control(run: str, agents: Mapping[str, Kind]) -> dict[str, object]:
         "enabled": True,
         "default_permission": "deny",
         "rules": rules,
-        "subjects": [{"id": f"user-{u}", "usernames": [u]} for u in grants],
+        "subjects": [
+            {
+                "id": f"user-{u}",
+                "usernames": [u],
+                **({"cert_common_names": [u]} if certificates else {}),
+            }
+            for u in grants
+        ],
         "policies": policies,
     }
 
 
+MAX_LINK_MESSAGE_BYTES = 2 * codec.MAX_MESSAGE_BYTES  # the envelope and Zenoh's framing
+
+
 def _config(
-    mode: str, endpoints_key: str, endpoint: str, usrpwd: dict[str, str]
+    mode: str,
+    endpoints_key: str,
+    endpoint: str,
+    usrpwd: dict[str, str],
+    tls: dict[str, object] | None = None,
 ) -> dict[str, object]:
     """One process's Zenoh config: its mode, its one endpoint, no multicast scouting,
-    its login."""
+    its login (and its TLS link settings), and a cap on what one message may be: no
+    protocol message exceeds ``codec.MAX_MESSAGE_BYTES``, so a link refuses (and closes
+    on) anything much larger before it is buffered, instead of Zenoh's 1 GiB default."""
+    link: dict[str, object] = {"rx": {"max_message_size": MAX_LINK_MESSAGE_BYTES}}
+    transport: dict[str, object] = {"auth": {"usrpwd": usrpwd}, "link": link}
+    if tls is not None:
+        link["tls"] = tls
     return {
         "mode": mode,
         endpoints_key: {"endpoints": [endpoint]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": usrpwd}},
+        "transport": transport,
     }
+
+
+class TLSUnavailableError(RuntimeError):
+    """TLS was asked for but the ``cryptography`` package (extra ``tls``) is missing."""
+
+    def __init__(self) -> None:
+        super().__init__(
+            "TLS certificates need the 'cryptography' package: pip install 'active-imitation[tls]'"
+        )
+
+
+def check_tls_available() -> None:
+    """Nothing if certificates can be made here, else :class:`TLSUnavailableError`
+    (before a run starts any process)."""
+    try:
+        import protocol.tls  # noqa: F401
+    except ModuleNotFoundError as err:
+        if (err.name or "").partition(".")[0] != "cryptography":
+            raise
+        raise TLSUnavailableError from None
+
+
+def tls_endpoint(endpoint: str) -> str:
+    """``tls/HOST:PORT`` for ``tcp/HOST:PORT`` or ``tls/HOST:PORT`` (a suffix kept).
+
+    HOST is what every client connects to and what the server certificate names, so it
+    must be a host the clients can reach: not an unspecified address (``0.0.0.0``), and
+    not an IPv6 literal, which Zenoh 1.10's TLS client fails to connect to (it checks
+    ``[::1]`` as a DNS name: give a DNS name of the host instead)."""
+    check_endpoint(endpoint, field="endpoint")
+    proto, _, rest = endpoint.partition("/")
+    if proto not in ("tcp", "tls"):
+        raise InvalidValueError("deployment", "endpoint", "tcp/HOST:PORT or tls/HOST:PORT "
+                                "for TLS", endpoint)  # fmt: skip
+    host = _tls_host(rest)
+    if host.startswith("["):  # its client passes "[::1]" to rustls as a DNS name: refused
+        expected = "an IPv4 address or a DNS name (Zenoh 1.10's TLS client takes no [IPv6])"
+        raise InvalidValueError("deployment", "endpoint", expected, host)
+    if _unspecified(host):
+        expected = "the host the clients connect to (the certificate names it), not 0.0.0.0"
+        raise InvalidValueError("deployment", "endpoint", expected, host)
+    return f"tls/{rest}"
+
+
+def _unspecified(host: str) -> bool:
+    """``0.0.0.0``: listen on every interface, name none."""
+    try:
+        return ipaddress.ip_address(host).is_unspecified
+    except ValueError:
+        return False  # a DNS name
+
+
+def _tls_host(address: str) -> str:
+    """The HOST of ``HOST:PORT[?metadata][#config]`` (IPv6 in brackets)."""
+    for sep in "?#":
+        address = address.partition(sep)[0]
+    return address.rpartition(":")[0]
 
 
 def _write(path: Path, text: str) -> Path:
@@ -162,6 +267,10 @@ def write_deployment(
     directory: Path,
     *,
     passwords: Mapping[str, str] | None = None,
+    tls: bool = False,
+    key_type: KeyType = "ec-p256",
+    router: bool = False,
+    mounted_at: str | None = None,
 ) -> dict[str, Path]:
     """Write one run's credentials and Zenoh configs into ``directory``.
 
@@ -169,10 +278,28 @@ def write_deployment(
     :func:`access_control`; every agent and the watcher is a client connecting to it
     with its own password (fresh random ones unless ``passwords`` gives them). Returns
     the config file of each process: ``{"world": ..., <agent>: ..., "watcher": ...}``.
+
+    With ``router``, a router process of its own (``ail router``, or ``eclipse/zenoh``)
+    holds the dictionary and the access control (``router.json5``), and the world is a
+    client too, logged in as :data:`WORLD` (its subject's rules are the same). Files
+    name each other by ``mounted_at`` (the folder as the processes see it, e.g. a
+    container's mount point) instead of ``directory``'s own path.
+
+    With ``tls``, the endpoint is :func:`tls_endpoint` of ``endpoint``, a fresh run CA
+    signs the world's server certificate and a client certificate per other process
+    (``protocol.tls``, keys of ``key_type``), every link requires both sides'
+    certificates (``enable_mtls``) and the access control binds each subject to its
+    certificate's name too; :class:`TLSUnavailableError` without ``cryptography``.
     """
     names = _check_agents(agents)
     keys.check_name("run", run)
     check_endpoint(endpoint, field="endpoint")
+    if tls:
+        check_tls_available()
+        endpoint = tls_endpoint(endpoint)
+    elif endpoint.startswith("tls/"):
+        raise InvalidValueError("deployment", "endpoint", "tcp/HOST:PORT (a tls/ endpoint "
+                                "needs tls=True: certificates)", endpoint)  # fmt: skip
     users = (WORLD, *names, WATCHER)
     given = dict(passwords or {})
     pw = {u: given.get(u) or secrets.token_hex(16) for u in users}
@@ -183,12 +310,44 @@ def write_deployment(
                 type(p).__name__,
             )  # fmt: skip
     directory.mkdir(parents=True, exist_ok=True)
+
+    def seen_as(path: Path) -> str:
+        return f"{mounted_at.rstrip('/')}/{path.name}" if mounted_at else str(path.resolve())
+
+    server = ROUTER if router else WORLD
+    clients = (*((WORLD,) if router else ()), *names, WATCHER)
+    links = _tls_links(directory, run, endpoint, server, clients, key_type, seen_as) if tls else {}
     dictionary = _write(directory / "users.txt", "".join(f"{u}:{pw[u]}\n" for u in users))
-    usrpwd = {"user": WORLD, "password": pw[WORLD], "dictionary_file": str(dictionary.resolve())}
-    world = _config("router", "listen", endpoint, usrpwd)
-    world["access_control"] = access_control(run, names)
-    out = {WORLD: _write(directory / f"{WORLD}.json5", json.dumps(world, indent=2))}
-    for u in (*names, WATCHER):
-        conf = _config("client", "connect", endpoint, {"user": u, "password": pw[u]})
+    usrpwd = {"dictionary_file": seen_as(dictionary)}
+    if not router:  # the world's own login, were it to connect to another router
+        usrpwd = {"user": WORLD, "password": pw[WORLD], **usrpwd}
+    hub = _config("router", "listen", endpoint, usrpwd, links.get(server))
+    hub["access_control"] = access_control(run, names, certificates=tls)
+    out = {server: _write(directory / f"{server}.json5", json.dumps(hub, indent=2))}
+    for u in clients:
+        login = {"user": u, "password": pw[u]}
+        conf = _config("client", "connect", endpoint, login, links.get(u))
         out[u] = _write(directory / f"{u}.json5", json.dumps(conf, indent=2))  # JSON5 reads JSON
     return out
+
+
+def _tls_links(
+    directory: Path, run: str, endpoint: str, server: str, clients: tuple[str, ...],
+    key_type: KeyType, seen_as: Callable[[Path], str],
+) -> dict[str, dict[str, object]]:  # fmt: skip
+    """Each process's ``transport/link/tls`` block, with the certificates it names."""
+    from protocol.tls import write_certificates
+
+    host = _tls_host(endpoint.partition("/")[2])
+    made = write_certificates(directory, run, server, host, clients, key_type=key_type)
+    ca = seen_as(made.ca)
+    cert, key = made.certificates[server]
+    links: dict[str, dict[str, object]] = {
+        server: {"root_ca_certificate": ca, "listen_certificate": seen_as(cert),
+                 "listen_private_key": seen_as(key), "enable_mtls": True},
+    }  # fmt: skip
+    for c in clients:
+        cert, key = made.certificates[c]
+        links[c] = {"root_ca_certificate": ca, "connect_certificate": seen_as(cert),
+                    "connect_private_key": seen_as(key), "enable_mtls": True}  # fmt: skip
+    return links

@@ -424,3 +424,54 @@ def make_strategy(kind: str, name: str, **params: object) -> Strategy:
             )
             raise InvalidValueError(name, key, expected, value)
     return cls(**params)
+
+
+# ------------------------------------------------------------- axelrod's players
+
+
+_SOURCE_KEYS = ("inspects_source", "manipulates_source", "manipulates_state")
+
+
+class AxelrodPlay:
+    """One of the ``axelrod`` package's strategies asked for its next move.
+
+    Our histories become its C/D rounds: the player's own moves and its opponent's, one
+    pair per round (the caller decides what a round is: ``mentor_agent.trust`` and
+    ``observer_agent.honesty``). A fresh player replays the rounds, then moves; a
+    stochastic one is seeded from the caller's generator first, so a run stays a pure
+    function of its master seed.
+    """
+
+    def __init__(self, strategy: str) -> None:
+        try:
+            import axelrod  # the optional extra "axelrod"
+        except ImportError:
+            raise InvalidValueError(
+                "axelrod", "strategy",
+                "the axelrod package (pip install 'active-imitation[axelrod]')", strategy,
+            ) from None  # fmt: skip
+        cls = getattr(axelrod, strategy, None)
+        if not (isinstance(cls, type) and issubclass(cls, axelrod.Player)):
+            raise InvalidValueError("axelrod", "strategy", "an axelrod.Player class name", strategy)
+        self.classifier: dict[str, Any] = dict(cls.classifier)  # type: ignore[attr-defined]
+        if any(self.classifier.get(k) for k in _SOURCE_KEYS):
+            raise InvalidValueError("axelrod", "strategy", "a strategy that does not inspect or "
+                                    "manipulate its opponent", strategy)  # fmt: skip
+        self.strategy = strategy
+        self._cls = cls
+        self._holder = axelrod.Cooperator  # the opponent: only its history is read
+        self._C, self._D = axelrod.Action.C, axelrod.Action.D
+
+    def cooperates(self, own: list[bool], other: list[bool], rng: Any) -> bool:
+        """Whether the player's next move is C, after rounds ``own[i]`` / ``other[i]``
+        (True = C) were played."""
+        if len(own) != len(other):
+            raise ValueError("both players' histories must have one move per round")
+        player, opponent = self._cls(), self._holder()
+        if self.classifier.get("stochastic"):
+            player.set_seed(int(rng.integers(2**31 - 1)))
+        for mine, theirs in zip(own, other, strict=True):
+            m, t = (self._C if mine else self._D), (self._C if theirs else self._D)
+            player.update_history(m, t)
+            opponent.update_history(t, m)
+        return bool(player.strategy(opponent) == self._C)

@@ -211,6 +211,9 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         default=False,
         help="multicast scouting (default: off; --no-multicast is the default)",
     )
+    g.add_argument(  # zenoh-python's examples spell it so
+        "--no-multicast-scouting", dest="multicast", action="store_false", help=argparse.SUPPRESS
+    )
     g.add_argument(
         "--lease-ms",
         type=_lease_arg,

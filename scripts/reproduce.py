@@ -10,6 +10,7 @@ For each experiment: ``ail sim`` with the paper's counts (the TOML's), the claim
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -26,13 +27,14 @@ def main() -> int:
     ap.add_argument("experiments", nargs="*", default=list(ALL))
     ap.add_argument("--out", type=Path, default=Path("results/reproduce"))
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
     args = ap.parse_args()
     failed = 0
     for name in args.experiments:
         cfg = load_experiment(name)
         out = args.out / name
         t0 = time.perf_counter()
-        run_experiment(cfg, out, show_progress=False, mode="force")
+        run_experiment(cfg, out, show_progress=False, mode="force", jobs=args.jobs)
         dt = time.perf_counter() - t0
         claims = check(out)
         failed += sum(not c.holds for c in claims)

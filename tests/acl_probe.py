@@ -24,7 +24,7 @@ from typing import Any
 import zenoh
 
 from protocol import keys
-from protocol.acl import WATCHER, WORLD
+from protocol.acl import ROUTER, WATCHER, WORLD
 from protocol.zconfig import open_session, zenoh_config
 
 RUN = "acl-probe"
@@ -150,8 +150,10 @@ class Net:
 
 @contextmanager
 def network(files: dict[str, Path]) -> Iterator[Net]:
-    """The router (from the world's config) and one client session per subject."""
-    with open_session(zenoh_config(config_file=str(files[WORLD]))) as router:
+    """The router (from the world's config, or the router's own when it runs apart) and
+    one client session per subject."""
+    hub = files.get(ROUTER, files[WORLD])
+    with open_session(zenoh_config(config_file=str(hub))) as router:
         clients = {s: zenoh.open(zenoh_config(config_file=str(files[s]))) for s in SUBJECTS}
         net = Net(router, clients)
 
@@ -232,6 +234,9 @@ def probe(net: Net, subject: str, action: str, selector: str) -> list[Outcome]:
         for key in k.values():
             net.router.put(key, b"probe")
         net.sync(subject)
+        # the samples are in, but the callback runs on its own thread: a needed one may
+        # still be on its way to ``got`` (on a loaded machine)
+        _wait_for([key for key in k.values() if expected(subject, action, selector, key)], got)
         sub.undeclare()
         for key in k.values():
             outcome(key, key in got)
@@ -239,29 +244,54 @@ def probe(net: Net, subject: str, action: str, selector: str) -> list[Outcome]:
         q = s.declare_queryable(selector, lambda x: _answer(x, subject))
         net.sync(subject)
         for key in k.values():
-            answers = [r.ok.payload.to_bytes() for r in net.router.get(
-                key, timeout=1.0, target=zenoh.QueryTarget.ALL,
-                consolidation=zenoh.ConsolidationMode.NONE) if r.ok is not None]  # fmt: skip
-            outcome(key, subject.encode() in answers)
+            answered = _served(net, key, subject, 1.0)
+            if not answered and expected(subject, action, selector, key):  # give it time
+                answered = _served(net, key, subject, WAIT_S)
+            outcome(key, answered)
         q.undeclare()
     else:  # liveliness_subscribe / liveliness_query: which tokens does it learn of
         others = standins()
         tokens = [net.router.liveliness().declare_token(key) for key in others.values()]
         seen: list[str] = []
+        targets = (k["alive/world"], *others.values())
+        needed = [key for key in targets if expected(subject, action, selector, key)]
         if action == "liveliness_subscribe":
             sub = s.liveliness().declare_subscriber(
                 selector, lambda x: seen.append(str(x.key_expr)), history=True
             )
             net.sync(subject)
+            _wait_for(needed, seen)  # (its callback's thread, as for a subscriber)
             sub.undeclare()
         else:
-            replies = s.liveliness().get(selector, timeout=1.0)
-            seen += [str(r.ok.key_expr) for r in replies if r.ok is not None]
+            # a needed token missing: ask again (right after other tokens of the router
+            # went, one query in thirty here missed the world's, for a moment)
+            deadline = time.monotonic() + WAIT_S
+            while True:
+                replies = s.liveliness().get(selector, timeout=1.0)
+                seen += [str(r.ok.key_expr) for r in replies if r.ok is not None]
+                if all(key in seen for key in needed) or time.monotonic() > deadline:
+                    break
+                time.sleep(0.01)
         for t in tokens:
             t.undeclare()
-        for key in (k["alive/world"], *others.values()):
+        for key in targets:
             outcome(key, key in seen)
     return out
+
+
+def _wait_for(needed: list[str], got: list[str]) -> None:
+    """Until every key of ``needed`` is in ``got`` (filled by a callback), or WAIT_S."""
+    deadline = time.monotonic() + WAIT_S
+    while any(key not in got for key in needed) and time.monotonic() < deadline:
+        time.sleep(0.005)
+
+
+def _served(net: Net, key: str, subject: str, timeout: float) -> bool:
+    """Whether the router's query on ``key`` reached ``subject``'s queryable."""
+    answers = [r.ok.payload.to_bytes() for r in net.router.get(
+        key, timeout=timeout, target=zenoh.QueryTarget.ALL,
+        consolidation=zenoh.ConsolidationMode.NONE) if r.ok is not None]  # fmt: skip
+    return subject.encode() in answers
 
 
 def _answer(query: zenoh.Query, subject: str) -> None:

@@ -168,7 +168,8 @@ def run_sim(experiment: str | Path, out: Path, *args: str) -> None:
     """``ail sim`` in this process (fast: no network)."""
     from ail.cli import main
 
-    code = main(["sim", str(experiment), "--out", str(out), "--quiet", *args])
+    jobs = [] if "--jobs" in args else ["--jobs", "1"]  # no worker pool for a short run
+    code = main(["sim", str(experiment), "--out", str(out), "--quiet", *jobs, *args])
     assert code == 0, f"ail sim {experiment} exited {code}"
 
 

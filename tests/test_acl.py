@@ -60,12 +60,14 @@ def test_a_password_with_a_colon_is_refused(tmp_path: Path) -> None:
 # ------------------------------------------------------------------ enforcement
 
 
+@pytest.mark.parametrize("router", [False, True], ids=["world-as-router", "router-apart"])
 def test_every_probe_of_the_matrix_gets_what_its_role_needs_and_nothing_else(
-    tmp_path: Path,
+    tmp_path: Path, router: bool
 ) -> None:
     """Every subject × action × key expression, concrete keys and wildcards alike
-    (``**``, ``ail/*/...``, ``ail/<run>/**``, ...), against real sessions."""
-    files = write_deployment(acl_probe.RUN, SEATS, free_tcp_endpoint(), tmp_path)
+    (``**``, ``ail/*/...``, ``ail/<run>/**``, ...), against real sessions; the same policy
+    whether the world is the router or a router runs apart (``ail acl --router``)."""
+    files = write_deployment(acl_probe.RUN, SEATS, free_tcp_endpoint(), tmp_path, router=router)
     outcomes = acl_probe.run_matrix(files)
     assert len(outcomes) > 3000
     needed = [o for o in outcomes if o.allowed]
@@ -132,6 +134,35 @@ def test_a_wrong_password_does_not_open_a_session(tmp_path: Path) -> None:
             pass  # the right password opens a session
         with pytest.raises(zenoh.ZError):
             zenoh.open(zenoh_config(config_file=str(bad)))
+
+
+def test_the_router_refuses_a_message_larger_than_any_protocol_message(tmp_path: Path) -> None:
+    """An agent publishing 20 MiB on its own act key (allowed: its key) gets nothing
+    through: every link caps a message at twice the codec's 8 MiB; a small put passes."""
+    import threading
+
+    from protocol import codec, keys
+    from protocol.acl import MAX_LINK_MESSAGE_BYTES
+
+    assert MAX_LINK_MESSAGE_BYTES < 20 * 2**20
+    files = write_deployment(acl_probe.RUN, SEATS, free_tcp_endpoint(), tmp_path)
+    got: list[int] = []
+    arrived = threading.Event()
+
+    def on_act(sample: zenoh.Sample) -> None:
+        got.append(len(sample.payload.to_bytes()))
+        arrived.set()
+
+    key = keys.act(acl_probe.RUN, "observer")
+    with open_session(zenoh_config(config_file=str(files[WORLD]))) as world:
+        sub = world.declare_subscriber(keys.act_all(acl_probe.RUN), on_act)
+        with open_session(zenoh_config(config_file=str(files["observer"]))) as agent:
+            pub = agent.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            pub.put(b"x" * (20 * 2**20))
+            pub.put(b"small")  # after the big one: its arrival says the big one was refused
+            assert arrived.wait(10.0) or got, "nothing arrived at all"
+        sub.undeclare()
+    assert max(got, default=0) < codec.MAX_MESSAGE_BYTES, got
 
 
 def test_ail_acl_writes_a_deployment(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

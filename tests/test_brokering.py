@@ -299,3 +299,64 @@ def test_missing_and_surplus_answers() -> None:
         ("obs_b-m1-g0", False, Reason.TIMEOUT),
     ]
     assert [e.reason for e in events if isinstance(e, BadMessage)] == ["1 answers to 2 offers"]
+
+
+# ------------------------------------------------- a real mentor takes the best offer
+
+LANE = CORRIDOR.replace("OM.G", "M....G\n    O.....").replace("1x4 corridor", "2x6 lane")
+
+
+def real_mentor() -> tuple[Brain, int]:
+    """The shipped agent as a pure mentor (exact Alg. 2) on the lane, welcomed; its
+    start state. Its own route runs east along the top row to G (deterministic moves)."""
+    from agent.brain import build_agent
+    from ail.config import AgentConfig, ExperimentConfig
+    from ail.session import welcomes
+
+    mentor = AgentConfig(name="mentor", kind=MEN, mentor=msgspec.convert(
+        {"acceptance": "exact"}, type=type(AgentConfig(name="x", kind=MEN).mentor)))  # fmt: skip
+    agents = (AgentConfig(name="obs_a", kind=OBS, role="observer"),
+              AgentConfig(name="obs_b", kind=OBS, role="observer"), mentor)  # fmt: skip
+    domain = parse_map(LANE)
+    cfg = ExperimentConfig(name="lane", domain="lane", games=1, agents=agents, gamma=GAMMA)
+    brain = build_agent(mentor)
+    brain.welcome(welcomes(cfg, domain, agents, "run", 1)["mentor"])
+    (s_m,) = domain.starts("mentor")[0]
+    return brain, int(s_m)
+
+
+def proposal(s_m: int, *terms: tuple[str, int, float]) -> Proposals:
+    """Offers of (observer, cell, price) for visits of top-row cells, in this order."""
+    offers = tuple(
+        Offer(f"{o}-c{cell}", 0, o, "mentor", 6 + cell, cell, s_m, price, 0)
+        for o, cell, price in terms
+    )  # s = the observer's state on the bottom row below the cell: any valid state
+    return Proposals("run", 0, offers)
+
+
+@pytest.mark.parametrize(
+    ("terms", "winner"),
+    [
+        # the same cell: the higher payment is worth more (γ^k·p with the same k)
+        ((("obs_a", 3, 0.5), ("obs_b", 3, 2.0)), "obs_b-c3"),
+        ((("obs_b", 3, 2.0), ("obs_a", 3, 0.5)), "obs_b-c3"),
+        # the same price: the cell reached first is worth more (γ^1·p > γ^3·p)
+        ((("obs_a", 3, 1.0), ("obs_b", 1, 1.0)), "obs_b-c1"),
+        # equal worth: the world's order decides
+        ((("obs_a", 2, 1.0), ("obs_b", 2, 1.0)), "obs_a-c2"),
+    ],
+)
+def test_a_mentor_takes_the_best_acceptable_offer_of_a_round(
+    terms: tuple[tuple[str, int, float], ...], winner: str
+) -> None:
+    """Both offers are for cells on the mentor's own route (it accepts either); it takes
+    the one whose two-phase re-plan is worth most and answers the other busy."""
+    brain, s_m = real_mentor()
+    brain.game_start(GameStart("run", 0, {"obs_a": 6, "obs_b": 7, "mentor": s_m}))
+    replies = brain.answer_offers(proposal(s_m, *terms))
+    got = {r.offer.contract_id: (r.accepted, r.reason) for r in replies}
+    assert got[winner] == (True, Reason.ACCEPTED)
+    assert [v for k, v in got.items() if k != winner] == [(False, Reason.BUSY)]
+    # and it stays sold for the rest of the game
+    (again,) = brain.answer_offers(proposal(s_m, ("obs_a", 4, 9.0)))
+    assert (again.accepted, again.reason) == (False, Reason.BUSY)

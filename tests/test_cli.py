@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -167,3 +168,28 @@ def live_children() -> list[int]:
     from conftest import children_of
 
     return children_of(os.getpid())
+
+
+def test_version_list_and_every_subcommand_describes_itself(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from importlib.metadata import version
+
+    from ail.cli import build_parser
+
+    with pytest.raises(SystemExit) as exc:
+        run(["--version"])
+    assert (
+        exc.value.code == 0
+        and capsys.readouterr().out.strip() == f"ail {version('active-imitation')}"
+    )
+    with pytest.raises(SystemExit) as exc:
+        run(["list", "foo"])
+    assert exc.value.code == 2 and "invalid choice: 'foo'" in capsys.readouterr().err
+    assert run(["list", "experiment"]) == 0
+    shown = capsys.readouterr().out
+    assert "fig2b" in shown and "side_payments, control" in shown and "maze12" in shown
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in sub.choices.items():
+        assert command.description, f"ail {name} --help has no description"

@@ -5,6 +5,7 @@ Debian's docker-compose (v1) validates and lists a compose file without an engin
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -45,16 +46,53 @@ def test_router_image_is_pinned_to_the_python_package_version() -> None:
     assert tag == version("eclipse-zenoh")
 
 
-def test_every_process_connects_to_the_router_in_client_mode() -> None:
+def commands() -> dict[str, list[str]]:
+    """Every service's command, as words."""
     text = compose("config")
-    commands = re.findall(r"command:\n((?:\s+- .+\n)+)", text)
-    assert len(commands) == 4  # router, world, observer, mentor
-    runs = set()
-    for block in commands:
-        words = [w.strip().strip("'\"") for w in re.findall(r"- (.+)", block)]
-        if words[0] in ("world", "observer", "mentor"):
-            i = words.index("--connect")
-            assert words[i + 1] == "tcp/router:7447"
-            assert words[words.index("--mode") + 1] == "client"
-            runs.add(words[words.index("--run") + 1])
-    assert runs == {"compose"}
+    blocks = re.findall(r"^  (\w+):\n(?:    .*\n)*?    command:\n((?:\s+- .+\n)+)", text, re.M)
+    return {name: [w.strip().strip("'\"") for w in re.findall(r"- (.+)", block)]
+            for name, block in blocks}  # fmt: skip
+
+
+def test_every_process_logs_in_to_the_router_with_the_config_ail_acl_writes(
+    tmp_path: Path,
+) -> None:
+    """The comment's ``ail acl ... --router --mounted-at /secrets`` writes a config per
+    service; each service reads its own at the mount; every process but the router is a
+    client of tcp/router:7447 with its own login, and the router holds the policy."""
+    from protocol.acl import write_deployment
+
+    cfg = load_experiment("fig2b")
+    seats = {a.name: a.kind for a in cfg.agents}
+    files = write_deployment("compose", seats, "tcp/router:7447", tmp_path, router=True,
+                             mounted_at="/secrets")  # fmt: skip
+    cmds = commands()
+    assert set(cmds) == {"router", "world", *seats}
+    assert cmds["router"] == ["-c", "/secrets/router.json5"]
+    for name, words in cmds.items():
+        if name == "router":
+            continue
+        assert words[words.index("--config") + 1] == f"/secrets/{name}.json5"
+        assert words[words.index("--run") + 1] == "compose"
+        conf = json.loads(files[name].read_text())
+        assert (conf["mode"], conf["connect"]["endpoints"]) == ("client", ["tcp/router:7447"])
+        assert conf["transport"]["auth"]["usrpwd"]["user"] == name
+    router = json.loads(files["router"].read_text())
+    assert router["access_control"]["default_permission"] == "deny"
+    assert router["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/secrets/users.txt"
+    assert (
+        "ail acl fig2b --run compose --listen tcp/router:7447 --router --out secrets "
+        "--mounted-at /secrets" in COMPOSE.read_text()
+    )
+
+
+def test_the_image_holds_every_package() -> None:
+    """The Dockerfile copies every package pyproject.toml installs (a new package that is
+    not copied makes an image that cannot start)."""
+    import tomllib
+
+    include = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"]["find"]["include"]  # fmt: skip
+    packages = {p.rstrip("*") for p in include}
+    copied = set(re.findall(r"^COPY (\w+) \1$", (ROOT / "Dockerfile").read_text(), re.M))
+    assert packages <= copied, packages - copied

@@ -32,6 +32,7 @@ from conftest import (
     Child,
     ProcessGroup,
     _readline,
+    assert_same_results,
     games_done,
     read_csv,
     read_events,
@@ -131,10 +132,11 @@ def test_a_mentor_that_never_acts_costs_one_step_deadline_per_game(
 # ------------------------------------------------------------------- secure runs
 
 
-def secure_deployment(tmp_path: Path, run: str) -> tuple[str, Path]:
+def secure_deployment(tmp_path: Path, run: str, *flags: str) -> tuple[str, Path]:
     endpoint = free_tcp_endpoint()
     acl = tmp_path / "acl"
-    assert main(["acl", "fig2b", "--run", run, "--listen", endpoint, "--out", str(acl)]) == 0
+    cmd = ["acl", "fig2b", "--run", run, "--listen", endpoint, "--out", str(acl), *flags]
+    assert main(cmd) == 0
     return endpoint, acl
 
 
@@ -171,6 +173,30 @@ def test_agents_exit_3_soon_after_their_secure_world_dies(
     assert codes == [3, 3], [a.stderr() for a in agents]
     assert time.monotonic() - t0 < 15.0
     assert all("the world vanished without a Shutdown" in a.stderr() for a in agents)
+
+
+@pytest.mark.timeout(120)
+def test_a_run_through_ail_router_with_passwords_and_access_control(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """``ail acl --router``: a router process of its own holds the passwords and the
+    policy, the world is a client like its agents; the run equals ``ail sim``."""
+    run = procs.run_id("router-apart")
+    _, acl = secure_deployment(tmp_path, run, "--router")
+    router = procs.start("router", [*CLI, "router", "--config", str(acl / "router.json5")],
+                         stdout=subprocess.PIPE)  # fmt: skip
+    line = _readline(router.proc.stdout, READY_TIMEOUT_S)
+    assert line.startswith("READY router "), f"router said {line!r}; {router.stderr()}"
+    out = tmp_path / "out"
+    world = secure_world(procs, run, acl, out, "--games", "4")
+    agents = secure_agents(procs, run, acl)
+    assert (world.wait(), *[a.wait() for a in agents]) == (0, 0, 0), world.stderr()
+    router.proc.send_signal(signal.SIGTERM)
+    assert router.wait() == 128 + signal.SIGTERM
+    sim = tmp_path / "sim"
+    assert main(["sim", "fig2b", "--seeds", "1", "--games", "4", "--out", str(sim), "--quiet",
+                 "--jobs", "1"]) == 0  # fmt: skip
+    assert_same_results(out, sim)
 
 
 @pytest.mark.timeout(120)

@@ -24,6 +24,7 @@ from conftest import (
     EXIT_TIMEOUT_S,
     Child,
     ProcessGroup,
+    alive,
     assert_same_results,
     children_of,
     cmdline,
@@ -69,12 +70,37 @@ def test_a_sigkilled_sim_resumes_byte_identical(
 ) -> None:
     out = tmp_path / "out"
     procs.markers.append(str(out))
-    sim = procs.start("sim", [*CLI, "sim", "fig2b", "--out", str(out), *FLAGS])
+    one = ("--jobs", "1")  # rows per game, so the kill lands inside a run
+    sim = procs.start("sim", [*CLI, "sim", "fig2b", "--out", str(out), *FLAGS, *one])
     kill_when(sim, out, KILL_AT[point])
     assert status(out) == "running"  # SIGKILL: nothing could say otherwise
     assert main(["sim", "fig2b", "--out", str(out), *FLAGS]) == 2  # refused: --resume?
-    assert main(["sim", "fig2b", "--out", str(out), "--resume", *FLAGS]) == 0
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *FLAGS, *one]) == 0
     assert_same_results(out, reference, EVERY_FILE)
+
+
+@pytest.mark.timeout(180)
+def test_parallel_sim_equals_one_job_and_resumes_after_a_sigkill(
+    procs: ProcessGroup, tmp_path: Path, reference: Path
+) -> None:
+    """``--jobs 2``: the same bytes as one job (the reference); SIGKILLed after its first
+    run was absorbed, its workers die with it and ``--resume --jobs 2`` finishes the
+    folder byte-identically; the workers' folders are gone."""
+    both = tmp_path / "both"
+    assert main(["sim", "fig2b", "--out", str(both), *FLAGS, "--jobs", "2"]) == 0
+    assert_same_results(both, reference, EVERY_FILE)
+    out = tmp_path / "out"
+    procs.markers.append(str(out))
+    sim = procs.start("sim", [*CLI, "sim", "fig2b", "--out", str(out), *FLAGS, "--jobs", "2"])
+    wait_until(lambda: games_done(out) >= GAMES or sim.proc.poll() is not None,
+               EXIT_TIMEOUT_S * 2, "the first run absorbed")  # fmt: skip
+    workers = children_of(sim.pid)
+    assert len(workers) >= 2, workers  # the pool (and multiprocessing's resource tracker)
+    kill_when(sim, out, GAMES)
+    wait_until(lambda: not any(alive(p) for p in workers), 10.0, "the workers to die")
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *FLAGS, "--jobs", "2"]) == 0
+    assert_same_results(out, reference, EVERY_FILE)
+    assert not (out / ".parts").exists()
 
 
 def world_of(launcher: Child) -> int:
@@ -160,3 +186,27 @@ def test_a_torn_last_line_is_dropped_and_reported(
     assert main(["sim", "fig2b", "--out", str(out), "--resume", *flags]) == 2
     assert "line 2" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_parallel_runs_merge_per_state_maps_in_order(tmp_path: Path) -> None:
+    """fig3 writes states.csv (per-state maps): two workers' parts merge to the bytes of
+    one job, and every other file too."""
+    flags = ("--seeds", "1,2", "--games", "4", "--quiet")
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(["sim", "fig3", "--out", str(one), *flags, "--jobs", "1"]) == 0
+    assert main(["sim", "fig3", "--out", str(two), *flags, "--jobs", "2"]) == 0
+    assert_same_results(two, one, (*EVERY_FILE, "states.csv"))
+
+
+def test_a_dask_cluster_sweep_equals_one_process(tmp_path: Path, reference: Path) -> None:
+    """A real Dask cluster of two worker processes, started (and closed) by this test:
+    ``--cluster ADDRESS`` gives the reference's bytes, summary and journal included."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:  # fmt: skip
+        out = tmp_path / "dask"
+        assert main(["sim", "fig2b", "--out", str(out), *FLAGS,
+                     "--cluster", cluster.scheduler_address]) == 0  # fmt: skip
+        workers = [w.pid for w in cluster.workers.values()]
+    assert_same_results(out, reference, EVERY_FILE)
+    wait_until(lambda: not any(alive(p) for p in workers if p), 10.0, "the workers to stop")

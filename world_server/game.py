@@ -17,8 +17,9 @@ A game has four phases, each in one fixed order whatever the transport:
    contract only from an acceptance that answers exactly the offer it forwarded (over
    the wire: signed by that mentor, for this run and game), then hands every observer
    the answers to its offers, to which it may reply with further offers (probes of Alg.
-   1). A mentor accepts at most one offer per game: the first acceptable one in this
-   order; every later offer of the game is answered ``busy``.
+   1). A mentor accepts at most one offer per game (a reference mentor takes the best of
+   a round for itself); if it accepts more, the world keeps the first in this order and
+   answers the others ``busy``, as it does every offer of a later round.
 2. **Steps**, lockstep, until every agent is at a terminal state or ``max_steps``.
 3. **Game end**: histories to everyone; observers pay (or cheat).
 4. **Settlement** of every contract.
@@ -202,6 +203,34 @@ class _Round:
         self.made[o.observer, o.mentor] = self.made.get((o.observer, o.mentor), 0) + 1
 
 
+@dataclass(slots=True)
+class GameState:
+    """The game in progress: where everyone is, what was agreed, what is due."""
+
+    game: int
+    record: bool
+    states: dict[str, int]
+    rec: dict[str, AgentGame]
+    contracts: tuple[Contract, ...]
+    t: int = 0  # steps taken
+    histories: dict[str, list[int]] = field(default_factory=dict)
+    returns: dict[str, float] = field(default_factory=dict)  # discounted, from t = 0
+    attested: dict[str, int] = field(default_factory=dict)  # contract id -> step
+    active: list[str] = field(default_factory=list)  # not yet at a terminal state
+    settlement: Settlement | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class StepOutcome:
+    """What one step did, for the agents that moved in it (an environment's step)."""
+
+    states: dict[str, int]  # every agent's state after the step
+    rewards: dict[str, float]  # R(s') of each agent that moved (undiscounted)
+    terminated: dict[str, bool]  # it reached a terminal state
+    truncated: dict[str, bool]  # max_steps reached first
+    attested: tuple[Contract, ...]  # contracts whose mentor reached the cell in this step
+
+
 class World:
     """The authoritative game loop over one hub of agents."""
 
@@ -239,6 +268,7 @@ class World:
             (s.role, s.start_role): _RoleDynamics.build(domain, s.role, s.start_role) for s in seats
         }
         self._seat = {s.name: s for s in seats}
+        self._game: GameState | None = None
         for s in seats:
             if endowment:
                 ledger.endow(s.name, endowment)
@@ -258,63 +288,106 @@ class World:
     def play(self, game: int, *, record: bool = False) -> list[AgentGame]:
         """Play one game to its end and settle it; return one record per agent.
 
-        ``record`` asks the agents for per-state maps after the game (fig3).
+        ``record`` asks the agents for per-state maps after the game (fig3). This is
+        :meth:`start_game`, :meth:`step` with the hub's actions until the game is over,
+        and :meth:`finish_game`: an environment (``ail.env``) drives the same three.
         """
+        self.start_game(game, record=record)
+        while (request := self.step_request()) is not None:
+            self.step(self.hub.step(request))
+        return self.finish_game()
+
+    @property
+    def current(self) -> GameState:
+        if self._game is None:
+            raise RuntimeError("no game in progress: call start_game first")
+        return self._game
+
+    def start_game(self, game: int, *, record: bool = False) -> dict[str, int]:
+        """Phase 1: sample every start state, negotiate (the hub's agents make and answer
+        offers), attest contracts already due at t = 0; every agent's state."""
         states = {s.name: self.dynamics(s.name).sample_start(self.rng) for s in self.seats}
         rec = {s.name: AgentGame(s.name, s.kind, s.role, states[s.name]) for s in self.seats}
         self.negotiations = {}
         contracts = self._negotiate(game, states, rec)
+        g = self._game = GameState(game, record, states, rec, contracts)
+        g.histories = {a: [s] for a, s in states.items()}
+        g.returns = {a: float(self.dynamics(a).mdp.R[s]) for a, s in states.items()}
+        self._attest(game, 0, states, contracts, g.attested)
+        g.active = [a for a in states if not self.dynamics(a).terminal[states[a]]]
+        return dict(states)
 
-        histories = {a: [s] for a, s in states.items()}
-        returns = {a: float(self.dynamics(a).mdp.R[s]) for a, s in states.items()}
-        attested: dict[str, int] = {}
-        self._attest(game, 0, states, contracts, attested)
-        active = [a for a in states if not self.dynamics(a).terminal[states[a]]]
-        for t in range(self.max_steps):
-            if not active:
-                break
-            actions = self.hub.step(StepRequest(self.run_id, game, t, dict(states), tuple(active)))
-            discount = self.gamma ** (t + 1)
-            for a in active:
-                dyn = self.dynamics(a)
-                act = actions.get(a)
-                if isinstance(act, int | np.integer) and 0 <= act < dyn.mdp.n_actions:
-                    nxt = dyn.sample_next(states[a], int(act), self.rng)
-                else:  # a missing or invalid action is a no-op: the agent stays
-                    nxt = states[a]
-                    rec[a].noops += 1
-                    self.stats.noops += 1
-                states[a] = nxt
-                histories[a].append(nxt)
-                returns[a] += discount * float(dyn.mdp.R[nxt])
-            self._attest(game, t + 1, states, contracts, attested)
-            active = [a for a in active if not self.dynamics(a).terminal[states[a]]]
+    def step_request(self) -> StepRequest | None:
+        """The next step's request to the agents, or None once the game is over (every
+        agent at a terminal state, or ``max_steps`` steps taken)."""
+        g = self.current
+        if not g.active or g.t >= self.max_steps:
+            return None
+        return StepRequest(self.run_id, g.game, g.t, dict(g.states), tuple(g.active))
 
+    def step(self, actions: Mapping[str, int]) -> StepOutcome:
+        """Phase 2, one lockstep step: every active agent moves by its action (a missing
+        or invalid one is a no-op: it stays), sampled with the world's generator in seat
+        order; contracts whose mentor reached the cell are attested."""
+        g = self.current
+        if self.step_request() is None:
+            raise RuntimeError("the game is over: call finish_game")
+        moved = list(g.active)
+        rewards: dict[str, float] = {}
+        discount = self.gamma ** (g.t + 1)
+        for a in moved:
+            dyn = self.dynamics(a)
+            act = actions.get(a)
+            if isinstance(act, int | np.integer) and 0 <= act < dyn.mdp.n_actions:
+                nxt = dyn.sample_next(g.states[a], int(act), self.rng)
+            else:  # a missing or invalid action is a no-op: the agent stays
+                nxt = g.states[a]
+                g.rec[a].noops += 1
+                self.stats.noops += 1
+            g.states[a] = nxt
+            g.histories[a].append(nxt)
+            rewards[a] = float(dyn.mdp.R[nxt])
+            g.returns[a] += discount * rewards[a]
+        before = set(g.attested)
+        g.t += 1
+        self._attest(g.game, g.t, g.states, g.contracts, g.attested)
+        g.active = [a for a in g.active if not self.dynamics(a).terminal[g.states[a]]]
+        terminated = {a: bool(self.dynamics(a).terminal[g.states[a]]) for a in moved}
+        truncated = {a: not terminated[a] and g.t >= self.max_steps for a in moved}
+        attested = tuple(c for c in g.contracts if c.contract_id in set(g.attested) - before)
+        return StepOutcome(dict(g.states), rewards, terminated, truncated, attested)
+
+    def finish_game(self) -> list[AgentGame]:
+        """Phases 3 and 4: book the returns, hand out histories and collect payments
+        (GameEnd), settle every contract; one record per agent, in seat order."""
+        g = self.current
+        game, rec, states = g.game, g.rec, g.states
         for a, r in rec.items():
             r.end_state = states[a]
-            r.steps = len(histories[a]) - 1
-            r.env_return = returns[a]
+            r.steps = len(g.histories[a]) - 1
+            r.env_return = g.returns[a]
             r.terminal = bool(self.dynamics(a).terminal[states[a]])
-            self.ledger.reward(a, returns[a], game)
-
+            self.ledger.reward(a, g.returns[a], game)
         end = GameEnd(
             self.run_id,
             game,
-            {a: tuple(h) for a, h in histories.items()},
-            dict(returns),
-            contracts,
-            tuple(Attestation(cid, t) for cid, t in attested.items()),
-            record,
+            {a: tuple(h) for a, h in g.histories.items()},
+            dict(g.returns),
+            g.contracts,
+            tuple(Attestation(cid, t) for cid, t in g.attested.items()),
+            g.record,
         )
         replies = self.hub.game_end(end)
         for a, reply in replies.items():
             if a in rec:
                 rec[a].metrics = dict(reply.metrics)
                 rec[a].maps = dict(reply.maps)
-        settlement = self._settle(game, contracts, attested, replies, rec)
+        settlement = self._settle(game, g.contracts, g.attested, replies, rec)
         self.hub.settlement(settlement)
         for a, r in rec.items():
             r.balance = self.ledger.balance(a)
+        g.settlement = settlement
+        self._game = None
         return [rec[s.name] for s in self.seats]
 
     # -- negotiation ---------------------------------------------------------------

@@ -1,0 +1,1 @@
+"""The Zenoh router process (``ail router``): the meeting point of a run across hosts."""
