@@ -19,7 +19,8 @@ from typing import cast
 import numpy as np
 
 from agent.settings import AgentConfig
-from mdp.learner import ModelLearner
+from mdp.learner import ModelLearner, SupportKind, neighbour_support
+from mdp.model import Transitions
 from mdp.registry import REGISTRY, UnknownNameError
 from mentor_agent.brain import MentorRole
 from observer_agent.brain import ObserverRole
@@ -39,7 +40,18 @@ from protocol.messages import (
     Welcome,
 )
 
-__all__ = ["Agent", "Brain", "brain_class", "build_agent"]
+__all__ = ["Agent", "Brain", "brain_class", "build_agent", "candidate_support"]
+
+
+def candidate_support(model: PublicModel, kind: SupportKind) -> Transitions:
+    """The candidate successors an agent's Dirichlet prior sits on (``learner.support``):
+    the map's geometry as the world sends it (``"map"``), or the grid's 4-neighbourhood
+    built from the public cells alone, warp destinations unknown (``"neighbours"``)."""
+    if kind == "map":
+        return model.support
+    return neighbour_support(
+        model.cells, model.shape, model.cell_bit, model.terminal, model.n_actions
+    )
 
 
 class Brain:
@@ -107,7 +119,7 @@ class Agent(Brain):
         self.rng = np.random.default_rng(msg.seed)
         ls = cfg.learner
         self._learner = ModelLearner(
-            support=m.support,
+            support=candidate_support(m, ls.support),
             R=m.R,
             terminal=m.terminal,
             gamma=m.gamma,

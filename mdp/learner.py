@@ -1,20 +1,24 @@
 """The model-based learner every agent plans with.
 
 An agent's knowledge of τ is a set of sparse Dirichlet counts (a small prior on every
-geometrically possible successor, strong counts on the rows it knows a priori, its own
-observed transitions on top). Its policy is policy iteration on the mean model τ̂,
-recomputed at the end of every game (the paper's "Results" section). A mentor that knows
-τ everywhere is this learner with nothing left to learn; an observer adds imitation
-(``observer_agent.imitation``) by planning on an augmented model instead.
+candidate successor, strong counts on the rows it knows a priori, its own observed
+transitions on top). The candidates are the map's geometry (``support = "map"``) or the
+grid's 4-neighbourhood without warp destinations (``"neighbours"``, built by
+:func:`neighbour_support`); docs/MODEL.md says what every agent knows a priori. Its
+policy is policy iteration on the mean model τ̂, recomputed at the end of every game (the
+paper's "Results" section). A mentor that knows τ everywhere is this learner with
+nothing left to learn; an observer adds imitation (``observer_agent.imitation``) by
+planning on an augmented model instead.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 import numpy as np
+import scipy.sparse as sp
 
 from mdp.dirichlet import SparseDirichlet
 from mdp.model import BoolArray, FloatArray, IntArray, Transitions
@@ -22,6 +26,7 @@ from mdp.solve import q_values, solve_policy_iteration
 
 TIE_TOL = 1e-9  # actions whose Q is this close (relative) to the best are equally good
 _Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e300)]
+SupportKind = Literal["map", "neighbours"]
 
 
 class LearnerSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -29,7 +34,13 @@ class LearnerSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
 
     #: ε of ε-greedy exploration (the paper: 0.05); a pure mentor never explores
     epsilon: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.05
-    #: Dirichlet pseudo-count for each geometrically possible successor of (s, a)
+    #: which successors of each (s, a) are candidates carrying the prior: "map" = where
+    #: each of the four moves lands on the map (a wall or the border: stay; a warp: its
+    #: destination) plus staying, the public PublicModel.support; "neighbours" = staying
+    #: and every 4-neighbouring cell that is a state, no warp destination among them (a
+    #: warp's real successor becomes a candidate only once observed)
+    support: SupportKind = "map"
+    #: Dirichlet pseudo-count for each candidate successor of (s, a)
     prior: _Positive = 0.1
     #: extra pseudo-count on "stays in place" for every (s, a): a prior belief that an
     #: untried move most likely does nothing
@@ -134,6 +145,54 @@ class ModelLearner:
         if self.epsilon > 0.0 and rng.random() < self.epsilon:
             return int(rng.integers(self.n_actions))
         return self.greedy_action(s)
+
+
+def neighbour_support(
+    cells: IntArray,
+    shape: tuple[int, int],
+    cell_bit: IntArray,
+    terminal: BoolArray,
+    n_actions: int,
+) -> Transitions:
+    """Candidate successors from the grid's 4-neighbourhood alone (``support = "neighbours"``).
+
+    For every live state s (``aux * n_cells + cell``) and every action, the same
+    candidates: s itself (and s re-entering its own cell, whose flag bit that sets), and,
+    for each in-grid 4-neighbour of its cell that is a state cell (``cells`` lists them;
+    walls and warp cells are not states), the state entered there (its flag bit set,
+    ``cell_bit``). Nothing says what lies behind a non-state
+    neighbour (a wall, which leaves the agent in place, or a warp, which sends it
+    elsewhere): a warp's destination is no candidate and is learned as an out-of-support
+    observation (``mdp.dirichlet``). Terminal rows are empty. A 0/1 pattern (A*S, S).
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    terminal = np.asarray(terminal, dtype=bool)
+    n = int(cells.shape[0])
+    S = int(terminal.shape[0])
+    rows, cols = int(shape[0]), int(shape[1])
+    cell_id = np.full((rows, cols), -1, dtype=np.int64)
+    cell_id[cells[:, 0], cells[:, 1]] = np.arange(n, dtype=np.int64)
+    bit = np.asarray(cell_bit, dtype=np.int64)
+    s_all = np.arange(S, dtype=np.int64)
+    aux, cell = np.divmod(s_all, n)
+    # staying: s itself, and s re-entering its own cell (which sets a flag cell's bit)
+    src, dst = [s_all, s_all], [s_all, (aux | bit[cell]) * n + cell]
+    for dr, dc in ((-1, 0), (1, 0), (0, 1), (0, -1)):
+        r, c = cells[cell, 0] + dr, cells[cell, 1] + dc
+        inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+        nb = np.full(S, -1, dtype=np.int64)
+        nb[inside] = cell_id[r[inside], c[inside]]
+        ok = nb >= 0
+        src.append(s_all[ok])
+        dst.append((aux[ok] | bit[nb[ok]]) * n + nb[ok])
+    s_, d_ = np.concatenate(src), np.concatenate(dst)
+    live = ~terminal[s_]
+    one = sp.csr_array((np.ones(int(live.sum())), (s_[live], d_[live])), shape=(S, S))
+    one.sum_duplicates()
+    one.data[:] = 1.0
+    out = sp.csr_array(sp.vstack([one] * int(n_actions), format="csr"))
+    out.sort_indices()
+    return out
 
 
 def tied_actions(Q: FloatArray) -> BoolArray:
