@@ -97,8 +97,10 @@ class ObserverRole:
         self.mentors = tuple(mentors)
         self.n_games = n_games
         self.chain = MentorChain(model)
-        self.posteriors = {m: StateValuePosteriors(model.n_states, settings.prior) for m in mentors}
-        self.books = {m: OfferBook(settings.pricing_config) for m in mentors}
+        # the prior and the bisection's tolerances in the domain's reward units (ng_scale)
+        prior, pricing = settings.prior_for(model.R), settings.pricing_config_for(model.R)
+        self.posteriors = {m: StateValuePosteriors(model.n_states, prior) for m in mentors}
+        self.books = {m: OfferBook(pricing) for m in mentors}
         self.paid_history: dict[str, list[bool]] = {m: [] for m in mentors}
         self._aug_policy: IntArray | None = None
         self.inferred: IntArray = np.full(model.n_states, -1, dtype=np.int64)

@@ -6,10 +6,13 @@ One frozen msgspec Struct is the schema, the defaults and the documentation of e
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING, Annotated, Literal
 
 import msgspec
+import numpy as np
+import numpy.typing as npt
 
 from mdp.registry import UnknownNameError
 from observer_agent.pricing import PricingConfig
@@ -24,6 +27,7 @@ if TYPE_CHECKING:
 Scalar = str | int | float | bool
 TargetKind = Literal["start", "goal"]
 PricingKind = Literal["bayes", "regret"]
+ScaleKind = Literal["fixed", "domain"]
 
 
 class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -62,6 +66,10 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     ng_alpha: Annotated[float, msgspec.Meta(gt=0.5, le=1e300)] = 2.0
     #: normal-gamma prior β (a rate), > 0
     ng_beta: Positive = 1.0
+    #: units of the normal-gamma prior and of the bisection's absolute tolerances: "fixed"
+    #: = absolute reward units (the paper's), "domain" = the domain's reward range
+    #: u = max R − min R (1 if 0): μ0·u, β·u², so rewards ×c give every VOD and price ×c
+    ng_scale: ScaleKind = "fixed"
     #: the honesty strategy (`ail list honesty`) that decides to pay or to cheat
     honesty: str = "honest"
     #: its parameters (e.g. {q = 0.3} for cheat_with_probability)
@@ -87,8 +95,35 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
         mu0 = 0.0 if self.ng_mu0 == "observer" else float(self.ng_mu0)
         return NormalGamma(mu0, self.ng_lambda, self.ng_alpha, self.ng_beta)
 
+    def reward_scale(self, R: npt.ArrayLike) -> float:
+        """u: 1 under ``ng_scale = "fixed"``; else max R − min R over the states (1 if 0)."""
+        if self.ng_scale == "fixed":
+            return 1.0
+        r = np.asarray(R, dtype=np.float64)
+        u = float(r.max() - r.min()) if r.size else 0.0
+        if not math.isfinite(u):
+            raise ValueError(f"the reward range must be finite, got {u}")
+        return u if u > 0.0 else 1.0
+
+    def prior_for(self, R: npt.ArrayLike) -> NormalGamma:
+        """:attr:`prior` in the units of ``reward_scale(R)``: μ0·u, β·u² (λ, α unitless)."""
+        u = self.reward_scale(R)
+        if u == 1.0:
+            return self.prior
+        p = self.prior
+        return NormalGamma(p.mu0 * u, p.lam, p.alpha, p.beta * u * u)
+
     @property
     def pricing_config(self) -> PricingConfig:
         return PricingConfig(
             pricing=self.pricing, n_samples=self.vod_samples, probes_per_game=self.probes
         )
+
+    def pricing_config_for(self, R: npt.ArrayLike) -> PricingConfig:
+        """:attr:`pricing_config` with its absolute tolerances (``abs_tol``, ``min_offer``,
+        in reward units) times ``reward_scale(R)``."""
+        cfg = self.pricing_config
+        u = self.reward_scale(R)
+        if u == 1.0:
+            return cfg
+        return dataclasses.replace(cfg, abs_tol=cfg.abs_tol * u, min_offer=cfg.min_offer * u)
