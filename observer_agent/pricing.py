@@ -56,7 +56,9 @@ class PricingConfig:
     """Stop bisecting once hi − lo ≤ max(abs_tol, rel_tol · top)."""
 
     abs_tol: float = 1e-3
-    """Absolute part of the bisection tolerance (in reward units); must be > 0."""
+    """Absolute part of the bisection tolerance (in reward units); must be > 0. Under
+    ``ng_scale = "domain"`` the observer multiplies it (and ``min_offer``) by the domain's
+    reward range (``ObserverSettings.pricing_config_for``)."""
 
     min_offer: float = 1e-6
     """Smallest payment ever offered; below it the observer offers nothing (None)."""
