@@ -1,13 +1,16 @@
 """The observer part of an agent: imitate, price, offer, honor or cheat.
 
-At the start of a game the observer prices a demonstration from its state s by the
-Bayesian VOD (Eq. 7) or the policy regret (Eq. 3), picks a mentor (Eq. 14) and offers
-p = min(VOD(s), E[pay | accept]) (Alg. 1, bisection in ``OfferBook``); with
-``target = "goal"`` the offer is for a visit of its goal instead (``goal_states``). At
-the end of a game it updates, from its own transitions and every mentor's state
-history, its Dirichlet counts, the mentor chain and the normal-gamma posteriors (Eqs.
-8–13), re-plans with the augmented backup (Eq. 2), and pays or cheats on each attested
-contract as its honesty strategy says.
+At the start of a game the observer picks the state each mentor would be asked to
+show (its own state s, Alg. 1; with ``target = "goal"`` the goal that mentor has shown
+least, ``goal_states``), picks a mentor by the policy regret at that state (Eq. 14;
+with ``ask = "learned"`` discounted by how often that mentor has sold, ``p_sell``),
+prices the demonstration by the Bayesian VOD (Eq. 7) or the policy regret (Eq. 3) and
+offers p = min(VOD(s), E[pay | accept]) (Alg. 1, bisection in ``OfferBook``). At the
+end of a game it updates, from its own transitions and every mentor's state history,
+its Dirichlet counts, each mentor's own chain P_m and normal-gamma posteriors (Eqs.
+8–13), re-plans with the augmented backup over all mentors' follow actions (Eq. 2,
+observer_agent.imitation), and pays or cheats on each attested contract as its honesty
+strategy says.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from mdp.solve import evaluate_many, q_values
 from observer_agent.honesty import HonestyStrategy, PaymentContext
 from observer_agent.imitation import (
     MentorChain,
-    augmented_policy_iteration,
+    augmented_policy_iteration_many,
     closest_actions,
     infer_actions_from,
     kl_divergences,
@@ -96,12 +99,16 @@ class ObserverRole:
         self.settings = settings
         self.mentors = tuple(mentors)
         self.n_games = n_games
-        self.chain = MentorChain(model)
+        self.chains = {m: MentorChain(model) for m in mentors}
         self.posteriors = {m: StateValuePosteriors(model.n_states, settings.prior) for m in mentors}
         self.books = {m: OfferBook(settings.pricing_config) for m in mentors}
         self.paid_history: dict[str, list[bool]] = {m: [] for m in mentors}
         self._aug_policy: IntArray | None = None
-        self.inferred: IntArray = np.full(model.n_states, -1, dtype=np.int64)
+        self._aug_mentors: tuple[str, ...] = ()  # whose follow actions _aug_policy indexes
+        self.inferred = {m: np.full(model.n_states, -1, dtype=np.int64) for m in mentors}
+        # answers per mentor (ask = "learned"): offers sold, and refused or unanswered
+        self.sold = dict.fromkeys(mentors, 0)
+        self.unsold = dict.fromkeys(mentors, 0)
         self.metrics: dict[str, float] = {}
         self.game = -1
         self.state = -1
@@ -121,6 +128,23 @@ class ObserverRole:
             return max(0.0, float(policy_regret(post, values[:, s], d)))
         return bayesian_vod(post, d, self.settings.vod_samples, rng)
 
+    def p_sell(self, mentor: str) -> float:
+        """Posterior mean of the mentor selling when asked: Beta(1, 1) on sold vs. not."""
+        return (1.0 + self.sold[mentor]) / (2.0 + self.sold[mentor] + self.unsold[mentor])
+
+    def _regret(self, mentor: str, s: int, values: FloatArray) -> float:
+        post = self.posteriors[mentor].posterior(s)
+        return float(policy_regret(post, values[:, s], self.settings.delta))
+
+    def _ask_score(self, mentor: str, s: int, values: FloatArray) -> float:
+        """Eq. 14's score of asking ``mentor`` for ``s``: its policy regret there, with
+        ``ask = "learned"`` discounted by ``p_sell`` (a negative regret divided by it)."""
+        r = self._regret(mentor, s, values)
+        if self.settings.ask == "learned":
+            p = self.p_sell(mentor)
+            r = r * p if r >= 0 else r / p
+        return r
+
     def game_start(
         self, game: int, states: Mapping[str, int], rng: np.random.Generator
     ) -> tuple[Offer, ...]:
@@ -132,25 +156,27 @@ class ObserverRole:
             self.metrics = {}
             return ()
         values = self.observer_values(rng)
-        regrets = {
-            m: float(
-                policy_regret(self.posteriors[m].posterior(s), values[:, s], self.settings.delta)
-            )
-            for m in present
-        }
-        mentor = select_mentor(regrets) if len(present) > 1 else present[0]
-        assert mentor is not None  # present is non-empty
+        # the state each mentor would be asked to show; Eq. 14 is evaluated there
+        targets = dict.fromkeys(present, s)
         if self.settings.target == "goal":
             goals = goal_states(self.model, s)
-            if goals.size:  # the goal the mentor has demonstrated least (highest VOD)
-                vods = self.posteriors[mentor].vod_exact_all(self.settings.delta, goals)
-                s = int(goals[int(np.argmax(vods))])
+            if goals.size:  # the goal each mentor has demonstrated least (highest VOD)
+                for m in present:
+                    vods = self.posteriors[m].vod_exact_all(self.settings.delta, goals)
+                    targets[m] = int(goals[int(np.argmax(vods))])
+        if len(present) > 1:
+            mentor = select_mentor({m: self._ask_score(m, targets[m], values) for m in present})
+        else:
+            mentor = present[0]
+        assert mentor is not None  # present is non-empty
+        regret_here = self._regret(mentor, s, values)  # the metric: at the observer's state
+        s = targets[mentor]
         post = self.posteriors[mentor].posterior(s)
         ceiling = self._ceiling(mentor, s, values, rng)
         self.metrics = {
             "vod": bayesian_vod(post, self.settings.delta, self.settings.vod_samples, rng),
             "vod_exact": bayesian_vod_exact(post, self.settings.delta),
-            "regret": regrets[mentor],
+            "regret": regret_here,
             "ceiling": ceiling,
             "demos_at_start": float(self.posteriors[mentor].counts[s]),
         }
@@ -177,13 +203,20 @@ class ObserverRole:
             return ()
         if reply.accepted:
             book.record(offer.s, offer.s_m, offer.price, True)
+            self.sold[offer.mentor] += 1
             return ()
         if reply.reason is not Reason.PRICE_TOO_LOW:
+            self.unsold[offer.mentor] += 1
             return ()  # distrust, busy, a timeout: nothing learnt about the price
         book.record(offer.s, offer.s_m, offer.price, False)
-        if offer.probe + 1 >= self.settings.probes:
-            return ()
-        return self._offer(offer.mentor, offer.s, offer.s_m, self._last_ceiling, offer.probe + 1)
+        more: tuple[Offer, ...] = ()
+        if offer.probe + 1 < self.settings.probes:
+            more = self._offer(
+                offer.mentor, offer.s, offer.s_m, self._last_ceiling, offer.probe + 1
+            )
+        if not more:  # a refusal the observer does not answer with a higher probe
+            self.unsold[offer.mentor] += 1
+        return more
 
     # -- learning at the end of a game ------------------------------------------------
 
@@ -194,7 +227,7 @@ class ObserverRole:
             h = msg.histories.get(mentor)
             if not h:
                 continue
-            self.chain.observe(h)
+            self.chains[mentor].observe(h)
             own_path = self._lift_path(h)
             self.posteriors[mentor].update_from_history(own_path, m.R, m.gamma)
 
@@ -218,32 +251,57 @@ class ObserverRole:
         return out
 
     def replan(self) -> None:
-        """Policy iteration with the augmented backup (Eq. 2) where the mentor was seen."""
+        """Policy iteration with the augmented backup (Eq. 2) over every mentor seen:
+        one follow action per mentor, each executed as that mentor's inferred action."""
         learner = self.learner
-        if not (self.settings.imitate and self.chain.histories):
+        active = tuple(m for m in self.mentors if self.chains[m].histories)
+        if not (self.settings.imitate and active):
             learner.replan()
             return
         tau_hat = learner.mean_model()
-        P_m = self.chain.chain()
-        seen = self.chain.seen()
         c = self.settings.mentor_prior
-        # what following is worth (Eq. 2) under the prior; which action the mentor took
-        # (the KL below) from what was seen
-        P_follow = self.chain.chain(c, random_action_chain(tau_hat)) if c > 0 else P_m
-        policy, V = augmented_policy_iteration(
-            tau_hat, P_follow, seen, learner.R, learner.gamma, policy0=self._aug_policy
+        base = random_action_chain(tau_hat) if c > 0 else None
+        follows, kls = [], []
+        for m in active:
+            chain = self.chains[m]
+            P_m = chain.chain()
+            seen = chain.seen()
+            # what following is worth (Eq. 2) under the prior; which action the mentor
+            # took (the KL below) from what was seen
+            P_follow = chain.chain(c, base) if base is not None else P_m
+            follows.append((P_follow, seen))
+            kl = kl_divergences(P_m, tau_hat)
+            kls.append(kl)
+            self.inferred[m] = infer_actions_from(kl, seen)
+        policy0 = self._warm_start(active)
+        policy, V = augmented_policy_iteration_many(
+            tau_hat, follows, learner.R, learner.gamma, policy0=policy0
         )
-        self._aug_policy = policy
-        kl = kl_divergences(P_m, tau_hat)
-        self.inferred = inferred = infer_actions_from(kl, seen)
-        follow = policy == learner.n_actions
-        learner.policy = np.where(follow, inferred, policy).astype(np.int64)
+        self._aug_policy, self._aug_mentors = policy, active
+        A = learner.n_actions
+        follow = policy >= A
+        k = np.where(follow, policy - A, 0)  # whose follow action (where following)
+        inferred = np.stack([self.inferred[m] for m in active])
+        learner.policy = np.where(follow, inferred[k, np.arange(k.size)], policy).astype(np.int64)
         learner.V = V
         # equally good choices: among own actions where acting alone, among the actions
-        # that explain the mentor equally well (KL ties) where following
+        # that explain the followed mentor equally well (KL ties) where following
         own = tied_actions(q_values(tau_hat, learner.R, learner.gamma, V))
-        learner.set_choices(np.where(follow[:, None], closest_actions(kl), own))
+        closest = np.stack([closest_actions(kl) for kl in kls])  # (K, S, A)
+        choices = np.where(follow[:, None], closest[k, np.arange(k.size)], own)
+        learner.set_choices(choices)
         self.metrics["follow_states"] = float(follow.sum())
+
+    def _warm_start(self, active: tuple[str, ...]) -> IntArray | None:
+        """The last augmented policy with its follow actions renumbered for ``active``
+        (a mentor seen for the first time shifts the indices of those after it)."""
+        old = self._aug_policy
+        if old is None or active == self._aug_mentors:
+            return old
+        A = self.learner.n_actions
+        where = {m: A + i for i, m in enumerate(active)}
+        remap = np.array([where[m] for m in self._aug_mentors], dtype=np.int64)
+        return np.where(old >= A, remap[np.maximum(old - A, 0)], old).astype(np.int64)
 
     # -- honor or cheat ---------------------------------------------------------------
 
@@ -274,9 +332,10 @@ class ObserverRole:
         values = self.observer_values(rng)
         means = post.means()
         regret = np.asarray(policy_regret(means, values, self.settings.delta), dtype=np.float64)
-        P_m = self.chain.chain()
+        chain = self.chains[mentor]
+        P_m = chain.chain()
         reach = np.zeros(m.n_states)
-        seen_any = np.flatnonzero(np.asarray(self.chain.counts().sum(axis=0)).ravel() > 0)
+        seen_any = np.flatnonzero(np.asarray(chain.counts().sum(axis=0)).ravel() > 0)
         for s in np.union1d(seen_any, [start]):
             reach[s] = hitting_probability(P_m, int(s))[start]
         return {
@@ -285,5 +344,5 @@ class ObserverRole:
             "relevance": relevance(reach, vod),
             "mentor_reach": reach,
             "demos": np.asarray(post.counts, dtype=np.float64),
-            "mentor_action": self.inferred.astype(np.float64),
+            "mentor_action": self.inferred[mentor].astype(np.float64),
         }

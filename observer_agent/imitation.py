@@ -1,11 +1,22 @@
-"""Implicit imitation (Price & Boutilier): learning from a mentor's states alone.
+"""Implicit imitation (Price & Boutilier): learning from mentors' states alone.
 
-The observer sees mentors' state histories, never their actions. From them it builds
-the mentor's Markov chain P_m(s'|s) (maximum likelihood over every observed mentor
-transition, in the observer's own state space), plans with the augmented backup of
-Eq. 2 — policy iteration over A ∪ {follow-mentor}, where the extra action exists only
-at states the mentor was seen in — and, where following is best, executes the inferred
-mentor action â(s) = argmin_a KL(P_m(·|s) ‖ τ̂(·|s, a)).
+The observer sees mentors' state histories, never their actions. From them it builds,
+for each mentor m, the mentor's Markov chain P_m(s'|s) (maximum likelihood over every
+observed transition of that mentor, in the observer's own state space; one
+:class:`MentorChain` per mentor, never a pool of several), plans with the augmented
+backup of Eq. 2 — policy iteration over A ∪ {follow-m : m a mentor}, where follow-m
+exists only at states mentor m was seen leaving — and, where following m is best,
+executes m's inferred action â_m(s) = argmin_a KL(P_m(·|s) ‖ τ̂(·|s, a)).
+
+With several mentors this is the extension the paper leaves to future work: the
+backup takes the best of the observer's own actions and of every mentor's follow
+action,
+
+    V(s) = R(s) + γ · max{ max_a Σ_s' τ̂(s'|s, a) V(s'),  max_m Σ_s' P_m(s'|s) V(s') },
+
+the inner max over m running over the mentors seen leaving s. With one mentor it is
+Eq. 2 itself. Ties go to the lowest action index: own actions before any follow, and
+among mentors to the first in the order given (the observer passes them sorted by name).
 """
 
 from __future__ import annotations
@@ -159,10 +170,29 @@ def augmented_policy_iteration(
     Where the mentor was never seen, the follow row copies action 0's row; ties break
     toward the lowest index, so follow is never chosen there.
     """
-    S = P_m.shape[0]
-    follow = sp.csr_array(P_m)
-    if not np.all(seen):
-        fill = sp.csr_array(sp.diags_array((~seen).astype(np.float64)) @ tau_hat[:S])
-        follow = sp.csr_array(follow + fill)
-    T_aug = sp.csr_array(sp.vstack([tau_hat, follow], format="csr"))
+    return augmented_policy_iteration_many(tau_hat, [(P_m, seen)], R, gamma, policy0=policy0)
+
+
+def augmented_policy_iteration_many(
+    tau_hat: Transitions,
+    mentors: Sequence[tuple[Transitions, np.ndarray]],
+    R: FloatArray,
+    gamma: float,
+    policy0: IntArray | None = None,
+) -> tuple[IntArray, FloatArray]:
+    """Eq. 2 with several mentors (module docstring): action index A + k follows the
+    k-th mentor of ``mentors``, each given as (P_m, seen_m).
+
+    Where mentor k was never seen, its follow row copies action 0's row; ties break
+    toward the lowest index, so that follow is never chosen there.
+    """
+    S = tau_hat.shape[1]
+    blocks = [tau_hat]
+    for P_m, seen in mentors:
+        follow = sp.csr_array(P_m)
+        if not np.all(seen):
+            fill = sp.csr_array(sp.diags_array((~seen).astype(np.float64)) @ tau_hat[:S])
+            follow = sp.csr_array(follow + fill)
+        blocks.append(follow)
+    T_aug = sp.csr_array(sp.vstack(blocks, format="csr"))
     return solve_policy_iteration(T_aug, R, gamma, policy0=policy0)

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 Scalar = str | int | float | bool
 TargetKind = Literal["start", "goal"]
 PricingKind = Literal["bayes", "regret"]
+AskKind = Literal["regret", "learned"]
 
 
 class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -44,6 +45,13 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: what an offer buys a visit of: "start" = the observer's own state (Alg. 1), "goal"
     #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states)
     target: TargetKind = "start"
+    #: whom to ask, among the mentors present: "regret" = the one with the largest policy
+    #: regret at the state the offer is for (Eq. 14); "learned" = that regret times the
+    #: mentor's posterior probability of selling (Beta(1, 1) prior on accepted vs. not;
+    #: every refusal, silence or timeout counts against it, except a price_too_low that
+    #: the observer answers with a higher probe), so a mentor that never sells stops
+    #: getting every offer and the next best is tried
+    ask: AskKind = "regret"
     #: Dirichlet pseudo-count mass c on each row of the mentor chain P_m that Eq. 2 plans
     #: with: P_m(·|s) = (counts + c·Q(·|s)) / (n + c), Q = the observer's own model under a
     #: uniformly random action, so following a path seen once is worth less than one seen
