@@ -273,3 +273,64 @@ def test_p_sell_counts_refusals_but_not_a_price_too_low_answered_by_a_probe(
     obs.offer_answered(reply(0, True, Reason.ACCEPTED))
     assert obs.p_sell("left") == pytest.approx(2 / 7)
     assert obs.p_sell("right") == pytest.approx(0.5)
+
+
+def test_warm_start_renumbers_follow_actions_when_a_mentor_is_first_seen(
+    tmp_path: Path,
+) -> None:
+    obs = observer(tmp_path, "T...O.T")
+    h = histories(4, 7)
+    obs.learn(GameEnd("t", 0, {"right": h["right"]}, {}))
+    obs.replan()  # only right seen: its follow is action A + 0
+    old = obs._aug_policy
+    assert old is not None and int(old[4]) == A
+    warm = obs._warm_start(("left", "right"))  # left sorts first: right becomes A + 1
+    assert warm is not None
+    assert np.array_equal(warm, np.where(old == A, A + 1, old))
+    obs.learn(GameEnd("t", 1, {"left": h["left"]}, {}))
+    obs.replan()
+    assert obs._aug_policy is not None and int(obs._aug_policy[4]) == A + 1
+    assert int(obs.learner.policy[4]) == E
+
+
+def test_eq14_is_evaluated_at_the_goal_offered_not_at_the_start(tmp_path: Path) -> None:
+    """Black (test_goal_target's map) asks one of two white mentors for its goal, state
+    29. amy's posterior mean of V_m is higher at black's start (state 1), bob's at the
+    goal: the regret at the start would pick amy, the regret at the goal picks bob."""
+    from test_goal_target import TINY
+
+    path = tmp_path / "tiny.map"
+    path.write_text(TINY, encoding="utf-8")
+    text = """
+name = "t"
+domain = "{domain}"
+games = 2
+[[agents]]
+name = "black"
+kind = "observer"
+[agents.observer]
+target = "goal"
+[[agents]]
+name = "amy"
+kind = "mentor"
+role = "white"
+[[agents]]
+name = "bob"
+kind = "mentor"
+role = "white"
+"""
+    cfg = parse_experiment(text.format(domain=path))
+    agent = build_agent(cfg.agents[0])
+    assert isinstance(agent, Agent)
+    agent.welcome(welcomes(cfg, load_domain(path), cfg.agents, "t", 1)["black"])
+    obs = agent.observer
+    assert obs is not None
+    start, goal = 1, 29
+    obs.posteriors["amy"].mu0[[start, goal]] = [5.0, 0.0]
+    obs.posteriors["bob"].mu0[[start, goal]] = [0.0, 5.0]
+    values = obs.observer_values(np.random.default_rng(1))
+    assert obs._regret("amy", start, values) > obs._regret("bob", start, values)
+    assert obs._regret("amy", goal, values) < obs._regret("bob", goal, values)
+    rng = np.random.default_rng(0)
+    (offer,) = obs.game_start(0, {"black": start, "amy": 3, "bob": 3}, rng)
+    assert (offer.mentor, offer.s) == ("bob", goal)
