@@ -2,23 +2,30 @@
 
 Each figure's claim (DESIGN.md §2, "Results the paper reports") becomes one or more
 ``Claim`` records computed from ``games.csv`` / ``metrics.csv`` / ``states.csv``: what
-was measured (mean ± s.d. over seeds where it applies), whether the claim holds, and
-how. Each experiment's claims live beside its ``experiment.toml``, in its folder's
-``claims.py`` (``ail/experiments/<name>/claims.py``: ``claims(res) -> list[Claim]``). The
-tests run them on shortened experiments; ``scripts/reproduce.py`` on the full ones,
-printing every number for ``docs/RESULTS.md``.
+was measured (mean with a 95 % confidence interval over seeds where it applies), the
+decision rule and whose it is (the paper's number, or a threshold of ours), and whether
+the claim holds. Each experiment's claims live beside its ``experiment.toml``, in its
+folder's ``claims.py`` (``ail/experiments/<name>/claims.py``: ``claims(res) ->
+list[Claim]``), and are computed the same way for the paper's method and for each of
+its ablations. ``scripts/reproduce.py`` runs them on the full experiments and writes the
+tables of ``docs/RESULTS.md`` and the README from them.
 """
 
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+from scipy import stats
+
 from ail.plot import Results, load_results
 
 Number = float
+ALPHA = 0.05  # every two-sample test here: one-sided, at this level (ours)
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +37,10 @@ class Claim:
     holds: bool
     numbers: dict[str, Number] = field(default_factory=dict)
     detail: str = ""
+    #: what was measured, for a reader (the table's "measured" column)
+    measured: str = ""
+    #: the decision rule, and whose threshold it is ("ours" unless the paper gives it)
+    rule: str = ""
 
     def line(self) -> str:
         mark = "holds" if self.holds else "DOES NOT HOLD"
@@ -41,7 +52,11 @@ class Claim:
 def check(results_dir: Path) -> list[Claim]:
     """Every claim this results folder can speak to: its experiment's own ``claims.py``
     (``ail/experiments/<name>/``), found by the experiment's name; none for another."""
-    res = load_results(results_dir)
+    return claims_of(load_results(results_dir))
+
+
+def claims_of(res: Results) -> list[Claim]:
+    """The claims of ``res``'s experiment (by its name) on ``res``; none for another."""
     try:
         module = importlib.import_module(f"ail.experiments.{res.name}.claims")
     except ModuleNotFoundError:
@@ -52,3 +67,96 @@ def check(results_dir: Path) -> list[Claim]:
 
 def report(claims: Sequence[Claim]) -> str:
     return "\n".join(c.line() for c in claims)
+
+
+# -- statistics over seeds (each seed one independent run) --------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Interval:
+    """Mean of one number per seed with its 95 % confidence interval (Student's t)."""
+
+    mean: float
+    low: float
+    high: float
+    n: int
+
+    @property
+    def half(self) -> float:
+        return (self.high - self.low) / 2
+
+    def text(self, fmt: str = ".3g") -> str:
+        if self.n < 2 or not math.isfinite(self.half):
+            return f"{self.mean:{fmt}} (n = {self.n})"
+        return f"{self.mean:{fmt}} ± {self.half:{fmt}}"
+
+
+def interval(xs: Sequence[float]) -> Interval:
+    """Mean and 95 % CI; a single value gets an infinitely wide interval."""
+    a = np.asarray([x for x in xs if math.isfinite(x)], dtype=np.float64)
+    n = int(a.size)
+    if n == 0:
+        return Interval(math.nan, math.nan, math.nan, 0)
+    m = float(a.mean())
+    if n < 2:
+        return Interval(m, -math.inf, math.inf, n)
+    h = float(stats.t.ppf(0.975, n - 1) * a.std(ddof=1) / math.sqrt(n))
+    return Interval(m, m - h, m + h, n)
+
+
+def _constant(x: np.ndarray) -> bool:
+    """No spread beyond rounding: a t statistic would be noise over noise."""
+    return bool(x.std() <= 1e-12 * (1.0 + abs(float(x.mean()))))
+
+
+def welch_greater(a: Sequence[float], b: Sequence[float]) -> float:
+    """One-sided p-value of Welch's t-test that mean(a) > mean(b). Two constant samples
+    (no spread) give 0 when a's value is larger and 1 otherwise."""
+    x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if x.size < 2 or y.size < 2:
+        return math.nan
+    if _constant(x) and _constant(y):
+        return 0.0 if x.mean() > y.mean() else 1.0
+    return float(stats.ttest_ind(x, y, equal_var=False, alternative="greater").pvalue)
+
+
+def one_sample_greater(a: Sequence[float], value: float = 0.0) -> float:
+    """One-sided p-value of Student's t-test that mean(a) > ``value`` (paired designs:
+    ``a`` is the per-seed difference)."""
+    x = np.asarray(a, dtype=np.float64)
+    if x.size < 2:
+        return math.nan
+    if _constant(x):
+        return 0.0 if x.mean() > value else 1.0
+    return float(stats.ttest_1samp(x, value, alternative="greater").pvalue)
+
+
+def significant(p: float) -> bool:
+    return math.isfinite(p) and p < ALPHA
+
+
+WELCH = f"Welch's t-test over seeds, one-sided p < {ALPHA} (ours)"
+
+
+def per_seed_final(res: Results, agent: str, column: str = "cum_net") -> dict[str, list[float]]:
+    """Per condition, ``agent``'s ``column`` after its last game, one value per seed."""
+    from ail.plot import conditions_of, per_seed_series
+
+    out: dict[str, list[float]] = {}
+    for c in conditions_of(res.games):
+        series = per_seed_series(res.games, c, agent, column)  # type: ignore[arg-type]
+        vals = [float(s[~np.isnan(s)][-1]) for s in series.values() if np.any(~np.isnan(s))]
+        if vals:
+            out[c] = vals
+    return out
+
+
+def per_seed_total(res: Results, agent: str, column: str) -> dict[str, list[float]]:
+    """Per condition, the per-seed sum of ``column`` over games (payments, acceptances)."""
+    from ail.plot import conditions_of, per_seed_series
+
+    return {
+        c: [float(np.nansum(s)) for s in per_seed_series(res.games, c, agent, column).values()]  # type: ignore[arg-type]
+        for c in conditions_of(res.games)
+        if any(r.agent == agent and r.condition == c for r in res.games)
+    }

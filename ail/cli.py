@@ -65,7 +65,11 @@ def _seeds(text: str) -> tuple[int, ...]:
 
 
 def _add_run_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", help="a shipped experiment (see `ail list`) or a TOML file path")
+    p.add_argument(
+        "experiment",
+        help="a shipped experiment (see `ail list`) or a TOML file path; NAME@ABLATION runs "
+        "one of its named ablations",
+    )
     p.add_argument(
         "--seeds",
         type=_seeds,
@@ -301,7 +305,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from ail.session import in_process_hub, loopback_hub, run_experiment
 
     cfg = _load(args)
-    out = args.out or Path("results") / cfg.name
+    out = args.out or Path("results") / cfg.label
     hub = loopback_hub if args.wire else in_process_hub
     transport = "in-process (wire)" if args.wire else "in-process"
     executor = None
@@ -314,12 +318,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
         mode=_mode(args), jobs=args.jobs, executor=executor,
     )  # fmt: skip
     print(summary_table(info.summary))
-    print(f"\n{cfg.name}: {info.seconds:.1f} s; results in {out}")
+    print(f"\n{cfg.label}: {info.seconds:.1f} s; results in {out}")
     return 0
 
 
 def _out_of(args: argparse.Namespace, cfg: ExperimentConfig) -> Path:
-    return Path(args.out) if args.out else Path("results") / cfg.name
+    return Path(args.out) if args.out else Path("results") / cfg.label
 
 
 def _distributed(
@@ -505,13 +509,14 @@ def cmd_list(args: argparse.Namespace) -> int:
     for kind in [args.kind] if args.kind else LIST_KINDS:
         table = Table(title=kind, title_justify="left", show_lines=False)
         if kind == "experiment":
-            for col in ("name", "domain", "agents", "conditions", "description"):
+            for col in ("name", "domain", "agents", "conditions", "ablations", "description"):
                 table.add_column(col, overflow="fold")
             for e in REGISTRY.entries(kind):
                 cfg = load_experiment(e.name)
                 agents = ", ".join(f"{a.name} ({a.kind})" for a in cfg.agents)
                 conds = ", ".join(c.name for c in cfg.conditions)
-                table.add_row(e.name, Path(cfg.domain).stem, agents, conds, e.description)
+                abls = ", ".join(f"@{a.name}" for a in cfg.ablations)
+                table.add_row(e.name, Path(cfg.domain).stem, agents, conds, abls, e.description)
         elif kind == "domain":
             from mdp.domain import load_domain
 

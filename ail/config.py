@@ -82,7 +82,7 @@ def to_table(obj: object) -> Any:
 def _drop_none(v: Any) -> Any:
     if isinstance(v, dict):
         return {k: _drop_none(x) for k, x in v.items() if x is not None}
-    if isinstance(v, list):
+    if isinstance(v, list | tuple):
         return [_drop_none(x) for x in v]
     return v
 
@@ -105,6 +105,21 @@ class ConditionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     #: what this condition tests
     description: str = ""
     #: agent name -> a partial agent table, e.g. {mentor = {responds = false}}
+    agents: dict[str, dict[str, Any]] = {}
+
+
+class AblationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """A named departure from the paper's method, run and reported beside it (never in
+    its place): other agent settings for every condition, or another map."""
+
+    #: its name (``ail sim EXPERIMENT@NAME``; results/<experiment>@<name>; RESULTS.md rows)
+    name: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")]
+    #: what it changes against the paper's method, and why (required: a row says so)
+    description: Annotated[str, msgspec.Meta(min_length=1)]
+    #: another map (a registered domain or a .map file relative to the experiment file)
+    domain: str | None = None
+    #: agent name -> a partial agent table applied to every condition, under the
+    #: condition's own overrides, e.g. {observer = {observer = {ng_mu0 = "observer"}}}
     agents: dict[str, dict[str, Any]] = {}
 
 
@@ -138,6 +153,10 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     record_games: tuple[Annotated[int, msgspec.Meta(ge=0)], ...] = ()
     #: which observer's per-state data to record (default: every observer)
     record_agent: str = ""
+    #: named departures from the paper's method, each run on its own (``NAME@ABLATION``)
+    ablations: tuple[AblationConfig, ...] = ()
+    #: the ablation this configuration is (set by :meth:`ablated`; "" = the paper's method)
+    ablation: str = ""
 
     def __post_init__(self) -> None:
         names = [a.name for a in self.agents]
@@ -154,6 +173,41 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             for agent in c.agents:
                 if agent not in names:
                     raise ValueError(f"condition {c.name!r} overrides unknown agent {agent!r}")
+        abls = [a.name for a in self.ablations]
+        if len(set(abls)) != len(abls):
+            raise ValueError(f"ablation names must be unique, got {abls}")
+        for ab in self.ablations:
+            for agent in ab.agents:
+                if agent not in names:
+                    raise ValueError(f"ablation {ab.name!r} overrides unknown agent {agent!r}")
+
+    @property
+    def label(self) -> str:
+        """``name``, or ``name@ablation`` for an ablation (its default results folder)."""
+        return f"{self.name}@{self.ablation}" if self.ablation else self.name
+
+    def ablated(self, name: str) -> ExperimentConfig:
+        """This experiment under its ablation ``name``: the ablation's agent settings
+        under every condition's own overrides, its map; validated like the file."""
+        try:
+            i, ab = next((i, a) for i, a in enumerate(self.ablations) if a.name == name)
+        except StopIteration:
+            have = ", ".join(a.name for a in self.ablations) or "none"
+            raise ConfigError(
+                "ablation", f"experiment {self.name!r} has no ablation {name!r}; have: {have}"
+            ) from None
+        agents = tuple(
+            convert(_merge(to_table(a), ab.agents[a.name]), AgentConfig,
+                    f"experiment.ablations[{i}].agents.{a.name}")
+            if a.name in ab.agents else a
+            for a in self.agents
+        )  # fmt: skip
+        out = msgspec.structs.replace(
+            self, agents=agents, domain=ab.domain or self.domain, ablations=(), ablation=name
+        )
+        for cond in out.conditions:
+            out.agents_for(cond)
+        return out
 
     def agents_for(self, condition: ConditionConfig) -> tuple[AgentConfig, ...]:
         """The agents with this condition's overrides applied (validated like the file)."""
@@ -194,15 +248,20 @@ def parse_experiment(
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(source, f"not valid TOML: {err}") from err
-    domain = data.get("domain")
-    if base is not None and isinstance(domain, str) and domain.endswith(".map"):
-        p = Path(domain)
-        data["domain"] = str(p if p.is_absolute() else (base / p).resolve())
+    if base is not None:
+        tables = [data, *(a for a in data.get("ablations", ()) if isinstance(a, dict))]
+        for table in tables:
+            domain = table.get("domain")
+            if isinstance(domain, str) and domain.endswith(".map"):
+                p = Path(domain)
+                table["domain"] = str(p if p.is_absolute() else (base / p).resolve())
     if base is not None:
         _anchor_plugins(data, base)
     cfg = convert(data, ExperimentConfig, "experiment")
     for cond in cfg.conditions:
         cfg.agents_for(cond)  # every override now, not when its condition starts
+    for ab in cfg.ablations:
+        cfg.ablated(ab.name)
     return cfg
 
 
@@ -264,9 +323,14 @@ def resolve(cfg: ExperimentConfig) -> Domain:
 
 
 def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
-    """A shipped experiment by name (``fig2b`` ...) or a TOML file path."""
+    """A shipped experiment by name (``fig2b`` ...) or a TOML file path; ``X@ABLATION``
+    is experiment X under its ablation ABLATION."""
     from mdp.registry import REGISTRY
 
+    text = str(name_or_path)
+    if "@" in text and not Path(text).exists():
+        base, _, ablation = text.rpartition("@")
+        return load_experiment(base).ablated(ablation)
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():

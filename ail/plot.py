@@ -408,9 +408,14 @@ def _last(series: FloatArray) -> float:
     return float(ok[-1]) if ok.size else math.nan
 
 
+def combined_finals(rows: Sequence[GameRow], condition: str) -> list[float]:
+    """Final combined cumulative net reward (all agents), one value per seed."""
+    return [_last(s) for s in _combined_runs(rows, condition)]
+
+
 def combined_final(rows: Sequence[GameRow], condition: str) -> Summary:
     """Final combined cumulative net reward (all agents), mean ± s.d. over seeds."""
-    return _summary([_last(s) for s in _combined_runs(rows, condition)])
+    return _summary(combined_finals(rows, condition))
 
 
 def final_cumulative(rows: Sequence[GameRow], agent: str) -> dict[str, Summary]:

@@ -22,7 +22,8 @@ import msgspec
 
 from ail.config import ConfigError
 from protocol.errors import split_validation
-from protocol.messages import Event, Kind
+from protocol.messages import Answer, Event, Kind, Offer, Settled
+from protocol.negotiation import State
 from world_server.game import AgentGame
 from world_server.ledger import Entry, entry_json
 from world_server.ports import Departure
@@ -68,6 +69,7 @@ class _EventLine(msgspec.Struct, frozen=True):
 
 
 _JSON = msgspec.json.Encoder()
+_EVENT_LINE = msgspec.json.Decoder(_EventLine)
 RESULT_FILES = (
     "games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "states.csv", "summary.json",
     "config.toml",
@@ -131,6 +133,20 @@ def _jsonable(v: Any) -> Any:
     if hasattr(v, "item"):  # numpy scalar
         return _jsonable(v.item())
     return v
+
+
+@dataclass
+class _PairTotals:
+    """Per (condition, seed, mentor, observer): what one observer asked of one mentor,
+    how it answered and what it was paid (the summary's ``market`` block)."""
+
+    offers: int = 0
+    accepted: int = 0
+    reasons: dict[str, int] = field(default_factory=dict)  # every answer, by reason
+    last: str = ""  # the mentor's last answer to this observer: its trust state at the end
+    earned: float = 0.0
+    honored: int = 0
+    cheated: int = 0
 
 
 @dataclass
@@ -246,6 +262,8 @@ class ResultsWriter:
         self.meta = dict(meta)
         self.cells: tuple[tuple[int, int], ...] = ()
         self._totals: dict[tuple[str, int, str], _RunTotals] = {}
+        self._pairs: dict[tuple[str, int, str, str], _PairTotals] = {}
+        self._offered: dict[tuple[str, int, str], tuple[str, str]] = {}  # contract -> pair
         self._cum: dict[tuple[str, int, str], float] = {}  # games.csv's cum_net, exact
         self._kinds: dict[str, str] = {}
         self.extra: dict[str, Any] = {}
@@ -301,6 +319,7 @@ class ResultsWriter:
         if games.exists() and games.stat().st_size > 0:
             for row in read_games(games):
                 self._count(row)
+        self._count_events(self.out / "events.jsonl")
         if self.done:
             kept = ", ".join(f"{c} seed {s}" for c, s in sorted(self.done))
             self.notes.append(f"{len(self.done)} finished run(s) kept: {kept}")
@@ -356,6 +375,7 @@ class ResultsWriter:
         games = part / "games.csv"
         for row in read_games(games) if games.stat().st_size else []:
             self._count(row)
+        self._count_events(part / "events.jsonl")
         for name, handle in (
             ("games.csv", self._games),
             ("metrics.csv", self._metrics),
@@ -390,6 +410,38 @@ class ResultsWriter:
 
     def event(self, condition: str, seed: int, game: int, event: Event) -> None:
         self._events.write(_JSON.encode(_EventLine(condition, seed, game, event)).decode() + "\n")
+        self._count_event(condition, seed, event)
+
+    def _count_event(self, condition: str, seed: int, event: Event) -> None:
+        """Offers, answers and settlements, per (mentor, observer) pair of a run."""
+        if isinstance(event, Offer):
+            pair = (event.mentor, event.observer)
+            self._offered[(condition, seed, event.contract_id)] = pair
+            self._pair(condition, seed, pair).offers += 1
+        elif isinstance(event, Answer):
+            known = self._offered.get((condition, seed, event.contract_id))
+            if known is not None:
+                tot = self._pair(condition, seed, known)
+                tot.accepted += event.accepted
+                tot.reasons[str(event.reason)] = tot.reasons.get(str(event.reason), 0) + 1
+                tot.last = str(event.reason)
+        elif isinstance(event, Settled):
+            c = event.contract
+            tot = self._pair(condition, seed, (c.mentor, c.observer))
+            tot.earned += float(fmt_float(event.paid))
+            tot.honored += event.outcome == State.HONORED
+            tot.cheated += event.outcome == State.CHEATED
+
+    def _pair(self, condition: str, seed: int, pair: tuple[str, str]) -> _PairTotals:
+        return self._pairs.setdefault((condition, seed, *pair), _PairTotals())
+
+    def _count_events(self, path: Path) -> None:
+        """The pairs' totals of events already written (a resumed or absorbed run)."""
+        if not path.exists():
+            return
+        for line in _lines(path):
+            e = _EVENT_LINE.decode(line)
+            self._count_event(e.condition, e.seed, e.event)
 
     def ledger_entry(self, condition: str, seed: int, entry: Entry) -> None:
         self._ledger.write(entry_json(entry, condition=condition, seed=seed) + "\n")
@@ -494,8 +546,35 @@ class ResultsWriter:
                 )
             block["_combined"] = {"cum_net_mean": _mean(combined), "cum_net_sd": _sd(combined)}
             out["conditions"][cond] = block
+        out["market"] = self._market()
         out.update(self.extra)
         return out
+
+    def _market(self) -> dict[str, list[dict[str, Any]]]:
+        """Per condition, per (mentor, observer) pair that met: offers received, answers by
+        reason, accepted, earned (mean over seeds), honored, cheated, and in how many
+        seeds the mentor's last answer to that observer was ``distrust``."""
+        grouped: dict[str, dict[tuple[str, str], list[_PairTotals]]] = {}
+        for (cond, _seed, mentor, observer), tot in sorted(self._pairs.items()):
+            grouped.setdefault(cond, {}).setdefault((mentor, observer), []).append(tot)
+        return {
+            cond: [
+                {
+                    "mentor": mentor,
+                    "observer": observer,
+                    "seeds": len(runs),
+                    "offers": sum(t.offers for t in runs),
+                    "accepted": sum(t.accepted for t in runs),
+                    "answers": _merge_reasons([t.reasons for t in runs]),
+                    "earned_mean": _mean([t.earned for t in runs]),
+                    "honored": sum(t.honored for t in runs),
+                    "cheated": sum(t.cheated for t in runs),
+                    "distrusting_seeds": sum(t.last == "distrust" for t in runs),
+                }
+                for (mentor, observer), runs in pairs.items()
+            ]
+            for cond, pairs in grouped.items()
+        }
 
     def stopped(self, condition: str, seed: int, departures: Sequence[Departure]) -> None:
         """The run stops in (condition, seed), unfinished (not journaled: ``--resume``
@@ -531,6 +610,14 @@ def _mean(xs: Sequence[float]) -> float:
 
 def _sd(xs: Sequence[float]) -> float:
     return statistics.stdev(xs) if len(xs) > 1 else 0.0
+
+
+def _merge_reasons(counts: Iterable[Mapping[str, int]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in counts:
+        for k, v in c.items():
+            out[k] = out.get(k, 0) + v
+    return dict(sorted(out.items()))
 
 
 def _merge_counts(counts: Iterable[Mapping[int, int]]) -> dict[str, int]:

@@ -74,10 +74,11 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     ng_alpha: Annotated[float, msgspec.Meta(gt=0.5, le=1e300)] = 2.0
     #: normal-gamma prior β (a rate), > 0
     ng_beta: Positive = 1.0
-    #: units of the normal-gamma prior and of the bisection's absolute tolerances: "fixed"
-    #: = absolute reward units (the paper's), "domain" = the domain's reward range
-    #: u = max R − min R (1 if 0): μ0·u, β·u², so rewards ×c give every VOD and price ×c
-    ng_scale: ScaleKind = "fixed"
+    #: units of the normal-gamma prior and of the bisection's absolute tolerances:
+    #: "domain" = the domain's reward range u = max R − min R (1 if 0): μ0·u, β·u², so
+    #: rewards ×c give every VOD and price ×c and change no decision; "fixed" = absolute
+    #: reward units (the paper gives no values; this project's first version)
+    ng_scale: ScaleKind = "domain"
     #: the honesty strategy (`ail list honesty`) that decides to pay or to cheat
     honesty: str = "honest"
     #: its parameters (e.g. {q = 0.3} for cheat_with_probability)

@@ -10,7 +10,9 @@ offered, whether the mentor accepted, whether the control found the high termina
 own. The last line is the fraction of domains where paid beats control.
 
     python scripts/generated_sweep.py --domains 20 --seeds 5 --games 300 [--first S]
-        [--out DIR [--reuse]]
+        [--out DIR [--reuse]] [--jobs N] [--record docs/results/generated.json]
+
+Exit status 0 when paid beats control on more than half of the domains, else 1.
 
 The maps are written to a temporary folder (or DIR/maps) and passed by path: generated
 domains are not registered, and no experiment file is written.
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -154,7 +157,7 @@ def control_runs(res: Results, high: set[int]) -> tuple[ControlSeed, ...]:
 
 
 def run_domain(
-    seed: int, size: int | None, root: Path, seeds: int, games: int, reuse: bool
+    seed: int, size: int | None, root: Path, seeds: int, games: int, reuse: bool, jobs: int = 1
 ) -> DomainResult:
     """Generate, run (unless ``reuse`` finds this very map's results) and read back."""
     text = generate(seed, size=size)
@@ -170,7 +173,7 @@ def run_domain(
         done = meta.get("games") == games and meta.get("seeds") == list(cfg.seeds)
     if not done:
         path.write_text(text, encoding="utf-8")
-        run_experiment(cfg, out, show_progress=False)
+        run_experiment(cfg, out, show_progress=False, mode="force", jobs=jobs)
     conds = json.loads(summary.read_text(encoding="utf-8"))["conditions"]
     res = load_results(out)
     m = measure(domain)
@@ -225,6 +228,14 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="read the results already in --out for the same map, seeds and games",
     )
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        help="write the per-domain results and the claim as JSON here (docs/results/"
+        "generated.json: the table of docs/RESULTS.md is rendered from it)",
+    )
     args = p.parse_args(argv)
 
     print(
@@ -243,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         results: list[DomainResult] = []
         for seed in range(args.first, args.first + args.domains):
             t0 = time.perf_counter()
-            r = run_domain(seed, args.size, root, args.seeds, args.games, args.reuse)
+            r = run_domain(seed, args.size, root, args.seeds, args.games, args.reuse, args.jobs)
             results.append(r)
             price = "none" if r.min_price is None else f"{r.min_price:.2f}"
             print(
@@ -268,7 +279,30 @@ def main(argv: list[str] | None = None) -> int:
         f"paid beats control on {wins}/{len(results)} domains ({wins / len(results):.0%}); "
         f"median gap {statistics.median(gaps):.1f}"
     )
-    return 0
+    holds = wins > len(results) / 2
+    if args.record is not None:
+        record = {
+            "claim": "side payments beat the control on most generated domains",
+            "rule": "paid's mean final cumulative net above the control's on more than half "
+            "of the domains (ours)",
+            "holds": holds,
+            "domains": len(results),
+            "wins": wins,
+            "seeds": args.seeds,
+            "games": args.games,
+            "first": args.first,
+            "date": time.strftime("%Y-%m-%d"),
+            "results": [
+                {"name": r.name, "size": r.size, "paid": r.paid, "control": r.control,
+                 "seed_wins": r.seed_wins, "offers": r.offers, "accepted": r.accepted,
+                 "paid_total": r.paid_total, "beats": r.beats,
+                 "causes": [] if r.beats else r.causes()}
+                for r in results
+            ],
+        }  # fmt: skip
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+        args.record.write_text(json.dumps(record, indent=1, ensure_ascii=False) + "\n")
+    return 0 if holds else 1
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
-"""The paper's claims on shortened runs (the full runs: scripts/reproduce.py).
+"""The paper's claims end to end on shortened real runs (the full runs and the tables:
+scripts/reproduce.py; every check's ability to fail: tests/test_claim_checks.py).
 
-Each fixture runs a shipped experiment with fewer seeds or games in process; the tests
-assert the claims that hold at that length and print the numbers. Which claim needs how
-many games is part of the result (docs/RESULTS.md).
+Each fixture runs a shipped experiment, or one of its ablations, with fewer seeds or
+games in process and asserts what must hold at that length: directions and closed
+forms, not the full runs' significance, which needs their seeds.
 """
 
 from __future__ import annotations
@@ -10,7 +11,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import msgspec
-import pytest
 
 from ail.claims import Claim, check
 from ail.config import load_experiment
@@ -36,62 +36,66 @@ def only(claims: dict[str, Claim], start: str) -> Claim:
     return c
 
 
-@pytest.fixture(scope="module")
-def fig2b(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Claim]:
-    return run(tmp_path_factory.mktemp("fig2b"), "fig2b", seeds=(1, 2, 3), games=120)
-
-
-def test_fig2b_paid_observer_beats_the_control_by_two_sd(fig2b: dict[str, Claim]) -> None:
-    c = only(fig2b, "the paid observer's final")
-    assert c.holds, c.line()
-    assert c.numbers["side_payments"] > c.numbers["control"]
-
-
-def test_fig2b_paid_ends_high_control_ends_low(fig2b: dict[str, Claim]) -> None:
-    c = only(fig2b, "in the last 50 games")
-    assert c.holds, c.line()
+def test_fig2b_at_delta_07_the_paid_observer_ends_high_the_control_low(tmp_path: Path) -> None:
+    claims = run(tmp_path, "fig2b@delta_0.7", seeds=(1, 2, 3), games=120)
+    c = only(claims, "with side payments")  # ahead, but 120 games are too few to tell
+    assert c.numbers["side_payments"] > c.numbers["control"] and c.numbers["bought"] > 0
+    ends = only(claims, "in the last 50 games")
     # not just mostly: no control seed is shown the left route by an accidental warp of the
     # mentor (maze12's dead end below M), so none leaves the low terminal
-    assert c.numbers["control_at_low"] > 0.9 and c.numbers["paid_at_high"] > 0.9, c.line()
+    assert ends.numbers["control_at_low"] > 0.9 and ends.numbers["paid_at_high"] > 0.9
 
 
-def test_fig2c_delta_sensitivity(tmp_path: Path) -> None:
-    claims = run(tmp_path, "fig2c", seeds=(1, 2), games=60)
+def test_fig2c_low_delta_buys_nothing_high_delta_overpays(tmp_path: Path) -> None:
+    claims = run(tmp_path, "fig2c", seeds=(1, 2), games=30)
     assert only(claims, "at the lowest").holds
-    assert only(claims, "at the highest").holds
+    hi = only(claims, "at the highest")
+    assert hi.numbers["paid[d=0.99]"] > hi.numbers["gain_highest"], hi.line()
+    assert hi.numbers["net[d=0.99]"] < hi.numbers["net[d=0.5]"], hi.line()
 
 
-def test_fig2d_vod_drops_regret_rises_then_decays(tmp_path: Path) -> None:
+def test_fig2d_regret_starts_above_0_under_the_papers_prior_mean(tmp_path: Path) -> None:
+    """Eq. 3 at the first game with μ0 = 0: (0 − E[V̂_o(s)])/(1 − δ), positive since the
+    naive observer's value of its start is negative (step costs): the paper's "near 0"
+    does not follow from its own prior here."""
     claims = run(tmp_path, "fig2d", seeds=(1, 2), games=24)
-    assert only(claims, "Bayesian VOD after 20").holds
-    assert only(claims, "policy regret rises").holds
     start = only(claims, "policy regret starts")
-    assert start.holds, start.line()  # the prior mean is the observer's own value (ng_mu0)
+    assert not start.holds and start.numbers["regret_start"] > 1.0, start.line()
+    assert (
+        only(claims, "policy regret rises").numbers["regret_peak"] > start.numbers["regret_start"]
+    )
+
+
+def test_fig2d_regret_starts_at_0_when_the_prior_mean_is_the_observers_value(
+    tmp_path: Path,
+) -> None:
+    claims = run(tmp_path, "fig2d@mu0_observer", seeds=(1, 2), games=24)
+    start = only(claims, "policy regret starts")
+    assert start.holds and abs(start.numbers["regret_start"]) < 1e-9, start.line()
 
 
 def test_fig3_frontier_effect_and_concentrated_relevance(tmp_path: Path) -> None:
-    claims = run(tmp_path, "fig3", seeds=(1,), games=20)
+    claims = run(tmp_path, "fig3", seeds=(1, 2, 3), games=20)
     assert only(claims, "after 20 demonstrations").holds
     assert only(claims, "relevance is concentrated").holds
 
 
 def test_fig4_side_payments_raise_the_combined_reward(tmp_path: Path) -> None:
     claims = run(tmp_path, "fig4", seeds=(1,), games=200)
-    c = only(claims, "combined reward")
-    assert c.holds, c.line()
+    c = only(claims, "side payments raise")
+    assert c.numbers["with"] > c.numbers["without"] > 0, c.line()
 
 
-def test_flags_one_shot_payoffs_form_a_prisoners_dilemma(tmp_path: Path) -> None:
-    claims = run(tmp_path, "flags", seeds=(1, 2), games=100, conditions=(
+def test_flags_being_shown_the_goal_is_worth_more_than_showing_it_costs(tmp_path: Path) -> None:
+    claims = run(tmp_path, "flags@goal+mentor_prior", seeds=(1,), games=100, conditions=(
         "both_demonstrate", "black_demonstrates", "white_demonstrates", "both_watch"))  # fmt: skip
     c = only(claims, "the one-shot payoffs")
-    assert c.holds, c.line()
-    # being shown the ledge is worth more than showing it costs: T > -S > 0
-    assert c.numbers["T"] > -c.numbers["S"] > 0
+    assert c.numbers["T"] > c.numbers["R"] > 0 > c.numbers["S"], c.line()
+    assert c.numbers["T"] > -c.numbers["S"]
 
 
 def test_flags_honest_beats_cheating_against_grim_trigger(tmp_path: Path) -> None:
-    claims = run(
-        tmp_path, "flags", seeds=(1,), games=130, conditions=("side_payments", "cheater_vs_grim")
-    )
-    assert only(claims, "iterated").holds
+    claims = run(tmp_path, "flags@goal+mentor_prior", seeds=(1,), games=130,
+                 conditions=("side_payments", "cheater_vs_grim"))  # fmt: skip
+    c = only(claims, "iterated")
+    assert c.numbers["honest"] > c.numbers["always_cheat"], c.line()

@@ -19,6 +19,8 @@ from ail.config import (
 )
 from mdp.registry import REGISTRY
 
+ROOT = Path(__file__).resolve().parent.parent
+
 MINIMAL = """
 name = "t"
 domain = "open10"
@@ -45,7 +47,8 @@ def test_shipped_experiments_load_and_round_trip(name: str) -> None:
 
 def test_paper_counts() -> None:
     fig2b = load_experiment("fig2b")
-    assert (fig2b.games, fig2b.seeds) == (300, (1, 2, 3, 4, 5))
+    # the paper's 300 games; 10 seeds for a 95 % interval (issue 12.3)
+    assert (fig2b.games, fig2b.seeds) == (300, tuple(range(1, 11)))
     assert fig2b.max_steps is None  # the map's own max_steps: 150 (the paper's)
     assert [c.name for c in fig2b.conditions] == ["side_payments", "control"]
     control = fig2b.agents_for(fig2b.condition("control"))
@@ -260,3 +263,58 @@ def test_protocol_md_documents_every_agent_setting_with_its_default() -> None:
         elif f.name not in expected:
             expected[f.name] = json.dumps(f.default)
     assert rows == expected
+
+
+ABLATED = (
+    MINIMAL.replace('kind = "observer"', 'kind = "observer"\n[agents.observer]\ndelta = 0.9')
+    + '\n[[conditions]]\nname = "paid"\n'
+    + '\n[[conditions]]\nname = "control"\n[conditions.agents.mentor]\nmentor.responds = false\n'
+    + '\n[[ablations]]\nname = "impatient"\ndescription = "δ = 0.7"\n'
+    + "[ablations.agents.observer]\nobserver.delta = 0.7\n"
+)
+
+
+def test_an_ablation_changes_every_condition_and_keeps_their_own_overrides() -> None:
+    base = parse_experiment(ABLATED)
+    cfg = base.ablated("impatient")
+    assert (cfg.label, cfg.name, cfg.ablation, cfg.ablations) == (
+        "t@impatient",
+        "t",
+        "impatient",
+        (),
+    )
+    for cond, responds in (("paid", True), ("control", False)):
+        obs, men = cfg.agents_for(cfg.condition(cond))
+        assert obs.observer.delta == 0.7 and men.mentor.responds is responds
+    assert [a.observer.delta for a in base.agents_for(base.condition("paid"))][:1] == [0.9]
+    again = parse_experiment(dump_experiment(cfg))  # a run's config.toml says what it ran
+    assert again.label == "t@impatient" and again.agents[0].observer.delta == 0.7
+
+
+def test_ablations_are_validated_when_the_file_is_read() -> None:
+    with pytest.raises(ConfigError) as err:
+        parse_experiment(ABLATED.replace("observer.delta = 0.7", "observer.delta = 7"))
+    assert err.value.path == "experiment.ablations[0].agents.observer.observer.delta"
+    with pytest.raises(ConfigError, match="unknown agent 'nobody'"):
+        parse_experiment(
+            ABLATED.replace("[ablations.agents.observer]", "[ablations.agents.nobody]")
+        )
+    with pytest.raises(ConfigError, match="ablation names must be unique"):
+        parse_experiment(ABLATED + '\n[[ablations]]\nname = "impatient"\ndescription = "x"\n')
+    with pytest.raises(ConfigError) as err:
+        parse_experiment(ABLATED.replace('description = "δ = 0.7"\n', ""))
+    assert err.value.path.startswith("experiment.ablations[0]")
+    with pytest.raises(ConfigError, match="has no ablation 'lazy'; have: impatient"):
+        parse_experiment(ABLATED).ablated("lazy")
+
+
+def test_a_shipped_ablation_is_named_with_an_at(tmp_path: Path) -> None:
+    cfg = load_experiment("fig2b@delta_0.7")
+    assert cfg.label == "fig2b@delta_0.7" and cfg.agents[0].observer.delta == 0.7
+    assert load_experiment("fig2b").agents[0].observer.delta == 0.9  # the paper's default
+    with pytest.raises(ConfigError, match="no ablation"):
+        load_experiment("fig2b@nope")
+    (tmp_path / "x.map").write_text((ROOT / "mdp" / "domains" / "open10.map").read_text())
+    text = ABLATED.replace('description = "δ = 0.7"', 'description = "x"\ndomain = "x.map"')
+    (tmp_path / "e.toml").write_text(text)
+    assert load_experiment(f"{tmp_path / 'e.toml'}@impatient").domain == str(tmp_path / "x.map")

@@ -5,7 +5,7 @@ c = 1, 3, 10 and played by a short fig2b (observer + selfish mentor, δ = 0.7, s
 payments only). With ``ng_scale = "domain"`` the normal-gamma prior is in units of the
 reward range, so the runs must agree game by game: the same trajectories (start, end,
 steps), the same offers accepted and honored, every VOD, price, payment, return and
-balance ×c. With the paper's fixed prior the VOD before any demonstration is the same
+balance ×c. With the fixed prior (``ng_scale = "fixed"``) the VOD before any demonstration is the same
 at every scale, so the scaled domain prices its first demonstrations too low and the
 decisions differ. The endowment is money in reward units, so it is scaled with c too.
 """
@@ -178,9 +178,10 @@ def test_prior_for_scales_mu0_and_beta_only() -> None:
     R = load_domain(MAZE12).mdp("observer").R
     u = float(R.max() - R.min())
     assert u == pytest.approx(3.04)
-    s = ObserverSettings(ng_mu0=-0.25, ng_lambda=2.0, ng_alpha=3.0, ng_beta=0.5)
-    assert s.prior_for(R) == s.prior  # "fixed", the default: absolute units
-    d = msgspec.structs.replace(s, ng_scale="domain")
+    d = ObserverSettings(ng_mu0=-0.25, ng_lambda=2.0, ng_alpha=3.0, ng_beta=0.5)
+    assert d.ng_scale == "domain"  # the default
+    s = msgspec.structs.replace(d, ng_scale="fixed")
+    assert s.prior_for(R) == s.prior  # absolute units
     assert d.prior_for(R) == NormalGamma(-0.25 * u, 2.0, 3.0, 0.5 * u * u)
     cfg, cfg_d = s.pricing_config_for(R), d.pricing_config_for(R)
     assert cfg == s.pricing_config

@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
-import math
-
-from ail.claims import Claim
-from ail.plot import Results, end_state_shares, final_cumulative, observer_of
+from ail.claims import (
+    WELCH,
+    Claim,
+    interval,
+    per_seed_final,
+    per_seed_total,
+    significant,
+    welch_greater,
+)
+from ail.plot import Results, end_state_shares, observer_of
 
 
 def _terminal_kind(res: Results, state: int | None) -> str:
@@ -25,14 +31,21 @@ def _terminal_kind(res: Results, state: int | None) -> str:
 
 def claims(res: Results) -> list[Claim]:
     obs = observer_of(res.games)
-    final = final_cumulative(res.games, obs)
-    (paid, paid_sd), (ctrl, ctrl_sd) = final["side_payments"], final["control"]
-    gap = paid - ctrl
+    final = per_seed_final(res, obs)
+    paid, ctrl = final["side_payments"], final["control"]
+    p = welch_greater(paid, ctrl)
+    ip, ic = interval(paid), interval(ctrl)
+    bought = interval(per_seed_total(res, obs, "accepted")["side_payments"])
+    spent = interval(per_seed_total(res, obs, "paid")["side_payments"])
     out = [
-        Claim("fig2b", "the paid observer's final cumulative net reward exceeds the control's "
-              "by more than 2 s.d. of the control", gap > 2 * ctrl_sd,
-              {"side_payments": paid, "side_payments_sd": paid_sd, "control": ctrl,
-               "control_sd": ctrl_sd, "gap_in_control_sd": gap / ctrl_sd if ctrl_sd else math.inf}),
+        Claim("fig2b", "with side payments (payments subtracted) the observer's final cumulative "
+              "net reward exceeds the control's", significant(p),
+              {"side_payments": ip.mean, "side_payments_ci": ip.half, "control": ic.mean,
+               "control_ci": ic.half, "p": p, "bought": bought.mean, "paid": spent.mean},
+              measured=f"final cumulative net after {res.games[-1].game + 1} games, {ip.n} seeds: "
+              f"**{ip.text('.1f')}** with side payments vs **{ic.text('.1f')}** control "
+              f"(p = {p:.2g}); {bought.text('.2g')} demonstrations bought per seed, paid "
+              f"{spent.text('.2f')}", rule=WELCH),
     ]  # fmt: skip
     shares = end_state_shares(res.games, obs)
     kinds: dict[str, dict[str, float]] = {}
@@ -45,5 +58,8 @@ def claims(res: Results) -> list[Claim]:
     low = kinds.get("control", {}).get("low", 0.0)
     out.append(Claim("fig2b", "in the last 50 games the paid observer mostly ends at the high "
                      "reward, the control at the low one", high > 0.5 and low > 0.5,
-                     {"paid_at_high": high, "control_at_low": low}))  # fmt: skip
+                     {"paid_at_high": high, "control_at_low": low},
+                     measured=f"paid observer at the high terminal in **{high:.0%}** of the last "
+                     f"50 games, control at the low one in **{low:.0%}**",
+                     rule="both shares > 50 % (ours; the paper shows the end states)"))  # fmt: skip
     return out
