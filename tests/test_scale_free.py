@@ -5,9 +5,10 @@ c = 1, 3, 10 and played by a short fig2b (observer + selfish mentor, δ = 0.7, s
 payments only). With ``ng_scale = "domain"`` the normal-gamma prior is in units of the
 reward range, so the runs must agree game by game: the same trajectories (start, end,
 steps), the same offers accepted and honored, every VOD, price, payment, return and
-balance ×c. With the fixed prior (``ng_scale = "fixed"``) the VOD before any demonstration is the same
-at every scale, so the scaled domain prices its first demonstrations too low and the
-decisions differ. The endowment is money in reward units, so it is scaled with c too.
+balance ×c. With the fixed prior (``ng_scale = "fixed"``) the VOD before any
+demonstration is the same at every scale, so the scaled domain prices its first
+demonstrations too low and the decisions differ. The endowment is money in reward
+units, so it is scaled with c too.
 """
 
 from __future__ import annotations
