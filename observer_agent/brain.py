@@ -182,9 +182,29 @@ class ObserverRole:
             "ceiling": ceiling,
             "demos_at_start": float(self.posteriors[mentor].counts[s]),
         }
+        rule = self.settings.free_visits
+        if rule != "pay":  # the paper's rule computes no h (and records none)
+            h = self.free_visit(mentor, s, states[mentor])
+            self.metrics["free_visit"] = h
+            if rule == "discount":
+                ceiling *= 1.0 - h
+                self.metrics["ceiling"] = ceiling
+            elif h >= 0.5:
+                return ()
         if not self.settings.offers:
             return ()
         return self._offer(mentor, s, states[mentor], ceiling, probe=0)
+
+    def free_visit(self, mentor: str, s: int, s_m: int) -> float:
+        """h: the probability that ``mentor``'s own route visits s this game anyway, by
+        its estimated chain P_m (what the observer has seen it do; 0 where it has not been
+        seen) from its current cell, within the game's step limit. The mentor's state is
+        taken into the observer's space at its cell with s's flag bits."""
+        n = self.model.n_cells
+        start = (s // n) * n + s_m % n
+        P_m = self.chains[mentor].chain()
+        h = hitting_probability(P_m, [s], horizon=self.model.max_steps)
+        return float(min(1.0, max(0.0, h[start])))
 
     def _offer(
         self, mentor: str, s: int, s_m: int, ceiling: float, probe: int

@@ -29,6 +29,7 @@ TargetKind = Literal["start", "goal"]
 PricingKind = Literal["bayes", "regret"]
 ScaleKind = Literal["fixed", "domain"]
 AskKind = Literal["regret", "learned"]
+FreeVisitKind = Literal["pay", "discount", "skip"]
 
 
 class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -56,6 +57,12 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: the observer answers with a higher probe), so a mentor that never sells stops
     #: getting every offer and the next best is tried
     ask: AskKind = "regret"
+    #: a visit the mentor's own route makes anyway: "pay" for it in full (Alg. 1 as
+    #: printed); "discount" = pay only for the extra probability of the visit, the price
+    #: ceiling times 1 − h, h = the probability that the mentor's estimated chain P_m
+    #: from its state reaches the offered state within max_steps; "skip" = no offer
+    #: when h ≥ 1/2
+    free_visits: FreeVisitKind = "pay"
     #: Dirichlet pseudo-count mass c on each row of the mentor chain P_m that Eq. 2 plans
     #: with: P_m(·|s) = (counts + c·Q(·|s)) / (n + c), Q = the observer's own model under a
     #: uniformly random action, so following a path seen once is worth less than one seen
