@@ -7,8 +7,10 @@ brain, encoding and signing the answers. A transport only moves bytes: the Zenoh
 direct calls in one process, so both run exactly this code.
 
 A message that does not belong to the current run and game, a step that is not the
-next one, a Welcome for another agent: each raises :class:`RemoteProtocolError`, which
-the transport turns into an error reply or a counted drop. The brain never sees it.
+next one, a Welcome for another agent, a second GameEnd or Settlement of a game (or an
+offer round after its end): each raises :class:`RemoteProtocolError`, which the
+transport turns into an error reply or a counted drop. The brain never sees it, so a
+replayed message of the world changes nothing.
 """
 
 from __future__ import annotations
@@ -48,11 +50,24 @@ _CONTROL = (Welcome, GameStart, Proposals, Answers, GameEnd, Settlement, Shutdow
 
 @dataclass
 class EndpointStats:
-    """What the endpoint refused, by message type (bad messages never reach the brain)."""
+    """What the endpoint refused and did (bad messages never reach the brain)."""
 
+    #: control requests refused (each one answered with an error reply)
     bad_messages: int = 0
+    #: state publications dropped as malformed, of another run or of another game
+    bad_states: int = 0
+    #: state publications of the current game not acted on: this agent is not active in
+    #: it, or its step is not after the last one answered (a replay)
     ignored_steps: int = 0
+    #: state publications answered with an Action
+    acted: int = 0
+    #: control requests answered, by message type
     handled: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, object]:
+        return {"bad_messages": self.bad_messages, "bad_states": self.bad_states,
+                "ignored_steps": self.ignored_steps, "acted": self.acted,
+                "handled": dict(sorted(self.handled.items()))}  # fmt: skip
 
 
 class AgentEndpoint:
@@ -68,6 +83,8 @@ class AgentEndpoint:
         self.run_id = ""
         self.game = -1
         self.next_t = 0
+        self.ended = False  # the current game's GameEnd was answered
+        self.settled = False  # the current game's Settlement was answered
         self.shut_down = False
 
     # -- the join ------------------------------------------------------------------
@@ -115,9 +132,14 @@ class AgentEndpoint:
             if self.name not in msg.states:
                 raise RemoteProtocolError("no state for this agent", field="b.states",
                                           expected=f"a state for {self.name!r}")  # fmt: skip
-            self.game, self.next_t = msg.game, 0
+            self.game, self.next_t, self.ended, self.settled = msg.game, 0, False, False
             return self._sign(Offers(msg.run_id, msg.game, self.name, brain.game_start(msg)))
         self._this_game(msg.game)
+        if self.settled or (self.ended and not isinstance(msg, Settlement)):
+            what = "settled" if self.settled else "ended"
+            raise RemoteProtocolError(f"{type(msg).__name__} after the game has {what}",
+                                      field="b.game", expected=f"a game after {self.game}",
+                                      got=msg.game)  # fmt: skip
         if isinstance(msg, Proposals):
             replies = brain.answer_offers(msg)
             return self._sign(Replies(msg.run_id, msg.game, self.name, replies))
@@ -125,7 +147,9 @@ class AgentEndpoint:
             offers = brain.offers_answered(msg)
             return self._sign(Offers(msg.run_id, msg.game, self.name, offers))
         if isinstance(msg, GameEnd):
+            self.ended = True
             return codec.encode(brain.game_end(msg), secret=self.secret)
+        self.settled = True
         brain.settlement(msg)
         return codec.encode(Ack(self.name, "settled"))
 
@@ -144,6 +168,7 @@ class AgentEndpoint:
         brain = self.factory(cfg)
         brain.welcome(msg)
         self.brain, self.run_id, self.game, self.next_t = brain, msg.run_id, -1, 0
+        self.ended = self.settled = False
         return codec.encode(Ack(self.name, "welcomed"))
 
     def _current(self, run_id: str) -> Brain:
@@ -169,12 +194,17 @@ class AgentEndpoint:
             msg = codec.decode(data, StepRequest)
             brain = self._current(msg.run_id)
             self._this_game(msg.game)
+            if self.ended:
+                raise RemoteProtocolError("a step after the game has ended", field="b.game",
+                                          expected=f"a game after {self.game}",
+                                          got=msg.game)  # fmt: skip
         except RemoteProtocolError:
-            self.stats.bad_messages += 1
+            self.stats.bad_states += 1
             raise
         if self.name not in msg.active or msg.t < self.next_t or self.name not in msg.states:
             self.stats.ignored_steps += 1
             return None
         self.next_t = msg.t + 1
+        self.stats.acted += 1
         action = brain.act(msg)
         return self._sign(Action(msg.run_id, msg.game, msg.t, self.name, int(action)))

@@ -7,12 +7,14 @@ Shutdown; 1 if the join failed or was refused; 3 if the world vanished without o
 token gone for ``agent.node.WORLD_GRACE_S``: a token that comes back, as after this
 process was paused past the lease, means a rejoin instead). A client started before its
 router (the world of a secure run) retries opening its session until ``--join-timeout``.
+With ``--stats FILE`` it writes its counters there at exit (``agent.endpoint.EndpointStats``).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import signal
 import sys
@@ -48,6 +50,9 @@ def agent_main(args: argparse.Namespace, kind: Kind) -> int:
     except (TimeoutError, JoinRefusedError) as err:
         print(f"ail {kind}: {err}", file=sys.stderr)
         return EXIT_JOIN_FAILED
+    finally:
+        if getattr(args, "stats", None) is not None:
+            args.stats.write_text(json.dumps(endpoint.stats.as_dict()) + "\n", encoding="utf-8")
     if node.world_gone.is_set() and not endpoint.shut_down:
         print(f"ail {kind}: the world vanished without a Shutdown", file=sys.stderr)
         return EXIT_WORLD_VANISHED

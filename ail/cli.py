@@ -228,6 +228,14 @@ def build_parser() -> argparse.ArgumentParser:
             default=DEADLINES.join,
             help=f"seconds to keep trying to join the world (default {DEADLINES.join:g})",
         )
+        p.add_argument(
+            "--stats",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="at exit, write the agent's counters here as JSON (requests refused, state "
+            "publications dropped or ignored, steps answered; docs/PROTOCOL.md §10)",
+        )
     p = sub.add_parser("demo", help="a short fig2b run, then a summary table")
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
     p.add_argument("--games", type=_positive_int, default=60, help="games per condition")
