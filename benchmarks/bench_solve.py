@@ -43,10 +43,9 @@ import scipy
 import scipy.sparse as sp
 from scipy.sparse import _sparsetools
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # runnable as a script
 
-from gridgen import open_grid, warp_grid
-
+from benchmarks.gridgen import open_grid, warp_grid
 from mdp.model import FloatArray, IntArray, Transitions, unstack
 from mdp.solve import (
     policy_iteration,
@@ -121,7 +120,7 @@ def disagreement(a: IntArray, b: IntArray, Q: FloatArray, tol: FloatArray) -> di
 def load_peer() -> tuple[ModuleType | None, str]:
     """pymdptoolbox's ``mdp`` module and its version, or None and why not."""
     try:
-        import mdptoolbox.mdp as peer  # type: ignore[import-untyped]
+        import mdptoolbox.mdp as peer  # type: ignore[import-untyped,import-not-found,unused-ignore]
     except Exception as err:  # not installed, or broken on this numpy
         return None, f"{type(err).__name__}: {err}"
     return peer, importlib.metadata.version("pymdptoolbox")

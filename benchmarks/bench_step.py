@@ -37,9 +37,15 @@ from typing import Any, Final
 import msgspec
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmark module
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # runnable as a script
 
-from bench_zenoh_rtt import (
+from agent.brain import Brain
+from agent.endpoint import AgentEndpoint
+from agent.node import AgentNode
+from agent.settings import AgentConfig
+from ail.config import ExperimentConfig, load_experiment
+from ail.session import run_id, run_start, welcomes
+from benchmarks.bench_zenoh_rtt import (
     START_TIMEOUT_S,
     echoes,
     report,
@@ -48,13 +54,6 @@ from bench_zenoh_rtt import (
     time_get,
     time_pubsub,
 )
-
-from agent.brain import Brain
-from agent.endpoint import AgentEndpoint
-from agent.node import AgentNode
-from agent.settings import AgentConfig
-from ail.config import ExperimentConfig, load_experiment
-from ail.session import run_id, run_start, welcomes
 from mdp.domain import load_domain
 from protocol import codec
 from protocol.messages import Action, GameStart, Kind, StepRequest
@@ -213,11 +212,11 @@ def steal_share(before: tuple[int, int], after: tuple[int, int]) -> float:
     return (after[1] - before[1]) / total if total > 0 else 0.0
 
 
-def run_round(n: int) -> dict[str, dict[str, float]]:
+def run_round(n: int, warmup: int = 200) -> dict[str, dict[str, float]]:
     t0 = cpu_ticks()
-    out = measure_floors(n)
-    out["step_trivial"] = measure_step(n, agent=TRIVIAL)
-    out["step_mentor"] = measure_step(n, agent=MENTOR)
+    out = measure_floors(n, warmup)
+    out["step_trivial"] = measure_step(n, agent=TRIVIAL, warmup=warmup)
+    out["step_mentor"] = measure_step(n, agent=MENTOR, warmup=warmup)
     steal = steal_share(t0, cpu_ticks())
     for r in out.values():
         r["steal"] = steal
@@ -231,6 +230,15 @@ def round_ratios(runs: Sequence[Mapping[str, Mapping[str, float]]]) -> dict[str,
         for s in TARGETS
     } | {"raw_get/raw_pubsub": [r["raw_get"]["median_us"] / r["raw_pubsub"]["median_us"]
                                 for r in runs]}  # fmt: skip
+
+
+def measure(n: int, rounds: int, warmup: int = 200) -> dict[str, Any]:
+    """``rounds`` interleaved rounds of ``n`` timed steps: every round, the per-round ratios
+    and their medians (what ``python -m benchmarks`` reports)."""
+    runs = [run_round(n, warmup) for _ in range(rounds)]
+    per_round = round_ratios(runs)
+    ratios = {name: float(np.median(rs)) for name, rs in per_round.items()}
+    return {"rounds": runs, "ratios": ratios, "ratios_per_round": per_round, "targets": TARGETS}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -247,14 +255,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.rounds < 1:
         ap.error(f"--rounds must be >= 1, got {args.rounds}")
-    runs = [run_round(args.n) for _ in range(args.rounds)]
-    per_round = round_ratios(runs)
-    ratios = {name: float(np.median(rs)) for name, rs in per_round.items()}
+    out = measure(args.n, args.rounds)
+    runs, per_round, ratios = out["rounds"], out["ratios_per_round"], out["ratios"]
     costs = codec_costs()
     if args.json:
-        out: dict[str, Any] = {"rounds": runs, "ratios": ratios, "ratios_per_round": per_round,
-                               "codec_us": costs, "targets": TARGETS}  # fmt: skip
-        print(json.dumps(out, indent=2))
+        print(json.dumps(out | {"codec_us": costs}, indent=2))
         return 0
     middle = {
         name: sorted((r[name] for r in runs), key=lambda r: r["median_us"])[len(runs) // 2]

@@ -222,8 +222,10 @@ def time_pubsub(
             if i >= warmup:
                 samples.append(dt)
     finally:
-        for e in (*subs, *pubs):
-            e.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
+        for sub in subs:  # zenoh's stubs lack hints here
+            sub.undeclare()  # type: ignore[no-untyped-call,unused-ignore]
+        for pub in pubs:
+            pub.undeclare()  # type: ignore[no-untyped-call,unused-ignore]
     return summarize(samples)
 
 
