@@ -484,7 +484,7 @@ def fmt_target(r: Row) -> str:
 
 def fmt_ok(r: Row) -> str:
     if r["ok"] is None:
-        return r["note"] if r["note"] == "peer not installed" else ""
+        return ""
     return "yes" if r["ok"] else ("FAR" if far_from_target(r) else "no")
 
 
@@ -496,7 +496,7 @@ def cells(r: Row) -> list[str]:
         base = f"— ({r['baseline_what']})"
     return [
         r["section"],
-        r["what"],
+        f"{r['what']}; {r['note']}" if r["note"] else r["what"],
         fmt_value(r["measured"], r["unit"]),
         base,
         fmt_ratio(r["ratio"]),
@@ -612,7 +612,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     if args.source is not None:
-        data = json.loads(args.source.read_text(encoding="utf-8"))
+        text = args.source.read_text(encoding="utf-8")
+        data = json.loads(text)
+        if args.write_docs and args.source.resolve() != DOCS_JSON:
+            DOCS_JSON.parent.mkdir(parents=True, exist_ok=True)
+            DOCS_JSON.write_text(text, encoding="utf-8")
     else:
         data = run(args.only or list(SECTIONS), args.short)
         args.json.parent.mkdir(parents=True, exist_ok=True)
