@@ -10,7 +10,9 @@ Measured in one invocation, on loopback, between separate processes, in interlea
   whose brain always answers action 0: the protocol's own cost (encode the states,
   decode them, check run/game/step, encode and sign the Action, decode and verify it);
 - ``step_mentor``: ``ZenohHub.step`` to a real ``ail mentor`` process welcomed with fig2b's
-  mentor: adds the brain's ``act``.
+  mentor: adds the brain's ``act``;
+- ``propose_trivial``: a negotiation round, ``ZenohHub.propose`` of one offer to the trivial
+  agent (it refuses) and its signed Replies, against ``raw_get`` (the same pattern).
 
 This process plays the world: it listens, seats each agent through a real ``WorldNode``
 join (a ready signal, not a sleep), welcomes it through the real hub, starts a game,
@@ -32,7 +34,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 import msgspec
 import numpy as np
@@ -56,7 +58,7 @@ from benchmarks.bench_zenoh_rtt import (
 )
 from mdp.domain import load_domain
 from protocol import codec
-from protocol.messages import Action, GameStart, Kind, StepRequest
+from protocol.messages import Action, GameStart, Kind, Offer, Proposals, StepRequest
 from protocol.zconfig import free_tcp_endpoint, open_session, zenoh_config
 from world_server.node import WorldNode, ZenohHub
 from world_server.wire import Deadlines
@@ -108,8 +110,11 @@ def measure_step(
     agent: str = MENTOR,
     warmup: int = 200,
     on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
+    exchange: Literal["step", "propose"] = "step",
 ) -> dict[str, float]:
-    """Time ``n`` steps to one agent process (after ``warmup``), active in every step."""
+    """Time ``n`` steps to one agent process (after ``warmup``), active in every step; or,
+    ``exchange="propose"``, ``n`` negotiation rounds: Proposals of one offer to it, its
+    signed Replies back (the world's control exchange, a get round trip)."""
     if n < 1 or warmup < 0:
         raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
     run = f"bench-step-{os.getpid()}-{time.monotonic_ns()}"
@@ -140,6 +145,21 @@ def measure_step(
                 raise RuntimeError(f"the agent did not acknowledge its Welcome ({hub.stats})")
             states = {"observer": OTHER_STATE, agent: s0}
             hub.game_start(GameStart(rid, 0, dict(states)))
+            if exchange == "propose":
+                offers = [
+                    Proposals(rid, 0, (Offer(f"c{t}", 0, "observer", agent, OTHER_STATE,
+                                             OTHER_STATE % domain.n_cells, s0, 0.1, t),))
+                    for t in range(warmup + n)
+                ]  # fmt: skip
+                for t, proposals in enumerate(offers):
+                    t0 = time.perf_counter_ns()
+                    replies = hub.propose({agent: proposals})
+                    dt = time.perf_counter_ns() - t0
+                    if len(replies.get(agent, ())) != 1:
+                        raise RuntimeError(f"round {t}: no reply ({hub.stats})")
+                    if t >= warmup:
+                        samples.append(dt)
+                return summarize(samples)
             msgs = [StepRequest(rid, 0, t, states, (agent,)) for t in range(warmup + n)]
             for t, msg in enumerate(msgs):
                 t0 = time.perf_counter_ns()
@@ -217,6 +237,7 @@ def run_round(n: int, warmup: int = 200) -> dict[str, dict[str, float]]:
     out = measure_floors(n, warmup)
     out["step_trivial"] = measure_step(n, agent=TRIVIAL, warmup=warmup)
     out["step_mentor"] = measure_step(n, agent=MENTOR, warmup=warmup)
+    out["propose_trivial"] = measure_step(n, agent=TRIVIAL, warmup=warmup, exchange="propose")
     steal = steal_share(t0, cpu_ticks())
     for r in out.values():
         r["steal"] = steal
@@ -229,7 +250,9 @@ def round_ratios(runs: Sequence[Mapping[str, Mapping[str, float]]]) -> dict[str,
         f"{s}/raw_pubsub": [r[s]["median_us"] / r["raw_pubsub"]["median_us"] for r in runs]
         for s in TARGETS
     } | {"raw_get/raw_pubsub": [r["raw_get"]["median_us"] / r["raw_pubsub"]["median_us"]
-                                for r in runs]}  # fmt: skip
+                                for r in runs],
+         "propose_trivial/raw_get": [r["propose_trivial"]["median_us"]
+                                     / r["raw_get"]["median_us"] for r in runs]}  # fmt: skip
 
 
 def measure(n: int, rounds: int, warmup: int = 200) -> dict[str, Any]:

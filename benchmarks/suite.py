@@ -266,27 +266,28 @@ def section_transport(short: bool) -> tuple[list[Row], Any]:
     n, rounds, warmup = (200, 1, 50) if short else (2000, 3, 200)
     data = bench_step.measure(n, rounds, warmup)
     mid = data["rounds"][len(data["rounds"]) // 2]
-    floor = mid["raw_pubsub"]["median_us"] * 1e-6
+    floors = {"raw_pubsub": "raw pub-sub round trip", "raw_get": "raw get round trip"}
+    what = {
+        "step_trivial": "step to a trivial agent (protocol + transport)",
+        "step_mentor": "step to a real `ail mentor`",
+        "raw_get": "raw get round trip",
+        "propose_trivial": "negotiation round (one offer, signed replies) to a trivial agent",
+    }
     rows = []
     for name, ratio in data["ratios"].items():
-        step = name.split("/")[0]
-        what = {
-            "step_trivial": "step to a trivial agent (protocol + transport)",
-            "step_mentor": "step to a real `ail mentor`",
-            "raw_get": "raw get round trip",
-        }[step]
+        measured, floor = name.split("/")
         rows.append(
             row(
                 "transport",
-                f"{what} / raw pub-sub round trip",
-                mid[step]["median_us"] * 1e-6,
-                baseline=floor,
-                baseline_what="raw pub-sub round trip",
+                f"{what[measured]} / {floors[floor]}",
+                mid[measured]["median_us"] * 1e-6,
+                baseline=mid[floor]["median_us"] * 1e-6,
+                baseline_what=floors[floor],
                 ratio=ratio,
-                target=bench_step.TARGETS.get(step),
+                target=bench_step.TARGETS.get(measured),
                 better="lower",
                 note=f"median of {rounds} round(s) of {n}",
-                readme=step == "step_mentor",
+                readme=measured == "step_mentor",
             )
         )
     with bench_zenoh_rtt.echoes(2) as (session, run):
