@@ -11,7 +11,9 @@ cells warps back to the start, a goal that starts the next game) of 144, 1,024, 
 (A scipy CSR matrices), R, discount and, for value iteration, epsilon that pymdptoolbox's
 ``PolicyIteration`` and ``ValueIteration`` get, timed call for call (the peer's constructor
 and ``run()``); the policies found are compared. pymdptoolbox runs where it is predicted
-to finish within a minute (its policy iteration solves dense S×S systems: O(S³)).
+to finish within a minute (its policy iteration solves dense S×S systems: O(S³)), and
+always where a target needs its time (policy iteration at 1,024 and 4,096 states: about
+1.5 minutes at 4,096 here; a prediction from 144 states alone is unreliable).
 
 Every target is a ratio measured in the same run, except the issue's 100,000-state one,
 which is absolute by definition (a time per nonzero is printed beside it). Also printed:
@@ -196,7 +198,7 @@ def measure_size(
         if peer is None:
             fig["peer_skipped"] = "not installed"
             continue
-        if guess is not None and guess > PEER_LIMIT_S:
+        if guess is not None and guess > PEER_LIMIT_S and fig["target"] is None:
             fig["peer_skipped"] = f"predicted {guess:.0f} s > {PEER_LIMIT_S:.0f} s"
             continue
         total, run_s, pi_p, V_p, iters = run_peer(peer, kind, P, R)
