@@ -263,7 +263,7 @@ def section_transport(short: bool) -> tuple[list[Row], Any]:
     """(d) bench_step's ratios: a lockstep step over Zenoh against a raw round trip."""
     from benchmarks import bench_step, bench_zenoh_rtt  # zenoh only where needed
 
-    n, rounds, warmup = (200, 1, 50) if short else (2000, 3, 200)
+    n, rounds, warmup = (200, 3, 50) if short else (2000, 3, 200)
     data = bench_step.measure(n, rounds, warmup)
     mid = data["rounds"][len(data["rounds"]) // 2]
     floors = {"raw_pubsub": "raw pub-sub round trip", "raw_get": "raw get round trip"}
