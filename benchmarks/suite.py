@@ -286,7 +286,8 @@ def section_transport(short: bool) -> tuple[list[Row], Any]:
                 ratio=ratio,
                 target=bench_step.TARGETS.get(measured),
                 better="lower",
-                note=f"median of {rounds} round(s) of {n}",
+                note=f"ratio: the median of {rounds} rounds' ratios ({n} each); "
+                f"times: round {len(data['rounds']) // 2 + 1}'s",
                 readme=measured == "step_mentor",
             )
         )
