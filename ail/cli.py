@@ -513,7 +513,7 @@ def cmd_list(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console(width=max(100, Console().width))
+    console = Console(width=max(160, Console().width))
     for kind in [args.kind] if args.kind else LIST_KINDS:
         table = Table(title=kind, title_justify="left", show_lines=False)
         if kind == "experiment":

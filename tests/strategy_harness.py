@@ -450,4 +450,6 @@ def untested_strategies(kind: str, namespace: Mapping[str, object]) -> set[str]:
         and issubclass(obj, StrategyTests)
         and obj.kind == kind
     }
-    return set(REGISTRY.names(kind)) - tested
+    # plugins (``module:Name``, ``file.py:Name``, ``axelrod:Name``) that other tests
+    # registered are tested where they are defined (tests/test_plugins.py)
+    return {n for n in REGISTRY.names(kind) if ":" not in n} - tested

@@ -64,10 +64,14 @@ def welcomed(line: str) -> Agent:
 
 
 def test_ng_mu0_sets_the_prior_mean() -> None:
-    fixed = welcomed("ng_mu0 = -0.25")
+    fixed = welcomed('ng_mu0 = -0.25\nng_scale = "fixed"')
     assert fixed.cfg.observer.prior.mu0 == -0.25
     assert type(fixed.observer) is ObserverRole
     assert fixed.observer.posteriors["mentor"].means()[0] == -0.25
+    scaled = welcomed("ng_mu0 = -0.25")  # the default: in units of open10's reward range
+    R = load_domain("open10").mdp("observer").R
+    u = float(R.max() - R.min())
+    assert scaled.observer.posteriors["mentor"].means()[0] == pytest.approx(-0.25 * u)
     centred = welcomed('ng_mu0 = "observer"')
     assert isinstance(centred.observer, EmpiricalPriorObserver)
 

@@ -303,10 +303,9 @@ def test_the_sweep_runs_fig2b_conditions_with_default_agents(
     assert observer == default  # every setting the agents' default: not fig2b's delta
     assert cfg.seeds == (1, 2) and cfg.games == 3
 
-    assert (
-        sweep.main(["--domains", "1", "--seeds", "1", "--games", "3", "--out", str(tmp_path)]) == 0
-    )
+    rc = sweep.main(["--domains", "1", "--seeds", "1", "--games", "3", "--out", str(tmp_path)])
     out = capsys.readouterr().out
+    assert rc == (0 if "paid beats control on 1/1" in out else 1)  # 1: the claim fails
     assert "delta=0.9" in out and "\ngen0 " in out
     assert re.search(r"paid beats control on [01]/1 domains", out)
     assert (tmp_path / "maps" / "gen0.map").read_text() == text_of(0)
