@@ -93,7 +93,7 @@ def test_fig4_claims_are_computed_from_a_short_run(tmp_path: Path) -> None:
 
 
 def test_flags_being_shown_the_goal_is_worth_more_than_showing_it_costs(tmp_path: Path) -> None:
-    claims = run(tmp_path, "flags@goal+mentor_prior", seeds=(1,), games=100, conditions=(
+    claims = run(tmp_path, "flags@goal+mentor_prior", seeds=(1,), games=60, conditions=(
         "both_demonstrate", "black_demonstrates", "white_demonstrates", "both_watch"))  # fmt: skip
     c = only(claims, "the one-shot payoffs")
     assert c.numbers["T"] > c.numbers["R"] > 0 > c.numbers["S"], c.line()

@@ -44,10 +44,11 @@ def test_every_shipped_run_is_recorded_with_its_claims() -> None:
 def _sandbox(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, record: dict[str, Any]) -> None:
     rec = tmp_path / "claims.json"
     rec.write_text(json.dumps(record))
-    for name, path in (("RESULTS_MD", "RESULTS.md"), ("README", "README.md")):
+    for name, path, names in (("RESULTS_MD", "RESULTS.md", ("results", "generated")),
+                              ("README", "README.md", ("readme",))):  # fmt: skip
         f = tmp_path / path
         blocks = "".join(f"{reproduce.MARK.format(b)}\nold\n{reproduce.END.format(b)}\n"
-                         for b in ("results", "generated", "readme"))  # fmt: skip
+                         for b in names)  # fmt: skip
         f.write_text(f"before\n{blocks}after\n")
         monkeypatch.setattr(reproduce, name, f)
     monkeypatch.setattr(reproduce, "RECORD", rec)
