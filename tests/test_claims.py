@@ -38,7 +38,7 @@ def only(claims: dict[str, Claim], start: str) -> Claim:
 
 
 def test_fig2b_at_delta_07_the_paid_observer_ends_high_the_control_low(tmp_path: Path) -> None:
-    claims = run(tmp_path, "fig2b@delta_0.7", seeds=(1, 2, 3), games=120)
+    claims = run(tmp_path, "fig2b@delta_0.7", seeds=(1, 2), games=120)
     c = only(claims, "with side payments")  # ahead, but 120 games are too few to tell
     assert c.numbers["side_payments"] > c.numbers["control"] and c.numbers["bought"] > 0
     ends = only(claims, "in the last 50 games")

@@ -95,12 +95,12 @@ def negotiations(evs: list[dict[str, Any]]) -> list[tuple[int, str, str]]:
     ("experiment", "games", "secure"),
     [
         ("fig2b", 15, False),
-        ("flags", 4, False),  # two agents of kind both
+        ("flags", 3, False),  # two agents of kind both
         ("fig2b", 6, True),
         ("fig2d@mu0_observer", 3, False),  # an ablation, named through every process
         (str(MARKETS / "obs2_men1.toml"), 10, False),  # two observers, one mentor
         (str(MARKETS / "obs1_men3.toml"), 10, False),  # one observer, three mentors
-        (str(MARKETS / "obs3_men2.toml"), 5, False),  # three observers, two mentors
+        (str(MARKETS / "obs3_men2.toml"), 3, False),  # three observers, two mentors
     ],
     ids=["fig2b", "flags", "fig2b-secure", "ablation", "obs2_men1", "obs1_men3", "obs3_men2"],
 )

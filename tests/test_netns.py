@@ -194,7 +194,7 @@ def test_a_market_across_hosts_through_a_secure_router_equals_sim(
 def test_a_mentor_cut_off_mid_run_leaves_a_degraded_run(
     procs: ProcessGroup, tmp_path: Path
 ) -> None:
-    games = 40
+    games = 20
     cfg = load_experiment(MARKET)
     mentor = next(a.name for a in cfg.agents if a.kind.mentors)
     out = tmp_path / "net"

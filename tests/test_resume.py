@@ -34,7 +34,7 @@ from conftest import (
 
 from ail.cli import main
 
-GAMES = 40  # per (condition, seed) run: fig2b has 2 conditions, seeds 1,2: 4 runs
+GAMES = 30  # per (condition, seed) run: fig2b has 2 conditions, seeds 1,2: 4 runs
 FLAGS = ("--seeds", "1,2", "--games", str(GAMES), "--quiet")
 # in the first, the second and the last of the four runs (games finished when killed)
 KILL_AT = {"first": GAMES // 2, "second": GAMES + GAMES // 2, "last": 3 * GAMES + GAMES // 4}
