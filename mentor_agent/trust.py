@@ -54,15 +54,21 @@ from typing import ClassVar, TypedDict
 
 import numpy as np
 
-from mdp.registry import REGISTRY, PluginError
+from mdp.registry import REGISTRY
 from protocol.errors import (
-    InvalidValueError,
     LocalProtocolError,
     check_int,
     check_name,
     check_probability,
 )
-from protocol.negotiation import TERMINAL_STATES, AxelrodPlay, State, Strategy, make_strategy
+from protocol.negotiation import (
+    TERMINAL_STATES,
+    AxelrodPlay,
+    State,
+    Strategy,
+    axelrod_class,
+    make_strategy,
+)
 
 __all__ = [
     "AlwaysTrust",
@@ -328,13 +334,4 @@ class AxelrodTrust(TrustStrategy):
         return self._play.cooperates(own, other, rng)
 
 
-def _axelrod_trust(strategy: str) -> type[AxelrodTrust]:
-    try:
-        AxelrodPlay(strategy)
-    except InvalidValueError as err:
-        raise PluginError(KIND, f"axelrod:{strategy}", str(err)) from None
-    attrs = {"axelrod_strategy": strategy, "__doc__": f"axelrod's {strategy} as trust."}
-    return type(f"Axelrod{strategy}Trust", (AxelrodTrust,), attrs)
-
-
-REGISTRY.prefix(KIND, "axelrod", _axelrod_trust)
+REGISTRY.prefix(KIND, "axelrod", lambda name: axelrod_class(KIND, AxelrodTrust, name))

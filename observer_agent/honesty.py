@@ -44,9 +44,9 @@ from typing import ClassVar, TypedDict
 
 import numpy as np
 
-from mdp.registry import REGISTRY, PluginError
+from mdp.registry import REGISTRY
 from protocol.errors import InvalidValueError, check_int, check_probability, check_real
-from protocol.negotiation import AxelrodPlay, Strategy, make_strategy
+from protocol.negotiation import AxelrodPlay, Strategy, axelrod_class, make_strategy
 
 __all__ = [
     "AlwaysCheat",
@@ -266,13 +266,4 @@ class AxelrodHonesty(HonestyStrategy):
         return self._play.cooperates(own, [True] * len(own), rng)
 
 
-def _axelrod_honesty(strategy: str) -> type[AxelrodHonesty]:
-    try:
-        AxelrodPlay(strategy)
-    except InvalidValueError as err:
-        raise PluginError(KIND, f"axelrod:{strategy}", str(err)) from None
-    attrs = {"axelrod_strategy": strategy, "__doc__": f"axelrod's {strategy} as honesty."}
-    return type(f"Axelrod{strategy}Honesty", (AxelrodHonesty,), attrs)
-
-
-REGISTRY.prefix(KIND, "axelrod", _axelrod_honesty)
+REGISTRY.prefix(KIND, "axelrod", lambda name: axelrod_class(KIND, AxelrodHonesty, name))

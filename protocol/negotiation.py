@@ -47,9 +47,9 @@ import inspect
 from collections.abc import Mapping
 from enum import StrEnum
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any, ClassVar, Final, NamedTuple, Self
+from typing import TYPE_CHECKING, Any, ClassVar, Final, NamedTuple, Self, TypeVar
 
-from mdp.registry import REGISTRY
+from mdp.registry import REGISTRY, PluginError
 from protocol.errors import (
     InvalidValueError,
     LocalProtocolError,
@@ -475,3 +475,18 @@ class AxelrodPlay:
             player.update_history(m, t)
             opponent.update_history(t, m)
         return bool(player.strategy(opponent) == self._C)
+
+
+_P = TypeVar("_P")
+
+
+def axelrod_class(kind: str, base: type[_P], strategy: str) -> type[_P]:
+    """The ``axelrod:<strategy>`` plugin of ``kind``: a subclass of ``base`` (which plays
+    ``axelrod_strategy`` through :class:`AxelrodPlay`) naming that strategy; an unknown or
+    unfit strategy is a :class:`PluginError` when the name is looked up."""
+    try:
+        AxelrodPlay(strategy)
+    except InvalidValueError as err:
+        raise PluginError(kind, f"axelrod:{strategy}", str(err)) from None
+    attrs = {"axelrod_strategy": strategy, "__doc__": f"axelrod's {strategy} as {kind}."}
+    return type(f"Axelrod{strategy}{kind.title()}", (base,), attrs)
