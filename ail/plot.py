@@ -8,9 +8,12 @@ Three layers, each testable alone:
 2. **Aggregation** — small pure functions from rows to numbers (mean ± s.d. over seeds,
    end-state shares, totals per run, ...). The s.d. is the sample s.d. (n − 1), 0 for a
    single seed, as in ``summary.json``.
-3. **Figures** — one ``plot_<experiment>(results) -> {panel: Figure}`` per experiment
-   type, chosen by the experiment name in ``config.toml`` (an unknown name gets
-   :func:`plot_generic`); :func:`plot_results` saves them as ``<experiment>_<panel>.png``.
+3. **Figures** — one ``plot_<figure>(results) -> {panel: Figure}`` per shape of results,
+   chosen by what the results contain (:func:`figure_kind`), not by the experiment's
+   name (any other shape gets :func:`plot_generic`: conditions overlaid); every
+   experiment also gets its domain's map (:func:`map_figure`). :func:`plot_results`
+   saves them as ``<experiment>_<panel>.png`` and removes that experiment's figures an
+   earlier run left and this one did not write; :func:`plot_map` draws any domain.
 
 matplotlib is the optional extra ``plot``: it is imported only when a figure is drawn,
 and Figures are built with the object API on the Agg canvas (no pyplot, no global
@@ -25,6 +28,7 @@ import csv
 import math
 import sys
 import tomllib
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,10 +49,12 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = [
+    "PANELS",
     "GameRow",
     "MetricRow",
     "PlotDependencyError",
     "PlotError",
+    "PlotWarning",
     "Results",
     "StateRow",
     "add_plot_parser",
@@ -57,13 +63,19 @@ __all__ = [
     "combined_final",
     "cumulative_by_agent",
     "cumulative_by_condition",
+    "draw_domain",
     "end_state_label",
     "end_state_shares",
+    "figure_kind",
     "final_cumulative",
     "load_results",
+    "map_figure",
     "mean_net_per_game",
     "mean_sd",
     "metric_by_demos",
+    "one_shot_payoffs",
+    "payoff_agents",
+    "payoff_matrix_figure",
     "plot_fig2b",
     "plot_fig2c",
     "plot_fig2d",
@@ -71,10 +83,13 @@ __all__ = [
     "plot_fig4",
     "plot_flags",
     "plot_generic",
+    "plot_map",
     "plot_results",
     "run_totals",
     "settings_of",
+    "sign_color",
     "state_grid",
+    "warp_targets",
 ]
 
 DPI = 120
@@ -89,6 +104,11 @@ Summary = tuple[float, float]
 
 class PlotError(ValueError):
     """A results folder that cannot be plotted: which file, where, and what was wrong."""
+
+
+class PlotWarning(UserWarning):
+    """Something a figure cannot show (e.g. a game the run never reached); drawn as a
+    gap, and said."""
 
 
 class PlotDependencyError(RuntimeError):
@@ -641,14 +661,38 @@ def _heading(res: Results) -> str:
     return res.name if d == res.name else f"{res.name}, {d}"
 
 
+def _grid_shape(n: int, max_cols: int = 4) -> tuple[int, int]:
+    """Rows and columns of a near-square grid of ``n`` panels, at most ``max_cols`` wide."""
+    if n < 1:
+        raise ValueError(f"a grid needs at least one panel, got {n}")
+    cols = min(n, max_cols, math.ceil(math.sqrt(n)))
+    return math.ceil(n / cols), cols
+
+
+def _panel_grid(fig: Figure, n: int, ncols: int, *, sharey: bool = True) -> list[Axes]:
+    """``n`` axes in rows of ``ncols`` (the unused cells of the last row removed)."""
+    nrows = math.ceil(n / ncols)
+    grid = fig.subplots(nrows, ncols, sharey=sharey, squeeze=False)
+    axes = [ax for row in grid for ax in row]
+    for ax in axes[n:]:
+        ax.remove()
+    return axes[:n]
+
+
 def _cumulative_panels(
-    fig: Figure, rows: Sequence[GameRow], conditions: Sequence[str], *, combined: bool
+    fig: Figure,
+    rows: Sequence[GameRow],
+    conditions: Sequence[str],
+    *,
+    combined: bool,
+    ncols: int | None = None,
 ) -> list[Axes]:
-    """One panel per condition: each agent's cumulative net reward (and the agents'
-    sum, dashed), mean over seeds with shaded ±1 s.d., shared y axis."""
+    """One panel per condition (``ncols`` per row, default all in one row): each agent's
+    cumulative net reward (and the agents' sum, dashed), mean over seeds with shaded
+    ±1 s.d., shared y axis."""
     agents = agents_of(rows)
-    axes = fig.subplots(1, len(conditions), sharey=True, squeeze=False)[0]
-    for ax, c in zip(axes, conditions, strict=True):
+    axes = _panel_grid(fig, len(conditions), ncols or len(conditions))
+    for k, (ax, c) in enumerate(zip(axes, conditions, strict=True)):
         drew = False
         per_agent = cumulative_by_agent(rows, c)
         for a, stats in per_agent.items():
@@ -666,9 +710,10 @@ def _cumulative_panels(
         ax.axhline(0.0, color="0.8", lw=0.6, zorder=0)
         ax.set_title(_cond_label(c), fontsize=10)
         ax.set_xlabel("games played")
+        if k % (ncols or len(conditions)) == 0:
+            ax.set_ylabel("cumulative net reward\n(env. return − paid + received)")
         _sd_legend(ax, drew, "shaded")
-    axes[0].set_ylabel("cumulative net reward\n(env. return − paid + received)")
-    return list(axes)
+    return axes
 
 
 def plot_fig2b(res: Results) -> dict[str, Figure]:
@@ -955,6 +1000,23 @@ def _limits(grids: Sequence[FloatArray]) -> tuple[float, float]:
     return (float(ok.min()), float(ok.max())) if ok.size else (0.0, 1.0)
 
 
+def _games_in_run(res: Results) -> int:
+    """Games per run: ``games`` of config.toml, else the highest game in games.csv + 1."""
+    n = res.config.get("games")
+    if isinstance(n, int) and n > 0:
+        return n
+    return max((r.game for r in res.games), default=-1) + 1
+
+
+def _fig3_games(res: Results, recorded: Sequence[int]) -> list[int]:
+    """The rows of Fig. 3: the first and last game ``record_games`` asks for (recorded or
+    not, so a short run shows its gap), else the first and last recorded."""
+    asked = res.config.get("record_games")
+    wanted = sorted({g for g in asked if isinstance(g, int)}) if isinstance(asked, list) else []
+    wanted = wanted or list(recorded)
+    return [wanted[0], wanted[-1]] if len(wanted) > 1 else wanted
+
+
 def plot_fig3(res: Results) -> dict[str, Figure]:
     """Fig. 3: per-state VOD, policy regret and relevance after the first and the last
     recorded game, the mentor's inferred policy as arrows, walls, warps and terminals."""
@@ -963,8 +1025,18 @@ def plot_fig3(res: Results) -> dict[str, Figure]:
     first = res.states[0]
     cond, seed, agent = first.condition, first.seed, first.agent
     mine = [s for s in res.states if (s.condition, s.seed, s.agent) == (cond, seed, agent)]
-    games = sorted({s.game for s in mine})
-    games = [games[0], games[-1]] if len(games) > 1 else games
+    recorded = sorted({s.game for s in mine})
+    games = _fig3_games(res, recorded)
+    missing = [g for g in games if g not in recorded]
+    if missing:
+        played = _games_in_run(res)
+        warnings.warn(
+            f"{res.path / 'states.csv'}: no per-state maps after game(s) "
+            f"{', '.join(str(g + 1) for g in missing)} (record_games asks for them, the run "
+            f"has {played} game{'s' * (played != 1)}); their row is drawn empty",
+            PlotWarning,
+            stacklevel=2,
+        )
     maps = [m for m in FIG3_MAPS if any(m[0] in s.values for s in mine)]
     if not maps:
         return {}
@@ -984,6 +1056,16 @@ def plot_fig3(res: Results) -> dict[str, Figure]:
         im = None
         for i, g in enumerate(games):
             ax = axes[i, j]
+            if g in missing:
+                _draw_map(ax, res.domain, shape)
+                ax.text(0.5, 0.5, f"not recorded:\nthe run has {_games_in_run(res)} games",
+                        transform=ax.transAxes, ha="center", va="center", fontsize=9,
+                        bbox={"fc": "white", "ec": "0.5"})  # fmt: skip
+                if i == 0:
+                    ax.set_title(title, fontsize=10)
+                if j == 0:
+                    ax.set_ylabel(f"after game {g + 1}\n(not recorded)")
+                continue
             vmin, vmax = _limits([grids[(h, key)] for h in (games if scale != "panel" else [g])])
             if scale == "symmetric":
                 vmax = max(abs(vmin), abs(vmax)) or 1.0
@@ -1047,103 +1129,481 @@ def plot_fig4(res: Results) -> dict[str, Figure]:
     return {"cumulative": fig}
 
 
-def plot_flags(res: Results) -> dict[str, Figure]:
-    """The flags world: cumulative net reward per agent per condition, and the measured
-    payoffs (mean net reward per game) of each agent under each condition."""
-    rows = res.games
-    conds = conditions_of(rows)
-    fig = _new_figure(4.5 * len(conds), 4.5)
-    _cumulative_panels(fig, rows, conds, combined=False)
-    fig.suptitle(
-        f"{_heading(res)}: cumulative net reward per agent "
-        f"(mean ± 1 s.d. over {_seeds_text(rows)})",
-        fontsize=11,
-    )
-    return {"cumulative": fig, "payoffs": payoff_figure(mean_net_per_game(rows), res.name)}
+PAYOFF_KEYS = ("T", "R", "P", "S")
 
 
-def payoff_figure(table: Mapping[str, Mapping[str, Summary]], name: str) -> Figure:
-    """A payoff table as a figure: rows = conditions, columns = agents, cells = mean ± s.d.
-    net reward per game, coloured by sign (blue gains, red losses)."""
-    conds = list(table)
-    agents = _unique([a for c in conds for a in table[c]])
-    vals = np.array([[table[c].get(a, (math.nan, 0.0))[0] for a in agents] for c in conds])
-    fig = _new_figure(2.2 * len(agents) + 2.5, 0.7 * len(conds) + 1.6)
+def payoff_agents(rows: Sequence[GameRow]) -> tuple[str, str] | None:
+    """The two agents of a one-shot payoff matrix, when the results hold its four
+    pairings (``both_demonstrate``, ``<a>_demonstrates``, ``<b>_demonstrates``,
+    ``both_watch``, as in the flags experiment); None otherwise."""
+    agents, conds = agents_of(rows), set(conditions_of(rows))
+    if len(agents) != 2:
+        return None
+    a, b = agents
+    need = {"both_demonstrate", "both_watch", f"{a}_demonstrates", f"{b}_demonstrates"}
+    return (a, b) if need <= conds else None
+
+
+def one_shot_payoffs(rows: Sequence[GameRow]) -> dict[str, dict[str, list[float]]]:
+    """T, R, P, S per seed, relative to both watching (P = 0): for each key, each agent's
+    own side and ``mean`` (the two sides averaged, as the flags claims compare). An
+    agent's payoff under a pairing is its mean net reward per game there minus the same
+    under ``both_watch``. Raises PlotError when the four pairings are not all present."""
+    pair = payoff_agents(rows)
+    if pair is None:
+        raise PlotError(
+            "no one-shot payoff matrix: need two agents and the conditions both_demonstrate, "
+            f"<agent>_demonstrates for each, both_watch; got {', '.join(conditions_of(rows))}"
+        )
+    a, b = pair
+    per: dict[tuple[str, str], dict[int, float]] = {}
+    for c in ("both_demonstrate", "both_watch", f"{a}_demonstrates", f"{b}_demonstrates"):
+        for x in pair:
+            series = per_seed_series(rows, c, x, "net")
+            per[(c, x)] = {s: float(np.nanmean(v)) for s, v in series.items()}
+    seeds = sorted(set.intersection(*(set(v) for v in per.values())))
+
+    def pay(cond: str, x: str, seed: int) -> float:
+        return per[(cond, x)][seed] - per[("both_watch", x)][seed]
+
+    other = {a: b, b: a}
+
+    def cond_of(key: str, x: str) -> str:
+        """The pairing behind payoff ``key`` from agent ``x``'s side."""
+        return {
+            "R": "both_demonstrate",
+            "T": f"{other[x]}_demonstrates",  # the other demonstrates, x only watches
+            "P": "both_watch",
+            "S": f"{x}_demonstrates",
+        }[key]
+
+    out: dict[str, dict[str, list[float]]] = {}
+    for k in PAYOFF_KEYS:
+        sides = {x: [pay(cond_of(k, x), x, s) for s in seeds] for x in pair}
+        sides["mean"] = [(u + v) / 2 for u, v in zip(sides[a], sides[b], strict=True)]
+        out[k] = sides
+    return out
+
+
+def sign_color(value: float, lim: float) -> tuple[float, float, float, float]:
+    """A cell colour by sign: blue for gains, red for losses, deeper with |value| / lim;
+    white for 0 (and NaN)."""
+    if not math.isfinite(value) or value == 0.0 or lim <= 0.0:
+        return (1.0, 1.0, 1.0, 1.0)
+    depth = 0.2 + 0.6 * min(abs(value) / lim, 1.0)
+    rgba = _colormap("Blues" if value > 0 else "Reds")(depth)
+    return (float(rgba[0]), float(rgba[1]), float(rgba[2]), float(rgba[3]))
+
+
+def payoff_matrix_figure(rows: Sequence[GameRow], title: str) -> Figure:
+    """The one-shot 2×2 payoff matrix (you demonstrate / watch × the other demonstrates /
+    watches) with T, R, P, S per game relative to both watching, mean ± s.d. over seeds,
+    each agent's side below; cells blue for gains, red for losses. The caption checks the
+    Prisoner's Dilemma ordering T > R > P > S and 2R > T + S on the means."""
+    from matplotlib.patches import Patch, Rectangle
+
+    pay = one_shot_payoffs(rows)
+    pair = payoff_agents(rows)
+    assert pair is not None  # one_shot_payoffs has checked
+    means = {k: _summary(pay[k]["mean"]) for k in PAYOFF_KEYS}
+    lim = max((abs(m) for m, _ in means.values() if math.isfinite(m)), default=0.0) or 1.0
+    layout = {("demonstrate", "demonstrate"): "R", ("demonstrate", "watch"): "S",
+              ("watch", "demonstrate"): "T", ("watch", "watch"): "P"}  # fmt: skip
+    names = {"R": "reward", "S": "sucker", "T": "temptation", "P": "punishment"}
+    fig = _new_figure(7.6, 5.2)
     ax = fig.subplots()
-    lim = float(np.nanmax(np.abs(vals))) if np.any(~np.isnan(vals)) else 0.0
-    lim = lim or 1.0
-    ax.imshow(
-        np.ma.masked_invalid(vals),
-        cmap="RdBu",
-        vmin=-lim,
-        vmax=lim,
-        aspect="auto",
+    for (mine, theirs), k in layout.items():
+        i, j = ("demonstrate", "watch").index(mine), ("demonstrate", "watch").index(theirs)
+        m, s = means[k]
+        color = sign_color(m, lim)
+        ax.add_patch(Rectangle((j, i), 1, 1, fc=color, ec="black", lw=1.0, gid=f"payoff_{k}"))
+        dark = math.isfinite(m) and abs(m) > 0.7 * lim
+        sides = ", ".join(f"{x} {_summary(pay[k][x])[0]:+.3f}" for x in pair)
+        text = (
+            f"{k} ({names[k]})\n{m:+.3f} ± {s:.3f}\n{sides}"
+            if k != "P"
+            else "P (punishment)\n0 (the reference)"
+        )
+        ax.text(j + 0.5, i + 0.5, text, ha="center", va="center", fontsize=9,
+                color="white" if dark else "black")  # fmt: skip
+    ax.set_xlim(0, 2)
+    ax.set_ylim(2, 0)
+    ax.set_aspect("equal")
+    ax.set_xticks([0.5, 1.5], ["the other demonstrates", "the other watches"])
+    ax.set_yticks([0.5, 1.5], ["you demonstrate", "you watch"])
+    ax.xaxis.set_ticks_position("top")
+    ax.tick_params(length=0)
+    t, r, s_ = means["T"][0], means["R"][0], means["S"][0]
+    checks = [
+        ("T > R", t > r),
+        ("R > P", r > 0.0),
+        ("P > S", s_ < 0.0),
+        ("2R > T + S", 2 * r > t + s_),
+    ]
+    verdict = ", ".join(f"{name} {'yes' if ok else 'no'}" for name, ok in checks)
+    ax.set_xlabel(
+        f"on the means: {verdict} (the significance test over seeds is the claim's, "
+        "in docs/RESULTS.md)",
+        fontsize=8,
     )
-    for i, c in enumerate(conds):
-        for j, a in enumerate(agents):
-            if a in table[c]:
-                m, s = table[c][a]
-                dark = abs(m) > 0.6 * lim  # the colormap's ends are dark: white text there
-                ax.text(
-                    j,
-                    i,
-                    f"{m:+.3f} ± {s:.3f}",
-                    ha="center",
-                    va="center",
-                    fontsize=9,
-                    color="white" if dark else "black",
-                )
-    ax.set_xticks(range(len(agents)), agents)
-    ax.set_yticks(range(len(conds)), [_cond_label(c) for c in conds])
-    ax.set_xlabel("agent")
+    key = [
+        Patch(fc=sign_color(1.0, 1.0), label="gain"),
+        Patch(fc=sign_color(-1.0, 1.0), label="loss"),
+    ]
+    ax.legend(handles=key, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.set_title(
-        f"{name}: mean net reward per game (env. return − paid + received)\n"
-        "mean ± s.d. over seeds; blue: gain, red: loss",
+        f"{title}: one-shot payoffs per game relative to both watching (P = 0)\n"
+        f"mean ± s.d. over {len(pay['R']['mean'])} seeds of {pair[0]}'s and {pair[1]}'s "
+        "sides averaged",
         fontsize=10,
     )
     return fig
 
 
-def plot_generic(res: Results) -> dict[str, Figure]:
-    """Any other experiment: cumulative net reward per agent, one panel per condition."""
+def plot_flags(res: Results) -> dict[str, Figure]:
+    """The flags world (results with the one-shot pairings): cumulative net reward per
+    agent, one panel per condition in a grid, and the one-shot 2×2 payoff matrix."""
     rows = res.games
     conds = conditions_of(rows)
-    fig = _new_figure(min(4.5 * len(conds), 18.0), 4.5)
-    _cumulative_panels(fig, rows, conds, combined=False)
+    nrows, ncols = _grid_shape(len(conds))
+    fig = _new_figure(4.2 * ncols, 3.4 * nrows + 0.6)
+    _cumulative_panels(fig, rows, conds, combined=False, ncols=ncols)
     fig.suptitle(
         f"{_heading(res)}: cumulative net reward per agent "
+        f"(mean ± 1 s.d. over {_seeds_text(rows)})",
+        fontsize=11,
+    )
+    return {"cumulative": fig, "payoffs": payoff_matrix_figure(rows, _heading(res))}
+
+
+def plot_generic(res: Results) -> dict[str, Figure]:
+    """Any other shape of results: the conditions overlaid, one line per condition (mean
+    ± 1 s.d. over seeds) on one axes per agent, with a legend."""
+    rows = res.games
+    conds, agents = conditions_of(rows), agents_of(rows)
+    nrows, ncols = _grid_shape(len(agents), max_cols=3)
+    fig = _new_figure(max(5.5 * ncols, 7.0), 4.3 * nrows + 0.6)
+    axes = _panel_grid(fig, len(agents), ncols)
+    for k, (ax, a) in enumerate(zip(axes, agents, strict=True)):
+        drew = False
+        for c, stats in cumulative_by_condition(rows, a).items():
+            drew |= _curve(ax, stats, f"C{conds.index(c) % 10}", _cond_label(c), band="shaded")
+        ax.axhline(0.0, color="0.8", lw=0.6, zorder=0)
+        ax.set_title(a if len(agents) > 1 else f"{a}, every condition", fontsize=10)
+        ax.set_xlabel("games played")
+        if k % ncols == 0:
+            ax.set_ylabel("cumulative net reward\n(env. return − paid + received)")
+        _sd_legend(ax, drew, "shaded")
+    fig.suptitle(
+        f"{_heading(res)}: cumulative net reward, conditions overlaid "
         f"(mean ± 1 s.d. over {_seeds_text(rows)})",
         fontsize=11,
     )
     return {"cumulative": fig}
 
 
-PLOTTERS: dict[str, Callable[[Results], dict[str, Figure]]] = {
+# ---------------------------------------------------------------------------------------
+# The map of a domain (Fig. 1(b), 2(a), 4 of the paper are maps)
+# ---------------------------------------------------------------------------------------
+
+ROLE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+PARTITION_COLORS = ("#fde0c5", "#cfe8f3", "#e0f0d0", "#eadcf2", "#f9d6de", "#fff3b0", "#dddddd")
+MAP_ARROWS_UP_TO = 12  # warps drawn as arrows to their destination up to this many; markers beyond
+MAP_CELL_INCHES = 0.42
+
+
+def warp_targets(domain: Domain) -> dict[tuple[int, int], tuple[int, int]]:
+    """Each warp cell's destination cell, resolved as the map format says (the one cell
+    marked ``to=``, or the one such cell in the warp's own partition)."""
+    symbols = {s.symbol: s for s in domain.legend}
+
+    def part(r: int, c: int) -> str:
+        return domain.regions[r][c] if domain.regions is not None else ""
+
+    standing = [
+        (r, c, ch)
+        for r, line in enumerate(domain.grid)
+        for c, ch in enumerate(line)
+        if symbols[ch].kind not in ("wall", "warp")
+    ]
+    out: dict[tuple[int, int], tuple[int, int]] = {}
+    for r, line in enumerate(domain.grid):
+        for c, ch in enumerate(line):
+            if symbols[ch].kind != "warp":
+                continue
+            cands = [(r2, c2) for r2, c2, ch2 in standing if ch2 in symbols[ch].to]
+            if len(cands) > 1:
+                cands = [(r2, c2) for r2, c2 in cands if part(r2, c2) == part(r, c)]
+            if len(cands) == 1:  # a parsed domain always has exactly one
+                out[(r, c)] = cands[0]
+    return out
+
+
+def _role_color(domain: Domain, role: str) -> str:
+    return ROLE_COLORS[domain.roles.index(role) % len(ROLE_COLORS)]
+
+
+def draw_domain(ax: Axes, domain: Domain) -> list[Any]:
+    """Draw the map on ``ax``: partitions shaded, walls, floor with its own reward
+    (hatched), starts per role, terminals with their reward, flags, warps (arrows to
+    their destination, or markers coloured by destination when there are many). Every
+    artist carries a ``gid`` naming what it is (``wall``, ``start``, ...); returns the
+    legend handles."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import FancyArrowPatch, Patch, Rectangle
+
+    rows, cols = domain.shape
+    symbols = {s.symbol: s for s in domain.legend}
+    handles: list[Any] = []
+    parts = domain.partitions
+    if domain.regions is not None and len(parts) > 1:
+        fill = {p.symbol: PARTITION_COLORS[i % len(PARTITION_COLORS)] for i, p in enumerate(parts)}
+        for r, line in enumerate(domain.regions):
+            for c, ch in enumerate(line):
+                if ch in fill and symbols[domain.grid[r][c]].kind != "wall":
+                    ax.add_patch(
+                        Rectangle((c - 0.5, r - 0.5), 1, 1, fc=fill[ch], lw=0, gid="partition")
+                    )
+        for p in parts:
+            f = domain.failure if p.failure is None else p.failure
+            moves = "" if p.moves == "NSEW" else f", moves {p.moves}"
+            handles.append(
+                Patch(fc=fill[p.symbol], label=f"partition {p.name} (failure {f:g}{moves})")
+            )
+    hatched: dict[str, str] = {}
+    for r, line in enumerate(domain.grid):
+        for c, ch in enumerate(line):
+            spec = symbols[ch]
+            if spec.kind == "wall":
+                ax.add_patch(
+                    Rectangle((c - 0.5, r - 0.5), 1, 1, fc="0.22", ec="0.22", lw=0.3, gid="wall")
+                )
+            elif (
+                spec.kind == "floor"
+                and spec.reward is not None
+                and spec.reward != domain.step_reward
+            ):
+                hatch = (
+                    ("///", "\\\\\\", "xxx", "...")[len(hatched) % 4]
+                    if ch not in hatched
+                    else hatched[ch]
+                )
+                hatched[ch] = hatch
+                ax.add_patch(
+                    Rectangle(
+                        (c - 0.5, r - 0.5),
+                        1,
+                        1,
+                        fill=False,
+                        hatch=hatch,
+                        ec="0.55",
+                        lw=0,
+                        gid="reward",
+                    )
+                )
+            elif spec.kind == "terminal":
+                good = (spec.reward or 0.0) >= 0
+                ax.add_patch(
+                    Rectangle((c - 0.45, r - 0.45), 0.9, 0.9, fc="#ffe08a" if good else "#f4a6a6",
+                              ec="black", lw=1.0, gid="terminal")
+                )  # fmt: skip
+                ax.text(c, r, f"{ch}\n{spec.reward:+g}", ha="center", va="center", fontsize=6.5,
+                        weight="bold", linespacing=0.9)  # fmt: skip
+            elif spec.kind == "start":
+                roles = spec.roles if spec.roles != ("all",) else domain.roles
+                for k, role in enumerate(roles):
+                    off = (k - (len(roles) - 1) / 2) * 0.3
+                    ax.add_patch(
+                        Rectangle((c - 0.4 + off, r - 0.4), 0.8 / len(roles) + 0.0, 0.8,
+                                  fc=_role_color(domain, role), ec="black", lw=0.6, gid="start")
+                    )  # fmt: skip
+                ax.text(
+                    c, r, ch, ha="center", va="center", fontsize=7, color="white", weight="bold"
+                )
+            elif spec.kind == "flag":
+                ax.plot(c, r, marker=">", ms=8, color=_role_color(domain, spec.roles[0]),
+                        mec="black", mew=0.6, ls="", gid="flag")  # fmt: skip
+    for ch, hatch in hatched.items():
+        handles.append(
+            Patch(
+                fill=False,
+                hatch=hatch,
+                ec="0.55",
+                label=f"'{ch}' floor, reward {symbols[ch].reward:+g} "
+                f"(step {domain.step_reward:+g})",
+            )
+        )
+    for role in domain.roles:
+        color = _role_color(domain, role)
+        handles.append(Patch(fc=color, ec="black", label=f"start of {role}"))
+        if any(s.kind == "flag" and s.roles == (role,) for s in domain.legend):
+            goal = domain.role(role).goal
+            handles.append(Line2D([], [], marker=">", ms=8, color=color, mec="black", ls="",
+                                  label=f"flag of {role} (all: {goal:+g})"))  # fmt: skip
+    if any(s.kind == "terminal" for s in domain.legend):
+        handles.append(Patch(fc="#ffe08a", ec="black", label="terminal (symbol, reward)"))
+    warps = warp_targets(domain)
+    dests = sorted(set(warps.values()))
+    for (r, c), (r2, c2) in warps.items():
+        i = dests.index((r2, c2))
+        color = (
+            "tab:red" if len(warps) <= MAP_ARROWS_UP_TO or len(dests) == 1 else f"C{(i + 3) % 10}"
+        )
+        ax.plot(c, r, marker="*", ms=8, color=color, mec="black", mew=0.4, ls="", gid="warp")
+        if len(warps) <= MAP_ARROWS_UP_TO:
+            ax.add_patch(
+                FancyArrowPatch((c, r), (c2, r2), arrowstyle="-|>", mutation_scale=7, lw=0.7,
+                                color="tab:red", alpha=0.6, connectionstyle="arc3,rad=0.15",
+                                shrinkA=4, shrinkB=6, gid="warp_arrow")
+            )  # fmt: skip
+    for i, (r2, c2) in enumerate(dests):
+        color = (
+            "tab:red" if len(warps) <= MAP_ARROWS_UP_TO or len(dests) == 1 else f"C{(i + 3) % 10}"
+        )
+        how = "arrow: " if len(warps) <= MAP_ARROWS_UP_TO else ""
+        label = f"warp ({how}to '{domain.grid[r2][c2]}' at {r2},{c2})"
+        handles.append(
+            Line2D([], [], marker="*", ms=8, color=color, mec="black", ls="", label=label)
+        )
+    handles.append(Patch(fc="0.22", label="wall"))
+    ax.set_xlim(-0.5, cols - 0.5)
+    ax.set_ylim(rows - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.set_xticks(range(cols))
+    ax.set_yticks(range(rows))
+    ax.tick_params(labelsize=6, length=0)
+    ax.set_xticks(np.arange(-0.5, cols), minor=True)
+    ax.set_yticks(np.arange(-0.5, rows), minor=True)
+    ax.grid(which="minor", color="0.85", lw=0.4)
+    ax.tick_params(which="minor", length=0)
+    return handles
+
+
+def map_figure(domain: Domain) -> Figure:
+    """A domain's map as a figure of its own, with a legend of what is on it."""
+    rows, cols = domain.shape
+    width = max(cols * MAP_CELL_INCHES, 3.0) + 3.6
+    height = max(rows * MAP_CELL_INCHES + 1.0, 3.2)
+    fig = _new_figure(width, height)
+    ax = fig.subplots()
+    handles = draw_domain(ax, domain)
+    fig.legend(handles=handles, loc="outside right upper", fontsize=7, frameon=False)
+    roles = ", ".join(
+        f"{r.name} knows {', '.join(sorted(r.expert)) or 'nothing'}" for r in domain.role_specs
+    )
+    ax.set_title(
+        f"{domain.name}: {rows}×{cols}, failure {domain.failure:g}, step reward "
+        f"{domain.step_reward:+g}, at most {domain.max_steps} steps\n{roles}",
+        fontsize=9,
+    )
+    return fig
+
+
+FigureKind = Literal["fig2b", "fig2c", "fig2d", "fig3", "fig4", "flags", "generic"]
+
+PLOTTERS: dict[FigureKind, Callable[[Results], dict[str, Figure]]] = {
     "fig2b": plot_fig2b,
     "fig2c": plot_fig2c,
     "fig2d": plot_fig2d,
     "fig3": plot_fig3,
     "fig4": plot_fig4,
     "flags": plot_flags,
+    "generic": plot_generic,
 }
+#: every panel name a plotter can write (``<experiment>_<panel>.png``), and ``map``: the
+#: files of an experiment's name that ``plot_results`` owns and replaces
+PANELS = ("cumulative", "end_states", "delta", "vod_regret", "maps", "payoffs", "map")
 
 
-def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
-    """Write ``<experiment>_<panel>.png`` for the folder's experiment into ``out_dir``
-    (default: the results folder); return the paths written."""
+def figure_kind(res: Results) -> FigureKind:
+    """Which paper figure the results have the shape of, whatever the experiment's name:
+
+    - ``fig3``: per-state maps (states.csv with a VOD, regret or relevance column);
+    - ``flags``: two agents and the one-shot pairings (:func:`payoff_agents`);
+    - ``fig2c``: two or more conditions, each with its own observer δ (a δ sweep);
+    - ``fig2b`` / ``fig4``: conditions ``side_payments`` and ``control``, with an
+      agent of kind ``observer`` (fig2b) or only agents that both observe and mentor;
+    - ``fig2d``: one condition and the observer's per-game VOD in metrics.csv;
+    - ``generic``: anything else (conditions overlaid).
+    """
+    rows = res.games
+    if not rows:
+        raise PlotError(f"{res.path / 'games.csv'}: no rows to plot")
+    conds = conditions_of(rows)
+    keys = {m[0] for m in FIG3_MAPS}
+    if any(keys & s.values.keys() for s in res.states):
+        return "fig3"
+    if payoff_agents(rows) is not None:
+        return "flags"
+    obs = observer_of(rows)
+    if len(conds) >= 2:
+        deltas = [_delta_of(res, c, obs) for c in conds]
+        if None not in deltas and len(set(deltas)) == len(conds):
+            return "fig2c"
+    if {"side_payments", "control"} <= set(conds):
+        return "fig2b" if any(r.kind == "observer" for r in rows) else "fig4"
+    if len(conds) == 1 and any(m.metric == "vod" and m.agent == obs for m in res.metrics):
+        return "fig2d"
+    return "generic"
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _remove_stale(
+    out: Path, name: str, keep: Sequence[str], on_remove: Callable[[Path], None] | None
+) -> None:
+    """Delete ``<name>_<panel>.png`` in ``out`` for the panels not written this time
+    (a figure of an earlier run that would otherwise look current); nothing else."""
+    for panel in PANELS:
+        path = out / f"{name}_{panel}.png"
+        if panel not in keep and path.is_file():
+            path.unlink()
+            if on_remove is not None:
+                on_remove(path)
+
+
+def plot_results(
+    results_dir: Path,
+    out_dir: Path | None = None,
+    *,
+    on_remove: Callable[[Path], None] | None = None,
+) -> list[Path]:
+    """Write ``<experiment>_<panel>.png`` into ``out_dir`` (default: the results folder):
+    the figures of the results' shape (:func:`figure_kind`) and the experiment's map
+    (``<experiment>_map.png``). Figures of the same experiment's name left by an earlier
+    run and not written now are removed (``on_remove`` is told each). Returns the paths
+    written."""
     _figure_class()  # fail before reading anything if matplotlib is missing
     res = load_results(Path(results_dir))
     if not res.games:
         raise PlotError(f"{res.path / 'games.csv'}: no rows to plot")
     out = Path(out_dir) if out_dir is not None else res.path
+    if out.exists() and not out.is_dir():
+        raise PlotError(f"{out}: --out must be a folder, and this is a file")
     out.mkdir(parents=True, exist_ok=True)
-    figures = PLOTTERS.get(res.name, plot_generic)(res)
-    written = []
-    for panel, fig in figures.items():
-        path = out / f"{res.name}_{panel}.png"
-        fig.savefig(path, dpi=DPI)
-        written.append(path)
-    return written
+    figures = PLOTTERS[figure_kind(res)](res)
+    if res.domain is not None:
+        figures["map"] = map_figure(res.domain)
+    _remove_stale(out, res.name, list(figures), on_remove)
+    return [_save(fig, out / f"{res.name}_{panel}.png") for panel, fig in figures.items()]
+
+
+def plot_map(name: str, out_dir: Path | None = None) -> Path:
+    """Draw a domain (a registered name or a ``.map`` file) as ``<domain>_map.png`` in
+    ``out_dir`` (default: the current folder); return the path."""
+    _figure_class()
+    try:
+        domain = load_domain(name)
+    except (MapError, UnknownNameError, FileNotFoundError, OSError) as err:
+        raise PlotError(f"--map {name}: {err}") from None
+    out = Path(out_dir) if out_dir is not None else Path.cwd()
+    if out.exists() and not out.is_dir():
+        raise PlotError(f"{out}: --out must be a folder, and this is a file")
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(map_figure(domain), out / f"{domain.name}_map.png")
 
 
 # ---------------------------------------------------------------------------------------
@@ -1152,22 +1612,59 @@ def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
 
 
 def add_plot_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``ail plot DIR [--out OUT]`` to the ``ail`` subcommands."""
+    """Add ``ail plot DIR [--out OUT]`` and ``ail plot --map NAME [--out OUT]``."""
     p: argparse.ArgumentParser = subparsers.add_parser(
-        "plot", help="PNG figures from a results folder (needs the extra 'plot')"
+        "plot",
+        help="PNG figures from a results folder, or a domain's map (needs the extra 'plot')",
     )
-    p.add_argument("results", type=Path, metavar="DIR", help="a results folder of `ail sim`")
-    p.add_argument("--out", type=Path, default=None, help="folder for the PNG files (default: DIR)")
+    p.add_argument(
+        "results", type=Path, metavar="DIR", nargs="?", help="a results folder of `ail sim`"
+    )
+    p.add_argument(
+        "--map",
+        metavar="NAME",
+        default=None,
+        help="draw this domain (a registered name or a .map file) instead of a results folder",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for the PNG files (default: DIR; with --map the current folder)",
+    )
     return p
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    """``ail plot``: 0 on success; 2 with one precise line for a bad folder or no matplotlib."""
-    try:
-        paths = plot_results(args.results, getattr(args, "out", None))
-    except (PlotError, PlotDependencyError) as err:
-        print(f"ail plot: error: {err}", file=sys.stderr)
+    """``ail plot``: 0 on success; 2 with one precise line for a bad folder or no matplotlib.
+    Warnings (a figure's gap) go to stderr as ``ail plot: warning: ...``."""
+    results, name = getattr(args, "results", None), getattr(args, "map", None)
+    if (results is None) == (name is None):
+        print(
+            "ail plot: error: give a results folder DIR or --map NAME (one of them)",
+            file=sys.stderr,
+        )
         return 2
+    removed: list[Path] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PlotWarning)
+        try:
+            if results is not None:
+                paths = plot_results(
+                    Path(results), getattr(args, "out", None), on_remove=removed.append
+                )
+            else:
+                paths = [plot_map(str(name), getattr(args, "out", None))]
+        except (PlotError, PlotDependencyError) as err:
+            print(f"ail plot: error: {err}", file=sys.stderr)
+            return 2
+    for w in caught:
+        if issubclass(w.category, PlotWarning):
+            print(f"ail plot: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for p in removed:
+        print(f"removed stale {p}", file=sys.stderr)
     for p in paths:
         print(p)
     return 0

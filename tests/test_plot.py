@@ -308,7 +308,8 @@ def fig2b_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_plot_results_on_a_real_fig2b_run(fig2b_run: Path) -> None:
     paths = plot.plot_results(fig2b_run)
-    assert [p.name for p in paths] == ["fig2b_cumulative.png", "fig2b_end_states.png"]
+    names = ["fig2b_cumulative.png", "fig2b_end_states.png", "fig2b_map.png"]
+    assert [p.name for p in paths] == names
     assert all(p.parent == fig2b_run for p in paths)
     # figsize × dpi: 8 × 5 in and 6 × 4 in at 120 dpi
     assert png_size(paths[0]) == (8 * plot.DPI, 5 * plot.DPI)
@@ -324,6 +325,7 @@ def test_cmd_plot_writes_into_out(fig2b_run: Path, tmp_path: Path) -> None:
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
         "fig2b_cumulative.png",
         "fig2b_end_states.png",
+        "fig2b_map.png",
     ]
 
 
@@ -372,16 +374,17 @@ def test_fig3_heatmaps_from_a_synthetic_states_csv(tmp_path: Path) -> None:
     folder = synthetic_folder(tmp_path / "r", "fig3")
     write_csv(folder / "states.csv", STATE_HEADER, maze12_states([0, 19]))
     paths = plot.plot_results(folder)
-    assert [p.name for p in paths] == ["fig3_maps.png"]
+    assert [p.name for p in paths] == ["fig3_maps.png", "fig3_map.png"]
     w, h = png_size(paths[0])
     # 3 maps × 2 games on a square grid: (3.6·3 + 0.8) × (3.2·2 + 0.9) in
     assert (w, h) == (round(11.6 * plot.DPI), round(7.3 * plot.DPI))
     assert colours(paths[0]) > 50
 
 
-def test_fig3_without_states_csv_writes_nothing(tmp_path: Path) -> None:
+def test_the_name_fig3_without_states_csv_gets_the_generic_overlay(tmp_path: Path) -> None:
     folder = synthetic_folder(tmp_path / "r", "fig3")
-    assert plot.plot_results(folder) == []
+    assert plot.figure_kind(plot.load_results(folder)) == "generic"
+    assert [p.name for p in plot.plot_results(folder)] == ["fig3_cumulative.png", "fig3_map.png"]
 
 
 def test_fig4_single_seed_and_unknown_domain(tmp_path: Path) -> None:
@@ -404,29 +407,8 @@ def test_fig4_single_seed_and_unknown_domain(tmp_path: Path) -> None:
 
 def test_unknown_experiment_gets_the_generic_plot(tmp_path: Path) -> None:
     folder = synthetic_folder(tmp_path / "r", "my_study")
-    assert [p.name for p in plot.plot_results(folder)] == ["my_study_cumulative.png"]
-
-
-def test_flags_and_fig2c_and_fig2d_on_synthetic_data(tmp_path: Path) -> None:
-    folder = synthetic_folder(tmp_path / "flags", "flags", domain="flags")
-    assert [p.name for p in plot.plot_results(folder)] == [
-        "flags_cumulative.png",
-        "flags_payoffs.png",
-    ]
-    folder = synthetic_folder(tmp_path / "fig2c", "fig2c", domain="open10")
-    assert [p.name for p in plot.plot_results(folder)] == [
-        "fig2c_delta.png",
-        "fig2c_cumulative.png",
-    ]
-    folder = synthetic_folder(tmp_path / "fig2d", "fig2d")
-    assert plot.plot_results(folder) == []  # no metrics.csv: nothing to draw
-    write_csv(
-        folder / "metrics.csv",
-        METRIC_COLUMNS,
-        [("A", s, g, "obs", m, v) for s in (1, 2) for g in range(3)
-         for m, v in (("vod", 3.0 - g), ("regret", g * s), ("demos_at_start", g))],
-    )  # fmt: skip
-    assert [p.name for p in plot.plot_results(folder)] == ["fig2d_vod_regret.png"]
+    names = [p.name for p in plot.plot_results(folder)]
+    assert names == ["my_study_cumulative.png", "my_study_map.png"]
 
 
 # ----------------------------------------------------------------------------------------
@@ -448,3 +430,220 @@ def test_importing_ail_plot_does_not_import_matplotlib() -> None:
     code = "import sys, ail.plot, ail.cli; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# ----------------------------------------------------------------------------------------
+# Figures by the results' shape, maps, overlays, stale figures, short runs
+# ----------------------------------------------------------------------------------------
+
+
+def shaped_games(
+    conditions: Sequence[str],
+    agents: Sequence[tuple[str, str]],
+    net: Any = lambda cond, agent, seed, game: 1.0,
+    *,
+    seeds: Sequence[int] = (1, 2),
+    n_games: int = 3,
+) -> list[tuple[Any, ...]]:
+    """games.csv rows for every (condition, seed, agent, game); ``net(c, a, seed, g)``."""
+    rows = []
+    for c in conditions:
+        for seed in seeds:
+            for a, kind in agents:
+                cum = 0.0
+                for g in range(n_games):
+                    v = float(net(c, a, seed, g))
+                    cum += v
+                    rows.append((c, seed, g, a, kind, v, cum, 0.0, 0, 0, 1))
+    return rows
+
+
+PD_CONDS = ("both_demonstrate", "black_demonstrates", "white_demonstrates", "both_watch")
+# per game, relative to both watching (which nets -1.0): R = -0.1, T = +0.3, S = -0.4
+PD_NET = {
+    ("both_demonstrate", "black"): -1.1, ("both_demonstrate", "white"): -1.1,
+    ("white_demonstrates", "black"): -0.7, ("black_demonstrates", "white"): -0.7,
+    ("black_demonstrates", "black"): -1.4, ("white_demonstrates", "white"): -1.4,
+    ("both_watch", "black"): -1.0, ("both_watch", "white"): -1.0,
+}  # fmt: skip
+
+
+def pd_folder(root: Path, name: str = "my_pd", extra: Sequence[str] = ()) -> Path:
+    conds = (*PD_CONDS, *extra)
+    rows = shaped_games(
+        conds,
+        [("black", "both"), ("white", "both")],
+        lambda c, a, seed, g: PD_NET.get((c, a), -0.5) + 0.01 * seed,
+    )
+    return synthetic_folder(root, name, domain="flags", games=rows)
+
+
+def test_figures_follow_the_shape_of_the_results_not_the_name(tmp_path: Path) -> None:
+    obs_men = [("observer", "observer"), ("mentor", "mentor")]
+    both = [("alpha", "both"), ("beta", "both")]
+    cases = {
+        "fig2b": shaped_games(["side_payments", "control"], obs_men),
+        "fig4": shaped_games(["control", "side_payments"], both),
+        "fig2c": shaped_games(["delta_0.1", "delta_0.5", "delta_0.9"], obs_men),
+        "generic": shaped_games(["fast", "slow"], obs_men),
+    }
+    for kind, rows in cases.items():
+        folder = synthetic_folder(tmp_path / kind, f"custom_{kind}", games=rows)
+        assert plot.figure_kind(plot.load_results(folder)) == kind
+    # a custom experiment shaped like fig2b gets fig2b's figures under its own name
+    names = [p.name for p in plot.plot_results(tmp_path / "fig2b")]
+    assert names == ["custom_fig2b_cumulative.png", "custom_fig2b_end_states.png",
+                     "custom_fig2b_map.png"]  # fmt: skip
+    assert plot.figure_kind(plot.load_results(pd_folder(tmp_path / "pd"))) == "flags"
+
+
+def test_generic_overlays_the_conditions_one_line_each(tmp_path: Path) -> None:
+    conds = ["fast", "slow", "medium"]
+    rows = shaped_games(conds, [("observer", "observer"), ("mentor", "mentor")])
+    res = plot.load_results(synthetic_folder(tmp_path / "r", "study", games=rows))
+    fig = plot.plot_generic(res)["cumulative"]
+    assert len(fig.axes) == 2  # one axes per agent, every condition on it
+    for ax in fig.axes:
+        labels = [ln.get_label() for ln in ax.get_lines() if not ln.get_label().startswith("_")]
+        assert labels == conds
+        legend = ax.get_legend()
+        assert legend is not None
+        assert [t.get_text() for t in legend.get_texts()][: len(conds)] == conds
+
+
+def test_one_shot_payoffs_by_hand_and_as_the_claims_compute_them(tmp_path: Path) -> None:
+    from ail.experiments.flags.claims import payoffs as claims_payoffs
+
+    res = plot.load_results(pd_folder(tmp_path / "r", "flags"))
+    pay = plot.one_shot_payoffs(res.games)
+    for k, v in {"T": 0.3, "R": -0.1, "P": 0.0, "S": -0.4}.items():
+        assert pay[k]["mean"] == pytest.approx([v, v])
+        assert pay[k]["black"] == pytest.approx([v, v])
+    ref = claims_payoffs(res)
+    for k in ("T", "R", "S"):
+        assert pay[k]["mean"] == pytest.approx(ref[k])
+    with pytest.raises(plot.PlotError, match="both_demonstrate"):
+        plot.one_shot_payoffs(res.games[:3])
+
+
+def _is_blue(rgba: Sequence[float]) -> bool:
+    return rgba[2] > rgba[0] + 0.15
+
+
+def _is_red(rgba: Sequence[float]) -> bool:
+    return rgba[0] > rgba[2] + 0.15
+
+
+def test_flags_payoffs_are_the_2x2_matrix_coloured_by_sign(tmp_path: Path) -> None:
+    res = plot.load_results(pd_folder(tmp_path / "r", "flags"))
+    fig = plot.payoff_matrix_figure(res.games, "flags")
+    cells = {p.get_gid(): p.get_facecolor() for p in fig.axes[0].patches}
+    assert sorted(cells) == ["payoff_P", "payoff_R", "payoff_S", "payoff_T"]
+    assert _is_blue(cells["payoff_T"])  # +0.3: a gain
+    assert _is_red(cells["payoff_R"]) and _is_red(cells["payoff_S"])  # losses
+    assert tuple(cells["payoff_P"]) == (1.0, 1.0, 1.0, 1.0)  # the reference, 0
+    # the legend's colours are the cells' colours
+    legend = fig.axes[0].get_legend()
+    assert legend is not None
+    key = dict(zip([t.get_text() for t in legend.get_texts()], legend.legend_handles, strict=True))
+    assert key["gain"] is not None and _is_blue(key["gain"].get_facecolor())
+    assert key["loss"] is not None and _is_red(key["loss"].get_facecolor())
+    assert plot.sign_color(0.0, 1.0) == (1.0, 1.0, 1.0, 1.0)
+
+
+def test_flags_cumulative_panels_are_a_grid(tmp_path: Path) -> None:
+    extra = ("side_payments", "control", "cheater_vs_grim")
+    res = plot.load_results(pd_folder(tmp_path / "r", "flags", extra=extra))
+    fig = plot.plot_flags(res)["cumulative"]
+    assert len(fig.axes) == 7
+    rows = {round(ax.get_position().y0, 3) for ax in fig.axes}
+    assert len(rows) == 3  # 3 + 3 + 1, not one row of seven
+    w, h = fig.get_size_inches()
+    assert w < 2 * h
+
+
+def wall_cells(name: str) -> int:
+    d = load_domain(name)
+    walls = {s.symbol for s in d.legend if s.kind == "wall"}
+    return sum(ch in walls for row in d.grid for ch in row)
+
+
+@pytest.mark.parametrize("name", ["maze12", "flags", "machine_shop"])
+def test_map_figure_draws_every_wall_start_terminal_and_warp(name: str) -> None:
+    d = load_domain(name)
+    ax = plot.map_figure(d).axes[0]
+    gids = [a.get_gid() for a in (*ax.patches, *ax.get_lines())]
+    kinds = {s.symbol: s.kind for s in d.legend}
+    count = {k: sum(kinds[ch] == k for row in d.grid for ch in row) for k in set(kinds.values())}
+    assert gids.count("wall") == wall_cells(name) > 0
+    assert gids.count("terminal") == count.get("terminal", 0)
+    assert gids.count("warp") == count.get("warp", 0) == len(plot.warp_targets(d))
+    assert gids.count("flag") == count.get("flag", 0)
+    assert gids.count("start") >= count["start"]
+    if len(d.partitions) > 1:
+        assert gids.count("partition") > 0
+    if count.get("warp", 0) <= plot.MAP_ARROWS_UP_TO:
+        assert gids.count("warp_arrow") == count.get("warp", 0)
+
+
+def test_warp_targets_resolve_to_the_warps_own_partition() -> None:
+    d = load_domain("machine_shop")  # to=1,2,3,4: back to the start of its own machine
+    assert d.regions is not None
+    regions = d.regions
+    for (r, c), (r2, c2) in plot.warp_targets(d).items():
+        assert regions[r][c] == regions[r2][c2]
+        assert d.grid[r2][c2] in "1234"
+    assert set(plot.warp_targets(load_domain("maze12")).values()) == {(11, 0)}
+
+
+def test_ail_plot_map_draws_any_domain_by_name(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["plot", "--map", "open10", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "open10_map.png").is_file()
+    assert capsys.readouterr().out.strip() == str(tmp_path / "open10_map.png")
+    assert main(["plot", "--map", "no_such_domain", "--out", str(tmp_path)]) == 2
+    assert "unknown domain 'no_such_domain'" in capsys.readouterr().err
+    assert main(["plot"]) == 2
+    assert "DIR or --map" in capsys.readouterr().err
+
+
+def test_a_reused_out_folder_keeps_no_stale_figure(tmp_path: Path) -> None:
+    out = tmp_path / "figs"
+    out.mkdir()
+    stale = out / "study_payoffs.png"  # of an earlier run of this experiment
+    kept = [out / "study_notes.png", out / "other_payoffs.png", out / "study_cumulative.txt"]
+    for p in (stale, *kept):
+        p.write_bytes(b"x")
+    removed: list[Path] = []
+    folder = synthetic_folder(tmp_path / "r", "study")
+    written = plot.plot_results(folder, out, on_remove=removed.append)
+    assert removed == [stale] and not stale.exists()
+    assert all(p.exists() for p in kept)  # not this command's files: untouched
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [p.name for p in kept] + [p.name for p in written]
+    )
+
+
+@pytest.fixture(scope="module")
+def fig3_short(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("fig3")
+    args = ["sim", "fig3", "--seeds", "1", "--games", "5", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    return out
+
+
+def test_fig3_short_run_keeps_every_row_and_says_why(
+    fig3_short: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    res = plot.load_results(fig3_short)
+    assert {s.game for s in res.states} == {0}  # record_games = [0, 19], 5 games played
+    with pytest.warns(plot.PlotWarning, match=r"game\(s\) 20 .* the run has 5 games"):
+        fig = plot.plot_fig3(res)["maps"]
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert any(lab.startswith("after game 1\n") for lab in labels)
+    assert any(lab.startswith("after game 20\n(not recorded)") for lab in labels)
+    assert main(["plot", str(fig3_short), "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "ail plot: warning:" in err and "game(s) 20" in err
+    assert (tmp_path / "fig3_maps.png").is_file() and (tmp_path / "fig3_map.png").is_file()
