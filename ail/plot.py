@@ -1411,18 +1411,21 @@ def draw_domain(ax: Axes, domain: Domain) -> list[Any]:
                         weight="bold", linespacing=0.9)  # fmt: skip
             elif spec.kind == "start":
                 roles = spec.roles if spec.roles != ("all",) else domain.roles
-                for k, role in enumerate(roles):
-                    off = (k - (len(roles) - 1) / 2) * 0.3
-                    ax.add_patch(
-                        Rectangle((c - 0.4 + off, r - 0.4), 0.8 / len(roles) + 0.0, 0.8,
-                                  fc=_role_color(domain, role), ec="black", lw=0.6, gid="start")
-                    )  # fmt: skip
-                ax.text(
-                    c, r, ch, ha="center", va="center", fontsize=7, color="white", weight="bold"
-                )
+                width = 0.8 / len(roles)
+                for k, role in enumerate(roles):  # a start of several roles: side by side
+                    fc = _role_color(domain, role)
+                    box = Rectangle((c - 0.4 + k * width, r - 0.4), width, 0.8, fc=fc)
+                    box.set(ec="black", lw=0.6, gid="start")
+                    ax.add_patch(box)
+                weighted = any(s.kind == "start" and s.weight != 1.0 for s in domain.legend)
+                text = f"{ch}\n{spec.weight:g}" if weighted else ch
+                ax.text(c, r, text, ha="center", va="center", fontsize=6.5, color="white",
+                        weight="bold", linespacing=0.9)  # fmt: skip
             elif spec.kind == "flag":
-                ax.plot(c, r, marker=">", ms=8, color=_role_color(domain, spec.roles[0]),
-                        mec="black", mew=0.6, ls="", gid="flag")  # fmt: skip
+                color = _role_color(domain, spec.roles[0])
+                ax.plot(
+                    c, r, marker=">", ms=8, color=color, mec="black", mew=0.6, ls="", gid="flag"
+                )
     for ch, hatch in hatched.items():
         handles.append(
             Patch(
