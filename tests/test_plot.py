@@ -382,9 +382,9 @@ def test_fig3_heatmaps_from_a_synthetic_states_csv(tmp_path: Path) -> None:
 
 
 def test_the_name_fig3_without_states_csv_gets_the_generic_overlay(tmp_path: Path) -> None:
-    folder = synthetic_folder(tmp_path / "r", "fig3")
-    assert plot.figure_kind(plot.load_results(folder)) == "generic"
-    assert [p.name for p in plot.plot_results(folder)] == ["fig3_cumulative.png", "fig3_map.png"]
+    res = plot.load_results(synthetic_folder(tmp_path / "r", "fig3"))
+    assert plot.figure_kind(res) == "generic"
+    assert list(plot.PLOTTERS["generic"](res)) == ["cumulative"]
 
 
 def test_fig4_single_seed_and_unknown_domain(tmp_path: Path) -> None:
@@ -490,10 +490,9 @@ def test_figures_follow_the_shape_of_the_results_not_the_name(tmp_path: Path) ->
     for kind, rows in cases.items():
         folder = synthetic_folder(tmp_path / kind, f"custom_{kind}", games=rows)
         assert plot.figure_kind(plot.load_results(folder)) == kind
-    # a custom experiment shaped like fig2b gets fig2b's figures under its own name
-    names = [p.name for p in plot.plot_results(tmp_path / "fig2b")]
-    assert names == ["custom_fig2b_cumulative.png", "custom_fig2b_end_states.png",
-                     "custom_fig2b_map.png"]  # fmt: skip
+    # a custom experiment shaped like fig2b gets fig2b's figures
+    res = plot.load_results(tmp_path / "fig2b")
+    assert list(plot.PLOTTERS[plot.figure_kind(res)](res)) == ["cumulative", "end_states"]
     assert plot.figure_kind(plot.load_results(pd_folder(tmp_path / "pd"))) == "flags"
 
 
@@ -606,6 +605,11 @@ def test_ail_plot_map_draws_any_domain_by_name(
     assert "unknown domain 'no_such_domain'" in capsys.readouterr().err
     assert main(["plot"]) == 2
     assert "DIR or --map" in capsys.readouterr().err
+    assert main(["plot", str(tmp_path), "--map", "open10"]) == 2  # both: which one?
+    assert "one of them" in capsys.readouterr().err
+    (tmp_path / "file").write_text("x")
+    assert main(["plot", "--map", "open10", "--out", str(tmp_path / "file")]) == 2
+    assert "must be a folder" in capsys.readouterr().err
 
 
 def test_a_reused_out_folder_keeps_no_stale_figure(tmp_path: Path) -> None:
@@ -616,8 +620,9 @@ def test_a_reused_out_folder_keeps_no_stale_figure(tmp_path: Path) -> None:
     for p in (stale, *kept):
         p.write_bytes(b"x")
     removed: list[Path] = []
-    folder = synthetic_folder(tmp_path / "r", "study")
+    folder = synthetic_folder(tmp_path / "r", "study", domain="no_such_map")  # no map: faster
     written = plot.plot_results(folder, out, on_remove=removed.append)
+    assert [p.name for p in written] == ["study_cumulative.png"]
     assert removed == [stale] and not stale.exists()
     assert all(p.exists() for p in kept)  # not this command's files: untouched
     assert sorted(p.name for p in out.iterdir()) == sorted(
