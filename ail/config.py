@@ -110,7 +110,8 @@ class ConditionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
 
 class AblationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """A named departure from the paper's method, run and reported beside it (never in
-    its place): other agent settings for every condition, or another map."""
+    its place): other agent settings for every condition, another map, or another
+    horizon."""
 
     #: its name (``ail sim EXPERIMENT@NAME``; results/<experiment>@<name>; RESULTS.md rows)
     name: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")]
@@ -118,6 +119,8 @@ class AblationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     description: Annotated[str, msgspec.Meta(min_length=1)]
     #: another map (a registered domain or a .map file relative to the experiment file)
     domain: str | None = None
+    #: another number of games per (condition, seed) (a longer or shorter horizon)
+    games: Annotated[int, msgspec.Meta(ge=1)] | None = None
     #: agent name -> a partial agent table applied to every condition, under the
     #: condition's own overrides, e.g. {observer = {observer = {ng_mu0 = "observer"}}}
     agents: dict[str, dict[str, Any]] = {}
@@ -203,7 +206,12 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             for a in self.agents
         )  # fmt: skip
         out = msgspec.structs.replace(
-            self, agents=agents, domain=ab.domain or self.domain, ablations=(), ablation=name
+            self,
+            agents=agents,
+            domain=ab.domain or self.domain,
+            ablations=(),
+            ablation=name,
+            games=ab.games or self.games,
         )
         for cond in out.conditions:
             out.agents_for(cond)
@@ -220,6 +228,14 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
                 continue
             where = f"experiment.conditions[{ci}].agents.{a.name}"
             out.append(convert(_merge(to_table(a), over), AgentConfig, where))
+        mentors = sorted(a.name for a in out if a.kind.mentors)
+        for a in out:
+            unknown = [m for m in a.observer.ask_only if m not in mentors]
+            if unknown:
+                raise ConfigError(
+                    f"experiment.conditions[{ci}].agents.{a.name}.observer.ask_only",
+                    f"expected names of the experiment's mentors {mentors}, got {unknown}",
+                )
         return tuple(out)
 
     def condition(self, name: str) -> ConditionConfig:

@@ -153,7 +153,8 @@ class ObserverRole:
         self.game = game
         s = states[self.name]
         self.state = s
-        present = [m for m in self.mentors if m in states]
+        only = self.settings.ask_only
+        present = [m for m in self.mentors if m in states and (not only or m in only)]
         if not present:
             self.metrics = {}
             return ()

@@ -57,6 +57,10 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: the observer answers with a higher probe), so a mentor that never sells stops
     #: getting every offer and the next best is tried
     ask: AskKind = "regret"
+    #: the mentors this observer may make offers to (it still watches and imitates every
+    #: mentor); empty: every mentor present (the paper). Names must be mentors of the
+    #: experiment
+    ask_only: tuple[str, ...] = ()
     #: a visit the mentor's own route makes anyway: "pay" for it in full (Alg. 1 as
     #: printed); "discount" = pay only for the extra probability of the visit, the price
     #: ceiling times 1 − h, h = the probability that the mentor's estimated chain P_m

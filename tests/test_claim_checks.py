@@ -242,3 +242,41 @@ def test_flags_checks(truth: str) -> None:
     cs = claims_of(results("flags", games))
     assert by_text(cs, "the one-shot payoffs").holds == (truth != "S_is_zero")
     assert by_text(cs, "iterated").holds == (truth != "honest_behind")
+
+
+# -- market --------------------------------------------------------------------------
+
+# truth -> per-game net of ask_all, ask_best, pay_none; ask_all's payment; m1's, m2's income
+MARKET = {
+    "true": (1.0, 0.5, 0.2, 0.5, 0.4, 0.3),
+    "best_ahead": (1.0, 1.2, 0.2, 0.5, 0.4, 0.3),
+    "none_ahead": (1.0, 0.5, 1.2, 0.5, 0.4, 0.3),
+    "learning_fails": (-0.3, -0.6, 0.2, 0.5, 0.4, 0.3),
+    "m2_earns_most": (1.0, 0.5, 0.2, 0.5, 0.4, 0.5),
+}
+
+
+@pytest.mark.parametrize("truth", list(MARKET))
+def test_market_checks(truth: str) -> None:
+    import msgspec
+
+    all_, best, none, paid, m1, m2 = MARKET[truth]
+    games: list[GameRow] = []
+    for cond, net, pay in (
+        ("ask_all", all_, paid),
+        ("ask_best", best, 0.2),
+        ("pay_none", none, 0.0),
+    ):
+        for o in ("o1", "o2"):
+            games += series(cond, o, lambda s, g, m=net: m + noise(s, g), 50,
+                            paid=lambda s, g, p=pay: p)  # fmt: skip
+        for m, income in (("m1", m1), ("m2", m2), ("m3", 0.2), ("m4", 0.1)):
+            rows = series(cond, m, lambda s, g: 0.1, 50, kind=Kind.MENTOR)
+            games += [msgspec.structs.replace(r, received=income + noise(r.seed, r.game))
+                      for r in rows]  # fmt: skip
+    cs = claims_of(results("market", games))
+    # what each check must say, from the construction (noise is zero-mean, ±0.05)
+    assert by_text(cs, "an observer that may ask every").holds == (all_ > best)
+    assert by_text(cs, "... and ahead of one that pays").holds == (all_ > none)
+    assert by_text(cs, "what the payments buy").holds == (all_ + paid > none)
+    assert by_text(cs, "the mentor whose expertise").holds == (m1 > m2)

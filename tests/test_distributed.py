@@ -101,8 +101,18 @@ def negotiations(evs: list[dict[str, Any]]) -> list[tuple[int, str, str]]:
         (str(MARKETS / "obs2_men1.toml"), 10, False),  # two observers, one mentor
         (str(MARKETS / "obs1_men3.toml"), 10, False),  # one observer, three mentors
         (str(MARKETS / "obs3_men2.toml"), 3, False),  # three observers, two mentors
+        ("market", 3, False),  # the shipped market: two observers, four mentors
     ],
-    ids=["fig2b", "flags", "fig2b-secure", "ablation", "obs2_men1", "obs1_men3", "obs3_men2"],
+    ids=[
+        "fig2b",
+        "flags",
+        "fig2b-secure",
+        "ablation",
+        "obs2_men1",
+        "obs1_men3",
+        "obs3_men2",
+        "market",
+    ],
 )
 def test_run_writes_what_sim_writes(
     tmp_path: Path, experiment: str, games: int, secure: bool

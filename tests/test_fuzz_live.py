@@ -395,11 +395,7 @@ def test_hypothesis_input_on_every_key_of_a_live_run(procs: ProcessGroup, tmp_pa
 
                 run_experiment(
                     cfg, out, hub_factory=factory, transport="zenoh", show_progress=False,
-                    extra=lambda: {"wire": {"missing_actions": st_.missing_actions,
-                                            "bad_replies": st_.bad_replies,
-                                            "missing_replies": st_.missing_replies,
-                                            "by_kind": dict(sorted(st_.by_kind.items())),
-                                            "bad_joins": node.bad_joins}},
+                    extra=lambda: {"wire": st_.summary(node.bad_joins)},
                 )  # fmt: skip
             finally:
                 if hub is not None:

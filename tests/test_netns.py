@@ -7,8 +7,9 @@ the secure one (``ail acl --router``: passwords and the access policy held by an
 ``ail router`` apart). One mentor's link is rate-limited (``tc tbf``; these kernels
 have no ``netem``). Then:
 
-1. a short market run (three observers, two mentors) completes through the router, and
-   its files equal ``ail sim``'s byte for byte: the network changed nothing;
+1. a short run of the shipped ``market`` (two observers, four mentors) completes through
+   the router, and its files equal ``ail sim``'s byte for byte: the network changed
+   nothing;
 2. the same run with one mentor's link cut mid-run (``ip link set ... down``): the run
    completes, that mentor's later offers come back ``timeout``, and the results say the
    run was degraded (world exit 3, ``summary.json`` status and departures).
@@ -45,7 +46,8 @@ from conftest import (
 from ail.cli import main
 from ail.config import load_experiment
 
-MARKET = Path(__file__).resolve().parent / "experiments" / "obs3_men2.toml"
+MARKET = "market"
+SEED = ("--seeds", "1")
 SUBNET = "10.77.0"
 PORT = 7447
 
@@ -154,7 +156,8 @@ def deploy(procs: ProcessGroup, h: Hosts, tmp: Path, out: Path, *world_flags: st
     procs.markers.append(str(out))
     world = procs.start("world", h.cmd("world", *CLI, "world", str(MARKET), "--run", run,
                         "--config", str(acl / "world.json5"), "--out", str(out), "--quiet",
-                        "--lease-ms", lease, *world_flags), stdout=subprocess.PIPE)  # fmt: skip
+                        "--lease-ms", lease, *SEED, *world_flags),
+                        stdout=subprocess.PIPE)  # fmt: skip
     line = _readline(world.proc.stdout, READY_TIMEOUT_S)
     assert line.startswith(f"READY {run}"), f"world said {line!r}: {world.stderr()}"
     agents = {}
@@ -174,7 +177,7 @@ def host_names() -> list[str]:
 def test_a_market_across_hosts_through_a_secure_router_equals_sim(
     procs: ProcessGroup, tmp_path: Path
 ) -> None:
-    games = 6
+    games = 2
     mentor = next(a.name for a in load_experiment(MARKET).agents if a.kind.mentors)
     out = tmp_path / "net"
     with hosts(host_names()) as h:
@@ -184,7 +187,7 @@ def test_a_market_across_hosts_through_a_secure_router_equals_sim(
         assert all(a.wait() == 0 for a in agents.values())
         router.proc.terminate()
         router.wait()
-    run_sim(MARKET, tmp_path / "sim", "--games", str(games))
+    run_sim(MARKET, tmp_path / "sim", "--games", str(games), *SEED)
     assert_same_results(out, tmp_path / "sim")
     info = json.loads((out / "summary.json").read_text())
     assert (info["status"], info["departures"]) == ("complete", [])
@@ -194,7 +197,7 @@ def test_a_market_across_hosts_through_a_secure_router_equals_sim(
 def test_a_mentor_cut_off_mid_run_leaves_a_degraded_run(
     procs: ProcessGroup, tmp_path: Path
 ) -> None:
-    games = 20
+    games = 8
     cfg = load_experiment(MARKET)
     mentor = next(a.name for a in cfg.agents if a.kind.mentors)
     out = tmp_path / "net"

@@ -17,7 +17,7 @@ import pytest
 import scipy.sparse as sp
 
 from agent.brain import Agent, build_agent
-from ail.config import parse_experiment
+from ail.config import ConfigError, parse_experiment
 from ail.session import run_experiment, welcomes
 from mdp.domain import load_domain
 from mdp.model import stack
@@ -247,6 +247,37 @@ def test_learned_ask_leaves_a_mentor_that_never_sells(tmp_path: Path) -> None:
     assert offers["learned"][1:3] == ["bob", "bob"]  # moved within a few games
     bought = [c for c, r in answers["learned"].items() if r is Reason.ACCEPTED]
     assert bought and all(mentor_of[c] == "bob" for c in bought)
+
+
+def test_ask_only_restricts_offers_but_not_what_is_watched(tmp_path: Path) -> None:
+    """``observer.ask_only = ["bob"]``: Eq. 14 would pick amy (the tie, names ascending),
+    but she is not askable, so every offer goes to bob; amy's path is still learnt from
+    (her chain holds her transitions)."""
+    path = tmp_path / "pocket.map"
+    path.write_text(POCKET, encoding="utf-8")
+    text = ASK.format(domain=path, games=3) + (
+        '\n[[conditions]]\nname = "only_bob"\n[conditions.agents.observer]\n'
+        'observer.ask_only = ["bob"]\n'
+    )
+    run_experiment(parse_experiment(text), tmp_path / "out", show_progress=False)
+    offers = [
+        (rec["condition"], rec["event"]["mentor"])
+        for rec in map(json.loads, (tmp_path / "out" / "events.jsonl").read_text().splitlines())
+        if rec["event"]["type"] == "Offer"
+    ]
+    assert [m for c, m in offers if c == "only_bob"] == ["bob"] * 3
+    assert [m for c, m in offers if c == "regret"] == ["amy"] * 3
+
+
+def test_ask_only_names_must_be_mentors(tmp_path: Path) -> None:
+    text = ASK.format(domain=tmp_path / "x.map", games=1) + (
+        '\n[[conditions]]\nname = "bad"\n[conditions.agents.observer]\n'
+        'observer.ask_only = ["observer", "zed"]\n'
+    )
+    with pytest.raises(ConfigError, match=r"conditions\[2\]\.agents\.observer\.observer\.ask_only: "
+                       r"expected names of the experiment's mentors \['amy', 'bob'\], got "
+                       r"\['observer', 'zed'\]"):  # fmt: skip
+        parse_experiment(text)
 
 
 def test_p_sell_counts_refusals_but_not_a_price_too_low_answered_by_a_probe(

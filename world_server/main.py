@@ -77,11 +77,7 @@ def world_main(
                 info = run_experiment(
                     cfg, out, hub_factory=factory, transport="zenoh",
                     show_progress=not args.quiet, mode=mode,
-                    extra=lambda: {"wire": {"missing_actions": stats.missing_actions,
-                                            "bad_replies": stats.bad_replies,
-                                            "missing_replies": stats.missing_replies,
-                                            "by_kind": dict(sorted(stats.by_kind.items())),
-                                            "bad_joins": node.bad_joins}},
+                    extra=lambda: {"wire": stats.summary(node.bad_joins)},
                 )  # fmt: skip
             finally:
                 if hub is not None:

@@ -67,6 +67,13 @@ class HubStats:
     def count(self, kind: str, n: int = 1) -> None:
         self.by_kind[kind] = self.by_kind.get(kind, 0) + n
 
+    def summary(self, bad_joins: int) -> dict[str, object]:
+        """The ``wire`` block of a Zenoh run's ``summary.json`` (with the node's refused
+        joins): what the results say went wrong on the wire."""
+        return {"missing_actions": self.missing_actions, "bad_replies": self.bad_replies,
+                "missing_replies": self.missing_replies,
+                "by_kind": dict(sorted(self.by_kind.items())), "bad_joins": bad_joins}  # fmt: skip
+
 
 @dataclass(frozen=True, slots=True)
 class Deadlines:

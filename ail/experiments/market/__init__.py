@@ -1,0 +1,1 @@
+"""The market experiment: its ``experiment.toml`` and its claims (``claims.py``)."""
