@@ -192,6 +192,15 @@ class AgentEndpoint:
         of the current game already past: ignored and counted)."""
         try:
             msg = codec.decode(data, StepRequest)
+        except RemoteProtocolError:
+            self.stats.bad_states += 1
+            raise
+        return self.step(msg)
+
+    def step(self, msg: StepRequest) -> bytes | None:
+        """:meth:`states` of a StepRequest already decoded (an agent host decodes each
+        publication once for all the agents it serves, ``agent.host``)."""
+        try:
             brain = self._current(msg.run_id)
             self._this_game(msg.game)
             if self.ended:

@@ -1,13 +1,17 @@
-"""``ail observer`` / ``ail mentor``: one agent process, a thin main around its node.
+"""``ail observer`` / ``ail mentor``: one agent process, a thin main around its host.
 
-Parse flags, open one Zenoh session (always closed, also on SIGTERM/SIGINT), serve.
-Agents learn their settings from the world's Welcome, so every agent process is launched
-the same way: a run id, a name and where to connect. Exit status: 0 after the world's
-Shutdown; 1 if the join failed or was refused; 3 if the world vanished without one (its
-token gone for ``agent.node.WORLD_GRACE_S``: a token that comes back, as after this
-process was paused past the lease, means a rejoin instead). A client started before its
-router (the world of a secure run) retries opening its session until ``--join-timeout``.
-With ``--stats FILE`` it writes its counters there at exit (``agent.endpoint.EndpointStats``).
+Parse flags, open one Zenoh session (always closed, also on SIGTERM/SIGINT), serve the
+agents named (one ``--name``, several, or ``--name P --count K`` for ``P1``..``PK``:
+``agent.host``) on it. Agents learn their settings from the world's Welcome, so every
+agent process is launched the same way: a run id, its names and where to connect. Exit
+status: 0 once every agent it serves got the world's Shutdown (or on SIGTERM/SIGINT); 1
+if a join failed or was refused (for a host: any one agent's, and then it serves none and
+names each agent that failed); 3 if the world vanished without a Shutdown (its token gone
+for ``agent.node.WORLD_GRACE_S``: a token that comes back, as after this process was
+paused past the lease, means a rejoin instead). A client started before its router (the
+world of a secure run) retries opening its session until ``--join-timeout``. With
+``--stats FILE`` it writes its counters there at exit (``agent.endpoint.EndpointStats``;
+for several agents, an object of them keyed by name).
 """
 
 from __future__ import annotations
@@ -26,7 +30,8 @@ import zenoh
 
 from agent.brain import build_agent
 from agent.endpoint import AgentEndpoint
-from agent.node import AgentNode, JoinRefusedError
+from agent.host import AgentHost, JoinFailedError, hosted_names
+from agent.node import JoinRefusedError
 from protocol.messages import Kind
 from protocol.zconfig import config_from_args
 
@@ -36,24 +41,28 @@ OPEN_RETRY_S = 0.25
 
 
 def agent_main(args: argparse.Namespace, kind: Kind) -> int:
-    """One agent process: join the world's run as ``--name`` and serve until told to stop."""
+    """One agent process: join the world's run as every agent of ``--name`` (and
+    ``--count``) and serve until told to stop. The names were checked by the CLI."""
+    names = hosted_names(args.name, getattr(args, "count", None))
     conf = config_from_args(args)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
-    endpoint = AgentEndpoint(args.name, kind, build_agent)
+    endpoints = [AgentEndpoint(name, kind, build_agent) for name in names]
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     try:
         with _session(conf, args.join_timeout, stop) as session:
-            node = AgentNode(session, args.run, endpoint, stop=stop)
-            node.serve(join_timeout=args.join_timeout)
-    except (TimeoutError, JoinRefusedError) as err:
+            host = AgentHost(session, args.run, endpoints, stop=stop)
+            host.serve(join_timeout=args.join_timeout)
+    except (TimeoutError, JoinRefusedError, JoinFailedError) as err:
         print(f"ail {kind}: {err}", file=sys.stderr)
         return EXIT_JOIN_FAILED
     finally:
         if getattr(args, "stats", None) is not None:
-            args.stats.write_text(json.dumps(endpoint.stats.as_dict()) + "\n", encoding="utf-8")
-    if node.world_gone.is_set() and not endpoint.shut_down:
+            stats = {e.name: e.stats.as_dict() for e in endpoints}
+            body = stats[names[0]] if len(names) == 1 else stats
+            args.stats.write_text(json.dumps(body) + "\n", encoding="utf-8")
+    if host.world_gone:
         print(f"ail {kind}: the world vanished without a Shutdown", file=sys.stderr)
         return EXIT_WORLD_VANISHED
     return 0

@@ -4,8 +4,11 @@ It declares the agent's ``control`` queryable, subscribes to the world's states,
 publishes the agent's actions, holds its liveliness token, and joins the world by a
 query on its own join key; everything the bytes mean is the endpoint's business
 (``agent.endpoint``). A peer's bad bytes get an error reply or a counted drop, never a
-crash. Brain calls are serialised by one lock (the queryable and the subscriber run on
-their own threads).
+crash. Brain calls are serialised by one lock per agent (the queryable and the
+subscriber run on their own threads). :meth:`AgentNode.serve` is :meth:`~AgentNode.open`,
+:meth:`~AgentNode.join`, :meth:`~AgentNode.poll` until stopped and
+:meth:`~AgentNode.close`: an agent host (``agent.host``) runs the same pieces for each
+agent it serves.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import zenoh
 from agent.endpoint import AgentEndpoint
 from protocol import codec, keys
 from protocol.errors import ProtocolError
+from protocol.messages import StepRequest
 from protocol.zconfig import query_payload
 
 log = logging.getLogger("ail.agent")
@@ -70,17 +74,28 @@ class AgentNode:
 
     def serve(self, *, join_timeout: float) -> None:
         """Declare everything, join, and serve until stopped."""
+        self.open()
+        try:
+            self.join(join_timeout)
+            while not self.stop.wait(POLL_S):
+                self.poll()
+        finally:
+            self.close()
+
+    # :meth:`serve` in pieces, for a process that serves several agents (``agent.host``)
+
+    def open(self, *, states: bool = True) -> None:
+        """Declare the agent's entities; without ``states``, no subscriber of its own to
+        the world's states: its host hands it each decoded step (:meth:`on_step`)."""
         s = self.session
         self._act = s.declare_publisher(
             keys.act(self.run, self.name),
             congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE,
         )
-        self._entities = [
-            s.declare_queryable(self._control_key, self._on_control),
-            s.declare_subscriber(keys.states(self.run), self._on_states),
-            self._act,
-        ]
+        self._entities = [s.declare_queryable(self._control_key, self._on_control), self._act]
+        if states:
+            self._entities.append(s.declare_subscriber(keys.states(self.run), self._on_states))
         # the token after the queryable and subscriber: seeing it means they are routable
         self._entities.append(
             s.liveliness().declare_token(keys.alive(self.run, str(self.endpoint.kind), self.name))
@@ -90,14 +105,20 @@ class AgentNode:
                 keys.alive_role(self.run, "world"), self._on_world, history=True
             )
         )
-        try:
-            self._join(join_timeout)
-            while not self.stop.wait(POLL_S):
-                self._watch_world()
-        finally:
-            for e in reversed(self._entities):
-                e.undeclare()
-            self._entities.clear()
+
+    def join(self, timeout: float) -> None:
+        """Take the agent's seat (see :meth:`_join`); returns at once once stopped."""
+        self._join(timeout)
+
+    def poll(self) -> None:
+        """One look at the world's presence: rejoin it, or end as ``world_gone``."""
+        self._watch_world()
+
+    def close(self) -> None:
+        """Undeclare everything, the world's watch and the token first."""
+        for e in reversed(self._entities):
+            e.undeclare()
+        self._entities.clear()
 
     def _on_world(self, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.DELETE:
@@ -186,6 +207,17 @@ class AgentNode:
         try:
             with self.lock:
                 out = self.endpoint.states(sample.payload.to_bytes())
+        except ProtocolError as err:
+            log.debug("agent %s: dropped states: %s", self.name, err)
+            return
+        if out is not None:
+            self._act.put(out)
+
+    def on_step(self, msg: StepRequest) -> None:
+        """A StepRequest its host decoded: the agent's Action, if it acts, is published."""
+        try:
+            with self.lock:
+                out = self.endpoint.step(msg)
         except ProtocolError as err:
             log.debug("agent %s: dropped states: %s", self.name, err)
             return

@@ -57,6 +57,21 @@ def _add_loss_flag(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_packing_flag(p: argparse.ArgumentParser) -> None:
+    from ail.launcher import AUTO_PER_PROCESS, PACK_ABOVE
+
+    p.add_argument(
+        "--agents-per-process",
+        type=_positive_int,
+        default=None,
+        metavar="K",
+        help="host up to K agents of the same process kind in one process (ail mentor|observer "
+        "--name A --name B ...), each with its own seat, secret and login (a secure run logs "
+        f"in the host, allowed just its agents' keys); default 1 up to {PACK_ABOVE} agents, "
+        f"{AUTO_PER_PROCESS} above; results are the same",
+    )
+
+
 def _seeds(text: str) -> tuple[int, ...]:
     try:
         return parse_seeds(text)
@@ -156,6 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(needs the 'tls' extra)",
     )
     _add_loss_flag(p)
+    _add_packing_flag(p)
     p = sub.add_parser(
         "acl", help="write one run's passwords and Zenoh configs (router with access control)"
     )
@@ -184,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the folder as the processes will see it (e.g. a container's mount point): the "
         "configs name their files there",
     )
+    _add_packing_flag(p)
     p = sub.add_parser("router", help="a Zenoh router (JSON5 config, e.g. from ail acl --router)")
     from protocol.zconfig import add_zenoh_args
 
@@ -219,8 +236,24 @@ def build_parser() -> argparse.ArgumentParser:
         f"game's negotiation ends (default {DEADLINES.game:g})",
     )
     for kind in ("observer", "mentor"):
-        p = sub.add_parser(kind, help=f"one {kind} agent process of a distributed run")
-        p.add_argument("--name", required=True, help="the agent's name in the experiment")
+        p = sub.add_parser(kind, help=f"one {kind} agent process of a distributed run (or "
+                           "a host of several)")  # fmt: skip
+        p.add_argument(
+            "--name",
+            required=True,
+            action="append",
+            metavar="NAME",
+            help="the agent's name in the experiment; repeat it and one process hosts every "
+            "agent named, each with its own seat, secret and brain (docs/PROTOCOL.md §6)",
+        )
+        p.add_argument(
+            "--count",
+            type=_positive_int,
+            default=None,
+            metavar="K",
+            help="with one --name P: host the K agents P1 .. PK (experiments number their "
+            "agents from 1: --name m --count 16 is m1 .. m16)",
+        )
         _add_node_flags(p)
         p.add_argument(
             "--join-timeout",
@@ -234,7 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
             default=None,
             metavar="FILE",
             help="at exit, write the agent's counters here as JSON (requests refused, state "
-            "publications dropped or ignored, steps answered; docs/PROTOCOL.md §10)",
+            "publications dropped or ignored, steps answered; docs/PROTOCOL.md §10); for "
+            "several agents, an object of them keyed by name",
         )
     p = sub.add_parser("demo", help="a short fig2b run, then a summary table")
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
@@ -337,7 +371,7 @@ def _out_of(args: argparse.Namespace, cfg: ExperimentConfig) -> Path:
 def _distributed(
     command: str, experiment: str, cfg: ExperimentConfig, out: Path, *,
     listen: str | None, quiet: bool, secure: bool = False, tls: bool = False,
-    mode: Mode = "new", on_agent_lost: str = "continue",
+    mode: Mode = "new", on_agent_lost: str = "continue", agents_per_process: int | None = None,
 ) -> tuple[int, dict[str, Any] | None]:  # fmt: skip
     """Run ``cfg`` with every agent its own process: the exit code (the world's: 0, or
     3 degraded, 4 stopped; 1 if a process failed) and the summary, if one was written."""
@@ -352,7 +386,8 @@ def _distributed(
     try:
         code = launch(experiment, cfg, out, listen=listen, seeds=cfg.seeds, games=cfg.games,
                       quiet=quiet, secure=secure, tls=tls, mode=mode,
-                      on_agent_lost=on_agent_lost)  # fmt: skip
+                      on_agent_lost=on_agent_lost,
+                      agents_per_process=agents_per_process)  # fmt: skip
     except LaunchError as err:
         print(f"ail {command}: error: {err}", file=sys.stderr)
         return 1, None
@@ -378,6 +413,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     code, summary = _distributed(
         "run", experiment, cfg, out, listen=args.listen, quiet=args.quiet, secure=args.secure,
         tls=args.tls, mode=_mode(args), on_agent_lost=args.on_agent_lost,
+        agents_per_process=args.agents_per_process,
     )  # fmt: skip
     if summary is not None:
         took = time.perf_counter() - t0
@@ -420,18 +456,27 @@ def cmd_router(args: argparse.Namespace) -> int:
     return router_main(args)
 
 
-def cmd_observer(args: argparse.Namespace) -> int:
+def _agent(args: argparse.Namespace, kind: str) -> int:
+    """``ail observer`` / ``ail mentor``: its agents' names checked before any session."""
+    from agent.host import hosted_names
     from agent.main import agent_main
+    from protocol.errors import InvalidValueError
     from protocol.messages import Kind
 
-    return agent_main(args, Kind.OBSERVER)
+    try:
+        hosted_names(args.name, args.count)
+    except InvalidValueError as err:
+        print(f"ail {kind}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    return agent_main(args, Kind(kind))
+
+
+def cmd_observer(args: argparse.Namespace) -> int:
+    return _agent(args, "observer")
 
 
 def cmd_mentor(args: argparse.Namespace) -> int:
-    from agent.main import agent_main
-    from protocol.messages import Kind
-
-    return agent_main(args, Kind.MENTOR)
+    return _agent(args, "mentor")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -485,21 +530,28 @@ def cmd_tournament(args: argparse.Namespace) -> int:
 
 
 def cmd_acl(args: argparse.Namespace) -> int:
+    from ail.launcher import processes
     from protocol.acl import TLSUnavailableError, write_deployment
     from protocol.errors import InvalidValueError
 
     cfg = load_experiment(args.experiment)
     try:
         seats = {a.name: a.kind for a in cfg.agents}
+        plan = processes(cfg, args.agents_per_process)
+        hosts = {label: p.agents for label, p in plan.items() if p.agents != (label,)}
         files = write_deployment(args.run, seats, args.listen, args.out, tls=args.tls,
-                                 router=args.router, mounted_at=args.mounted_at)  # fmt: skip
+                                 router=args.router, mounted_at=args.mounted_at,
+                                 hosts=hosts)  # fmt: skip
     except (InvalidValueError, TLSUnavailableError) as err:
         print(f"ail acl: error: {err}", file=sys.stderr)
         return 2
     holder = "the router's" if args.router else "the world's"
     print(f"wrote {args.out / 'users.txt'} ({holder} user dictionary) and one config each:")
     for name, path in files.items():
-        print(f"  {name:<12} --config {path}")
+        host = plan.get(name)
+        served = " ".join(f"--name {a}" for a in host.agents) if host else ""
+        also = f"   (ail {host.command} {served})" if host and len(host.agents) > 1 else ""
+        print(f"  {name:<12} --config {path}{also}")
     if args.tls:
         ca = args.out / "ca.crt"
         print(f"and the run's CA certificate {ca} (its key was not kept), NAME.crt and NAME.key")

@@ -1,9 +1,10 @@
 """``ail run``: one world and every agent as separate OS processes on loopback.
 
 The launcher starts the world (peer mode, listening on a loopback endpoint, no router),
-waits for its ``READY`` line, starts one process per agent connecting to it, and waits
-for the world to finish; the world itself waits until every agent has joined (a ready
-signal, not a sleep). Whatever happens — the run ends, a child crashes, Ctrl-C — every
+waits for its ``READY`` line, starts one process per agent connecting to it (or, for a
+large experiment, agent hosts: :func:`processes`), and waits for the world to finish;
+the world itself waits until every agent has joined (a ready signal, not a sleep).
+Whatever happens — the run ends, a child crashes, Ctrl-C — every
 process it started is stopped by PID with a timeout (SIGTERM, then SIGKILL).
 
 With ``secure``, the world is instead the run's router and enforces who may say what
@@ -30,13 +31,15 @@ from pathlib import Path
 
 from ail.config import ExperimentConfig
 from ail.lifetime import die_with_parent
-from protocol.acl import WATCHER, tls_endpoint, write_deployment
+from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
 from protocol.zconfig import free_tcp_endpoint
 from world_server.main import READY
 
 STOP_TIMEOUT_S = 5.0
 READY_TIMEOUT_S = 60.0
-MAX_RESTARTS = 3  # per agent and run, with --on-agent-lost continue
+MAX_RESTARTS = 3  # per agent process and run, with --on-agent-lost continue
+PACK_ABOVE = 8  # an experiment with more agents than this packs them into hosts by default
+AUTO_PER_PROCESS = 16  # agents per host when packing by default
 
 
 def _spawn(cmd: Sequence[str], *, stdout: int) -> subprocess.Popen[str]:
@@ -100,6 +103,59 @@ class Launch:
                 p.wait(STOP_TIMEOUT_S)
 
 
+@dataclass(frozen=True)
+class AgentProcess:
+    """One agent process of a run: ``ail <command> --name A [--name B ...]``."""
+
+    command: str  # "observer" or "mentor"
+    agents: tuple[str, ...]
+
+    def describe(self, label: str) -> str:
+        if self.agents == (label,):
+            return f"agent {label!r}"
+        return f"host {label!r} (agents {', '.join(self.agents)})"
+
+
+def per_process_for(cfg: ExperimentConfig, per_process: int | None) -> int:
+    """Agents per process: ``per_process`` if given, else 1 for an experiment of at most
+    :data:`PACK_ABOVE` agents and :data:`AUTO_PER_PROCESS` above (a 64-mentor run is 4
+    processes, not 64 interpreters)."""
+    if per_process is not None:
+        if isinstance(per_process, bool) or not isinstance(per_process, int) or per_process < 1:
+            raise ValueError(
+                f"agents per process: expected a positive integer, got {per_process!r}"
+            )
+        return per_process
+    return 1 if len(cfg.agents) <= PACK_ABOVE else AUTO_PER_PROCESS
+
+
+def processes(cfg: ExperimentConfig, per_process: int | None = None) -> dict[str, AgentProcess]:
+    """The run's agent processes by label: each agent alone (labelled by its name), or,
+    with more than one agent per process, the agents of each process kind (``mentor``
+    for mentors, ``observer`` for observers and agents of kind both) in the experiment's
+    order, in hosts of ``per_process`` (a host of one is that agent alone). A host is
+    labelled ``host-<command>-<i>`` (from 1; an ``_`` is appended while that is taken
+    by an agent or reserved): its login in a secure run."""
+    k = per_process_for(cfg, per_process)
+    by_kind: dict[str, list[str]] = {}
+    for a in cfg.agents:
+        by_kind.setdefault("mentor" if a.kind == "mentor" else "observer", []).append(a.name)
+    taken = {a.name for a in cfg.agents} | set(RESERVED)
+    out: dict[str, AgentProcess] = {}
+    for command, names in by_kind.items():
+        for i in range(0, len(names), k):
+            chunk = tuple(names[i : i + k])
+            if len(chunk) == 1:
+                out[chunk[0]] = AgentProcess(command, chunk)
+                continue
+            label = f"host-{command}-{i // k + 1}"
+            while label in taken:
+                label += "_"
+            taken.add(label)
+            out[label] = AgentProcess(command, chunk)
+    return out
+
+
 def run_id_for(cfg: ExperimentConfig) -> str:
     """A run id unique on this machine: the experiment's name and this process's PID."""
     base = re.sub(r"[^A-Za-z0-9_.-]", "_", cfg.name)
@@ -138,13 +194,15 @@ def launch(
     tls: bool = False,
     mode: str = "new",
     on_agent_lost: str = "continue",
+    agents_per_process: int | None = None,
 ) -> int:
     """Run ``cfg`` distributed; returns the world's exit code (0: complete; 3: complete
     but degraded, an agent was lost; 4: stopped by ``on_agent_lost="stop"``).
 
     An agent process that dies is the world's to judge (it sees the liveliness token
     go): with ``continue`` the launcher starts it again (at most ``MAX_RESTARTS`` times
-    per agent), and the world seats it at its next game.
+    per process: a host is restarted with all its agents), and the world seats it at its
+    next game. ``agents_per_process`` packs agents into hosts (:func:`processes`).
     """
     if tls and not secure:
         raise ValueError("tls needs secure: the certificates are part of the run's logins")
@@ -153,13 +211,16 @@ def launch(
     endpoint = tls_endpoint(endpoint) if tls else endpoint  # the flags override the files
     secrets = tempfile.TemporaryDirectory(prefix="ail-acl-") if secure else None
     procs = handle if handle is not None else Launch()
+    plan = processes(cfg, agents_per_process)
     files: dict[str, Path] = {}
     py = [sys.executable, "-m", "ail.cli"]
     with _stopped_by_signals():
         try:
             if secrets is not None:
                 seats = {a.name: a.kind for a in cfg.agents}
-                files = write_deployment(run, seats, endpoint, Path(secrets.name), tls=tls)
+                hosts = {label: p.agents for label, p in plan.items() if p.agents != (label,)}
+                files = write_deployment(run, seats, endpoint, Path(secrets.name), tls=tls,
+                                         hosts=hosts)  # fmt: skip
             world_cmd = [*py, "world", experiment, "--run", run, "--listen", endpoint,
                          "--out", str(out), "--on-agent-lost", on_agent_lost,
                          *extra_world_args]  # fmt: skip
@@ -176,14 +237,15 @@ def launch(
             if files:  # `ail watch ... --config FILE` (the file lives as long as the run)
                 print(f"watcher config {files[WATCHER]}", file=sys.stderr, flush=True)
             commands = {
-                a.name: [*py, "mentor" if a.kind == "mentor" else "observer", "--run", run,
-                         "--name", a.name, "--connect", endpoint,
-                         *(["--config", str(files[a.name])] if files else [])]
-                for a in cfg.agents
+                label: [*py, p.command, "--run", run,
+                        *(w for a in p.agents for w in ("--name", a)), "--connect", endpoint,
+                        *(["--config", str(files[label])] if files else [])]
+                for label, p in plan.items()
             }  # fmt: skip
-            for name, cmd in commands.items():
-                procs.agents[name] = _spawn(cmd, stdout=subprocess.DEVNULL)
-            code = _supervise(procs, commands, restart=on_agent_lost == "continue")
+            for label, cmd in commands.items():
+                procs.agents[label] = _spawn(cmd, stdout=subprocess.DEVNULL)
+            said = {label: p.describe(label) for label, p in plan.items()}
+            code = _supervise(procs, commands, said, restart=on_agent_lost == "continue")
             # the world sent Shutdown: give the agents a moment to close their sessions
             for p in procs.agents.values():
                 with contextlib.suppress(subprocess.TimeoutExpired):
@@ -199,9 +261,12 @@ def launch(
                 secrets.cleanup()  # after the processes that read it have stopped
 
 
-def _supervise(procs: Launch, commands: Mapping[str, list[str]], *, restart: bool) -> int:
-    """Wait for the world to end; its exit code. An agent that dies is said on stderr
-    and, with ``restart``, started again (the world seats it at its next game)."""
+def _supervise(
+    procs: Launch, commands: Mapping[str, list[str]], said: Mapping[str, str], *, restart: bool
+) -> int:
+    """Wait for the world to end; its exit code. An agent process that dies is said on
+    stderr (as ``said``) and, with ``restart``, started again (the world seats its agents
+    at its next game)."""
     assert procs.world is not None
     restarts = dict.fromkeys(commands, 0)
     told: set[str] = set()
@@ -212,12 +277,12 @@ def _supervise(procs: Launch, commands: Mapping[str, list[str]], *, restart: boo
                 continue
             if restart and restarts[name] < MAX_RESTARTS:
                 restarts[name] += 1
-                say = f"ail run: agent {name!r} exited with code {c}; started again"
+                say = f"ail run: {said[name]} exited with code {c}; started again"
                 print(f"{say} ({restarts[name]}/{MAX_RESTARTS})", file=sys.stderr, flush=True)
                 procs.agents[name] = _spawn(commands[name], stdout=subprocess.DEVNULL)
             elif name not in told:
                 told.add(name)  # the world plays on without it, or stops: its call
-                print(f"ail run: agent {name!r} exited with code {c}", file=sys.stderr,
+                print(f"ail run: {said[name]} exited with code {c}", file=sys.stderr,
                       flush=True)  # fmt: skip
         with contextlib.suppress(subprocess.TimeoutExpired):
             procs.world.wait(0.2)

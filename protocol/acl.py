@@ -16,7 +16,10 @@ default and allows each subject exactly what its role needs, per message and flo
   keys, subscribe to their actions and hold the world's token (when the world is the
   router itself, its own operations are local and need no rule);
 - the ``watcher`` (``ail watch``) may only subscribe to ``world/game``, ``world/states``,
-  ``world/events`` and the run's tokens.
+  ``world/events`` and the run's tokens;
+- an agent host (one process serving several agents, ``agent.host``) logs in as itself
+  and may do exactly what each agent it hosts may, the union of their rules: its own
+  agents' keys, none of another's. Its agents have no logins of their own.
 
 Zenoh grants a message only if an allow rule's key expression *includes* the message's
 key (a subscriber on ``**`` or a query on ``agent/*/control`` is included in no agent's
@@ -40,7 +43,7 @@ import ipaddress
 import json
 import os
 import secrets
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Final
 
@@ -57,7 +60,9 @@ __all__ = [
     "WORLD",
     "TLSUnavailableError",
     "access_control",
+    "check_hosts",
     "check_tls_available",
+    "logins",
     "tls_endpoint",
     "write_deployment",
 ]
@@ -76,6 +81,41 @@ def _check_agents(agents: Mapping[str, Kind]) -> dict[str, Kind]:
         if a in RESERVED:
             raise InvalidValueError("deployment", "agents", f"agent names other than {RESERVED}", a)
     return dict(agents)
+
+
+def check_hosts(
+    agents: Mapping[str, Kind], hosts: Mapping[str, Sequence[str]] | None
+) -> dict[str, tuple[str, ...]]:
+    """``hosts`` (host name → the agents it serves) checked against ``agents``: each host
+    a valid name that is no agent's and not reserved, serving at least one known agent,
+    and no agent in two hosts."""
+    out: dict[str, tuple[str, ...]] = {}
+    owner = "deployment"
+    where: dict[str, str] = {}
+    for host, served in (hosts or {}).items():
+        keys.check_name("host", host)
+        if host in RESERVED or host in agents:
+            raise InvalidValueError(owner, "hosts", "host names other than the agents' and "
+                                    f"{RESERVED}", host)  # fmt: skip
+        if isinstance(served, str) or not served:
+            raise InvalidValueError(owner, f"hosts[{host!r}]", "a non-empty list of agents",
+                                    served)  # fmt: skip
+        for a in served:
+            if a not in agents:
+                raise InvalidValueError(owner, f"hosts[{host!r}]", "agents of the run", a)
+            if a in where:
+                raise InvalidValueError(owner, f"hosts[{host!r}]", "each agent in one host "
+                                        f"(already in {where[a]!r})", a)  # fmt: skip
+            where[a] = host
+        out[host] = tuple(served)
+    return out
+
+
+def logins(agents: Mapping[str, Kind], hosts: Mapping[str, Sequence[str]]) -> tuple[str, ...]:
+    """Every process's user name but the world's and the watcher's: each agent that is
+    not hosted, then each host."""
+    hosted = {a for served in hosts.values() for a in served}
+    return (*(a for a in agents if a not in hosted), *hosts)
 
 
 def _agent_grants(run: str, agent: str, kind: Kind) -> list[Grant]:
@@ -131,19 +171,30 @@ def _watcher_grants(run: str) -> list[Grant]:
 
 
 def access_control(
-    run: str, agents: Mapping[str, Kind], *, certificates: bool = False
+    run: str,
+    agents: Mapping[str, Kind],
+    *,
+    certificates: bool = False,
+    hosts: Mapping[str, Sequence[str]] | None = None,
 ) -> dict[str, object]:
     """The ``access_control`` block of the router of ``run`` (user names are the agents'
     names, plus :data:`WORLD` and :data:`WATCHER`): deny by default, allow per subject.
+    Each host of ``hosts`` (:func:`check_hosts`) is one subject instead of its agents,
+    allowed the union of their rules.
 
     With ``certificates`` (TLS links with client certificates), a subject is the user
     name *and* the certificate's common name (Zenoh matches a subject only if every
     attribute it lists matches), so one process's certificate with another's password
     gets nothing."""
     seats = _check_agents(agents)
+    served = check_hosts(seats, hosts)
     keys.check_name("run", run)
     grants = {WORLD: _world_grants(run), WATCHER: _watcher_grants(run)}
-    grants |= {a: _agent_grants(run, a, k) for a, k in seats.items()}
+    for user in logins(seats, served):
+        hosted = served.get(user, (user,))
+        # the union of its agents' rules, each once (every agent subscribes to the states)
+        union = (g for a in hosted for g in _agent_grants(run, a, seats[a]))
+        grants[user] = list(dict.fromkeys(union))
     rules: list[dict[str, object]] = []
     policies: list[dict[str, object]] = []
     for user, granted in grants.items():
@@ -271,6 +322,7 @@ def write_deployment(
     key_type: KeyType = "ec-p256",
     router: bool = False,
     mounted_at: str | None = None,
+    hosts: Mapping[str, Sequence[str]] | None = None,
 ) -> dict[str, Path]:
     """Write one run's credentials and Zenoh configs into ``directory``.
 
@@ -278,6 +330,8 @@ def write_deployment(
     :func:`access_control`; every agent and the watcher is a client connecting to it
     with its own password (fresh random ones unless ``passwords`` gives them). Returns
     the config file of each process: ``{"world": ..., <agent>: ..., "watcher": ...}``.
+    With ``hosts`` (host name → the agents that process serves, :func:`check_hosts`), a
+    host logs in as itself (its file is ``<host>``'s) and its agents get no login.
 
     With ``router``, a router process of its own (``ail router``, or ``eclipse/zenoh``)
     holds the dictionary and the access control (``router.json5``), and the world is a
@@ -292,6 +346,7 @@ def write_deployment(
     certificate's name too; :class:`TLSUnavailableError` without ``cryptography``.
     """
     names = _check_agents(agents)
+    served = check_hosts(names, hosts)
     keys.check_name("run", run)
     check_endpoint(endpoint, field="endpoint")
     if tls:
@@ -300,7 +355,7 @@ def write_deployment(
     elif endpoint.startswith("tls/"):
         raise InvalidValueError("deployment", "endpoint", "tcp/HOST:PORT (a tls/ endpoint "
                                 "needs tls=True: certificates)", endpoint)  # fmt: skip
-    users = (WORLD, *names, WATCHER)
+    users = (WORLD, *logins(names, served), WATCHER)
     given = dict(passwords or {})
     pw = {u: given.get(u) or secrets.token_hex(16) for u in users}
     for u, p in pw.items():
@@ -315,14 +370,14 @@ def write_deployment(
         return f"{mounted_at.rstrip('/')}/{path.name}" if mounted_at else str(path.resolve())
 
     server = ROUTER if router else WORLD
-    clients = (*((WORLD,) if router else ()), *names, WATCHER)
+    clients = (*((WORLD,) if router else ()), *logins(names, served), WATCHER)
     links = _tls_links(directory, run, endpoint, server, clients, key_type, seen_as) if tls else {}
     dictionary = _write(directory / "users.txt", "".join(f"{u}:{pw[u]}\n" for u in users))
     usrpwd = {"dictionary_file": seen_as(dictionary)}
     if not router:  # the world's own login, were it to connect to another router
         usrpwd = {"user": WORLD, "password": pw[WORLD], **usrpwd}
     hub = _config("router", "listen", endpoint, usrpwd, links.get(server))
-    hub["access_control"] = access_control(run, names, certificates=tls)
+    hub["access_control"] = access_control(run, names, certificates=tls, hosts=served)
     out = {server: _write(directory / f"{server}.json5", json.dumps(hub, indent=2))}
     for u in clients:
         login = {"user": u, "password": pw[u]}
