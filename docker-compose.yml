@@ -44,3 +44,46 @@ services:
     <<: *agent
     command: ["mentor", "--run", "compose", "--name", "mentor",
               "--config", "/secrets/mentor.json5"]
+
+  # A scalable mentor service (profile "market"): ONE process hosts every mentor of a
+  # market experiment, each with its own seat, secret and brain (ail mentor --name m
+  # --count K hosts m1 .. mK), logged in to its own router as the host, whose access
+  # rules are its mentors' and no other agent's. For K mentors, raise --count and use an
+  # experiment with mentors m1 .. mK. Once, on the host:
+  #   ail acl tests/experiments/obs1_men3.toml --run market --listen tcp/router-market:7447 --router --out secrets/market --mounted-at /secrets/market --agents-per-process 3
+  # Then: docker compose --profile market up --build ; results in ./results/market.
+  router-market:
+    image: eclipse/zenoh:1.10.2
+    profiles: ["market"]
+    command: ["-c", "/secrets/market/router.json5"]
+    volumes:
+      - ./secrets:/secrets:ro
+
+  world-market:
+    <<: *agent
+    profiles: ["market"]
+    depends_on:
+      - router-market
+    command: ["world", "/experiments/obs1_men3.toml", "--run", "market", "--games", "12",
+              "--out", "/results/market", "--quiet", "--force",
+              "--config", "/secrets/market/world.json5"]
+    volumes:
+      - ./results:/results
+      - ./secrets:/secrets:ro
+      - ./tests/experiments:/experiments:ro
+
+  observer-market:
+    <<: *agent
+    profiles: ["market"]
+    depends_on:
+      - router-market
+    command: ["observer", "--run", "market", "--name", "observer",
+              "--config", "/secrets/market/observer.json5"]
+
+  mentors-market:
+    <<: *agent
+    profiles: ["market"]
+    depends_on:
+      - router-market
+    command: ["mentor", "--run", "market", "--name", "m", "--count", "3",
+              "--config", "/secrets/market/host-mentor-1.json5"]

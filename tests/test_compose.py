@@ -1,4 +1,6 @@
-"""docker-compose.yml: valid, and consistent with the code (no Docker engine needed).
+"""docker-compose.yml: valid, and consistent with the code (no Docker engine needed):
+fig2b's world and one service per agent, and (profile ``market``) a market experiment
+whose mentors are one scalable host service (``ail mentor --name m --count K``).
 
 Debian's docker-compose (v1) validates and lists a compose file without an engine.
 """
@@ -18,6 +20,8 @@ from ail.config import load_experiment
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "docker-compose.yml"
+MARKET = ROOT / "tests" / "experiments" / "obs1_men3.toml"
+MARKET_SERVICES = {"router-market", "world-market", "observer-market", "mentors-market"}
 
 
 def compose(*args: str) -> str:
@@ -37,19 +41,19 @@ def test_compose_file_is_valid() -> None:
 def test_services_are_the_router_the_world_and_every_fig2b_agent() -> None:
     services = set(compose("config", "--services").split())
     agents = {a.name for a in load_experiment("fig2b").agents}
-    assert services == {"router", "world"} | agents
+    assert services == {"router", "world"} | agents | MARKET_SERVICES
 
 
 def test_router_image_is_pinned_to_the_python_package_version() -> None:
     text = COMPOSE.read_text()
-    (tag,) = re.findall(r"image:\s*eclipse/zenoh:(\S+)", text)
+    (tag,) = set(re.findall(r"image:\s*eclipse/zenoh:(\S+)", text))  # every router's
     assert tag == version("eclipse-zenoh")
 
 
 def commands() -> dict[str, list[str]]:
     """Every service's command, as words."""
     text = compose("config")
-    blocks = re.findall(r"^  (\w+):\n(?:    .*\n)*?    command:\n((?:\s+- .+\n)+)", text, re.M)
+    blocks = re.findall(r"^  ([\w-]+):\n(?:    .*\n)*?    command:\n((?:\s+- .+\n)+)", text, re.M)
     return {name: [w.strip().strip("'\"") for w in re.findall(r"- (.+)", block)]
             for name, block in blocks}  # fmt: skip
 
@@ -66,7 +70,7 @@ def test_every_process_logs_in_to_the_router_with_the_config_ail_acl_writes(
     seats = {a.name: a.kind for a in cfg.agents}
     files = write_deployment("compose", seats, "tcp/router:7447", tmp_path, router=True,
                              mounted_at="/secrets")  # fmt: skip
-    cmds = commands()
+    cmds = {k: v for k, v in commands().items() if k not in MARKET_SERVICES}
     assert set(cmds) == {"router", "world", *seats}
     assert cmds["router"] == ["-c", "/secrets/router.json5"]
     for name, words in cmds.items():
@@ -84,6 +88,40 @@ def test_every_process_logs_in_to_the_router_with_the_config_ail_acl_writes(
         "ail acl fig2b --run compose --listen tcp/router:7447 --router --out secrets "
         "--mounted-at /secrets" in COMPOSE.read_text()
     )
+
+
+def test_the_market_mentors_are_one_host_logged_in_as_itself(tmp_path: Path) -> None:
+    """The market profile's ``ail acl ... --agents-per-process 3`` line writes a login per
+    process: the mentors' service hosts exactly the agents of its host login (``--name m
+    --count 3``: m1 .. m3) and reads that host's config; every other service its own."""
+    from agent.host import hosted_names
+    from ail.cli import main
+    from ail.launcher import processes
+
+    line = ("ail acl tests/experiments/obs1_men3.toml --run market --listen "
+            "tcp/router-market:7447 --router --out secrets/market --mounted-at /secrets/market "
+            "--agents-per-process 3")  # fmt: skip
+    assert line in COMPOSE.read_text()
+    words = line.split()[1:]
+    words[words.index("--out") + 1] = str(tmp_path)
+    words[1] = str(MARKET)
+    assert main(words) == 0
+    plan = processes(load_experiment(str(MARKET)), 3)
+    cmds = commands()
+    assert cmds["router-market"] == ["-c", "/secrets/market/router.json5"]
+    mentors = cmds["mentors-market"]
+    names = [mentors[i + 1] for i, w in enumerate(mentors) if w == "--name"]
+    count = int(mentors[mentors.index("--count") + 1])
+    logins = {"world-market": "world", "observer-market": "observer"}
+    (host,) = [label for label, p in plan.items() if p.agents == hosted_names(names, count)]
+    logins["mentors-market"] = host
+    for service, login in logins.items():
+        words = cmds[service]
+        assert words[words.index("--config") + 1] == f"/secrets/market/{login}.json5"
+        assert words[words.index("--run") + 1] == "market"
+        conf = json.loads((tmp_path / f"{login}.json5").read_text())
+        assert conf["transport"]["auth"]["usrpwd"]["user"] == login
+        assert conf["connect"]["endpoints"] == ["tcp/router-market:7447"]
 
 
 def test_the_image_holds_every_package() -> None:
