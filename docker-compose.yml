@@ -45,12 +45,13 @@ services:
     command: ["mentor", "--run", "compose", "--name", "mentor",
               "--config", "/secrets/mentor.json5"]
 
-  # A scalable mentor service (profile "market"): ONE process hosts every mentor of a
-  # market experiment, each with its own seat, secret and brain (ail mentor --name m
-  # --count K hosts m1 .. mK), logged in to its own router as the host, whose access
-  # rules are its mentors' and no other agent's. For K mentors, raise --count and use an
-  # experiment with mentors m1 .. mK. Once, on the host:
-  #   ail acl tests/experiments/obs1_men3.toml --run market --listen tcp/router-market:7447 --router --out secrets/market --mounted-at /secrets/market --agents-per-process 3
+  # The shipped market experiment (profile "market": two observers, four mentors m1 .. m4)
+  # with a scalable mentor service: ONE process hosts every mentor, each with its own
+  # seat, secret and brain (ail mentor --name m --count K hosts m1 .. mK), logged in to
+  # the router as the host, whose access rules are its mentors' and no other agent's;
+  # the observers share a host the same way. For more mentors, raise --count (and
+  # --agents-per-process) with an experiment whose mentors are m1 .. mK. Once, on the host:
+  #   ail acl market --run market --listen tcp/router-market:7447 --router --out secrets/market --mounted-at /secrets/market --agents-per-process 4
   # Then: docker compose --profile market up --build ; results in ./results/market.
   router-market:
     image: eclipse/zenoh:1.10.2
@@ -64,26 +65,25 @@ services:
     profiles: ["market"]
     depends_on:
       - router-market
-    command: ["world", "/experiments/obs1_men3.toml", "--run", "market", "--games", "12",
+    command: ["world", "market", "--run", "market", "--seeds", "1", "--games", "12",
               "--out", "/results/market", "--quiet", "--force",
               "--config", "/secrets/market/world.json5"]
     volumes:
       - ./results:/results
       - ./secrets:/secrets:ro
-      - ./tests/experiments:/experiments:ro
 
-  observer-market:
+  observers-market:
     <<: *agent
     profiles: ["market"]
     depends_on:
       - router-market
-    command: ["observer", "--run", "market", "--name", "observer",
-              "--config", "/secrets/market/observer.json5"]
+    command: ["observer", "--run", "market", "--name", "o1", "--name", "o2",
+              "--config", "/secrets/market/host-observer-1.json5"]
 
   mentors-market:
     <<: *agent
     profiles: ["market"]
     depends_on:
       - router-market
-    command: ["mentor", "--run", "market", "--name", "m", "--count", "3",
+    command: ["mentor", "--run", "market", "--name", "m", "--count", "4",
               "--config", "/secrets/market/host-mentor-1.json5"]

@@ -20,8 +20,7 @@ from ail.config import load_experiment
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "docker-compose.yml"
-MARKET = ROOT / "tests" / "experiments" / "obs1_men3.toml"
-MARKET_SERVICES = {"router-market", "world-market", "observer-market", "mentors-market"}
+MARKET_SERVICES = {"router-market", "world-market", "observers-market", "mentors-market"}
 
 
 def compose(*args: str) -> str:
@@ -90,31 +89,36 @@ def test_every_process_logs_in_to_the_router_with_the_config_ail_acl_writes(
     )
 
 
-def test_the_market_mentors_are_one_host_logged_in_as_itself(tmp_path: Path) -> None:
-    """The market profile's ``ail acl ... --agents-per-process 3`` line writes a login per
-    process: the mentors' service hosts exactly the agents of its host login (``--name m
-    --count 3``: m1 .. m3) and reads that host's config; every other service its own."""
+def test_the_market_agents_are_hosts_logged_in_as_themselves(tmp_path: Path) -> None:
+    """The market profile's ``ail acl market ... --agents-per-process 4`` line writes a
+    login per process: each agent service hosts exactly the agents of its host login (the
+    mentors ``--name m --count 4``: m1 .. m4; the observers o1 and o2) and reads that
+    host's config; the world its own."""
     from agent.host import hosted_names
     from ail.cli import main
     from ail.launcher import processes
 
-    line = ("ail acl tests/experiments/obs1_men3.toml --run market --listen "
-            "tcp/router-market:7447 --router --out secrets/market --mounted-at /secrets/market "
-            "--agents-per-process 3")  # fmt: skip
+    line = ("ail acl market --run market --listen tcp/router-market:7447 --router --out "
+            "secrets/market --mounted-at /secrets/market --agents-per-process 4")  # fmt: skip
     assert line in COMPOSE.read_text()
     words = line.split()[1:]
     words[words.index("--out") + 1] = str(tmp_path)
-    words[1] = str(MARKET)
     assert main(words) == 0
-    plan = processes(load_experiment(str(MARKET)), 3)
+    cfg = load_experiment("market")
+    plan = processes(cfg, 4)
     cmds = commands()
     assert cmds["router-market"] == ["-c", "/secrets/market/router.json5"]
-    mentors = cmds["mentors-market"]
-    names = [mentors[i + 1] for i, w in enumerate(mentors) if w == "--name"]
-    count = int(mentors[mentors.index("--count") + 1])
-    logins = {"world-market": "world", "observer-market": "observer"}
-    (host,) = [label for label, p in plan.items() if p.agents == hosted_names(names, count)]
-    logins["mentors-market"] = host
+    assert cmds["world-market"][:2] == ["world", "market"]
+    logins = {"world-market": "world"}
+    served: list[str] = []
+    for service in ("observers-market", "mentors-market"):
+        words = cmds[service]
+        names = [words[i + 1] for i, w in enumerate(words) if w == "--name"]
+        count = int(words[words.index("--count") + 1]) if "--count" in words else None
+        hosted = hosted_names(names, count)
+        served += hosted
+        (logins[service],) = [label for label, p in plan.items() if p.agents == hosted]
+    assert sorted(served) == sorted(a.name for a in cfg.agents)  # every agent, once
     for service, login in logins.items():
         words = cmds[service]
         assert words[words.index("--config") + 1] == f"/secrets/market/{login}.json5"
