@@ -3,7 +3,9 @@
 At the start of a game the observer picks the state each mentor would be asked to
 show (its own state s, Alg. 1; with ``target = "goal"`` the goal that mentor has shown
 least, ``goal_states``), picks a mentor by the policy regret at that state (Eq. 14;
-with ``ask = "learned"`` discounted by how often that mentor has sold, ``p_sell``),
+with ``ask = "learned"`` discounted by how often that mentor has sold, ``p_sell``) —
+or, with ``target = "relevance"``, both the state and the mentor by Eq. 15's relevance
+(observer_agent.relevance), asking only where the VOD exceeds what it learns alone —
 prices the demonstration by the Bayesian VOD (Eq. 7) or the policy regret (Eq. 3) and
 offers p = min(VOD(s), E[pay | accept]) (Alg. 1, bisection in ``OfferBook``). At the
 end of a game it updates, from its own transitions and every mentor's state history,
@@ -33,6 +35,7 @@ from observer_agent.imitation import (
     random_action_chain,
 )
 from observer_agent.pricing import OfferBook
+from observer_agent.relevance import most_relevant, own_voi, sample_chain
 from observer_agent.settings import ObserverSettings
 from observer_agent.vod import (
     StateValuePosteriors,
@@ -159,21 +162,24 @@ class ObserverRole:
             self.metrics = {}
             return ()
         values = self.observer_values(rng)
-        # the state each mentor would be asked to show; Eq. 14 is evaluated there
-        targets = dict.fromkeys(present, s)
-        if self.settings.target == "goal":
-            goals = goal_states(self.model, s)
-            if goals.size:  # the goal each mentor has demonstrated least (highest VOD)
-                for m in present:
-                    vods = self.posteriors[m].vod_exact_all(self.settings.delta, goals)
-                    targets[m] = int(goals[int(np.argmax(vods))])
-        if len(present) > 1:
-            mentor = select_mentor({m: self._ask_score(m, targets[m], values) for m in present})
+        relevant: dict[str, float] = {}
+        if self.settings.target == "relevance":
+            mentor, target, relevant = self._most_relevant(s, present, values, rng)
         else:
-            mentor = present[0]
-        assert mentor is not None  # present is non-empty
+            # the state each mentor would be asked to show; Eq. 14 is evaluated there
+            targets = dict.fromkeys(present, s)
+            if self.settings.target == "goal":
+                goals = goal_states(self.model, s)
+                if goals.size:  # the goal each mentor has demonstrated least (highest VOD)
+                    for m in present:
+                        vods = self.posteriors[m].vod_exact_all(self.settings.delta, goals)
+                        targets[m] = int(goals[int(np.argmax(vods))])
+            scores = {m: self._ask_score(m, targets[m], values) for m in present}
+            chosen = select_mentor(scores) if len(present) > 1 else present[0]
+            assert chosen is not None  # present is non-empty
+            mentor, target = chosen, targets[chosen]
         regret_here = self._regret(mentor, s, values)  # the metric: at the observer's state
-        s = targets[mentor]
+        s = target
         post = self.posteriors[mentor].posterior(s)
         ceiling = self._ceiling(mentor, s, values, rng)
         self.metrics = {
@@ -182,7 +188,10 @@ class ObserverRole:
             "regret": regret_here,
             "ceiling": ceiling,
             "demos_at_start": float(self.posteriors[mentor].counts[s]),
+            **relevant,
         }
+        if relevant and self.metrics["vod_exact"] <= relevant["own_voi"]:
+            return ()  # it expects to learn as much alone (the paper's §"Relevance")
         rule = self.settings.free_visits
         if rule != "pay":  # the paper's rule computes no h (and records none)
             h = self.free_visit(mentor, s, states[mentor])
@@ -195,6 +204,31 @@ class ObserverRole:
         if not self.settings.offers:
             return ()
         return self._offer(mentor, s, states[mentor], ceiling, probe=0)
+
+    def _most_relevant(
+        self, s: int, present: Sequence[str], values: FloatArray, rng: np.random.Generator
+    ) -> tuple[str, int, dict[str, float]]:
+        """``target = "relevance"``: the mentor and state of highest relevance (Eq. 15)
+        from the observer's state s, each mentor's chain sampled from its Dirichlet
+        (observer_agent.relevance); with ``ask = "learned"`` each mentor's relevance is
+        weighted by ``p_sell``. Ties: names ascending. Its metrics: the relevance, the
+        sampled probability of reaching the state, and what the observer expects to learn
+        there alone (``own_voi``; no offer unless the VOD exceeds it)."""
+        m = self.model
+        eligible = ~m.terminal & ~m.known_rows.reshape(m.n_actions, m.n_states).all(axis=0)
+        base = random_action_chain(self.learner.mean_model())
+        best: tuple[float, str, int, float] = (-1.0, present[0], s, 1.0)
+        for name in sorted(present):
+            P = sample_chain(self.chains[name].counts(), base, self.settings.relevance_prior, rng)
+            vod = self.posteriors[name].vod_exact_all(self.settings.delta)
+            target, rel, reach = most_relevant(P, s, vod, m.gamma, eligible)
+            if self.settings.ask == "learned":
+                rel *= self.p_sell(name)
+            if target >= 0 and rel > best[0]:
+                best = (rel, name, target, reach)
+        rel, name, target, reach = best
+        own = float(own_voi(values[:, [target]], self.settings.delta)[0])
+        return name, target, {"relevance": max(rel, 0.0), "reach": reach, "own_voi": own}
 
     def free_visit(self, mentor: str, s: int, s_m: int) -> float:
         """h: the probability that ``mentor``'s own route visits s this game anyway, by

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from observer_agent.honesty import HonestyStrategy
 
 Scalar = str | int | float | bool
-TargetKind = Literal["start", "goal"]
+TargetKind = Literal["start", "goal", "relevance"]
 PricingKind = Literal["bayes", "regret"]
 ScaleKind = Literal["fixed", "domain"]
 AskKind = Literal["regret", "learned"]
@@ -48,8 +48,15 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: transition models K sampled from the Dirichlet counts for the policy regret (Eq. 3)
     regret_models: Count = 20
     #: what an offer buys a visit of: "start" = the observer's own state (Alg. 1), "goal"
-    #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states)
+    #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states),
+    #: "relevance" = the state and the mentor of highest relevance (Eq. 15),
+    #: P(s | π_m from s_o)·VOD(s), each mentor's chain drawn from its Dirichlet (footnote 2;
+    #: observer_agent.relevance), offered only where the VOD exceeds what the observer
+    #: expects to learn there alone (the paper's §"Relevance")
     target: TargetKind = "start"
+    #: Dirichlet mass c of the random-action chain Q in each row of a sampled mentor
+    #: chain (target = "relevance"): Dir(counts(s, ·) + c·Q(·|s))
+    relevance_prior: Positive = 1.0
     #: whom to ask, among the mentors present: "regret" = the one with the largest policy
     #: regret at the state the offer is for (Eq. 14); "learned" = that regret times the
     #: mentor's posterior probability of selling (Beta(1, 1) prior on accepted vs. not;
