@@ -8,10 +8,12 @@ forms, not the full runs' significance, which needs their seeds.
 
 from __future__ import annotations
 
+import csv
 import math
 from pathlib import Path
 
 import msgspec
+import pytest
 
 from ail.claims import Claim, check
 from ail.config import load_experiment
@@ -105,3 +107,29 @@ def test_flags_honest_beats_cheating_against_grim_trigger(tmp_path: Path) -> Non
                  conditions=("side_payments", "cheater_vs_grim"))  # fmt: skip
     c = only(claims, "iterated")
     assert c.numbers["honest"] > c.numbers["always_cheat"], c.line()
+
+
+def test_market_claims_are_computed_from_a_short_run(tmp_path: Path) -> None:
+    """The market needs its 300 games (scripts/reproduce.py); a short run checks the
+    pipeline against the rows themselves: each arm's number is its observers' summed
+    net, the earnings are the mentors' received payments, paying nobody pays nothing."""
+    claims = run(tmp_path, "market", seeds=(1, 2), games=12)
+    rows = list(csv.DictReader((tmp_path / "games.csv").open(encoding="utf-8")))
+
+    def total(cond: str, agents: set[str], column: str) -> float:
+        return (
+            sum(float(r[column]) for r in rows if r["condition"] == cond and r["agent"] in agents)
+            / 2
+        )
+
+    obs, mentors = {"o1", "o2"}, {"m1", "m2", "m3", "m4"}
+    best = only(claims, "an observer that may ask every")
+    assert best.numbers["ask_all"] == pytest.approx(total("ask_all", obs, "net"))
+    assert best.numbers["ask_best"] == pytest.approx(total("ask_best", obs, "net"))
+    none = only(claims, "... and ahead of one that pays")
+    assert total("pay_none", obs, "paid") == 0.0
+    assert none.numbers["pay_none"] == pytest.approx(total("pay_none", obs, "env_return"))
+    earned = only(claims, "the mentor whose expertise")
+    for m in mentors:
+        assert earned.numbers[f"earned[{m}]"] == pytest.approx(total("ask_all", {m}, "received"))
+    assert total("ask_best", mentors - {"m1"}, "received") == 0.0  # only m1 may be asked
