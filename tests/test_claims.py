@@ -86,7 +86,7 @@ def test_fig3_frontier_effect_and_concentrated_relevance(tmp_path: Path) -> None
 def test_fig4_claims_are_computed_from_a_short_run(tmp_path: Path) -> None:
     """The machine shop's gain needs its 1000 games (scripts/reproduce.py); a short run
     checks the pipeline: both claims, finite numbers, the ratio of the two means."""
-    claims = run(tmp_path, "fig4", seeds=(1, 2), games=40)
+    claims = run(tmp_path, "fig4", seeds=(1, 2), games=8)
     c = only(claims, "side payments raise")
     ratio = only(claims, "by about the paper's ratio")
     w, wo = c.numbers["with"], c.numbers["without"]

@@ -17,7 +17,7 @@ from ail.config import load_experiment
 from ail.session import in_process_hub, loopback_hub, run_experiment
 from mdp.registry import REGISTRY
 
-GAMES = {"fig3": 20}  # fig3 records its maps after game 20
+GAMES = {"fig3": 20, "flags": 3}  # fig3 records its maps after game 20; flags has 7 arms
 SHORT = 6
 
 

@@ -66,7 +66,12 @@ def test_the_sampled_chain_has_the_dirichlets_moments() -> None:
     C = sp.csr_array(np.array([[0, 3, 0], [0, 0, 0], [0, 0, 0]], dtype=float))
     Q = sp.csr_array(np.array([[0.5, 0.5, 0], [0, 0.5, 0.5], [0, 0, 0]]))
     rng = np.random.default_rng(0)
-    D = np.array([sample_chain(C, Q, 1.0, rng).toarray() for _ in range(20_000)])
+    n = 20_000  # n draws at once: n copies of the chain, block-diagonal, in one call
+    eye = sp.eye_array(n, format="csr")
+    big = sp.coo_array(sample_chain(sp.csr_array(sp.kron(eye, C)), sp.csr_array(sp.kron(eye, Q)),
+                                    1.0, rng))  # fmt: skip
+    D = np.zeros((n, 3, 3))
+    D[big.row // 3, big.row % 3, big.col % 3] = big.data
     assert np.allclose(D.sum(axis=2)[:, :2], 1.0) and not D[:, 2].any()
     se = np.sqrt(3.5 * 0.5 / (16 * 5) / D.shape[0])
     assert abs(D[:, 0, 1].mean() - 7 / 8) < 5 * se

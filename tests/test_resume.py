@@ -116,12 +116,14 @@ def world_of(launcher: Child) -> int:
 
 
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize("point", list(KILL_AT))
+@pytest.mark.parametrize("point", ["second"])
 def test_ail_run_with_its_world_sigkilled_resumes_byte_identical(
     procs: ProcessGroup, tmp_path: Path, reference: Path, point: str
 ) -> None:
     """The world dies; its agents see its token go and exit 3; ``ail run`` says the world
-    failed (exit 1) and stops. ``ail run --resume`` finishes the folder."""
+    failed (exit 1) and stops. ``ail run --resume`` finishes the folder. One kill point,
+    within a later run (the resume is the world's own ``ail sim`` code, killed at every
+    point of KILL_AT above; here what ``ail run`` adds: a world process that dies)."""
     out = tmp_path / "out"
     procs.markers.append(str(out))
     launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
