@@ -54,6 +54,7 @@ __all__ = [
 # the relative Bellman residual at which we hand over to exact policy iteration, and a cap
 # on the sweeps so that γ close to 1 falls back on exact steps instead of crawling.
 _SWEEPS = 25
+_SWEEPS_LARGE = 12  # see the large-MDP path below
 _HANDOVER = 1e-12
 _MAX_SWEEPS = 5000
 # The large-MDP path of policy iteration, from _LARGE states on. Below it the classic
@@ -67,9 +68,16 @@ _MAX_SWEEPS = 5000
 #   pull γ^d there is about the tie tolerance), which a V at the classic handover gets
 #   wrong by more than the tolerance, and each exact step that fixes some moves others
 #   over it (20 steps on a 316×316 grid); the extra sweeps cost what the polish saves.
+# - Fewer sweeps per improvement (_SWEEPS_LARGE). What a large grid's warm start waits
+#   for is the goal's pull reaching the far side, about one cell per sweep and at most
+#   some 18 cells per improvement (beyond its front all actions tie, and the pull leaks
+#   ahead only through the 5% slips); at 25 sweeps 850 sweeps and 35 improvements solve
+#   a 100,000-state grid, at 12 600 and 51, and an improvement now costs ~4 sweeps.
+# - P_π gathered from a padded T (_Padded), in place where few actions changed.
 _LARGE = 1_000
 _HANDOVER_LARGE = 1e-14
 _MAX_POLISH = 1000
+_MAX_PADDING = 0.25  # padded rows (_Padded) only while they add at most this share of zeros
 _ULP = float(np.finfo(np.float64).eps)
 
 
@@ -177,7 +185,10 @@ class _CSR:
 
     @classmethod
     def of(cls, M: Transitions) -> _CSR:
-        idx = np.result_type(M.indptr, M.indices)
+        """M's arrays, with int32 indices where they fit (scipy may build int64 ones): the
+        kernel then reads 12 bytes a nonzero instead of 16, 15% faster on large grids."""
+        fits = max(M.nnz, *M.shape) < np.iinfo(np.int32).max
+        idx = np.int32 if fits else np.result_type(M.indptr, M.indices)
         return cls(
             M.indptr.astype(idx, copy=False),
             M.indices.astype(idx, copy=False),
@@ -233,6 +244,55 @@ def _policy_rows(T: _CSR, Rsa: FloatArray, pi: IntArray) -> tuple[_CSR, FloatArr
     return T.rows(pi * S + s), np.ascontiguousarray(Rsa[pi, s])
 
 
+@dataclass(frozen=True, slots=True)
+class _Padded:
+    """A CSR matrix with its rows padded to one width L (ELLPACK), for fast row gathers.
+
+    Policy iteration gathers a new P_π after every improvement; on a 100,000-state grid
+    scipy's row gather takes 6.5 ms, two ``np.take`` of whole padded rows 1.4 ms. The
+    padding (index 0, value 0.0) sits at the end of a row, where its 0.0·x terms leave
+    each row's sum bit for bit what the unpadded row gives (up to the sign of a zero).
+    """
+
+    indices: npt.NDArray[np.int32]  # (rows, L)
+    data: FloatArray  # (rows, L)
+    n_cols: int
+
+    @classmethod
+    def of(cls, M: _CSR) -> _Padded | None:
+        """M padded, or None when padding would add more than _MAX_PADDING of its nonzeros
+        or its indices do not fit int32."""
+        counts = np.diff(M.indptr)
+        n, L = counts.size, int(counts.max(initial=0))
+        big = max(n * L, M.n_cols) >= np.iinfo(np.int32).max
+        if big or n * L > (1.0 + _MAX_PADDING) * M.data.size:
+            return None
+        used = np.arange(L) < counts[:, None]  # row-major: the nonzeros' own order
+        indices = np.zeros((n, L), dtype=np.int32)
+        data = np.zeros((n, L))
+        indices[used] = M.indices
+        data[used] = M.data
+        return cls(indices, data, M.n_cols)
+
+    def rows(self, rows: IntArray) -> _CSR:
+        """The rows ``rows`` as a (padded) CSR: the same products as ``M.rows(rows)``."""
+        n, L = rows.size, self.indices.shape[1]
+        indptr = np.arange(0, n * L + 1, L, dtype=np.int32) if L else np.zeros(n + 1, np.int32)
+        return _CSR(
+            indptr,
+            np.take(self.indices, rows, axis=0).reshape(n * L),
+            np.take(self.data, rows, axis=0).reshape(n * L),
+            self.n_cols,
+        )
+
+    def update(self, P: _CSR, at: IntArray, rows: IntArray) -> None:
+        """Rows ``at`` of ``P`` (from :meth:`rows`) replaced, in place, by rows ``rows``:
+        after an improvement that changed a few actions, far cheaper than a new gather."""
+        L = self.indices.shape[1]
+        P.indices.reshape(-1, L)[at] = self.indices[rows]
+        P.data.reshape(-1, L)[at] = self.data[rows]
+
+
 class _Backups:
     """Q = R + γ T V and the sweep V ← R_π + γ P_π V of one MDP, rounded one of two ways.
 
@@ -240,14 +300,17 @@ class _Backups:
     the paper's experiments (a few hundred states) depend on its last bit, through the
     near-ties that the warm start breaks. Fused: γ folded into the matrix once and the
     kernel accumulating onto a copy of R, two passes over the values fewer a sweep (a
-    fifth of a 100,000-state solve).
+    fifth of a 100,000-state solve). Fused (the large-MDP path), P_π is gathered from a
+    padded copy of T (:class:`_Padded`) where the padding is small.
     """
 
-    __slots__ = ("Rsa", "T", "fused", "gamma")
+    __slots__ = ("Rflat", "Rsa", "T", "fused", "gamma", "padded")
 
     def __init__(self, T: _CSR, Rsa: FloatArray, gamma: float, *, fused: bool) -> None:
         self.T = _CSR(T.indptr, T.indices, gamma * T.data, T.n_cols) if fused else T
         self.Rsa, self.gamma, self.fused = Rsa, gamma, fused
+        self.padded = _Padded.of(self.T) if fused else None
+        self.Rflat = np.ascontiguousarray(Rsa).reshape(-1)  # R of the rows of T
 
     def q(self, V: FloatArray, out: FloatArray | None = None) -> FloatArray:
         """Q, shape (A, S), into ``out`` (C-ordered, that shape) when given."""
@@ -262,7 +325,26 @@ class _Backups:
 
     def policy(self, pi: IntArray) -> tuple[_CSR, FloatArray]:
         """P_π (γP_π when fused) and R_π, for :meth:`sweeps` and :meth:`solve`."""
-        return _policy_rows(self.T, self.Rsa, pi)
+        if self.padded is None:
+            return _policy_rows(self.T, self.Rsa, pi)
+        S = self.Rsa.shape[1]
+        flat = pi * S + np.arange(S, dtype=np.int64)  # rows of T, and of Rsa's flat view
+        return self.padded.rows(flat), self.Rflat[flat]
+
+    def repolicy(
+        self, P: _CSR, Rpi: FloatArray, old: IntArray, pi: IntArray
+    ) -> tuple[_CSR, FloatArray]:
+        """:meth:`policy` of ``pi`` from ``(P, Rpi)`` of policy ``old``: rows replaced in
+        place where a quarter of the actions or fewer changed (padded T only)."""
+        at = np.flatnonzero(pi != old)
+        if not at.size:
+            return P, Rpi
+        if self.padded is None or 4 * at.size > pi.size:
+            return self.policy(pi)
+        rows = pi[at] * self.Rsa.shape[1] + at
+        self.padded.update(P, at, rows)
+        Rpi[at] = self.Rflat[rows]
+        return P, Rpi
 
     def sweeps(self, P: _CSR, Rpi: FloatArray, V: FloatArray, n: int) -> FloatArray:
         """``n`` partial-evaluation sweeps from V (two buffers, no allocation; the
@@ -353,15 +435,19 @@ def _tie_tol(gamma: float, scale: float) -> float:
 
 
 def _argmax0(Q: FloatArray) -> IntArray:
-    """``np.argmax(Q, axis=0)`` (the first best action) for (A, S) arrays, by A − 1
-    vectorised comparisons: numpy's argmax along the short axis 0 takes 2.5× as long."""
-    best = Q[0]
-    out = np.zeros(Q.shape[1], dtype=np.int64)
-    for a in range(1, Q.shape[0]):
-        better = Q[a] > best  # strictly: a tie keeps the lower action
-        out += better * (a - out)
-        best = np.maximum(best, Q[a])
-    return out
+    """``np.argmax(Q, axis=0)`` (the first best action) for (A, S) arrays, as the number
+    of leading actions short of the column's max: numpy's argmax along the short axis 0
+    takes 10× as long, A − 1 ``>`` comparisons 2.5× (a 100,000-state improvement step)."""
+    A, S = Q.shape
+    best = Q.max(axis=0)
+    count: npt.NDArray[np.signedinteger[Any]] = np.zeros(S, np.int8 if A <= 127 else np.int64)
+    behind = np.ones(S, dtype=bool)  # no best action among those seen so far
+    short = np.empty(S, dtype=bool)
+    for a in range(A - 1):
+        np.not_equal(Q[a], best, out=short)
+        behind &= short
+        np.add(count, behind, out=count)
+    return count.astype(np.int64)
 
 
 def _first_within(Q: FloatArray, qmax: FloatArray, tol: float) -> IntArray:
@@ -459,21 +545,24 @@ def _warm_start(
     V (the polish's start), and the work counts.
     """
     Rsa, gamma = B.Rsa, B.gamma
-    S = Rsa.shape[1]
+    A, S = Rsa.shape
     s = np.arange(S)
     scale = max(1.0, float(np.abs(Rsa).max(initial=0.0))) / (1.0 - gamma)
+    sweeps = _SWEEPS_LARGE if B.fused else _SWEEPS
     V = Rsa.max(axis=0) if pi0 is None else Rsa[pi0, s].copy()
     n_imp = n_sweeps = 0
+    prev: IntArray | None = None  # the policy of (P, Rpi)
     if pi0 is not None:
         P, Rpi = B.policy(pi0)
-        V = B.sweeps(P, Rpi, V, _SWEEPS)
-        n_sweeps += _SWEEPS
-    prev: IntArray | None = None
+        prev = pi0
+        V = B.sweeps(P, Rpi, V, sweeps)
+        n_sweeps += sweeps
+    Q = np.empty((A, S))
     while True:
-        Q = B.q(V)
+        B.q(V, Q)
         pi = _argmax0(Q)
         n_imp += 1
-        Vn = Q[pi, s]
+        Vn = Q.reshape(A * S)[pi * S + s]  # Q[pi, s], a third of the time
         resid = float(np.abs(Vn - V).max(initial=0.0))
         if resid <= handover * scale or n_sweeps >= _MAX_SWEEPS or gamma == 0.0:
             if pi0 is not None:
@@ -483,11 +572,10 @@ def _warm_start(
                 err = 2.0 * gamma * resid / (1.0 - gamma) + _tie_tol(gamma, scale)
                 pi = np.where(Q[pi0, s] >= Vn - err, pi0, pi)
             return pi, Vn, n_imp, n_sweeps
-        if prev is None or not np.array_equal(pi, prev):
-            P, Rpi = B.policy(pi)
-            prev = pi
-        V = B.sweeps(P, Rpi, Vn, _SWEEPS)
-        n_sweeps += _SWEEPS
+        P, Rpi = B.policy(pi) if prev is None else B.repolicy(P, Rpi, prev, pi)
+        prev = pi
+        V = B.sweeps(P, Rpi, Vn, sweeps)
+        n_sweeps += sweeps
 
 
 def run_policy_iteration(
