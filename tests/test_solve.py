@@ -360,6 +360,84 @@ def test_polish_declines_when_gamma_is_close_to_one() -> None:
     np.testing.assert_array_equal(V, policy_evaluation(m.T, m.R, 0.999, pi))
 
 
+def previous_large_path() -> Any:
+    """The large-MDP path before the padded gathers and the 12 sweeps an improvement: 25
+    sweeps, P_π by scipy's row gather (a padding budget below zero never pads)."""
+    return patch.multiple(solve_module, _SWEEPS_LARGE=25, _MAX_PADDING=-1.0)
+
+
+def duplicate_actions(T: Any, S: int, A: int) -> list[tuple[int, int, int]]:
+    """(s, a, b), a < b, where actions a and b have the very same row of T: exact ties."""
+    rows = [T[a * S : (a + 1) * S] for a in range(A)]
+    out = []
+    for a, b in itertools.combinations(range(A), 2):
+        diff = abs(rows[a] - rows[b]).sum(axis=1)
+        out += [(int(s), a, b) for s in np.flatnonzero(np.asarray(diff).ravel() == 0.0)]
+    return out
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    st.sampled_from([1_200, 2_500, 4_000]),
+    st.floats(0.0, 0.2),
+    st.integers(0, 2**16),
+    st.sampled_from([0.9, 0.95, 0.99]),
+)
+def test_large_path_agrees_with_its_previous_form_on_gridworlds_with_warps(
+    S: int, warps: float, seed: int, gamma: float
+) -> None:
+    from benchmarks.gridgen import warp_grid
+
+    T, R = warp_grid(S, warp_fraction=warps, seed=seed)
+    assert S >= solve_module._LARGE
+    new = run_policy_iteration(T, R, gamma)
+    with previous_large_path():
+        old = run_policy_iteration(T, R, gamma)
+    with patch.object(solve_module, "_MAX_PADDING", -1.0):  # scipy's gather, 12 sweeps
+        unpadded = run_policy_iteration(T, R, gamma)
+    # the padded gather changes no bit: only the number of sweeps does
+    np.testing.assert_array_equal(unpadded.policy, new.policy)
+    np.testing.assert_array_equal(unpadded.V, new.V)
+    # the same optimum: values within the tie tolerance over 1 − γ; the policies differ only
+    # at near-ties (the warm start's last bits break them), both actions within it of the best
+    tol = solve_module._tie_tol(gamma, float(np.abs(old.V).max()))
+    np.testing.assert_allclose(new.V, old.V, rtol=0, atol=1.5 * tol / (1 - gamma))
+    Q = q_values(T, R, gamma, old.V)
+    s = np.arange(S)
+    diff = new.policy != old.policy
+    best = Q.max(axis=0)
+    assert (Q[new.policy, s][diff] >= best[diff] - 1.5 * tol).all()
+    assert (Q[old.policy, s][diff] >= best[diff] - 1.5 * tol).all()
+    # exact ties (two actions with the same row: corners, cells between warps) go to the
+    # lower action on both paths
+    for st_, a, b in duplicate_actions(T, S, T.shape[0] // S):
+        assert new.policy[st_] != b and old.policy[st_] != b, (st_, a, b)
+    # and the Bellman certificate of the new path's values
+    Qn = q_values(T, R, gamma, new.V)
+    assert np.abs(Qn.max(axis=0) - new.V).max() <= tol
+
+
+def test_padded_rows_are_scipys_rows_bit_for_bit() -> None:
+    rng = np.random.default_rng(7)
+    P, _ = random_mdp(rng, 30, 3, terminal_frac=0.2, sa_reward=False)
+    K = solve_module._CSR.of(sp.csr_array(stack(list(P))))
+    padded = solve_module._Padded.of(K)
+    assert padded is None  # random rows vary in length: padding them would cost too much
+    with patch.object(solve_module, "_MAX_PADDING", 10.0):
+        padded = solve_module._Padded.of(K)
+    assert padded is not None
+    x = rng.normal(size=30)
+    rows = rng.integers(0, 90, size=30)
+    want = K.rows(rows).matvec(x)
+    got = padded.rows(rows)
+    np.testing.assert_array_equal(got.matvec(x), want)
+    at = np.array([3, 17, 29])  # in place, as after an improvement
+    new_rows = rows.copy()
+    new_rows[at] = rng.integers(0, 90, size=3)
+    padded.update(got, at, new_rows[at])
+    np.testing.assert_array_equal(got.matvec(x), K.rows(new_rows).matvec(x))
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     st.integers(1, 5).flatmap(
