@@ -54,7 +54,7 @@ __all__ = [
 # the relative Bellman residual at which we hand over to exact policy iteration, and a cap
 # on the sweeps so that γ close to 1 falls back on exact steps instead of crawling.
 _SWEEPS = 25
-_SWEEPS_LARGE = 12  # see the large-MDP path below
+_SWEEPS_LARGE = 12  # from _HUGE states on: see the large-MDP path below
 _HANDOVER = 1e-12
 _MAX_SWEEPS = 5000
 # The large-MDP path of policy iteration, from _LARGE states on. Below it the classic
@@ -73,9 +73,12 @@ _MAX_SWEEPS = 5000
 #   some 18 cells per improvement (beyond its front all actions tie, and the pull leaks
 #   ahead only through the 5% slips); at 25 sweeps 850 sweeps and 35 improvements solve
 #   a 100,000-state grid, at 12 600 and 51, and an improvement now costs ~4 sweeps.
+#   Below _HUGE states the per-call overheads of an improvement make 12 slower than 25
+#   (14% at 1,024 states, even at 10,000).
 # - P_π gathered from a padded T (_Padded), in place where few actions changed.
 _LARGE = 1_000
 _HANDOVER_LARGE = 1e-14
+_HUGE = 20_000
 _MAX_POLISH = 1000
 _MAX_PADDING = 0.25  # padded rows (_Padded) only while they add at most this share of zeros
 _ULP = float(np.finfo(np.float64).eps)
@@ -548,7 +551,7 @@ def _warm_start(
     A, S = Rsa.shape
     s = np.arange(S)
     scale = max(1.0, float(np.abs(Rsa).max(initial=0.0))) / (1.0 - gamma)
-    sweeps = _SWEEPS_LARGE if B.fused else _SWEEPS
+    sweeps = _SWEEPS_LARGE if B.fused and S >= _HUGE else _SWEEPS
     V = Rsa.max(axis=0) if pi0 is None else Rsa[pi0, s].copy()
     n_imp = n_sweeps = 0
     prev: IntArray | None = None  # the policy of (P, Rpi)

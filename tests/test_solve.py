@@ -361,8 +361,8 @@ def test_polish_declines_when_gamma_is_close_to_one() -> None:
 
 
 def previous_large_path() -> Any:
-    """The large-MDP path before the padded gathers and the 12 sweeps an improvement: 25
-    sweeps, P_π by scipy's row gather (a padding budget below zero never pads)."""
+    """The large-MDP path before the padded gathers and the 12 sweeps an improvement of
+    _HUGE MDPs: 25 sweeps, P_π by scipy's row gather (a padding budget below 0 never pads)."""
     return patch.multiple(solve_module, _SWEEPS_LARGE=25, _MAX_PADDING=-1.0)
 
 
@@ -390,10 +390,11 @@ def test_large_path_agrees_with_its_previous_form_on_gridworlds_with_warps(
 
     T, R = warp_grid(S, warp_fraction=warps, seed=seed)
     assert S >= solve_module._LARGE
-    new = run_policy_iteration(T, R, gamma)
+    with patch.object(solve_module, "_HUGE", 1):  # the 12 sweeps of 100,000 states
+        new = run_policy_iteration(T, R, gamma)
     with previous_large_path():
         old = run_policy_iteration(T, R, gamma)
-    with patch.object(solve_module, "_MAX_PADDING", -1.0):  # scipy's gather, 12 sweeps
+    with patch.multiple(solve_module, _MAX_PADDING=-1.0, _HUGE=1):  # scipy's gather
         unpadded = run_policy_iteration(T, R, gamma)
     # the padded gather changes no bit: only the number of sweeps does
     np.testing.assert_array_equal(unpadded.policy, new.policy)
