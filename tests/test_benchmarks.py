@@ -82,3 +82,14 @@ def test_the_committed_tables_are_what_the_committed_json_renders() -> None:
     readme = suite.README.read_text(encoding="utf-8")
     assert suite.between(docs, suite.TABLE_MARK) == suite.render_docs_table(data)
     assert suite.between(readme, suite.README_MARK) == suite.render_readme_table(data)
+
+
+def test_the_short_solve_section_passes_its_ratio_gate(tmp_path: Path) -> None:
+    # the CI form of the solve targets (≥ 100× pymdptoolbox's PI at 1,024 states): it
+    # exits 1 only far below them; without the peer its rows carry no ratio
+    out = tmp_path / "bench.json"
+    assert suite.main(["--short", "--only", "solve", "--json", str(out)]) == 0
+    data = json.loads(out.read_text(encoding="utf-8"))
+    check_schema(data)
+    assert data["short"] is True and data["sections"] == ["solve"]
+    assert not any(suite.far_from_target(r) for r in data["rows"])
