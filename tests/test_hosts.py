@@ -29,7 +29,7 @@ from conftest import (
 from agent.host import hosted_names
 from ail.cli import main
 from ail.config import load_experiment
-from ail.launcher import AgentProcess, processes
+from ail.launcher import PACK_ABOVE, AgentProcess, Launch, launch, processes
 from protocol import codec, keys
 from protocol.acl import WATCHER, WORLD, access_control, write_deployment
 from protocol.errors import InvalidValueError
@@ -40,6 +40,7 @@ pytestmark = pytest.mark.usefixtures("no_stray_children")
 
 MARKETS = Path(__file__).resolve().parent / "experiments"
 OBS1_MEN3 = MARKETS / "obs1_men3.toml"
+MARKET10 = MARKETS / "market10.toml"  # 10 agents: more than PACK_ABOVE
 
 
 # ------------------------------------------------------------------ ail run with hosts
@@ -60,6 +61,24 @@ def test_a_host_of_three_mentors_writes_what_sim_writes(tmp_path: Path, secure: 
     info = json.loads((zen / "summary.json").read_text())
     assert (info["status"], info["departures"]) == ("complete", [])
     assert info["wire"]["bad_joins"] == 0
+
+
+@pytest.mark.timeout(120)
+def test_a_large_experiment_is_packed_by_default_and_writes_what_sim_writes(
+    tmp_path: Path,
+) -> None:
+    """Ten agents (more than ``PACK_ABOVE``) with no ``--agents-per-process``: ``ail run``
+    starts two agent processes, the observers' host and the eight mentors' host, and the
+    results equal ``ail sim``'s byte for byte."""
+    cfg = load_experiment(str(MARKET10))
+    assert len(cfg.agents) > PACK_ABOVE
+    handle = Launch()
+    zen, sim = tmp_path / "run", tmp_path / "sim"
+    assert launch(str(MARKET10), cfg, zen, quiet=True, handle=handle) == 0
+    assert sorted(handle.agents) == ["host-mentor-1", "host-observer-1"]
+    assert processes_matching(f"market10-{os.getpid()}-") == []
+    run_sim(MARKET10, sim)
+    assert_same_results(zen, sim)
 
 
 def test_packing_rule() -> None:
