@@ -491,17 +491,29 @@ def policy_evaluation(
 
 
 def evaluate_many(
-    models: Sequence[Transitions], R: npt.ArrayLike, gamma: float, policy: npt.ArrayLike
+    models: Sequence[Transitions],
+    R: npt.ArrayLike,
+    gamma: float,
+    policy: npt.ArrayLike,
+    *,
+    checked: bool = False,
 ) -> FloatArray:
     """V_π under each of K transition models, shape (K, S), in one sparse solve.
 
     This is E_Dir[V̂_o] of Eq. 3 before averaging: the K models are drawn from the
     observer's Dirichlet counts. The K systems (I − γ P_π^k) V_k = R_π are stacked as one
-    block-diagonal system so that one factorisation serves them all.
+    block-diagonal system so that one factorisation serves them all. ``checked``: the
+    models are canonical float64 CSR with substochastic rows already (as
+    ``DirichletCounts.sample`` builds them), so each is not checked again (the checks
+    were a tenth of an observer's game).
     """
     if isinstance(models, (np.ndarray, str)) or sp.issparse(models):
         raise ValueError("models must be a sequence of transition matrices T (A*S, S)")
-    Ts = [_check_T(m, name=f"models[{k}]") for k, m in enumerate(models)]
+    Ts = (
+        list(models)
+        if checked
+        else [_check_T(m, name=f"models[{k}]") for k, m in enumerate(models)]
+    )
     if not Ts:
         raise ValueError("models must hold at least one transition model, got 0")
     shape = Ts[0].shape

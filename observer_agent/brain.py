@@ -124,7 +124,9 @@ class ObserverRole:
     def observer_values(self, rng: np.random.Generator) -> FloatArray:
         """V̂_o under K models sampled from the Dirichlet counts: shape (K, S) (Eq. 3)."""
         models = self.learner.counts.sample(rng, self.settings.regret_models)
-        return evaluate_many(models, self.model.R, self.model.gamma, self.learner.policy)
+        return evaluate_many(
+            models, self.model.R, self.model.gamma, self.learner.policy, checked=True
+        )
 
     def _ceiling(self, mentor: str, s: int, values: FloatArray, rng: np.random.Generator) -> float:
         post = self.posteriors[mentor].posterior(s)
