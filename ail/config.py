@@ -152,8 +152,9 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     failure: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None = None
     #: opening balance of every agent's ledger account
     endowment: Annotated[float, msgspec.Meta(ge=0.0, le=1e300)] = 1000.0
-    #: per-state data to write (fig3's maps) after these games (0-based)
-    record_games: tuple[Annotated[int, msgspec.Meta(ge=0)], ...] = ()
+    #: per-state data to write (fig3's maps, the learned route of the map figure) after
+    #: these games (0-based; -1 = the last game, whatever ``games`` is)
+    record_games: tuple[Annotated[int, msgspec.Meta(ge=-1)], ...] = ()
     #: which observer's per-state data to record (default: every observer)
     record_agent: str = ""
     #: named departures from the paper's method, each run on its own (``NAME@ABLATION``)
@@ -183,6 +184,10 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             for agent in ab.agents:
                 if agent not in names:
                     raise ValueError(f"ablation {ab.name!r} overrides unknown agent {agent!r}")
+
+    def records(self, game: int) -> bool:
+        """Whether per-state data is written after ``game`` (``record_games``, -1 the last)."""
+        return game in self.record_games or (game == self.games - 1 and -1 in self.record_games)
 
     @property
     def label(self) -> str:

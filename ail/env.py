@@ -119,7 +119,7 @@ class ParallelWorldEnv(ParallelEnv[str, int, int]):  # type: ignore[misc]  # unt
         elif self.world._game is not None:  # an unfinished game is finished (and settled)
             self._finish()
         self.game += 1
-        states = self.world.start_game(self.game, record=self.game in self.cfg.record_games)
+        states = self.world.start_game(self.game, record=self.cfg.records(self.game))
         active = set(self.world.current.active)
         self.agents = [a for a in self.possible_agents if a in active]
         mine = self._contracts(self.world.current.contracts)

@@ -562,6 +562,86 @@ def state_grid(
     return grid
 
 
+@dataclass(frozen=True, slots=True)
+class Route:
+    """An observer's learned route: its greedy actions after one recorded game (the
+    ``action`` map of ``states.csv``) followed from one of its starts, each step to the
+    action's most likely successor under the map's dynamics, until a terminal (``ends =
+    "terminal"``), a state visited before (``"loop"``), a state without an action
+    (``"no action"``) or the map's ``max_steps``."""
+
+    condition: str
+    seed: int
+    game: int
+    agent: str
+    states: tuple[int, ...]
+    cells: tuple[tuple[int, int], ...]
+    ends: str
+
+
+def trace_route(
+    T: Any, terminal: Any, actions: Sequence[int], start: int, max_steps: int
+) -> tuple[list[int], str]:
+    """The states from ``start`` taking ``actions[s]`` and its most likely successor in
+    ``T`` (rows ``a * S + s``; ties: the lowest state), and why the route ends."""
+    n = int(T.shape[1])
+    path, seen, s = [start], {start}, start
+    for _ in range(max_steps):
+        if terminal[s]:
+            return path, "terminal"
+        a = int(actions[s])
+        if a < 0:
+            return path, "no action"
+        lo, hi = T.indptr[a * n + s], T.indptr[a * n + s + 1]
+        if lo == hi:
+            return path, "terminal"
+        s = int(T.indices[lo + int(np.argmax(T.data[lo:hi]))])
+        path.append(s)
+        if s in seen:
+            return path, "loop"
+        seen.add(s)
+    return path, "max_steps"
+
+
+def learned_routes(res: Results) -> list[Route]:
+    """Every observer's learned route after the last recorded game of the first seed
+    that recorded one, per condition (in the results' order) and start state; empty
+    when no ``action`` map was recorded (``record_games``) or the map is unknown."""
+    domain = res.domain
+    rows = [s for s in res.states if "action" in s.values]
+    if domain is None or not rows:
+        return []
+    seed = min(s.seed for s in rows)
+    role_of = {(g.condition, g.agent): g.role for g in res.games}
+    by_run: dict[tuple[str, str], list[StateRow]] = {}
+    for s in rows:
+        if s.seed == seed:
+            by_run.setdefault((s.condition, s.agent), []).append(s)
+    out: list[Route] = []
+    for cond in conditions_of(res.games):
+        for agent in sorted(a for c, a in by_run if c == cond):
+            role = role_of.get((cond, agent))
+            if role is None or role not in domain.roles:
+                continue
+            run = by_run[(cond, agent)]
+            game = max(s.game for s in run)
+            actions = np.full(domain.n_states(role), -1, dtype=np.int64)
+            for s in run:
+                if s.game == game and math.isfinite(s.values["action"]):
+                    with contextlib.suppress(ValueError):
+                        actions[domain.state_of(role, (s.row, s.col), s.aux)] = int(
+                            s.values["action"]
+                        )
+            mdp = domain.mdp(role)
+            for start in domain.starts(role)[0]:
+                path, ends = trace_route(
+                    mdp.T, mdp.terminal, actions.tolist(), int(start), domain.max_steps
+                )
+                cells = tuple(domain.cell_of(role, x) for x in path)
+                out.append(Route(cond, seed, game, agent, tuple(path), cells, ends))
+    return out
+
+
 # ---------------------------------------------------------------------------------------
 # 3. Figures
 # ---------------------------------------------------------------------------------------
@@ -1012,7 +1092,10 @@ def _fig3_games(res: Results, recorded: Sequence[int]) -> list[int]:
     """The rows of Fig. 3: the first and last game ``record_games`` asks for (recorded or
     not, so a short run shows its gap), else the first and last recorded."""
     asked = res.config.get("record_games")
-    wanted = sorted({g for g in asked if isinstance(g, int)}) if isinstance(asked, list) else []
+    games = res.config.get("games")
+    last = games - 1 if isinstance(games, int) else max(recorded, default=-1)
+    asked = [last if g == -1 else g for g in asked] if isinstance(asked, list) else []
+    wanted = sorted({g for g in asked if isinstance(g, int) and g >= 0})
     wanted = wanted or list(recorded)
     return [wanted[0], wanted[-1]] if len(wanted) > 1 else wanted
 
@@ -1482,14 +1565,54 @@ def draw_domain(ax: Axes, domain: Domain) -> list[Any]:
     return handles
 
 
-def map_figure(domain: Domain) -> Figure:
-    """A domain's map as a figure of its own, with a legend of what is on it."""
+ROUTE_COLORS = ("black", "tab:red", "tab:cyan", "magenta", "olive", "navy")
+
+
+def draw_routes(ax: Axes, routes: Sequence[Route]) -> list[Any]:
+    """Each learned route as a line through its cells (one colour and a small offset per
+    condition and agent, so that routes that share cells stay visible): solid between
+    neighbouring cells, dotted across a jump (a warp, a mistake's reset), a dot where it
+    reaches a terminal and a cross where it stops short (a loop, no action, max_steps).
+    Returns the legend handles, one per condition and agent."""
+    from matplotlib.lines import Line2D
+
+    groups = list(dict.fromkeys((r.condition, r.agent) for r in routes))
+    handles: list[Any] = []
+    for i, key in enumerate(groups):
+        color = ROUTE_COLORS[i % len(ROUTE_COLORS)]
+        off = (i - (len(groups) - 1) / 2) * 0.12
+        mine = [r for r in routes if (r.condition, r.agent) == key]
+        for r in mine:
+            ys = [y + off for y, _ in r.cells]
+            xs = [x + off for _, x in r.cells]
+            for k in range(len(r.cells) - 1):
+                (y0, x0), (y1, x1) = r.cells[k], r.cells[k + 1]
+                near = abs(y0 - y1) + abs(x0 - x1) <= 1
+                ax.plot(xs[k : k + 2], ys[k : k + 2], color=color, lw=1.6 if near else 0.8,
+                        ls="-" if near else ":", alpha=0.85, gid="route")  # fmt: skip
+            ax.plot(xs[-1], ys[-1], marker="o" if r.ends == "terminal" else "x", ms=5,
+                    color=color, ls="", gid="route_end")  # fmt: skip
+        first = mine[0]
+        handles.append(
+            Line2D([], [], color=color, lw=1.6, label=f"learned route of {first.agent} "
+                   f"({first.condition}, seed {first.seed}, after game {first.game + 1})")
+        )  # fmt: skip
+    if any(r.ends != "terminal" for r in routes):
+        handles.append(Line2D([], [], color="0.3", marker="x", ls="", label="route stops short "
+                              "of a terminal (a loop, no action, max_steps)"))  # fmt: skip
+    return handles
+
+
+def map_figure(domain: Domain, routes: Sequence[Route] = ()) -> Figure:
+    """A domain's map as a figure of its own, with a legend of what is on it, and the
+    observers' learned routes when a results folder recorded them (:func:`learned_routes`)."""
     rows, cols = domain.shape
     width = max(cols * MAP_CELL_INCHES, 3.0) + 3.6
     height = max(rows * MAP_CELL_INCHES + 1.0, 3.2)
     fig = _new_figure(width, height)
     ax = fig.subplots()
     handles = draw_domain(ax, domain)
+    handles += draw_routes(ax, routes)
     fig.legend(handles=handles, loc="outside right upper", fontsize=7, frameon=False)
     roles = ", ".join(
         f"{r.name} knows {', '.join(sorted(r.expert)) or 'nothing'}" for r in domain.role_specs
@@ -1521,11 +1644,12 @@ PANELS = ("cumulative", "end_states", "delta", "vod_regret", "maps", "payoffs", 
 def figure_kind(res: Results) -> FigureKind:
     """Which paper figure the results have the shape of, whatever the experiment's name:
 
-    - ``fig3``: per-state maps (states.csv with a VOD, regret or relevance column);
     - ``flags``: two agents and the one-shot pairings (:func:`payoff_agents`);
     - ``fig2c``: two or more conditions, each with its own observer δ (a δ sweep);
     - ``fig2b`` / ``fig4``: conditions ``side_payments`` and ``control``, with an
       agent of kind ``observer`` (fig2b) or only agents that both observe and mentor;
+    - ``fig3``: per-state maps (states.csv with a VOD, regret or relevance column), in
+      none of the shapes above (those may record maps for their learned routes);
     - ``fig2d``: one condition and the observer's per-game VOD in metrics.csv;
     - ``generic``: anything else (conditions overlaid).
     """
@@ -1533,9 +1657,6 @@ def figure_kind(res: Results) -> FigureKind:
     if not rows:
         raise PlotError(f"{res.path / 'games.csv'}: no rows to plot")
     conds = conditions_of(rows)
-    keys = {m[0] for m in FIG3_MAPS}
-    if any(keys & s.values.keys() for s in res.states):
-        return "fig3"
     if payoff_agents(rows) is not None:
         return "flags"
     obs = observer_of(rows)
@@ -1545,6 +1666,9 @@ def figure_kind(res: Results) -> FigureKind:
             return "fig2c"
     if {"side_payments", "control"} <= set(conds):
         return "fig2b" if any(r.kind == "observer" for r in rows) else "fig4"
+    keys = {m[0] for m in FIG3_MAPS}
+    if any(keys & s.values.keys() for s in res.states):
+        return "fig3"
     if len(conds) == 1 and any(m.metric == "vod" and m.agent == obs for m in res.metrics):
         return "fig2d"
     return "generic"
@@ -1589,7 +1713,7 @@ def plot_results(
     out.mkdir(parents=True, exist_ok=True)
     figures = PLOTTERS[figure_kind(res)](res)
     if res.domain is not None:
-        figures["map"] = map_figure(res.domain)
+        figures["map"] = map_figure(res.domain, learned_routes(res))
     _remove_stale(out, res.name, list(figures), on_remove)
     return [_save(fig, out / f"{res.name}_{panel}.png") for panel, fig in figures.items()]
 

@@ -239,7 +239,7 @@ def play_run(
                      on_entry=lambda e: writer.ledger_entry(cond.name, seed, e))  # fmt: skip
     try:
         for g in range(cfg.games):
-            records = world.play(g, record=g in cfg.record_games)
+            records = world.play(g, record=cfg.records(g))
             writer.games(cond.name, seed, g, records)
             progress.advance(status=f"{cond.name} seed {seed}")
     finally:

@@ -383,7 +383,8 @@ class ObserverRole:
     # -- per-state maps (fig3) --------------------------------------------------------
 
     def state_maps(self, rng: np.random.Generator, start: int) -> dict[str, FloatArray]:
-        """VOD, policy regret, relevance (Eq. 15) and the inferred mentor action per state."""
+        """VOD, policy regret, relevance (Eq. 15), the inferred mentor action and the
+        observer's own greedy action (its learned route, drawn on the map figure) per state."""
         m = self.model
         mentor = self.mentors[0]
         post = self.posteriors[mentor]
@@ -404,4 +405,7 @@ class ObserverRole:
             "mentor_reach": reach,
             "demos": np.asarray(post.counts, dtype=np.float64),
             "mentor_action": self.inferred[mentor].astype(np.float64),
+            "action": np.array(
+                [self.learner.greedy_action(s) for s in range(m.n_states)], dtype=np.float64
+            ),
         }

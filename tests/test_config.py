@@ -6,6 +6,7 @@ import re
 import tomllib
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from ail.config import (
@@ -55,6 +56,20 @@ def test_paper_counts() -> None:
     assert {a.name: a.mentor.responds for a in control} == {"observer": True, "mentor": False}
     assert load_experiment("fig4").games == 1000
     assert [c.name for c in load_experiment("fig4").conditions][:2] == ["side_payments", "control"]
+
+
+def test_record_games_minus_one_is_the_last_game_whatever_games_is() -> None:
+    fig3 = load_experiment("fig3")  # explicit games only
+    assert [g for g in range(fig3.games) if fig3.records(g)] == [0, 19]
+    last = msgspec.structs.replace(fig3, record_games=(-1,))
+    assert [g for g in range(fig3.games) if last.records(g)] == [19]
+    short = msgspec.structs.replace(last, games=8)
+    assert [g for g in range(8) if short.records(g)] == [7]
+    both = msgspec.structs.replace(fig3, record_games=(0, -1), games=8)
+    assert [g for g in range(8) if both.records(g)] == [0, 7]
+    text = re.sub(r"record_games = \[[^]]*\]", "record_games = [-2]", dump_experiment(fig3))
+    with pytest.raises(ConfigError, match="record_games"):
+        parse_experiment(text)
 
 
 @pytest.mark.parametrize(

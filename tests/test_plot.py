@@ -652,3 +652,65 @@ def test_fig3_short_run_keeps_every_row_and_says_why(
     err = capsys.readouterr().err
     assert "ail plot: warning:" in err and "game(s) 20" in err
     assert (tmp_path / "fig3_maps.png").is_file() and (tmp_path / "fig3_map.png").is_file()
+
+
+# ----------------------------------------------------------------------------------------
+# The learned route on the map figure
+# ----------------------------------------------------------------------------------------
+
+
+def test_trace_route_ends_at_a_terminal_a_loop_or_a_state_without_an_action() -> None:
+    from scipy.sparse import csr_matrix
+
+    # 4 states, 2 actions; rows a*S + s. Action 0: 0 -> 1 (0.8) or 2 (0.2), 1 -> 3,
+    # 2 -> 2. Action 1: 0 -> 2 for sure, 2 -> 0. State 3 is terminal (an empty row).
+    dense = np.zeros((8, 4))
+    dense[0, [1, 2]] = 0.8, 0.2
+    dense[1, 3] = 1.0
+    dense[2, 2] = 1.0
+    dense[4 + 0, 2] = 1.0
+    dense[4 + 2, 0] = 1.0
+    T = csr_matrix(dense)
+    terminal = [False, False, False, True]
+    assert plot.trace_route(T, terminal, [0, 0, 0, -1], 0, 10) == ([0, 1, 3], "terminal")
+    assert plot.trace_route(T, terminal, [1, 0, 1, -1], 0, 10) == ([0, 2, 0], "loop")
+    assert plot.trace_route(T, terminal, [0, -1, 0, -1], 0, 10) == ([0, 1], "no action")
+    assert plot.trace_route(T, terminal, [0, 0, 0, -1], 0, 1) == ([0, 1], "max_steps")
+
+
+def test_the_map_figure_draws_each_observers_learned_route(tmp_path: Path) -> None:
+    # open10: the observer starts at the lower left (9, 0), nothing in the way. Greedy
+    # action E everywhere: the route runs along row 9 to the east wall, where E leaves it
+    # in place (most likely), a loop. In condition B, N everywhere: up column 0 to (0, 0).
+    d = load_domain("open10")
+    games = [("A", 1, 0, "obs", "observer", 0.0, 0.0, 0.0, 0, 0, 1),
+             ("B", 1, 0, "obs", "observer", 0.0, 0.0, 0.0, 0, 0, 1)]  # fmt: skip
+    folder = synthetic_folder(tmp_path / "r", "routes", domain="open10", games=games)
+    rows = []
+    for cond, action in (("A", 2), ("B", 0)):
+        for r in range(10):
+            for c in range(10):
+                s = d.state_of("observer", (r, c))
+                rows.append((cond, 1, 0, "obs", s, r, c, 0, action))
+    write_csv(folder / "states.csv",
+              ("condition", "seed", "game", "agent", "state", "row", "col", "aux", "action"),
+              rows)  # fmt: skip
+    res = plot.load_results(folder)
+    routes = plot.learned_routes(res)
+    assert [(r.condition, r.agent, r.game, r.ends) for r in routes] == [
+        ("A", "obs", 0, "loop"), ("B", "obs", 0, "loop")]  # fmt: skip
+    assert routes[0].cells == (*((9, c) for c in range(10)), (9, 9))
+    assert routes[1].cells == (*((r, 0) for r in range(9, -1, -1)), (0, 0))
+    fig = plot.map_figure(d, routes)
+    lines = [a for a in fig.axes[0].get_lines() if a.get_gid() == "route"]
+    assert len(lines) == 2 * 10  # one segment per step
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "learned route of obs (A, seed 1, after game 1)" in labels
+    paths = plot.plot_results(folder)
+    assert "routes_map.png" in [p.name for p in paths]
+
+
+def test_no_route_without_a_recorded_action_map(tmp_path: Path) -> None:
+    folder = synthetic_folder(tmp_path / "r", "fig3")
+    write_csv(folder / "states.csv", STATE_HEADER, maze12_states([0]))
+    assert plot.learned_routes(plot.load_results(folder)) == []
