@@ -241,7 +241,7 @@ def section_sim(short: bool) -> tuple[list[Row], Any]:
                 f"{name}: one game ({r['games']} games, {r['games_per_s']:.1f} games/s)",
                 r["s_per_game"],
                 baseline=r["plain_evaluation_s"],
-                baseline_what=f"one policy evaluation of {r['domain']}",
+                baseline_what=f"one policy evaluation of {Path(r['domain']).stem}",
             )
         )
     if not short:
@@ -305,6 +305,55 @@ def section_transport(short: bool) -> tuple[list[Row], Any]:
             better="lower",
         )
     )
+    return rows, data
+
+
+def section_market(short: bool) -> tuple[list[Row], Any]:
+    """(d') issue 10's market figures (``benchmarks/bench_market.py``): one host process
+    of N mentors; a negotiation round to all N against the raw get, lockstep steps with
+    all N active against the raw pub-sub round trip, and memory per hosted agent."""
+    from benchmarks import bench_market  # zenoh only where needed
+
+    sizes, steps, rounds = ((1, 4), 100, 50) if short else (bench_market.SIZES, 500, 300)
+    data = bench_market.measure(sizes, steps, rounds)
+    get = data["floors"]["raw_get"]["median_us"] * 1e-6
+    pubsub = data["floors"]["raw_pubsub"]["median_us"] * 1e-6
+    rows: list[Row] = []
+    shared = [r for r in data["sizes"] if r["shared_states"]]
+    for r in shared:
+        if "round" in r:
+            n = r["agents"]
+            rows.append(row(
+                "market", f"negotiation round to {n} hosted mentor(s) (trivial brains) / "
+                "raw get round trip", r["round"]["median_us"] * 1e-6, baseline=get,
+                baseline_what="raw get round trip", better="lower",
+                target=bench_market.ROUND_TARGET if n == 16 else None,
+                note=f"median of {rounds} rounds",
+            ))  # fmt: skip
+    for r in shared:
+        n, brain = r["agents"], r["brain"]
+        rows.append(row(
+            "market", f"lockstep step, {n} active hosted mentor(s) ({brain} brains), "
+            f"{r['steps_per_s']:.0f} steps/s", r["step_us"] * 1e-6, baseline=pubsub,
+            baseline_what="raw pub-sub round trip", better="lower",
+            note=f"{steps} steps",
+        ))  # fmt: skip
+        if n == 64:
+            rows.append(row(
+                "market", f"steps/s with 64 active hosted mentors ({brain} brains); absolute "
+                "by definition (issue 10)", r["steps_per_s"], unit="steps/s", absolute=True,
+                target=bench_market.STEPS_TARGET, better="higher", readme=brain == "mentor",
+            ))  # fmt: skip
+    for brain in ("trivial", "mentor"):
+        mine = [r for r in shared if r["brain"] == brain]
+        one, big = mine[0], mine[-1]
+        if big["agents"] > one["agents"]:
+            per = (big["rss_kb"] - one["rss_kb"]) / (big["agents"] - one["agents"]) / 1024
+            rows.append(row(
+                "market", f"memory per hosted {brain} agent (RSS growth {one['agents']} -> "
+                f"{big['agents']}); absolute", per, unit="MB", absolute=True,
+                baseline=one["rss_kb"] / 1024, baseline_what="a host of one agent",
+            ))  # fmt: skip
     return rows, data
 
 
@@ -390,6 +439,7 @@ SECTIONS: dict[str, Callable[[bool], tuple[list[Row], Any]]] = {
     "observer": section_observer,
     "sim": section_sim,
     "transport": section_transport,
+    "market": section_market,
     "memory": section_memory,
 }
 
@@ -464,7 +514,7 @@ def fmt_value(v: float | None, unit: str) -> str:
     if unit == "states":
         return f"{v:,.0f}"
     if unit == "MB":
-        return f"{v:.0f} MB"
+        return f"{v:.0f} MB" if v >= 10 else f"{v:.2g} MB"
     return f"{v:.3g} {unit}".strip()
 
 
@@ -480,7 +530,7 @@ def fmt_target(r: Row) -> str:
         return "—"
     sign = "≥" if r["better"] == "higher" else "≤"
     if r["absolute"]:
-        return f"< {fmt_value(t, r['unit'])}"
+        return f"{'≥' if r['better'] == 'higher' else '<'} {fmt_value(t, r['unit'])}"
     return f"{sign} {fmt_ratio(t)}"
 
 
