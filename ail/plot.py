@@ -1571,8 +1571,8 @@ ROUTE_COLORS = ("black", "tab:red", "tab:cyan", "magenta", "olive", "navy")
 def draw_routes(ax: Axes, routes: Sequence[Route]) -> list[Any]:
     """Each learned route as a line through its cells (one colour and a small offset per
     condition and agent, so that routes that share cells stay visible): solid between
-    neighbouring cells, dotted across a jump (a warp, a mistake's reset), a dot where it
-    reaches a terminal and a cross where it stops short (a loop, no action, max_steps).
+    neighbouring cells, dotted across a jump (a warp, a mistake's reset), under the box of
+    the terminal it reaches, and a cross where it stops short (a loop, no action, max_steps).
     Returns the legend handles, one per condition and agent."""
     from matplotlib.lines import Line2D
 
@@ -1589,9 +1589,11 @@ def draw_routes(ax: Axes, routes: Sequence[Route]) -> list[Any]:
                 (y0, x0), (y1, x1) = r.cells[k], r.cells[k + 1]
                 near = abs(y0 - y1) + abs(x0 - x1) <= 1
                 ax.plot(xs[k : k + 2], ys[k : k + 2], color=color, lw=1.6 if near else 0.8,
-                        ls="-" if near else ":", alpha=0.85, gid="route")  # fmt: skip
-            ax.plot(xs[-1], ys[-1], marker="o" if r.ends == "terminal" else "x", ms=5,
-                    color=color, ls="", gid="route_end")  # fmt: skip
+                        ls="-" if near else ":", alpha=0.85, gid="route",
+                        zorder=1.5)  # under the terminal's and start's boxes  # fmt: skip
+            if r.ends != "terminal":
+                ax.plot(xs[-1], ys[-1], marker="x", ms=6, color=color, mew=1.2, ls="",
+                        gid="route_end")  # fmt: skip
         first = mine[0]
         handles.append(
             Line2D([], [], color=color, lw=1.6, label=f"learned route of {first.agent} "
