@@ -1389,6 +1389,7 @@ def plot_generic(res: Results) -> dict[str, Figure]:
 # The map of a domain (Fig. 1(b), 2(a), 4 of the paper are maps)
 # ---------------------------------------------------------------------------------------
 
+ROUTE_Z, BOX_Z = 1.5, 1.8  # routes over the partitions and walls (1), under starts and terminals
 ROLE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
 PARTITION_COLORS = ("#fde0c5", "#cfe8f3", "#e0f0d0", "#eadcf2", "#f9d6de", "#fff3b0", "#dddddd")
 MAP_ARROWS_UP_TO = 12  # warps drawn as arrows to their destination up to this many; markers beyond
@@ -1488,7 +1489,7 @@ def draw_domain(ax: Axes, domain: Domain) -> list[Any]:
                 good = (spec.reward or 0.0) >= 0
                 ax.add_patch(
                     Rectangle((c - 0.45, r - 0.45), 0.9, 0.9, fc="#ffe08a" if good else "#f4a6a6",
-                              ec="black", lw=1.0, gid="terminal")
+                              ec="black", lw=1.0, gid="terminal", zorder=BOX_Z)
                 )  # fmt: skip
                 ax.text(c, r, f"{ch}\n{spec.reward:+g}", ha="center", va="center", fontsize=6.5,
                         weight="bold", linespacing=0.9)  # fmt: skip
@@ -1498,7 +1499,7 @@ def draw_domain(ax: Axes, domain: Domain) -> list[Any]:
                 for k, role in enumerate(roles):  # a start of several roles: side by side
                     fc = _role_color(domain, role)
                     box = Rectangle((c - 0.4 + k * width, r - 0.4), width, 0.8, fc=fc)
-                    box.set(ec="black", lw=0.6, gid="start")
+                    box.set(ec="black", lw=0.6, gid="start", zorder=BOX_Z)
                     ax.add_patch(box)
                 weighted = any(s.kind == "start" and s.weight != 1.0 for s in domain.legend)
                 text = f"{ch}\n{spec.weight:g}" if weighted else ch
@@ -1590,7 +1591,7 @@ def draw_routes(ax: Axes, routes: Sequence[Route]) -> list[Any]:
                 near = abs(y0 - y1) + abs(x0 - x1) <= 1
                 ax.plot(xs[k : k + 2], ys[k : k + 2], color=color, lw=1.6 if near else 0.8,
                         ls="-" if near else ":", alpha=0.85, gid="route",
-                        zorder=1.5)  # under the terminal's and start's boxes  # fmt: skip
+                        zorder=ROUTE_Z)  # fmt: skip
             if r.ends != "terminal":
                 ax.plot(xs[-1], ys[-1], marker="x", ms=6, color=color, mew=1.2, ls="",
                         gid="route_end")  # fmt: skip
