@@ -1,8 +1,8 @@
 """The world as a PettingZoo ParallelEnv (``ail.env``).
 
-- PettingZoo's own API test passes on every shipped domain (agents built from the
-  domain's roles alone: the first an observer, the others mentors), and on a domain
-  generated here that nobody tuned;
+- PettingZoo's own API test passes on every shipped domain, registered or carried by an
+  experiment (agents built from the domain's roles alone: the first an observer, the
+  others mentors), and on a domain generated here that nobody tuned;
 - driven by the agents' own brains (``suggest``), the environment plays exactly the
   games ``ail sim`` plays: every record equals the sim's row;
 - a policy of one's own acts for one agent while the others keep their brains; rewards
@@ -37,7 +37,13 @@ def experiment_on(domain: str, *, max_steps: int = 40) -> ExperimentConfig:
                             agents=agents, max_steps=max_steps)  # fmt: skip
 
 
-@pytest.mark.parametrize("domain", REGISTRY.names("domain"))
+#: the maps experiments carry beside their TOML (fig4's headline runs on one)
+EXPERIMENT_MAPS = sorted(
+    str(p) for p in (Path(__file__).resolve().parent.parent / "ail" / "experiments").glob("*/*.map")
+)
+
+
+@pytest.mark.parametrize("domain", [*REGISTRY.names("domain"), *EXPERIMENT_MAPS])
 def test_pettingzoo_parallel_api_test_passes_on_every_shipped_domain(domain: str) -> None:
     env = ParallelWorldEnv(experiment_on(domain))
     parallel_api_test(env, num_cycles=200)
