@@ -107,6 +107,7 @@ class RogueNode(AgentNode):
                 )
             except ProtocolError:
                 self.held.append(query)
+                print(f"rogue: holding query {len(self.held)}", file=sys.stderr, flush=True)
                 return
         super()._on_control(query)
 

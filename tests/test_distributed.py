@@ -270,6 +270,7 @@ mentor.responds = false
 )
 KILL_GAMES = 40
 KILL_AFTER = 3
+RESTART_GAMES = 400  # the restart test's run (--games): see there
 
 
 def kill_mentor_after(run: HandRun, games: int) -> tuple[int, int]:
@@ -328,7 +329,9 @@ def test_a_restarted_mentor_is_seated_at_the_next_game(procs: ProcessGroup, tmp_
     next game on (no no-ops from then); the run still ends degraded, saying both."""
     exp = write_experiment(tmp_path, "kill", KILL, domain="maze12")
     out = tmp_path / "zenoh"
-    run = HandRun(procs, exp, out)
+    # long enough that the run cannot end before a new process has started and joined
+    # (40 games take about a second once the mentor is gone; a process start, 1-3 s)
+    run = HandRun(procs, exp, out, "--games", str(RESTART_GAMES))
     kill_mentor_after(run, KILL_AFTER)
     wait_until(lambda: "agent mentor left the run" in run.world.stderr(), EXIT_TIMEOUT_S,
                "the world seeing the mentor go")  # fmt: skip
@@ -337,9 +340,10 @@ def test_a_restarted_mentor_is_seated_at_the_next_game(procs: ProcessGroup, tmp_
     info = summary(out)
     [(_, lost, g_lost), (agent, back, g_back)] = lost_at(info)
     assert (agent, lost, back) == ("mentor", "lost", "rejoined") and g_back > g_lost
-    assert g_back < KILL_GAMES, "never seated again: nothing tested"
+    assert g_back < RESTART_GAMES, "never seated again: nothing tested"
     mentor = {int(r["game"]): r for r in read_csv(out / "games.csv") if r["agent"] == "mentor"}
-    assert all(mentor[g]["noops"] == "0" for g in range(g_back, KILL_GAMES))
+    assert sorted(mentor) == list(range(RESTART_GAMES))
+    assert all(mentor[g]["noops"] == "0" for g in range(g_back, RESTART_GAMES))
     assert all(mentor[g]["noops"] == str(MAX_STEPS) for g in range(g_lost + 1, g_back))
     replies = negotiations(events(out))
     assert {r for g, _, r in replies if g >= g_back} == {"ignores_offers"}

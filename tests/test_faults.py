@@ -109,6 +109,35 @@ def test_a_mentor_holding_every_query_costs_a_game_its_budget(
 
 
 @pytest.mark.timeout(120)
+def test_a_query_in_flight_to_a_process_that_dies_ends_when_its_token_goes(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """The mentor holds the first game's start and is SIGKILLed holding it: the world does
+    not wait for the 60 s phase, and plays the run to its (degraded) end. (The world stops
+    waiting for a query when its agent's token goes; Zenoh also ends this query when the
+    link closes, so this passes without that rule too. The case the rule is for, a query
+    that Zenoh keeps open after its agent died, was seen twice under load, once in CI and
+    once in `test_stop_policy_ends_the_run_and_resume_finishes_it`: the world stuck in
+    the proposals' query for the whole phase. It was not reproduced on demand.)"""
+    games, phase = 3, 60.0
+    exp = write_experiment(tmp_path, "died", EXPERIMENT, domain="maze12")
+    out = tmp_path / "out"
+    world = procs.world(exp, out, "--games", str(games), "--phase-timeout", str(phase),
+                        "--game-timeout", "120", "--step-timeout", "0.5")  # fmt: skip
+    observer = procs.agent("observer", world.run, "observer", world.endpoint)
+    rogue = rogue_mentor(procs, world, "hold")
+    wait_until(lambda: "rogue: holding query 1" in rogue.stderr(), 30.0, "a held query")
+    t0 = time.monotonic()
+    os.kill(rogue.pid, signal.SIGKILL)
+    assert (world.wait(), observer.wait()) == (3, 0), world.stderr()
+    took = time.monotonic() - t0
+    assert took < phase / 3, took  # 3 games with the mentor gone: a few seconds
+    assert "agent mentor left the run" in world.stderr()
+    assert len(read_csv(out / "games.csv")) == games * 2
+    assert summary(out)["status"] == "degraded"
+
+
+@pytest.mark.timeout(120)
 def test_a_mentor_that_never_acts_costs_one_step_deadline_per_game(
     procs: ProcessGroup, tmp_path: Path
 ) -> None:

@@ -78,6 +78,7 @@ class ZenohHub(WireHub):
         self._waiting: set[str] = set()
         self._actions: dict[str, int] = {}
         self._complete = threading.Event()
+        self._done = threading.Condition()  # a control query ended, or an agent left
         self._slow: set[str] = set()  # missed a step deadline: not waited for in this game
         self._game_ends: float | None = None  # when this game's control budget is spent
         self._acts = session.declare_subscriber(keys.act_all(run), self._on_action)
@@ -104,8 +105,8 @@ class ZenohHub(WireHub):
                     self._complete.set()
 
     def presence(self, agent: str, present: bool) -> None:
-        """An agent's token came or went: a step never waits for an agent that is gone,
-        whose seat is free for its return (``WireHub.agent_left``)."""
+        """An agent's token came or went: a step or a control query never waits for an
+        agent that is gone, whose seat is free for its return (``WireHub.agent_left``)."""
         with self._lock:
             if present:
                 self._absent.discard(agent)
@@ -115,6 +116,8 @@ class ZenohHub(WireHub):
                 self._waiting.discard(agent)
                 if not self._waiting:
                     self._complete.set()
+        with self._done:
+            self._done.notify_all()
         self.agent_left(agent)
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
@@ -154,15 +157,38 @@ class ZenohHub(WireHub):
 
     def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
         # every query is under way before the first answer is awaited; ALL: were another
-        # process serving the key too (peer mode), the agent's own answer still comes
-        pending = {a: self._get(self._control_keys[a], data) for a, data in requests.items()}
-        return {a: self._collect(h, only=a).get(a, []) for a, h in pending.items()}
+        # process serving the key too (peer mode), the agent's own answer still comes.
+        # The wait ends when every query is finished or its agent is gone: a query to a
+        # process that died with it in flight may otherwise hang until its timeout.
+        replies: dict[str, list[Any]] = {a: [] for a in requests}
+        finished: set[str] = set()
+        for agent, data in requests.items():
+            self._get(self._control_keys[agent], data, replies[agent], finished, agent)
+        with self._done:
+            while not all(a in finished or a in self._absent for a in requests):
+                self._done.wait()
+            got = {a: list(r) for a, r in replies.items()}
+        return {a: self._collect(r, only=a).get(a, []) for a, r in got.items()}
 
-    def _get(self, selector: str, data: bytes) -> Any:
-        """A query that collects every reply (not only the "best" queryable's)."""
-        return self.session.get(
-            selector, payload=data, target=zenoh.QueryTarget.ALL,
-            consolidation=zenoh.ConsolidationMode.NONE, timeout=self._timeout(),
+    def _get(self, selector: str, data: bytes, into: list[Any], finished: set[str],
+             agent: str) -> None:  # fmt: skip
+        """A query that collects every reply (not only the "best" queryable's) into
+        ``into``; ``agent`` joins ``finished`` once Zenoh ends the query (all replies in,
+        or its timeout)."""
+
+        def on_reply(reply: Any) -> None:
+            with self._done:
+                into.append(reply)
+
+        def on_end() -> None:
+            with self._done:
+                finished.add(agent)
+                self._done.notify_all()
+
+        self.session.get(
+            selector, zenoh.handlers.Callback(on_reply, on_end), payload=data,
+            target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=self._timeout(),
         )  # fmt: skip
 
     # -- the game's budget (Deadlines.game) -------------------------------------------
