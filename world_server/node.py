@@ -41,6 +41,7 @@ from world_server.wire import Deadlines, HubStats, RefusedError, Reply, Seating,
 log = logging.getLogger("ail.world")
 DEADLINES = Deadlines()
 FLOOR_S = 1.0  # a control query's shortest deadline, once the game's budget is spent
+QUERY_MARGIN_S = 5.0  # past a query's own timeout, how long Zenoh is given to end it
 
 
 class ZenohHub(WireHub):
@@ -162,16 +163,24 @@ class ZenohHub(WireHub):
         # process that died with it in flight may otherwise hang until its timeout.
         replies: dict[str, list[Any]] = {a: [] for a in requests}
         finished: set[str] = set()
+        timeout = self._timeout()
         for agent, data in requests.items():
-            self._get(self._control_keys[agent], data, replies[agent], finished, agent)
+            self._get(self._control_keys[agent], data, replies[agent], finished, agent, timeout)
+        # Zenoh ends every query by its timeout; past that (and a margin) nothing is
+        # waited for, whatever Zenoh does
+        deadline = time.monotonic() + timeout + QUERY_MARGIN_S
         with self._done:
             while not all(a in finished or a in self._absent for a in requests):
-                self._done.wait()
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.stats.count("query_not_ended", len(set(requests) - finished))
+                    break
+                self._done.wait(left)
             got = {a: list(r) for a, r in replies.items()}
         return {a: self._collect(r, only=a).get(a, []) for a, r in got.items()}
 
     def _get(self, selector: str, data: bytes, into: list[Any], finished: set[str],
-             agent: str) -> None:  # fmt: skip
+             agent: str, timeout: float) -> None:  # fmt: skip
         """A query that collects every reply (not only the "best" queryable's) into
         ``into``; ``agent`` joins ``finished`` once Zenoh ends the query (all replies in,
         or its timeout)."""
@@ -188,7 +197,7 @@ class ZenohHub(WireHub):
         self.session.get(
             selector, zenoh.handlers.Callback(on_reply, on_end), payload=data,
             target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
-            timeout=self._timeout(),
+            timeout=timeout,
         )  # fmt: skip
 
     # -- the game's budget (Deadlines.game) -------------------------------------------
