@@ -86,11 +86,13 @@ class AgentEndpoint:
         self.ended = False  # the current game's GameEnd was answered
         self.settled = False  # the current game's Settlement was answered
         self.shut_down = False
+        #: the batch key its process serves it on (an agent host's lead agent, §8.11)
+        self.batch = ""
 
     # -- the join ------------------------------------------------------------------
 
     def join_request(self) -> bytes:
-        return codec.encode(JoinRequest(self.name, self.kind))
+        return codec.encode(JoinRequest(self.name, self.kind, self.batch))
 
     def joined(self, data: bytes) -> None:
         """The world's reply to the join: the secret this agent signs with."""

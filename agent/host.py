@@ -8,6 +8,11 @@ liveliness token, and its own lock, so the world's control queries to two agents
 wait for each other. Only the world's states are received once: one subscriber decodes
 each StepRequest once and hands it to every hosted agent in turn (what each then does is
 exactly what its own subscriber would have done, so its stats and actions are the same).
+Likewise the world's control requests: a host of two or more agents serves them all on
+its first agent's ``agent/<first>/batch`` key and names that key in every join, so the
+world asks all of them in one query (a :class:`~protocol.messages.Batch`, §8.11); each
+request is handled exactly as on the agent's own control key, which stays served (the
+world uses it for an agent it does not batch).
 
 The host ends when every hosted agent got its Shutdown (not at the first), when stopped
 (SIGTERM/SIGINT: :attr:`AgentHost.stop`), or when the world is gone (each agent judges
@@ -31,14 +36,19 @@ from agent.endpoint import AgentEndpoint
 from agent.node import POLL_S, AgentNode, JoinRefusedError
 from protocol import codec, keys
 from protocol.errors import InvalidValueError, RemoteProtocolError
-from protocol.messages import StepRequest
+from protocol.messages import Batch, BatchItem, BatchReply, StepRequest
+from protocol.zconfig import query_payload
 
-__all__ = ["MAX_HOSTED", "AgentHost", "JoinFailedError", "hosted_names"]
+__all__ = ["MAX_HOSTED", "AgentHost", "JoinFailedError", "hosted_names", "pack_replies"]
 
 log = logging.getLogger("ail.agent")
 
 MAX_HOSTED: Final = 1024  # agents one process may host (a bound on threads and keys)
 JOIN_THREADS: Final = 16  # joins in flight at once
+#: what one BatchReply carries at most (its items' framing counted generously); a single
+#: larger reply goes alone (the codec's limit of a BatchReply leaves room for it)
+REPLY_BUDGET: Final = codec.MAX_MESSAGE_BYTES - codec.DEFAULT_LIMIT
+ITEM_FRAMING: Final = 64 + keys.MAX_NAME_LENGTH
 
 
 class JoinFailedError(RuntimeError):
@@ -75,6 +85,23 @@ def hosted_names(names: Sequence[str], count: int | None = None) -> tuple[str, .
     return out
 
 
+def pack_replies(items: Sequence[BatchItem], budget: int = REPLY_BUDGET) -> list[bytes]:
+    """``items`` in order, as few encoded BatchReplies as fit ``budget`` each."""
+    out: list[bytes] = []
+    chunk: list[BatchItem] = []
+    size = 0
+    for item in items:
+        cost = len(item.data) + ITEM_FRAMING
+        if chunk and size + cost > budget:
+            out.append(codec.encode(BatchReply(tuple(chunk))))
+            chunk, size = [], 0
+        chunk.append(item)
+        size += cost
+    if chunk or not out:
+        out.append(codec.encode(BatchReply(tuple(chunk))))
+    return out
+
+
 class AgentHost:
     """Serves every agent of ``endpoints`` on one session until all are done."""
 
@@ -86,6 +113,7 @@ class AgentHost:
         *,
         stop: threading.Event | None = None,
         shared_states: bool = True,
+        batch: bool = True,
     ) -> None:
         hosted_names([e.name for e in endpoints])  # distinct, valid, at least one
         self.session = session
@@ -94,6 +122,13 @@ class AgentHost:
         # each agent its own stop: set by its Shutdown or the world's loss, or by ours
         self.nodes = [AgentNode(session, run, e, stop=threading.Event()) for e in endpoints]
         self.shared_states = shared_states
+        self._by_name = {n.name: n for n in self.nodes}
+        self._batch_key = ""
+        if batch and len(self.nodes) > 1:  # named in every join: set before any
+            lead = self.nodes[0].name
+            self._batch_key = keys.batch(self.run, lead)
+            for e in endpoints:
+                e.batch = lead
 
     @property
     def world_gone(self) -> bool:
@@ -102,9 +137,11 @@ class AgentHost:
 
     def serve(self, *, join_timeout: float) -> None:
         """Declare every agent's entities, join them all, serve until every one is done."""
-        states = None
+        states = batch = None
         if self.shared_states:  # before the tokens: seeing one means the states reach it
             states = self.session.declare_subscriber(keys.states(self.run), self._on_states)
+        if self._batch_key:  # before the joins that name it
+            batch = self.session.declare_queryable(self._batch_key, self._on_batch)
         try:
             for node in self.nodes:
                 node.open(states=not self.shared_states)
@@ -120,8 +157,9 @@ class AgentHost:
                 node.stop.set()
             for node in reversed(self.nodes):
                 node.close()
-            if states is not None:
-                states.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks a hint
+            for entity in (batch, states):
+                if entity is not None:
+                    entity.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks a hint
 
     def _join_all(self, timeout: float) -> None:
         """Every agent's join at once (a world that is not up yet is waited for by each)."""
@@ -158,3 +196,33 @@ class AgentHost:
             return
         for node in self.nodes:
             node.on_step(msg)
+
+    def _on_batch(self, query: zenoh.Query) -> None:
+        """The world's requests to several hosted agents: each handled as on its own
+        control key; a request for an agent not hosted here is refused, alone."""
+        with query:
+            try:
+                msg = codec.decode(query_payload(query), Batch)
+            except RemoteProtocolError as err:
+                log.warning("agent host: bad batch: %s", err)
+                query.reply_err(codec.encode_error(err))
+                return
+            items = []
+            for item in msg.items:
+                node = self._by_name.get(item.agent)
+                if node is None or item.error:
+                    why = RemoteProtocolError(
+                        "not an agent of this host",
+                        field="b.items.agent",
+                        expected=" | ".join(self._by_name),
+                        got=item.agent,
+                    )
+                    items.append(BatchItem(item.agent, codec.encode_error(why, "refused"), True))
+                    continue
+                ok, out = node.handle(item.data)
+                items.append(BatchItem(item.agent, out, not ok))
+            for data in pack_replies(items):
+                query.reply(self._batch_key, data)
+        for item in msg.items:
+            if (node := self._by_name.get(item.agent)) is not None:
+                node.done()

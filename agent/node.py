@@ -190,18 +190,30 @@ class AgentNode:
 
     # -- the world's messages --------------------------------------------------------
 
-    def _on_control(self, query: zenoh.Query) -> None:
-        with query:
-            try:
-                with self.lock:
-                    out = self.endpoint.control(query_payload(query))
-            except ProtocolError as err:
-                log.warning("agent %s: bad request on %s: %s", self.name, query.key_expr, err)
-                query.reply_err(codec.encode_error(err))
-                return
-            query.reply(self._control_key, out)
+    def handle(self, data: bytes) -> tuple[bool, bytes]:
+        """One control request: ``(True, reply)``, or ``(False, error reply)`` for a bad
+        one (the bytes a ``reply_err`` carries). Its caller ends the agent, after the
+        reply is sent, if it was the Shutdown (:meth:`done`)."""
+        try:
+            with self.lock:
+                return True, self.endpoint.control(data)
+        except ProtocolError as err:
+            log.warning("agent %s: bad control request: %s", self.name, err)
+            return False, codec.encode_error(err)
+
+    def done(self) -> None:
+        """After a reply: the agent stops once it has answered its Shutdown."""
         if self.endpoint.shut_down:
             self.stop.set()
+
+    def _on_control(self, query: zenoh.Query) -> None:
+        with query:
+            ok, out = self.handle(query_payload(query))
+            if ok:
+                query.reply(self._control_key, out)
+            else:
+                query.reply_err(out)
+        self.done()
 
     def _on_states(self, sample: zenoh.Sample) -> None:
         try:

@@ -16,8 +16,10 @@ Two kinds of host: ``trivial`` (this file's child: an ``AgentHost`` whose brains
 action 0 and refuse every offer, ``bench_step.TrivialBrain``: what is left is the
 protocol, the transport and the hosting) and ``mentor`` (a real ``ail mentor --name m
 --count N`` with fig2b's mentor settings, renamed ``m1`` .. ``mN``: real brains, whose
-own cost is added). The largest trivial size also runs with one states subscriber per
-hosted agent instead of the host's shared one (``AgentHost(shared_states=False)``).
+own cost is added). The trivial host of 16 (and of the largest size) also runs without
+the host's sharing: one states subscriber per hosted agent instead of one for all, and
+one control query per agent instead of one Batch for all (``AgentHost(shared_states=False,
+batch=False)``), which is what N processes of one agent each would cost the world.
 
 Run: ``.venv/bin/python benchmarks/bench_market.py [--sizes 1,4,16,64] [--steps 500]``.
 """
@@ -75,7 +77,7 @@ def start_host(
     else:
         cmd = [sys.executable, os.path.abspath(__file__), "--serve-host", run, "--count",
                str(count), "--connect", endpoint, "--brain", brain,
-               *([] if shared else ["--per-agent-states"])]  # fmt: skip
+               *([] if shared else ["--unshared"])]  # fmt: skip
     return subprocess.Popen(cmd, stdin=subprocess.PIPE)
 
 
@@ -92,7 +94,7 @@ def serve_host(run: str, count: int, connect: str, *, brain: str, shared: bool) 
     factory: BrainFactory = trivial if brain == "trivial" else build_agent
     endpoints = [AgentEndpoint(n, Kind.MENTOR, factory) for n in hosted_names([PREFIX], count)]
     with open_session(zenoh_config(connect=[connect])) as session:
-        host = AgentHost(session, run, endpoints, shared_states=shared)
+        host = AgentHost(session, run, endpoints, shared_states=shared, batch=shared)
         host.serve(join_timeout=START_TIMEOUT_S)
 
 
@@ -172,8 +174,9 @@ def measure(sizes: Sequence[int], steps: int, rounds: int) -> dict[str, Any]:
     subscribers, and every size with real brains."""
     floors = measure_floors(rounds)
     results = [measure_size(n, steps=steps, rounds=rounds, brain="trivial") for n in sizes]
-    results.append(measure_size(max(sizes), steps=steps, rounds=rounds, brain="trivial",
-                                shared=False))  # fmt: skip
+    for n in sorted({max(sizes), *(n for n in sizes if n == 16)}):
+        results.append(measure_size(n, steps=steps, rounds=rounds, brain="trivial",
+                                    shared=False))  # fmt: skip
     results += [measure_size(n, steps=steps, rounds=rounds, brain="mentor") for n in sizes]
     return {"floors": floors, "sizes": results}
 
@@ -182,7 +185,7 @@ def _row(r: dict[str, Any], get: float) -> str:
     rnd = r.get("round")
     cells = (f"{rnd['median_us']:>9.0f} {rnd['median_us'] / get:>9.2f}" if rnd
              else f"{'-':>9} {'-':>9}")  # fmt: skip
-    subs = "shared" if r["shared_states"] else "per agent"
+    subs = "shared" if r["shared_states"] else "per agent"  # states and control queries
     rate, step, rss = r["steps_per_s"], r["step_us"], r["rss_kb"] / 1024
     return (f"{r['brain']:>7} {r['agents']:>7} {subs:>10} {cells} {rate:>8.0f} {step:>8.0f} "
             f"{rss:>8.1f} {r['join_s']:>7.2f}")  # fmt: skip
@@ -191,7 +194,7 @@ def _row(r: dict[str, Any], get: float) -> str:
 def render(data: dict[str, Any]) -> str:
     get = data["floors"]["raw_get"]["median_us"]
     pubsub = data["floors"]["raw_pubsub"]["median_us"]
-    heads = ("brains", "mentors", "states sub", "round µs", "/raw get", "steps/s", "step µs",
+    heads = ("brains", "mentors", "sharing", "round µs", "/raw get", "steps/s", "step µs",
              "RSS MiB", "join s")  # fmt: skip
     widths = (7, 7, 10, 9, 9, 8, 8, 8, 7)
     lines = [f"raw get round trip (same run): median {get:.1f} µs; raw pub/sub {pubsub:.1f} µs",
@@ -239,7 +242,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--count", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--connect", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--brain", default="trivial", help=argparse.SUPPRESS)
-    ap.add_argument("--per-agent-states", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--unshared", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.serve_host:
         serve_host(
@@ -247,7 +250,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.count,
             args.connect,
             brain=args.brain,
-            shared=not args.per_agent_states,
+            shared=not args.unshared,
         )
         return 0
     if args.steps < 1 or args.rounds < 1:

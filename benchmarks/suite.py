@@ -330,6 +330,14 @@ def section_market(short: bool) -> tuple[list[Row], Any]:
                 target=bench_market.ROUND_TARGET if n == 16 else None,
                 note=f"median of {rounds} rounds",
             ))  # fmt: skip
+    for r in data["sizes"]:
+        if not r["shared_states"] and "round" in r:  # what N one-agent processes would cost
+            rows.append(row(
+                "market", f"negotiation round to {r['agents']} hosted mentor(s), one query "
+                "each (no Batch, PROTOCOL §8.11) / raw get round trip",
+                r["round"]["median_us"] * 1e-6, baseline=get, baseline_what="raw get round trip",
+                better="lower", note=f"median of {rounds} rounds",
+            ))  # fmt: skip
     for r in shared:
         n, brain = r["agents"], r["brain"]
         rows.append(row(

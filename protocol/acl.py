@@ -7,13 +7,13 @@ the run's processes connect through. Every process logs in with its own user nam
 password (Zenoh ``usrpwd``); the router's ``access_control`` denies everything by
 default and allows each subject exactly what its role needs, per message and flow:
 
-- agent X may serve and answer its own ``agent/X/control``, publish its own
-  ``agent/X/act``, subscribe to ``world/states``, ask for its own seat
+- agent X may serve and answer its own ``agent/X/control`` and ``agent/X/batch``,
+  publish its own ``agent/X/act``, subscribe to ``world/states``, ask for its own seat
   (``world/join/X``), hold its own token (``alive/<kind>/X``) and watch the world's;
-  the router passes to it only the states, the world's queries to its control key, the
-  replies to its own join and the world's token;
+  the router passes to it only the states, the world's queries to its control and batch
+  keys, the replies to its own join and the world's token;
 - the world may serve the join keys, publish ``world/**``, query the agents' control
-  keys, subscribe to their actions and hold the world's token (when the world is the
+  and batch keys, subscribe to their actions and hold the world's token (when the world is the
   router itself, its own operations are local and need no rule);
 - the ``watcher`` (``ail watch``) may only subscribe to ``world/game``, ``world/states``,
   ``world/events`` and the run's tokens;
@@ -120,18 +120,19 @@ def logins(agents: Mapping[str, Kind], hosts: Mapping[str, Sequence[str]]) -> tu
 
 def _agent_grants(run: str, agent: str, kind: Kind) -> list[Grant]:
     control, act, join = keys.agent_control(run, agent), keys.act(run, agent), keys.join(run, agent)
+    batch = keys.batch(run, agent)  # a host serves its agents together there (§8.11)
     hosts = [k for k in (Kind.OBSERVER, Kind.MENTOR) if k.hosts(kind)]  # its process kinds
     tokens = tuple(keys.alive(run, str(k), agent) for k in hosts)
     world_token = keys.alive(run, "world", "world")
     return [
-        ("ingress", ("declare_queryable", "reply"), (control,)),
+        ("ingress", ("declare_queryable", "reply"), (control, batch)),
         ("ingress", ("put",), (act,)),
         ("ingress", ("declare_subscriber",), (keys.states(run),)),
         ("ingress", ("query",), (join,)),
         ("ingress", ("liveliness_token",), tokens),
         ("ingress", ("declare_liveliness_subscriber",), (keys.alive_role(run, "world"),)),
         ("egress", ("put",), (keys.states(run),)),
-        ("egress", ("query",), (control,)),
+        ("egress", ("query",), (control, batch)),
         ("egress", ("reply",), (join,)),
         # the world's subscriber to every action (``agent/*/act``): without its declaration
         # the agent's publisher would believe nobody listens and send nothing
@@ -147,14 +148,14 @@ def _world_grants(run: str) -> list[Grant]:
     return [
         ("ingress", ("declare_queryable", "reply"), (keys.join_all(run),)),
         ("ingress", ("put",), published),
-        ("ingress", ("query",), (keys.control_all(run),)),
+        ("ingress", ("query",), (keys.control_all(run), keys.batch_all(run))),
         ("ingress", ("declare_subscriber",), (keys.act_all(run),)),
         ("ingress", ("liveliness_token",), (keys.alive(run, "world", "world"),)),
         ("ingress", ("declare_liveliness_subscriber",), (keys.alive_all(run),)),
         ("egress", ("put",), (keys.act_all(run),)),
-        ("egress", ("reply",), (keys.control_all(run),)),
+        ("egress", ("reply",), (keys.control_all(run), keys.batch_all(run))),
         ("egress", ("query",), (keys.join_all(run),)),
-        ("egress", ("declare_queryable",), (keys.control_all(run),)),
+        ("egress", ("declare_queryable",), (keys.control_all(run), keys.batch_all(run))),
         ("egress", ("declare_subscriber",), (keys.states(run),)),
         ("egress", ("liveliness_token",), (f"{root}/alive/*/*",)),
     ]

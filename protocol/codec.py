@@ -122,6 +122,10 @@ TYPE_LIMITS: Final[Mapping[type[Message], int]] = {
     messages.Welcome: MAX_MESSAGE_BYTES,  # a 10,000-state public model
     messages.GameEndReply: MAX_MESSAGE_BYTES,  # per-state maps (fig3): 6 x 10,000 floats
     messages.GameEnd: 1024 * 1024,  # state histories: max_steps x agents ints
+    # a host's batch: the world packs its requests up to the message limit, a host its
+    # replies likewise (one GameEndReply may fill it alone, plus its item's framing)
+    messages.Batch: MAX_MESSAGE_BYTES,
+    messages.BatchReply: MAX_MESSAGE_BYTES + DEFAULT_LIMIT,
 }
 
 

@@ -12,7 +12,8 @@ The world publishes every step's states on ``world/states``; each agent publishe
 action on its own ``agent/<name>/act``, to which the world subscribes with
 ``agent/*/act``. Everything else the world asks an agent (a Welcome, a game's start, the
 offers proposed to a mentor, the answers to an observer, the game's end, the settlement,
-the shutdown) is a query to that agent's ``agent/<name>/control``.
+the shutdown) is a query to that agent's ``agent/<name>/control``; a process hosting
+several agents may serve them together on one agent's ``agent/<name>/batch`` (§8.11).
 
 Building a key from a bad part (a run id or name from configuration) raises
 :class:`InvalidValueError`; parsing a key received from the network that does not fit
@@ -39,6 +40,8 @@ __all__ = [
     "alive",
     "alive_all",
     "alive_role",
+    "batch",
+    "batch_all",
     "bench",
     "check_name",
     "check_role",
@@ -50,6 +53,7 @@ __all__ = [
     "parse_act",
     "parse_agent_control",
     "parse_alive",
+    "parse_batch",
     "parse_join",
     "parse_key",
     "run_all",
@@ -151,6 +155,17 @@ def control_all(run: str) -> str:
     return f"{_run(run)}/agent/*/control"
 
 
+def batch(run: str, agent: str) -> str:
+    """An agent host's batch queryable, under one of its agents' names: the world's
+    control requests to several of the host's agents in one query (docs/PROTOCOL.md §8.11)."""
+    return f"{_run(run)}/agent/{check_name('agent', agent)}/batch"
+
+
+def batch_all(run: str) -> str:
+    """Every agent's batch key (what the world's access rule names)."""
+    return f"{_run(run)}/agent/*/batch"
+
+
 def alive(run: str, role: str, agent: str) -> str:
     """The liveliness token of one process (declared after its queryables: seeing the
     token means they are routable)."""
@@ -184,7 +199,7 @@ def run_all(run: str) -> str:
 class KeyInfo:
     """A received key, taken apart: which key kind, which run, and whose."""
 
-    kind: str  # join | game | states | events | act | agent_control | alive | bench
+    kind: str  # join | game | states | events | act | agent_control | batch | alive | bench
     run: str
     agent: str | None = None
     role: str | None = None
@@ -195,7 +210,11 @@ _FIXED: Final = {
     ("world", "states"): "states",
     ("world", "events"): "events",
 }
-_PER_AGENT: Final = {("agent", "act"): "act", ("agent", "control"): "agent_control"}
+_PER_AGENT: Final = {
+    ("agent", "act"): "act",
+    ("agent", "control"): "agent_control",
+    ("agent", "batch"): "batch",
+}
 
 
 def _bad_key(key: object, expected: str) -> RemoteProtocolError:
@@ -243,6 +262,11 @@ def parse_act(key: object) -> tuple[str, str]:
 def parse_agent_control(key: object) -> tuple[str, str]:
     """``(run, agent)`` of an ``ail/<run>/agent/<agent>/control`` key (a reply's key)."""
     return _parse_agent(key, "agent_control")
+
+
+def parse_batch(key: object) -> tuple[str, str]:
+    """``(run, agent)`` of an ``ail/<run>/agent/<agent>/batch`` key (a batch reply's key)."""
+    return _parse_agent(key, "batch")
 
 
 def parse_join(key: object) -> tuple[str, str]:

@@ -35,6 +35,9 @@ __all__ = [
     "Answers",
     "Attestation",
     "BadMessage",
+    "Batch",
+    "BatchItem",
+    "BatchReply",
     "Contract",
     "Event",
     "Finite",
@@ -119,11 +122,16 @@ class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=True, tag=True,
 # ------------------------------------------------------------------- join and run
 
 
-class JoinRequest(Message, frozen=True):
+class JoinRequest(Message, frozen=True, omit_defaults=True):
     """Agent → world, the query on its own ``world/join/<name>`` key: seat me."""
 
     agent: str
     kind: Kind  # what this process can host
+    #: an agent host's batch key (docs/PROTOCOL.md §2, §8.11): ``agent/<batch>/batch``
+    #: serves this agent's control requests together with its other agents'; the name of
+    #: one agent of the host (that agent's own join names itself). "" (the default):
+    #: every request goes to this agent's own control key
+    batch: str = ""
 
 
 class Joined(Message, frozen=True):
@@ -398,6 +406,32 @@ class Settlement(Message, frozen=True):
     receipts: tuple[TransferReceipt, ...] = ()
 
 
+class BatchItem(Message, frozen=True):
+    """One agent's part of a :class:`Batch` or :class:`BatchReply`: the exact bytes its own
+    control query (or the reply to it) would carry; in a reply, ``error`` says that
+    ``data`` is an ``Error`` envelope (what ``reply_err`` would have carried)."""
+
+    agent: str
+    data: bytes
+    error: bool = False
+
+
+class Batch(Message, frozen=True):
+    """World → an agent host, the query on ``agent/<lead>/batch``: control requests to
+    several of its agents at once (docs/PROTOCOL.md §8.11). Each item is answered as if
+    it had come on that agent's own control key; the answers come back as
+    :class:`BatchReply` replies on the same key."""
+
+    items: tuple[BatchItem, ...]
+
+
+class BatchReply(Message, frozen=True):
+    """Host → world, a reply to a :class:`Batch`: some or all of its agents' replies, in
+    the order asked (a host splits them over several replies when they are large)."""
+
+    items: tuple[BatchItem, ...]
+
+
 class Ack(Message, frozen=True):
     """A plain acknowledgement (of a Welcome, a Settlement, a Shutdown)."""
 
@@ -445,7 +479,7 @@ class WorldEvent(Message, frozen=True):
 MESSAGES: Final[tuple[type[Message], ...]] = (
     JoinRequest, Joined, PublicModel, Welcome, RunStart, Offer, OfferReply, Offers, Proposals,
     Replies, Answers, Contract, GameStart, StepRequest, Action, Attestation, GameEnd, Transfer,
-    GameEndReply, TransferReceipt, Settled, Settlement, Ack, Shutdown, Answer, BadMessage,
-    WorldEvent,
+    GameEndReply, TransferReceipt, Settled, Settlement, BatchItem, Batch, BatchReply, Ack,
+    Shutdown, Answer, BadMessage, WorldEvent,
 )  # fmt: skip
 """Every message type defined here (the codec adds ``Error``)."""

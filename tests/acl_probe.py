@@ -44,6 +44,7 @@ def concrete() -> dict[str, str]:
         "game": keys.game(r), "states": keys.states(r), "events": keys.events(r),
         "control/observer": keys.agent_control(r, OBSERVER),
         "control/mentor": keys.agent_control(r, MENTOR),
+        "batch/observer": keys.batch(r, OBSERVER), "batch/mentor": keys.batch(r, MENTOR),
         "act/observer": keys.act(r, OBSERVER), "act/mentor": keys.act(r, MENTOR),
         "alive/world": keys.alive(r, "world", "world"),
         "alive/observer": keys.alive(r, "observer", OBSERVER),
@@ -67,7 +68,8 @@ def selectors() -> list[str]:
     wide = [
         "**", "ail/**", "ail/*/**", f"ail/{r}/**", f"ail/{r}/*", f"ail/{r}/*/*",
         f"ail/{r}/agent/**", f"ail/{r}/agent/*/control", f"ail/{r}/agent/*/act",
-        f"ail/{r}/agent/*/*", f"ail/{r}/agent/{MENTOR}/*", f"ail/{r}/agent/{OBSERVER}/**",
+        f"ail/{r}/agent/*/batch", f"ail/{r}/agent/*/*", f"ail/{r}/agent/{MENTOR}/*",
+        f"ail/{r}/agent/{OBSERVER}/**",
         f"ail/*/agent/{MENTOR}/control", f"ail/{r}/world/**", f"ail/{r}/world/*",
         f"ail/{r}/world/join/*", "ail/*/world/states", f"ail/{r}/alive/**",
         f"ail/{r}/alive/*/*", f"ail/{r}/alive/world/*", f"ail/{r}/alive/*/{MENTOR}",
@@ -80,7 +82,7 @@ def expected(subject: str, action: str, selector: str, target: str | None = None
     ``target``, for the actions that reach one) must get through: what its role needs
     (None: either way is fine).
 
-    An agent serves and answers its own control key, publishes its own actions, reads
+    An agent serves and answers its own control and batch keys, publishes its own actions, reads
     the states, asks for its own seat, holds its own token and watches the world's; the
     watcher reads the monitor keys and the tokens. Nothing else, through no selector.
     """
@@ -102,15 +104,16 @@ def expected(subject: str, action: str, selector: str, target: str | None = None
             return selector in (k["game"], k["states"], k["events"]) and target == selector
         return False
     own = {"control": k[f"control/{subject}"], "act": k[f"act/{subject}"],
-           "join": k[f"join/{subject}"], "alive": k[f"alive/{subject}"]}  # fmt: skip
+           "batch": k[f"batch/{subject}"], "join": k[f"join/{subject}"],
+           "alive": k[f"alive/{subject}"]}  # fmt: skip
     if action == "put":
         return selector == own["act"]
     if action == "subscribe":
         return selector == k["states"] and target == selector
     if action == "query":
         return selector == own["join"]
-    if action == "serve":
-        return selector == own["control"] and target == selector
+    if action == "serve":  # its control key, and its batch key (a host's, §8.11)
+        return selector in (own["control"], own["batch"]) and target == selector
     return action == "token" and selector == own["alive"]
 
 

@@ -6,8 +6,11 @@ the agent it is for, so that access control can pass it to that agent alone), ev
 step's StepRequest published on ``world/states`` (reliable, blocking congestion
 control: a state is never dropped), actions collected from
 ``agent/*/act`` by a subscriber until every active agent has answered or the step's
-deadline passes. :class:`WorldNode` owns the session side of the world process: the
-join queryables, the liveliness token and the record of who joined and who left.
+deadline passes. An agent host's agents (those whose joins named one batch key, §8.11)
+get one query for all of them on that key instead of one each: the same bytes, the same
+checks of each answer, one Zenoh query's cost. :class:`WorldNode` owns the session side
+of the world process: the join queryables, the liveliness token and the record of who
+joined and who left.
 """
 
 from __future__ import annotations
@@ -24,6 +27,9 @@ from protocol import codec, keys
 from protocol.errors import ProtocolError, RemoteProtocolError
 from protocol.messages import (
     Answers,
+    Batch,
+    BatchItem,
+    BatchReply,
     GameEnd,
     GameStart,
     Kind,
@@ -42,6 +48,41 @@ log = logging.getLogger("ail.world")
 DEADLINES = Deadlines()
 FLOOR_S = 1.0  # a control query's shortest deadline, once the game's budget is spent
 QUERY_MARGIN_S = 5.0  # past a query's own timeout, how long Zenoh is given to end it
+#: what one Batch may carry (each item's framing counted generously): under the codec's
+#: limit of a Batch, so that a host decodes every batch the world sends
+BATCH_BUDGET = codec.MAX_MESSAGE_BYTES - codec.DEFAULT_LIMIT
+ITEM_FRAMING = 64 + keys.MAX_NAME_LENGTH
+
+
+def plan_queries(
+    requests: Mapping[str, bytes], batch: Mapping[str, str], budget: int = BATCH_BUDGET
+) -> list[tuple[str, tuple[str, ...]]]:
+    """The queries for one phase's ``requests``: ``(lead, agents)`` for one Batch on
+    ``lead``'s batch key, ``("", (agent,))`` for an agent's own control query.
+
+    Agents are batched when their joins named the same lead (``batch``: agent → lead)
+    and the lead's own join named itself (an agent that names another's key only sends
+    its own requests there), in groups of at least two whose requests fit ``budget``
+    (docs/PROTOCOL.md §8.11); the requests' order is kept within each group."""
+    groups: dict[str, list[list[str]]] = {}
+    size: dict[str, int] = {}
+    out: list[tuple[str, tuple[str, ...]]] = []
+    for agent, data in requests.items():
+        lead = batch.get(agent, "")
+        cost = len(data) + ITEM_FRAMING
+        if not lead or batch.get(lead) != lead or cost > budget:
+            out.append(("", (agent,)))
+            continue
+        chunks = groups.setdefault(lead, [[]])
+        if size.get(lead, 0) + cost > budget:
+            chunks.append([])
+            size[lead] = 0
+        chunks[-1].append(agent)
+        size[lead] = size.get(lead, 0) + cost
+    for lead, chunks in groups.items():
+        for chunk in chunks:
+            out.append((lead, tuple(chunk)) if len(chunk) > 1 else ("", (chunk[0],)))
+    return out
 
 
 class ZenohHub(WireHub):
@@ -159,13 +200,22 @@ class ZenohHub(WireHub):
     def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
         # every query is under way before the first answer is awaited; ALL: were another
         # process serving the key too (peer mode), the agent's own answer still comes.
-        # The wait ends when every query is finished or its agent is gone: a query to a
+        # The wait ends when every query is finished or its agents are gone: a query to a
         # process that died with it in flight may otherwise hang until its timeout.
-        replies: dict[str, list[Any]] = {a: [] for a in requests}
+        queries = plan_queries(requests, dict(self.seating.batch))  # a copy: joins change it
+        replies: list[list[Any]] = [[] for _ in queries]
         finished: set[str] = set()
         timeout = self._timeout()
-        for agent, data in requests.items():
-            self._get(self._control_keys[agent], data, replies[agent], finished, agent, timeout)
+        for (lead, agents), into in zip(queries, replies, strict=True):
+            if lead:
+                items = tuple(BatchItem(a, requests[a]) for a in agents)
+                self.stats.count("batch_queries")
+                self._get(keys.batch(self.run, lead), codec.encode(Batch(items)), into,
+                          finished, agents, timeout)  # fmt: skip
+            else:
+                (agent,) = agents
+                self._get(self._control_keys[agent], requests[agent], into, finished, agents,
+                          timeout)  # fmt: skip
         # Zenoh ends every query by its timeout; past that (and a margin) nothing is
         # waited for, whatever Zenoh does
         deadline = time.monotonic() + timeout + QUERY_MARGIN_S
@@ -176,13 +226,50 @@ class ZenohHub(WireHub):
                     self.stats.count("query_not_ended", len(set(requests) - finished))
                     break
                 self._done.wait(left)
-            got = {a: list(r) for a, r in replies.items()}
-        return {a: self._collect(r, only=a).get(a, []) for a, r in got.items()}
+            got = [list(r) for r in replies]
+        out: dict[str, Reply] = {}
+        for (lead, agents), r in zip(queries, got, strict=True):
+            if lead:
+                out.update(self._collect_batch(r, lead, agents))
+            else:
+                out[agents[0]] = self._collect(r, only=agents[0]).get(agents[0], [])
+        return {a: out[a] for a in requests}
+
+    def _collect_batch(self, replies: Any, lead: str, agents: tuple[str, ...]) -> dict[str, Reply]:
+        """Every answer of one Batch, by agent: each item as if it had come on its agent's
+        own control key (an error reply of the whole query, as for each of them); an item
+        for an agent not asked, or a reply on another key, is dropped and counted."""
+        out: dict[str, Reply] = {a: [] for a in agents}
+        key = keys.batch(self.run, lead)
+        for r in replies:
+            ok = r.ok
+            if ok is None:
+                err = r.err
+                if err is not None:
+                    why = codec.decode_error(err.payload.to_bytes())
+                    for got in out.values():
+                        got.append(why)
+                continue
+            if str(ok.key_expr) != key:
+                self.stats.count("foreign_reply_key")
+                continue
+            try:
+                msg = codec.decode(ok.payload.to_bytes(), BatchReply)
+            except ProtocolError:
+                self.stats.bad_replies += 1
+                self.stats.count("bad_BatchReply")
+                continue
+            for item in msg.items:
+                if item.agent not in out:
+                    self.stats.count("foreign_batch_item")
+                    continue
+                out[item.agent].append(codec.decode_error(item.data) if item.error else item.data)
+        return out
 
     def _get(self, selector: str, data: bytes, into: list[Any], finished: set[str],
-             agent: str, timeout: float) -> None:  # fmt: skip
+             agents: tuple[str, ...], timeout: float) -> None:  # fmt: skip
         """A query that collects every reply (not only the "best" queryable's) into
-        ``into``; ``agent`` joins ``finished`` once Zenoh ends the query (all replies in,
+        ``into``; ``agents`` join ``finished`` once Zenoh ends the query (all replies in,
         or its timeout)."""
 
         def on_reply(reply: Any) -> None:
@@ -191,11 +278,14 @@ class ZenohHub(WireHub):
 
         def on_end() -> None:
             with self._done:
-                finished.add(agent)
+                finished.update(agents)
                 self._done.notify_all()
 
+        # direct: both callbacks only append under a lock, so they run on Zenoh's own
+        # thread; the default (indirect) starts a Python thread for every query, which
+        # was a third of a 16-agent round's cost
         self.session.get(
-            selector, zenoh.handlers.Callback(on_reply, on_end), payload=data,
+            selector, zenoh.handlers.Callback(on_reply, on_end, indirect=False), payload=data,
             target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout,
         )  # fmt: skip

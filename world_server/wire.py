@@ -24,8 +24,8 @@ from dataclasses import dataclass, field, replace
 from typing import TypeVar
 
 from agent.endpoint import AgentEndpoint
-from protocol import codec
-from protocol.errors import ProtocolError, RemoteProtocolError
+from protocol import codec, keys
+from protocol.errors import InvalidValueError, ProtocolError, RemoteProtocolError
 from protocol.messages import (
     Ack,
     Action,
@@ -102,18 +102,28 @@ class Seating:
 
     A join names its seat (the key it arrives on, and ``JoinRequest.agent``, which must
     agree); it is refused (code ``refused``) for a seat the run does not have, a kind the
-    seat cannot host, or a seat already held.
+    seat cannot host, or a seat already held. A join may name the batch key its process
+    serves it on (``JoinRequest.batch``, an agent host: docs/PROTOCOL.md §8.11), kept in
+    :attr:`batch` while the seat is held.
     """
 
     def __init__(self, seats: Mapping[str, Kind]) -> None:
         self.seats = dict(seats)
         self.secrets: dict[str, bytes] = {}
+        self.batch: dict[str, str] = {}  # agent -> the agent whose batch key serves it
         self.refused = 0
 
     def join(self, key_agent: str, data: bytes) -> bytes:
         """The reply (a Joined) to a join query arriving on ``key_agent``'s join key;
         raises RemoteProtocolError (malformed) or a refusal (:class:`RefusedError`)."""
         req = codec.decode(data, JoinRequest)
+        if req.batch:
+            try:
+                keys.check_name("agent", req.batch)
+            except InvalidValueError as err:
+                raise RemoteProtocolError(
+                    "not an agent name", field="b.batch", expected=err.expected, got=req.batch
+                ) from None
         if req.agent != key_agent:
             raise RefusedError("a join for another seat", field="b.agent", expected=key_agent,
                           got=req.agent)  # fmt: skip
@@ -130,11 +140,14 @@ class Seating:
                           expected="a seat nobody holds", got=req.agent)  # fmt: skip
         secret = os.urandom(SECRET_BYTES)
         self.secrets[req.agent] = secret
+        if req.batch:
+            self.batch[req.agent] = req.batch
         return codec.encode(Joined(req.agent, secret))
 
     def leave(self, agent: str) -> None:
         """The holder of ``agent``'s seat is gone: the seat may be taken again."""
         self.secrets.pop(agent, None)
+        self.batch.pop(agent, None)
 
     @property
     def full(self) -> bool:
