@@ -201,6 +201,12 @@ def render(data: dict[str, Any]) -> str:
              "", " ".join(h.rjust(w) for h, w in zip(heads, widths, strict=True))]  # fmt: skip
     lines += [_row(r, get) for r in data["sizes"]]
     lines.append("")
+    plain = [r for r in data["sizes"] if not r["shared_states"]]
+    if len(plain) > 1:
+        one, big = plain[0], plain[-1]
+        per = (big["rss_kb"] - one["rss_kb"]) / (big["agents"] - one["agents"]) / 1024
+        lines.append(f"memory per hosted trivial agent, no sharing (RSS growth {one['agents']} "
+                     f"-> {big['agents']}): {per:.2f} MiB")  # fmt: skip
     for brain in ("trivial", "mentor"):
         shared = [r for r in data["sizes"] if r["shared_states"] and r["brain"] == brain]
         one, big = shared[0], shared[-1]

@@ -352,6 +352,14 @@ def section_market(short: bool) -> tuple[list[Row], Any]:
                 "by definition (issue 10)", r["steps_per_s"], unit="steps/s", absolute=True,
                 target=bench_market.STEPS_TARGET, better="higher", readme=brain == "mentor",
             ))  # fmt: skip
+    plain = [r for r in data["sizes"] if not r["shared_states"]]
+    if len(plain) > 1:  # without the batch path's fixed cost (docs/BENCHMARKS.md)
+        one, big = plain[0], plain[-1]
+        per = (big["rss_kb"] - one["rss_kb"]) / (big["agents"] - one["agents"]) / 1024
+        rows.append(row(
+            "market", f"memory per hosted trivial agent, no sharing (RSS growth "
+            f"{one['agents']} -> {big['agents']}); absolute", per, unit="MB", absolute=True,
+        ))  # fmt: skip
     for brain in ("trivial", "mentor"):
         mine = [r for r in shared if r["brain"] == brain]
         one, big = mine[0], mine[-1]
