@@ -15,7 +15,11 @@ to finish within a minute (its policy iteration solves dense S×S systems: O(S³
 always where a target needs its time (policy iteration at 1,024 and 4,096 states: about
 1.5 minutes at 4,096 here; a prediction from 144 states alone is unreliable).
 
-Every target is a ratio measured in the same run, except the issue's 100,000-state one,
+Where the peer is quick (three of its runs within 10 s: up to 1,024 states here), ours and
+the peer's are timed in three interleaved rounds and the ratio is the median of the
+rounds' ratios (this shared machine has slow spells of seconds: measured, ours at 1,024
+states took 5.0 ms in one run and 9–10 ms in another minutes later). Every target is a
+ratio measured in the same run, except the issue's 100,000-state one,
 which is absolute by definition (a time per nonzero is printed beside it). Also printed:
 the time per nonzero of one Bellman backup of value iteration against the ~1 ns/nonzero a
 sparse mat-vec costs here (the bandwidth limit, measured on the bare CSR kernel), and the
@@ -64,6 +68,8 @@ SHORT_SIZES = (144, 1_024)
 PI_TARGETS = {1_024: 100.0, 4_096: 1_000.0}  # ours faster than pymdptoolbox's PI by
 LARGE_TARGET_S = 1.0  # a 100,000-state gridworld by policy iteration
 PEER_LIMIT_S = 60.0  # skip a peer run predicted to take longer
+ROUNDS = 3  # interleaved rounds of ours and the peer's, where the peer is quick
+INTERLEAVE_BUDGET_S = 10.0  # ... that is, where ROUNDS of its runs take at most this
 WITHIN_S = 10.0  # the largest gridworld solved within this
 TIE = 1e-9  # relative: policies that differ only among actions this close are the same
 X = TypeVar("X")
@@ -169,6 +175,10 @@ def measure_size(
     A = T.shape[0] // S
     P = [sp.csr_matrix(m) for m in unstack(T, A)]  # pymdptoolbox's documented input
     row: dict[str, Any] = {"states": S, "actions": A, "nonzeros": int(T.nnz)}
+    solvers: dict[str, Callable[[], object]] = {
+        "pi": lambda: policy_iteration(P, R, GAMMA),
+        "vi": lambda: value_iteration(P, R, GAMMA, epsilon=EPSILON),
+    }
     t_pi, (pi, V) = timed(lambda: policy_iteration(P, R, GAMMA))
     t_vi, (pi_vi, V_vi) = timed(lambda: value_iteration(P, R, GAMMA, epsilon=EPSILON))
     t_vi_T, vi = timed(lambda: run_value_iteration(T, R, GAMMA, epsilon=EPSILON))
@@ -203,11 +213,26 @@ def measure_size(
             continue
         total, run_s, pi_p, V_p, iters = run_peer(peer, kind, P, R)
         peer_history[kind].append((S, total))
+        # where the peer is quick, interleave: ours then the peer's again, each round's
+        # ratio under the same conditions, the median of ROUNDS ratios (a shared
+        # machine's slow spells hit one round, not the figure)
+        solve = solvers[kind]
+        ratios, peers, ours = [total / fig["ours_s"]], [total], [fig["ours_s"]]
+        rounds = ROUNDS if total * ROUNDS <= INTERLEAVE_BUDGET_S else 1
+        for _ in range(rounds - 1):
+            t_ours, _ = timed(solve)
+            t_peer = run_peer(peer, kind, P, R)[0]
+            ratios.append(t_peer / t_ours)
+            peers.append(t_peer)
+            ours.append(t_ours)
+        fig["ours_s"] = statistics.median(ours)
         fig.update(
-            peer_s=total,
+            rounds=rounds,
+            round_ratios=ratios,
+            peer_s=statistics.median(peers),
             peer_run_s=run_s,
             peer_iterations=iters,
-            ratio=total / fig["ours_s"],
+            ratio=statistics.median(ratios),
             ratio_run=run_s / fig["ours_s"],
             vs_ours=disagreement(pi_p, ours_pi, Q, tie if kind == "pi" else np.full(S, EPSILON)),
             max_dV=float(np.abs(V_p - (V if kind == "pi" else V_vi)).max()),

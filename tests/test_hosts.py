@@ -61,6 +61,8 @@ def test_a_host_of_three_mentors_writes_what_sim_writes(tmp_path: Path, secure: 
     info = json.loads((zen / "summary.json").read_text())
     assert (info["status"], info["departures"]) == ("complete", [])
     assert info["wire"]["bad_joins"] == 0
+    # the three mentors were asked together (PROTOCOL §8.11): at least once per game
+    assert info["wire"]["by_kind"].get("batch_queries", 0) >= 4, info["wire"]
 
 
 @pytest.mark.timeout(120)
