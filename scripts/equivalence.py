@@ -4,9 +4,12 @@ For each experiment below (two observers and one mentor, one observer and three 
 three observers and two mentors, two agents of kind ``both``), each repetition runs it
 with every agent its own process over Zenoh (``ail run``) and in process (``ail sim``),
 and compares games.csv, events.jsonl, ledger.jsonl and metrics.csv. Prints one line per
-comparison and exits non-zero if any differ.
+comparison and exits non-zero if any differ. With ``--agents-per-process K`` the
+``ail run`` side packs each kind's agents into hosts of K (which the world then asks
+with one Batch query each, docs/PROTOCOL.md §8.11).
 
-Run: ``.venv/bin/python scripts/equivalence.py [--times 5] [--games 10]``.
+Run: ``.venv/bin/python scripts/equivalence.py [--times 5] [--games 10]
+[--agents-per-process K]``.
 """
 
 from __future__ import annotations
@@ -38,7 +41,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--times", type=int, default=5)
     ap.add_argument("--games", type=int, default=10)
+    ap.add_argument("--agents-per-process", type=int, default=None, metavar="K")
     args = ap.parse_args()
+    packing = ([] if args.agents_per_process is None
+               else ["--agents-per-process", str(args.agents_per_process)])  # fmt: skip
     differ = 0
     with tempfile.TemporaryDirectory(prefix="ail-equivalence-") as tmp:
         for experiment in EXPERIMENTS:
@@ -50,7 +56,7 @@ def main() -> int:
             for i in range(args.times):
                 run = Path(tmp) / f"{name}-run{i}"
                 t0 = time.perf_counter()
-                ail("run", experiment, "--out", str(run), *flags)
+                ail("run", experiment, "--out", str(run), *flags, *packing)
                 same = [f for f in FILES if filecmp.cmp(run / f, sim / f, shallow=False)]
                 differ += len(same) < len(FILES)
                 verdict = (
