@@ -211,12 +211,13 @@ class AgentHost:
             for item in msg.items:
                 node = self._by_name.get(item.agent)
                 if node is None or item.error:
-                    why = RemoteProtocolError(
-                        "not an agent of this host",
-                        field="b.items.agent",
-                        expected=" | ".join(self._by_name),
-                        got=item.agent,
-                    )
+                    why = (
+                        RemoteProtocolError("not an agent of this host", field="b.items.agent",
+                                            expected=" | ".join(self._by_name), got=item.agent)
+                        if node is None
+                        else RemoteProtocolError("a request marked as an error",
+                                                 field="b.items.error", expected="false", got=True)
+                    )  # fmt: skip
                     items.append(BatchItem(item.agent, codec.encode_error(why, "refused"), True))
                     continue
                 ok, out = node.handle(item.data)

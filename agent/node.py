@@ -63,6 +63,10 @@ class AgentNode:
         self.name = keys.check_name("agent", endpoint.name)
         self.stop = stop if stop is not None else threading.Event()  # set: serve() returns
         self.world_gone = threading.Event()
+        #: set once the agent holds its seat and has read its secret: a control request
+        #: waits for it (the world's first request can overtake our reading of Joined,
+        #: which arrives on another thread), for at most JOIN_QUERY_S
+        self.seated = threading.Event()
         self.lock = threading.Lock()
         self.rejoins = 0  # times the world came back after its token went (and we rejoined)
         self._world_lost_at: float | None = None  # when its token went, until it returns
@@ -155,6 +159,8 @@ class AgentNode:
         have seen the seat's last holder go yet). When rejoining, a held seat is ours."""
         key = keys.join(self.run, self.name)
         payload = self.endpoint.join_request()
+        if rejoin:
+            self.seated.clear()
         deadline = time.monotonic() + timeout
         taken_since: float | None = None
         while not self.stop.is_set():
@@ -163,6 +169,7 @@ class AgentNode:
                 if ok is not None:
                     with self.lock:
                         self.endpoint.joined(ok.payload.to_bytes())
+                    self.seated.set()
                     return
                 err = reply.err
                 assert err is not None  # a reply is either ok or err
@@ -171,6 +178,7 @@ class AgentNode:
                     continue
                 if why.code == "refused" and why.message == SEAT_TAKEN:
                     if rejoin:
+                        self.seated.set()
                         return  # the world never saw us go: we still hold the seat
                     taken_since = taken_since if taken_since is not None else time.monotonic()
                     if time.monotonic() - taken_since < SEAT_GRACE_S:
@@ -194,6 +202,7 @@ class AgentNode:
         """One control request: ``(True, reply)``, or ``(False, error reply)`` for a bad
         one (the bytes a ``reply_err`` carries). Its caller ends the agent, after the
         reply is sent, if it was the Shutdown (:meth:`done`)."""
+        self.seated.wait(JOIN_QUERY_S)  # a request right behind our Joined: read it first
         try:
             with self.lock:
                 return True, self.endpoint.control(data)

@@ -135,22 +135,29 @@ class FakeQuery:
 def test_a_host_answers_each_item_as_its_own_control_key_would() -> None:
     endpoints = [AgentEndpoint(n, Kind.MENTOR, refuser) for n in ("m1", "m2")]
     host = AgentHost(Any, RUN, endpoints)  # type: ignore[arg-type]  # no session needed
+    for node in host.nodes:
+        node.seated.set()  # as after their joins
     assert [e.batch for e in endpoints] == ["m1", "m1"]
     assert codec.decode(endpoints[1].join_request(), JoinRequest).batch == "m1"
     query = FakeQuery(codec.encode(Batch((
         BatchItem("m1", codec.encode(Shutdown())),  # answered Ack bye: m1 ends
         BatchItem("m2", b"garbage"),  # m2's own error reply
         BatchItem("stranger", codec.encode(Shutdown())),  # refused: not hosted here
+        BatchItem("m2", codec.encode(Shutdown()), True),  # refused: a request is no error
     ))))  # fmt: skip
     host._on_batch(query)  # type: ignore[arg-type]
     assert query.errors == []
     ((key, data),) = query.replies
     assert key == keys.batch(RUN, "m1")
-    m1, m2, stranger = codec.decode(data, BatchReply).items
+    m1, m2, stranger, marked = codec.decode(data, BatchReply).items
     assert (m1.agent, m1.error, codec.decode(m1.data, Ack)) == ("m1", False, Ack("m1", "bye"))
     assert (m2.agent, m2.error, codec.decode_error(m2.data).code) == ("m2", True, "bad_message")
     why = codec.decode_error(stranger.data)
     assert (stranger.error, why.code, why.field) == (True, "refused", "b.items.agent")
+    why = codec.decode_error(marked.data)
+    assert (marked.agent, marked.error, why.code, why.field) == ("m2", True, "refused",
+                                                                 "b.items.error")  # fmt: skip
+    assert not endpoints[1].shut_down  # the marked Shutdown never reached m2
     assert host.nodes[0].stop.is_set() and not host.nodes[1].stop.is_set()
     assert endpoints[1].stats.bad_messages == 1
     bad = FakeQuery(b"\x00garbage")
@@ -200,6 +207,9 @@ def world_and_host(*, batch: bool = True) -> Iterator[tuple[ZenohHub, AgentHost]
             serving.start()
             hub = None
             try:
+                # no wait for the agents to have read their Joined: a request right behind
+                # it waits for that on the agent's side (AgentNode.seated), which the
+                # first, signed, answers below depend on
                 node.wait_for_agents(20.0)
                 hub = ZenohHub(ws, RUN, NAMES, node.seating, deadlines=Deadlines(phase=10.0))
                 node.attach(hub)

@@ -282,8 +282,8 @@ class ZenohHub(WireHub):
                 self._done.notify_all()
 
         # direct: both callbacks only append under a lock, so they run on Zenoh's own
-        # thread; the default (indirect) starts a Python thread for every query, which
-        # was a third of a 16-agent round's cost
+        # thread; the default (indirect) starts a Python thread for every query, measured
+        # at a fifth to a third of the world's CPU in a 16-agent round
         self.session.get(
             selector, zenoh.handlers.Callback(on_reply, on_end, indirect=False), payload=data,
             target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
