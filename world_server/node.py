@@ -8,7 +8,9 @@ control: a state is never dropped), actions collected from
 ``agent/*/act`` by a subscriber until every active agent has answered or the step's
 deadline passes. An agent host's agents (those whose joins named one batch key, §8.11)
 get one query for all of them on that key instead of one each: the same bytes, the same
-checks of each answer, one Zenoh query's cost. :class:`WorldNode` owns the session side
+checks of each answer, one Zenoh query's cost. Replies come through FIFO channels; a
+query whose agents are all gone is cancelled (``zenoh.CancellationToken``), and one that
+Zenoh has not ended past its deadline too. :class:`WorldNode` owns the session side
 of the world process: the join queryables, the liveliness token and the record of who
 joined and who left.
 """
@@ -48,6 +50,7 @@ log = logging.getLogger("ail.world")
 DEADLINES = Deadlines()
 FLOOR_S = 1.0  # a control query's shortest deadline, once the game's budget is spent
 QUERY_MARGIN_S = 5.0  # past a query's own timeout, how long Zenoh is given to end it
+WATCHDOG_POLL_S = 1.0  # how often the queries past that are looked for (and cancelled)
 #: what one Batch may carry (each item's framing counted generously): under the codec's
 #: limit of a Batch, so that a host decodes every batch the world sends
 BATCH_BUDGET = codec.MAX_MESSAGE_BYTES - codec.DEFAULT_LIMIT
@@ -85,6 +88,54 @@ def plan_queries(
     return out
 
 
+class _Watchdog:
+    """Cancels the control queries of a phase that Zenoh has not ended by their deadline
+    (counted ``query_not_ended`` by the waiting side): a daemon thread, started with the
+    first phase, that looks once a second (a deadline is a phase's timeout plus
+    QUERY_MARGIN_S, so a second late is within its margin)."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._watched: dict[int, tuple[float, list[zenoh.CancellationToken]]] = {}
+        self._next = 0
+        self._thread: threading.Thread | None = None
+        self._stopped = False
+
+    def watch(self, deadline: float, tokens: list[zenoh.CancellationToken]) -> int:
+        with self._cv:
+            self._next += 1
+            self._watched[self._next] = (deadline, tokens)
+            if self._thread is None and not self._stopped:
+                self._thread = threading.Thread(target=self._run, name="ail-query-watchdog",
+                                                daemon=True)  # fmt: skip
+                self._thread.start()
+            return self._next
+
+    def unwatch(self, key: int) -> None:
+        with self._cv:
+            self._watched.pop(key, None)
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stopped = True
+            self._cv.notify_all()
+            thread = self._thread
+        if thread is not None:
+            thread.join(WATCHDOG_POLL_S * 5)
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                if self._stopped:
+                    return
+                self._cv.wait(WATCHDOG_POLL_S)
+                now = time.monotonic()
+                due = [k for k, (deadline, _) in self._watched.items() if deadline <= now]
+                expired = [tok for k in due for tok in self._watched.pop(k)[1]]
+            for tok in expired:
+                tok.cancel()  # type: ignore[no-untyped-call]  # zenoh stub lacks a hint
+
+
 class ZenohHub(WireHub):
     """The world's agents, reached over Zenoh."""
 
@@ -120,7 +171,10 @@ class ZenohHub(WireHub):
         self._waiting: set[str] = set()
         self._actions: dict[str, int] = {}
         self._complete = threading.Event()
-        self._done = threading.Condition()  # a control query ended, or an agent left
+        # the control queries in flight: each one's cancellation token and its agents;
+        # a query is cancelled once every agent it is for is gone (presence)
+        self._inflight: list[tuple[zenoh.CancellationToken, frozenset[str]]] = []
+        self._watchdog = _Watchdog()
         self._slow: set[str] = set()  # missed a step deadline: not waited for in this game
         self._game_ends: float | None = None  # when this game's control budget is spent
         self._acts = session.declare_subscriber(keys.act_all(run), self._on_action)
@@ -158,8 +212,10 @@ class ZenohHub(WireHub):
                 self._waiting.discard(agent)
                 if not self._waiting:
                     self._complete.set()
-        with self._done:
-            self._done.notify_all()
+            gone = [tok for tok, agents in self._inflight
+                    if agent in agents and agents <= self._absent]  # fmt: skip
+        for tok in gone:  # a query to a process that died may otherwise hang to its timeout
+            tok.cancel()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
         self.agent_left(agent)
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
@@ -200,33 +256,57 @@ class ZenohHub(WireHub):
     def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
         # every query is under way before the first answer is awaited; ALL: were another
         # process serving the key too (peer mode), the agent's own answer still comes.
-        # The wait ends when every query is finished or its agents are gone: a query to a
-        # process that died with it in flight may otherwise hang until its timeout.
+        # Each query's replies come through a FIFO channel (a callback costs ~70-100 µs a
+        # query more, docs/BENCHMARKS.md); the wait for it ends when Zenoh ends it, when
+        # every agent it is for is gone (presence cancels it), or, whatever Zenoh does,
+        # QUERY_MARGIN_S past its timeout (the watchdog cancels it)
         queries = plan_queries(requests, dict(self.seating.batch))  # a copy: joins change it
-        replies: list[list[Any]] = [[] for _ in queries]
-        finished: set[str] = set()
         timeout = self._timeout()
-        for (lead, agents), into in zip(queries, replies, strict=True):
+        deadline = time.monotonic() + timeout + QUERY_MARGIN_S
+        inflight: list[tuple[zenoh.CancellationToken, frozenset[str]]] = []
+        handles: list[Any] = []
+        for lead, agents in queries:
+            tok, members = zenoh.CancellationToken(), frozenset(agents)
+            with self._lock:
+                gone = members <= self._absent
+                if not gone:
+                    self._inflight.append((tok, members))
+            if gone:  # nobody to ask: no replies (its answers are missing)
+                handles.append(())
+                continue
+            inflight.append((tok, members))
             if lead:
                 items = tuple(BatchItem(a, requests[a]) for a in agents)
                 self.stats.count("batch_queries")
-                self._get(keys.batch(self.run, lead), codec.encode(Batch(items)), into,
-                          finished, agents, timeout)  # fmt: skip
+                selector, data = keys.batch(self.run, lead), codec.encode(Batch(items))
             else:
-                (agent,) = agents
-                self._get(self._control_keys[agent], requests[agent], into, finished, agents,
-                          timeout)  # fmt: skip
-        # Zenoh ends every query by its timeout; past that (and a margin) nothing is
-        # waited for, whatever Zenoh does
-        deadline = time.monotonic() + timeout + QUERY_MARGIN_S
-        with self._done:
-            while not all(a in finished or a in self._absent for a in requests):
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    self.stats.count("query_not_ended", len(set(requests) - finished))
-                    break
-                self._done.wait(left)
-            got = [list(r) for r in replies]
+                selector, data = self._control_keys[agents[0]], requests[agents[0]]
+            try:
+                handles.append(self.session.get(
+                    selector, payload=data, target=zenoh.QueryTarget.ALL,
+                    consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout,
+                    cancellation_token=tok,
+                ))  # fmt: skip
+            except zenoh.ZError:  # cancelled already: its agents went meanwhile
+                handles.append(())
+        watch = self._watchdog.watch(deadline, [tok for tok, _ in inflight])
+        got: list[list[Any]] = []
+        try:
+            for (_lead, agents), handle in zip(queries, handles, strict=True):
+                got.append([])
+                try:
+                    for reply in handle:
+                        got[-1].append(reply)
+                except zenoh.ZError:  # cancelled: its agents are gone, or past its deadline
+                    pass
+                if time.monotonic() >= deadline:  # ended by the watchdog
+                    with self._lock:
+                        left = [a for a in agents if a not in self._absent]
+                    self.stats.count("query_not_ended", len(left))
+        finally:
+            self._watchdog.unwatch(watch)
+            with self._lock:
+                self._inflight = [q for q in self._inflight if q not in inflight]
         out: dict[str, Reply] = {}
         for (lead, agents), r in zip(queries, got, strict=True):
             if lead:
@@ -265,30 +345,6 @@ class ZenohHub(WireHub):
                     continue
                 out[item.agent].append(codec.decode_error(item.data) if item.error else item.data)
         return out
-
-    def _get(self, selector: str, data: bytes, into: list[Any], finished: set[str],
-             agents: tuple[str, ...], timeout: float) -> None:  # fmt: skip
-        """A query that collects every reply (not only the "best" queryable's) into
-        ``into``; ``agents`` join ``finished`` once Zenoh ends the query (all replies in,
-        or its timeout)."""
-
-        def on_reply(reply: Any) -> None:
-            with self._done:
-                into.append(reply)
-
-        def on_end() -> None:
-            with self._done:
-                finished.update(agents)
-                self._done.notify_all()
-
-        # direct: both callbacks only append under a lock, so they run on Zenoh's own
-        # thread; the default (indirect) starts a Python thread for every query, measured
-        # at a fifth to a third of the world's CPU in a 16-agent round
-        self.session.get(
-            selector, zenoh.handlers.Callback(on_reply, on_end, indirect=False), payload=data,
-            target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
-            timeout=timeout,
-        )  # fmt: skip
 
     # -- the game's budget (Deadlines.game) -------------------------------------------
 
@@ -330,6 +386,7 @@ class ZenohHub(WireHub):
             self._game.put(codec.encode(msg))
 
     def undeclare(self) -> None:
+        self._watchdog.stop()
         for e in (self._acts, self._states, self._game, self._events):
             e.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
 
