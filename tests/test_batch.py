@@ -300,3 +300,23 @@ def test_a_batch_reply_item_for_a_stranger_is_dropped_and_counted() -> None:
     assert [r.code for r in got["m3"]] == ["transport"]  # type: ignore[union-attr]
     assert stats.by_kind == {"foreign_batch_item": 1, "foreign_reply_key": 1, "bad_BatchReply": 1}
     assert stats.bad_replies == 1
+
+
+# --------------------------------------------------------------- the world's watchdog
+
+
+def test_the_watchdog_cancels_what_is_past_its_deadline_and_nothing_else() -> None:
+    """A phase's queries that Zenoh leaves open are cancelled once past their deadline
+    (within a poll); a phase that ended (unwatched) is left alone; stop ends the thread."""
+    from world_server.node import WATCHDOG_POLL_S, _Watchdog
+
+    dog = _Watchdog()
+    late, done = zenoh.CancellationToken(), zenoh.CancellationToken()
+    dog.watch(time.monotonic() + 0.05, [late])
+    dog.unwatch(dog.watch(time.monotonic() + 0.05, [done]))
+    deadline = time.monotonic() + 3 * WATCHDOG_POLL_S
+    while not late.is_cancelled and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert late.is_cancelled and not done.is_cancelled
+    dog.stop()
+    assert dog._thread is not None and not dog._thread.is_alive()
