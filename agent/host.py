@@ -45,10 +45,6 @@ log = logging.getLogger("ail.agent")
 
 MAX_HOSTED: Final = 1024  # agents one process may host (a bound on threads and keys)
 JOIN_THREADS: Final = 16  # joins in flight at once
-#: what one BatchReply carries at most (its items' framing counted generously); a single
-#: larger reply goes alone (the codec's limit of a BatchReply leaves room for it)
-REPLY_BUDGET: Final = codec.MAX_MESSAGE_BYTES - codec.DEFAULT_LIMIT
-ITEM_FRAMING: Final = 64 + keys.MAX_NAME_LENGTH
 
 
 class JoinFailedError(RuntimeError):
@@ -85,21 +81,11 @@ def hosted_names(names: Sequence[str], count: int | None = None) -> tuple[str, .
     return out
 
 
-def pack_replies(items: Sequence[BatchItem], budget: int = REPLY_BUDGET) -> list[bytes]:
-    """``items`` in order, as few encoded BatchReplies as fit ``budget`` each."""
-    out: list[bytes] = []
-    chunk: list[BatchItem] = []
-    size = 0
-    for item in items:
-        cost = len(item.data) + ITEM_FRAMING
-        if chunk and size + cost > budget:
-            out.append(codec.encode(BatchReply(tuple(chunk))))
-            chunk, size = [], 0
-        chunk.append(item)
-        size += cost
-    if chunk or not out:
-        out.append(codec.encode(BatchReply(tuple(chunk))))
-    return out
+def pack_replies(items: Sequence[BatchItem], budget: int = codec.BATCH_BUDGET) -> list[bytes]:
+    """``items`` in order, as few encoded BatchReplies as fit ``budget`` each (a single
+    larger one alone: the codec's limit of a BatchReply leaves room for it)."""
+    runs = codec.fit_batches([len(item.data) for item in items], budget) or [[]]
+    return [codec.encode(BatchReply(tuple(items[i] for i in run))) for run in runs]
 
 
 class AgentHost:

@@ -21,14 +21,14 @@ import hmac
 import math
 import re
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Final, TypeVar, overload
 
 import msgspec
 import numpy as np
 import scipy.sparse as sp
 
-from protocol import messages
+from protocol import keys, messages
 from protocol.errors import (
     UNSET,
     InvalidValueError,
@@ -41,7 +41,9 @@ from protocol.messages import Message
 
 __all__ = [
     "AUTH_BYTES",
+    "BATCH_BUDGET",
     "DEFAULT_LIMIT",
+    "ITEM_FRAMING",
     "MAX_MESSAGE_BYTES",
     "MESSAGE_TYPES",
     "PROTOCOL_VERSION",
@@ -52,6 +54,7 @@ __all__ = [
     "decode_error",
     "encode",
     "encode_error",
+    "fit_batches",
     "limit_of",
     "sign",
     "verify",
@@ -127,6 +130,27 @@ TYPE_LIMITS: Final[Mapping[type[Message], int]] = {
     messages.Batch: MAX_MESSAGE_BYTES,
     messages.BatchReply: MAX_MESSAGE_BYTES + DEFAULT_LIMIT,
 }
+
+
+BATCH_BUDGET: Final = MAX_MESSAGE_BYTES - DEFAULT_LIMIT
+"""What the items of one ``Batch`` or ``BatchReply`` may total, each counted as its data plus
+:data:`ITEM_FRAMING` (docs/PROTOCOL.md §8.11): within those messages' limits."""
+ITEM_FRAMING: Final = 64 + keys.MAX_NAME_LENGTH  # an item's agent name and msgpack framing
+
+
+def fit_batches(sizes: Sequence[int], budget: int = BATCH_BUDGET) -> list[list[int]]:
+    """The items of ``sizes`` (their data's lengths) in order, as few consecutive runs as
+    fit ``budget`` each (an item larger than it alone): the indices of each run."""
+    out: list[list[int]] = []
+    total = 0
+    for i, size in enumerate(sizes):
+        cost = size + ITEM_FRAMING
+        if not out or total + cost > budget:
+            out.append([])
+            total = 0
+        out[-1].append(i)
+        total += cost
+    return out
 
 
 def limit_of(cls: type[Message]) -> int:

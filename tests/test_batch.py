@@ -26,10 +26,11 @@ import zenoh
 
 from agent.brain import Brain
 from agent.endpoint import AgentEndpoint
-from agent.host import ITEM_FRAMING, AgentHost, pack_replies
+from agent.host import AgentHost, pack_replies
 from agent.settings import AgentConfig
 from protocol import codec, keys
 from protocol.acl import WORLD, write_deployment
+from protocol.codec import ITEM_FRAMING
 from protocol.errors import RemoteProtocolError
 from protocol.messages import (
     Ack,

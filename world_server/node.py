@@ -51,14 +51,10 @@ DEADLINES = Deadlines()
 FLOOR_S = 1.0  # a control query's shortest deadline, once the game's budget is spent
 QUERY_MARGIN_S = 5.0  # past a query's own timeout, how long Zenoh is given to end it
 WATCHDOG_POLL_S = 1.0  # how often the queries past that are looked for (and cancelled)
-#: what one Batch may carry (each item's framing counted generously): under the codec's
-#: limit of a Batch, so that a host decodes every batch the world sends
-BATCH_BUDGET = codec.MAX_MESSAGE_BYTES - codec.DEFAULT_LIMIT
-ITEM_FRAMING = 64 + keys.MAX_NAME_LENGTH
 
 
 def plan_queries(
-    requests: Mapping[str, bytes], batch: Mapping[str, str], budget: int = BATCH_BUDGET
+    requests: Mapping[str, bytes], batch: Mapping[str, str], budget: int = codec.BATCH_BUDGET
 ) -> list[tuple[str, tuple[str, ...]]]:
     """The queries for one phase's ``requests``: ``(lead, agents)`` for one Batch on
     ``lead``'s batch key, ``("", (agent,))`` for an agent's own control query.
@@ -67,24 +63,18 @@ def plan_queries(
     and the lead's own join named itself (an agent that names another's key only sends
     its own requests there), in groups of at least two whose requests fit ``budget``
     (docs/PROTOCOL.md §8.11); the requests' order is kept within each group."""
-    groups: dict[str, list[list[str]]] = {}
-    size: dict[str, int] = {}
     out: list[tuple[str, tuple[str, ...]]] = []
+    by_lead: dict[str, list[str]] = {}
     for agent, data in requests.items():
         lead = batch.get(agent, "")
-        cost = len(data) + ITEM_FRAMING
-        if not lead or batch.get(lead) != lead or cost > budget:
+        if not lead or batch.get(lead) != lead or len(data) + codec.ITEM_FRAMING > budget:
             out.append(("", (agent,)))
-            continue
-        chunks = groups.setdefault(lead, [[]])
-        if size.get(lead, 0) + cost > budget:
-            chunks.append([])
-            size[lead] = 0
-        chunks[-1].append(agent)
-        size[lead] = size.get(lead, 0) + cost
-    for lead, chunks in groups.items():
-        for chunk in chunks:
-            out.append((lead, tuple(chunk)) if len(chunk) > 1 else ("", (chunk[0],)))
+        else:
+            by_lead.setdefault(lead, []).append(agent)
+    for lead, agents in by_lead.items():
+        for run in codec.fit_batches([len(requests[a]) for a in agents], budget):
+            names = tuple(agents[i] for i in run)
+            out.append((lead, names) if len(names) > 1 else ("", names))
     return out
 
 
