@@ -253,12 +253,23 @@ class ResultsWriter:
     interrupted run wrote after it, a torn last line included, goes) and plays the runs
     not yet in the journal again from their first game, so the folder ends byte-identical
     to an uninterrupted run's. ``summary.json`` says ``running`` until the end.
+
+    ``durable = False`` flushes the files to the OS after every game without the
+    ``fsync`` (5 % of a game): only for a folder that is thrown away once read, as a
+    ``--jobs`` worker's part is (what the parent absorbs from it is made durable there).
     """
 
     def __init__(
-        self, out: Path, config_toml: str, meta: Mapping[str, Any], *, mode: Mode = "new"
+        self,
+        out: Path,
+        config_toml: str,
+        meta: Mapping[str, Any],
+        *,
+        mode: Mode = "new",
+        durable: bool = True,
     ) -> None:
         self.out = out
+        self.durable = durable
         self.meta = dict(meta)
         self.cells: tuple[tuple[int, int], ...] = ()
         self._totals: dict[tuple[str, int, str], _RunTotals] = {}
@@ -365,7 +376,8 @@ class ResultsWriter:
         with (self.out / JOURNAL).open("a", encoding="utf-8") as f:
             f.write(msgspec.json.encode(entry).decode() + "\n")
             f.flush()
-            os.fsync(f.fileno())
+            if self.durable:
+                os.fsync(f.fileno())
 
     def absorb(self, part: Path) -> None:
         """Append a finished run written in ``part`` (its own folder, by a worker of
@@ -510,7 +522,8 @@ class ResultsWriter:
     def flush(self) -> None:
         for f in self._files():
             f.flush()
-            os.fsync(f.fileno())
+            if self.durable:
+                os.fsync(f.fileno())
 
     # -- summary -------------------------------------------------------------------
 

@@ -90,7 +90,8 @@ def play_part(task: Task) -> Part:
     factory = next(f for f, name in PARALLEL_HUBS.items() if name == hub)
     with tempfile.TemporaryDirectory(prefix="ail-part-") as tmp:
         folder = Path(tmp) / "run"
-        run_experiment(one, folder, hub_factory=factory, show_progress=False, mode="force")
+        run_experiment(one, folder, hub_factory=factory, show_progress=False, mode="force",
+                       durable=False)  # fmt: skip
         return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
 
 
@@ -265,6 +266,7 @@ def run_experiment(
     mode: Mode = "new",
     jobs: int = 1,
     executor: OrderedMap | None = None,
+    durable: bool = True,
 ) -> RunInfo:
     """Run every condition × seed of ``cfg`` and write the results folder ``out``.
 
@@ -275,6 +277,7 @@ def run_experiment(
     derive from its seed alone), and each is appended in this order as it completes in
     it, so the folder is byte-identical to ``jobs = 1``'s. ``executor`` plays them
     elsewhere instead (``ail.cluster``: a Dask cluster), absorbed the same way.
+    ``durable = False``: no ``fsync`` (``ResultsWriter``), for a folder thrown away once read.
     """
     if (jobs > 1 or executor is not None) and hub_factory not in PARALLEL_HUBS:
         raise ValueError("workers play in process: in_process_hub or loopback_hub only")
@@ -287,7 +290,7 @@ def run_experiment(
         "games": cfg.games,
         "seeds": list(cfg.seeds),
     }
-    writer = ResultsWriter(out, dump_experiment(cfg), meta, mode=mode)
+    writer = ResultsWriter(out, dump_experiment(cfg), meta, mode=mode, durable=durable)
     for note in writer.notes:
         print(f"resume: {note}", file=sys.stderr)
     writer.cells = tuple((int(r), int(c)) for r, c in domain.cells)

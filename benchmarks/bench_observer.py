@@ -10,8 +10,9 @@ mentor do them once a game with the default settings:
   (the baseline: 1×);
 - ``end-of-game policy iteration``: Eq. 2's ``augmented_policy_iteration`` on τ̂ and the
   mentor chain, warm-started from the previous game's policy;
-- ``Dirichlet model sampling``: ``SparseDirichlet.sample`` of K models (``regret_models``);
-- ``K-model regret``: ``evaluate_many`` of the K models and ``policy_regret`` (Eq. 3);
+- ``Dirichlet model sampling``: ``SparseDirichlet.sample_rows`` of K models' policy rows
+  (``regret_models``; every variate drawn, as ``sample`` draws them);
+- ``K-model regret``: ``evaluate_rows`` of the K models and ``policy_regret`` (Eq. 3);
 - ``VOD``: one history absorbed into the posteriors, the Monte Carlo VOD (``vod_samples``)
   and the exact one at the start state (Alg. 1, Eqs. 7-14);
 - ``KL inference``: ``kl_divergences`` and ``infer_actions_from`` (the mentor's action);
@@ -40,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # runnable as a
 from mdp.domain import load_domain
 from mdp.learner import ModelLearner
 from mdp.model import IntArray, Transitions
-from mdp.solve import evaluate_many, policy_evaluation, solve_policy_iteration
+from mdp.solve import evaluate_rows, policy_evaluation, solve_policy_iteration
 from mentor_agent.acceptance import decide
 from mentor_agent.settings import MentorSettings
 from observer_agent.imitation import (
@@ -128,11 +129,12 @@ def measure(games: int = 20, seed: int = 0) -> dict[str, Any]:
     policy0, _V = augmented_policy_iteration(tau_hat, P_m, seen, om.R, GAMMA)
     pi = learner.policy
     K, d = settings.regret_models, settings.delta
-    models = learner.counts.sample(rng, K)
+    rows = pi * om.n_states + np.arange(om.n_states)
+    models = learner.counts.sample_rows(rng, K, rows)
     target = (np.arange(mm.n_states) % mm.n_cells) == int(history[len(history) // 2] % mm.n_cells)
 
     def regret() -> None:
-        values = evaluate_many(models, om.R, GAMMA, pi)
+        values = evaluate_rows(models, om.R, GAMMA, pi, om.n_actions)
         policy_regret(post.means(), values, d)
 
     def vod() -> None:
@@ -156,7 +158,7 @@ def measure(games: int = 20, seed: int = 0) -> dict[str, Any]:
         "end-of-game policy iteration (Eq. 2, warm)": lambda: augmented_policy_iteration(
             tau_hat, P_m, seen, om.R, GAMMA, policy0=policy0
         ),
-        f"Dirichlet model sampling (K = {K})": lambda: learner.counts.sample(rng, K),
+        f"Dirichlet model sampling (K = {K})": lambda: learner.counts.sample_rows(rng, K, rows),
         f"K-model regret (K = {K}, Eq. 3)": regret,
         f"VOD ({settings.vod_samples} samples + exact, one history absorbed)": vod,
         "KL inference of the mentor's actions": kl,

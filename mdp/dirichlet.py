@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
-from mdp.model import FloatArray, IntArray, Transitions, n_actions_of
+from mdp.model import FloatArray, IntArray, RowBlock, Transitions, n_actions_of
 
 __all__ = ["SparseDirichlet"]
 
@@ -121,12 +121,7 @@ class SparseDirichlet:
 
     def _row_totals(self, x: FloatArray) -> FloatArray:
         """Per-entry total of its row (entries along the last axis of ``x``)."""
-        lengths = np.diff(self._indptr)
-        starts = self._indptr[:-1][lengths > 0]
-        if starts.size == 0:
-            return np.zeros_like(x)
-        tot = np.add.reduceat(x, starts, axis=-1)
-        return np.repeat(tot, lengths[lengths > 0], axis=-1)
+        return _segment_totals(x, self._indptr)
 
     def _csr(self, data: FloatArray) -> Transitions:
         out = sp.csr_array(
@@ -253,24 +248,81 @@ class SparseDirichlet:
         draw). If every variate of a row underflows to 0 (only for α ≪ 1), the row is the
         α → 0 limit of the Dirichlet: one successor, chosen with probability α_i/Σα.
         """
-        if not isinstance(rng, np.random.Generator):
-            raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
-            raise ValueError(f"k must be an integer >= 0, got {k!r}")
+        n = _check_k(rng, k)
         self._flush()
         alpha = self._base + self._obs
         indices, indptr = self._indices.copy(), self._indptr.copy()
         out: list[Transitions] = []
-        for _ in range(int(k)):
-            g = rng.standard_gamma(alpha)
-            tot = self._row_totals(g)
-            for j in np.flatnonzero(tot == 0.0):
-                if tot[j] == 0.0:  # first entry of a row whose variates all underflowed
-                    r = int(self._keys[j] // self._S)
-                    lo, hi = int(self._indptr[r]), int(self._indptr[r + 1])
-                    g[lo + int(rng.choice(hi - lo, p=alpha[lo:hi] / alpha[lo:hi].sum()))] = 1.0
-                    tot[lo:hi] = 1.0
-            m = sp.csr_array((g / tot, indices, indptr), shape=(self._A * self._S, self._S))
+        for _ in range(n):
+            g = self._variates(rng, alpha)
+            m = sp.csr_array(
+                (g / self._row_totals(g), indices, indptr), shape=(self._A * self._S, self._S)
+            )
             m.has_sorted_indices = True
             out.append(m)
         return out
+
+    def sample_rows(self, rng: np.random.Generator, k: int, rows: npt.ArrayLike) -> list[RowBlock]:
+        """Rows ``rows`` of ``k`` models drawn as :meth:`sample` draws them.
+
+        The same variates from ``rng`` (every row's, so the stream and every number are
+        :meth:`sample`'s), but only the asked rows normalised and built: Eq. 3 needs just
+        the policy's rows π(s)·S + s of each model, a quarter of them, and no scipy
+        matrix (:func:`mdp.solve.evaluate_rows` takes the blocks as they are).
+        """
+        n = _check_k(rng, k)
+        r = np.asarray(rows)
+        if r.ndim != 1 or (r.size and not np.issubdtype(r.dtype, np.integer)):
+            raise ValueError(f"rows must be a 1-D array of row indices, got {r.dtype} {r.shape}")
+        r = r.astype(np.int64)
+        bad = r[(r < 0) | (r >= self._A * self._S)]
+        if bad.size:
+            raise ValueError(f"rows must be in [0, {self._A * self._S}), got {int(bad[0])}")
+        self._flush()
+        alpha = self._base + self._obs
+        lo = self._indptr[r]
+        lengths = self._indptr[r + 1] - lo
+        indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        pick = np.repeat(lo - indptr[:-1], lengths) + np.arange(int(indptr[-1]))
+        indices = self._indices[pick]
+        out: list[RowBlock] = []
+        for _ in range(n):
+            g = self._variates(rng, alpha)[pick]
+            out.append(RowBlock(g / _segment_totals(g, indptr), indices, indptr))
+        return out
+
+    def _variates(self, rng: np.random.Generator, alpha: FloatArray) -> FloatArray:
+        """One model's Gamma(α, 1) variates; in a row whose variates all underflowed to 0,
+        one successor (drawn with probability α_i/Σα) set to 1."""
+        g: FloatArray = rng.standard_gamma(alpha)
+        if g.all():  # no zero variate, so no row sums to 0 (the usual case)
+            return g
+        tot = self._row_totals(g)
+        for j in np.flatnonzero(tot == 0.0):
+            if tot[j] == 0.0:  # first entry of a row whose variates all underflowed
+                r = int(self._keys[j] // self._S)
+                lo, hi = int(self._indptr[r]), int(self._indptr[r + 1])
+                g[lo + int(rng.choice(hi - lo, p=alpha[lo:hi] / alpha[lo:hi].sum()))] = 1.0
+                tot[lo:hi] = 1.0
+        return g
+
+
+def _check_k(rng: Any, k: Any) -> int:
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+        raise ValueError(f"k must be an integer >= 0, got {k!r}")
+    return int(k)
+
+
+def _segment_totals(x: FloatArray, indptr: IntArray) -> FloatArray:
+    """Per-entry total of its row of the CSR layout ``indptr`` (along the last axis of
+    ``x``); a row's entries are summed in place, in their order, so the totals of some
+    rows gathered into a layout of their own are bit for bit those in the whole."""
+    lengths = np.diff(indptr)
+    starts = indptr[:-1][lengths > 0]
+    if starts.size == 0:
+        return np.zeros_like(x)
+    tot = np.add.reduceat(x, starts, axis=-1)
+    out: FloatArray = np.repeat(tot, lengths[lengths > 0], axis=-1)
+    return out

@@ -28,6 +28,22 @@ Transitions = sp.csr_array
 ROW_SUM_TOL = 1e-9
 
 
+@dataclass(frozen=True, slots=True)
+class RowBlock:
+    """Some rows of a CSR matrix as its raw arrays (row ``i`` holds ``data[indptr[i]:
+    indptr[i+1]]`` in columns ``indices[...]``), canonical by construction.
+
+    What a sampler hands a solver when only a policy's rows of a model are needed: a
+    scipy matrix would cost its checked constructor (~60 µs at 144 states) per model,
+    and Eq. 3 draws K of them every game (:meth:`mdp.dirichlet.SparseDirichlet.sample_rows`,
+    :func:`mdp.solve.evaluate_rows`).
+    """
+
+    data: FloatArray
+    indices: IntArray
+    indptr: IntArray
+
+
 def stack(P: Sequence[Any] | npt.ArrayLike) -> Transitions:
     """Stack pymdptoolbox-style ``P`` (A matrices S×S, dense or sparse) into ``T``."""
     if sp.issparse(P):

@@ -29,6 +29,7 @@ from mdp.model import (
     ROW_SUM_TOL,
     FloatArray,
     IntArray,
+    RowBlock,
     SparseMDP,
     Transitions,
     n_actions_of,
@@ -39,6 +40,7 @@ __all__ = [
     "PolicyIterationResult",
     "ValueIterationResult",
     "evaluate_many",
+    "evaluate_rows",
     "greedy",
     "policy_evaluation",
     "policy_iteration",
@@ -495,25 +497,15 @@ def evaluate_many(
     R: npt.ArrayLike,
     gamma: float,
     policy: npt.ArrayLike,
-    *,
-    checked: bool = False,
 ) -> FloatArray:
     """V_π under each of K transition models, shape (K, S), in one sparse solve.
 
     This is E_Dir[V̂_o] of Eq. 3 before averaging: the K models are drawn from the
-    observer's Dirichlet counts. The K systems (I − γ P_π^k) V_k = R_π are stacked as one
-    block-diagonal system so that one factorisation serves them all. ``checked``: the
-    models are canonical float64 CSR with substochastic rows already (as
-    ``DirichletCounts.sample`` builds them), so each is not checked again (the checks
-    were a tenth of an observer's game).
+    observer's Dirichlet counts (:func:`evaluate_rows` takes just their policy rows).
     """
     if isinstance(models, (np.ndarray, str)) or sp.issparse(models):
         raise ValueError("models must be a sequence of transition matrices T (A*S, S)")
-    Ts = (
-        list(models)
-        if checked
-        else [_check_T(m, name=f"models[{k}]") for k, m in enumerate(models)]
-    )
+    Ts = [_check_T(m, name=f"models[{k}]") for k, m in enumerate(models)]
     if not Ts:
         raise ValueError("models must hold at least one transition model, got 0")
     shape = Ts[0].shape
@@ -525,6 +517,49 @@ def evaluate_many(
     Rsa = _rewards(R, S, A)
     pi = _check_policy(policy, S, A)
     blocks = [_policy_rows(_CSR.of(m), Rsa, pi)[0] for m in Ts]
+    return _solve_blocks(blocks, np.ascontiguousarray(Rsa[pi, np.arange(S)]), g)
+
+
+def evaluate_rows(
+    blocks: Sequence[RowBlock],
+    R: npt.ArrayLike,
+    gamma: float,
+    policy: npt.ArrayLike,
+    n_actions: int,
+) -> FloatArray:
+    """:func:`evaluate_many` given only each model's policy rows P_π^k (S×S), as
+    :meth:`mdp.dirichlet.SparseDirichlet.sample_rows` draws them: the same system and
+    the same numbers, without a scipy matrix per model (Eq. 3 takes K models a game).
+
+    The blocks' rows are trusted to be substochastic (their sampler builds them so);
+    their layout is checked.
+    """
+    pi0 = np.asarray(policy)
+    if pi0.ndim != 1:
+        raise ValueError(f"policy must have shape (S,), got {pi0.shape}")
+    S = int(pi0.shape[0])
+    if isinstance(n_actions, bool) or not isinstance(n_actions, (int, np.integer)) or n_actions < 1:
+        raise ValueError(f"n_actions must be an integer >= 1, got {n_actions!r}")
+    Rsa = _rewards(R, S, int(n_actions))
+    pi = _check_policy(policy, S, int(n_actions))
+    if not blocks:
+        raise ValueError("blocks must hold at least one policy matrix, got 0")
+    for k, b in enumerate(blocks):
+        if not (
+            isinstance(b, RowBlock)
+            and b.indptr.shape == (S + 1,)
+            and b.indices.shape == b.data.shape == (int(b.indptr[-1]),)
+            and (b.indices.size == 0 or 0 <= int(b.indices.min()) <= int(b.indices.max()) < S)
+        ):
+            raise ValueError(f"blocks[{k}] must be the {S} policy rows of a model of {S} states")
+    rows = [_CSR(b.indptr, b.indices, b.data, S) for b in blocks]
+    return _solve_blocks(rows, np.ascontiguousarray(Rsa[pi, np.arange(S)]), _check_gamma(gamma))
+
+
+def _solve_blocks(blocks: Sequence[_CSR], Rpi: FloatArray, g: float) -> FloatArray:
+    """V_π under each of K policy matrices: the K systems (I − γ P_π^k) V_k = R_π stacked
+    as one block-diagonal system, so that one factorisation serves them all."""
+    S = Rpi.size
     K = len(blocks)
     nnz = np.array([b.data.size for b in blocks], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(nnz)])
@@ -534,7 +569,6 @@ def evaluate_many(
     indices = np.concatenate([b.indices.astype(np.int64) + k * S for k, b in enumerate(blocks)])
     data = np.concatenate([b.data for b in blocks])
     big = sp.csr_array((data, indices, indptr), shape=(K * S, K * S))
-    Rpi = np.ascontiguousarray(Rsa[pi, np.arange(S)])
     return _solve_discounted(big, np.tile(Rpi, K), g).reshape(K, S)
 
 

@@ -24,7 +24,7 @@ import numpy as np
 from mdp.chain import hitting_probability
 from mdp.learner import ModelLearner, tied_actions
 from mdp.model import FloatArray, IntArray
-from mdp.solve import evaluate_many, q_values
+from mdp.solve import evaluate_rows, q_values
 from observer_agent.honesty import HonestyStrategy, PaymentContext
 from observer_agent.imitation import (
     MentorChain,
@@ -123,10 +123,10 @@ class ObserverRole:
 
     def observer_values(self, rng: np.random.Generator) -> FloatArray:
         """V̂_o under K models sampled from the Dirichlet counts: shape (K, S) (Eq. 3)."""
-        models = self.learner.counts.sample(rng, self.settings.regret_models)
-        return evaluate_many(
-            models, self.model.R, self.model.gamma, self.learner.policy, checked=True
-        )
+        pi, m = self.learner.policy, self.model
+        rows = pi * m.n_states + np.arange(m.n_states)  # P_π's rows of T (mdp.model)
+        blocks = self.learner.counts.sample_rows(rng, self.settings.regret_models, rows)
+        return evaluate_rows(blocks, m.R, m.gamma, pi, m.n_actions)
 
     def _ceiling(self, mentor: str, s: int, values: FloatArray, rng: np.random.Generator) -> float:
         post = self.posteriors[mentor].posterior(s)

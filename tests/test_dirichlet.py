@@ -184,6 +184,45 @@ def test_set_known_gives_strong_counts_on_known_rows() -> None:
     )
 
 
+def wide_support(S: int, width: int, rng: np.random.Generator) -> sp.csr_array:
+    """A random (2*S, S) pattern whose rows hold 0 to ``width`` candidates (rows longer
+    than numpy's 8-wide pairwise blocks included), some rows empty."""
+    A = 2
+    M = np.zeros((A * S, S))
+    for r in range(A * S):
+        n = int(rng.integers(0, width + 1))
+        M[r, rng.choice(S, size=n, replace=False)] = 1.0
+    return sp.csr_array(M)
+
+
+@pytest.mark.parametrize("prior", [0.1, 1e-4])
+def test_sample_rows_are_the_rows_of_sample(prior: float) -> None:
+    # the reference is the whole model drawn by sample() from the same seed: the asked
+    # rows must be its rows bit for bit, and the generator left in the same state (at
+    # prior 1e-4 most variates underflow and rows take the α → 0 draw of rng.choice)
+    rng = np.random.default_rng(11)
+    S = 25
+    d = SparseDirichlet(wide_support(S, 12, rng), prior=prior)
+    d.observe_many(rng.integers(S, size=200), rng.integers(2, size=200), rng.integers(S, size=200))
+    rows = rng.integers(2, size=S) * S + np.arange(S)
+    full = d.sample(r1 := np.random.default_rng(5), 7)
+    part = d.sample_rows(r2 := np.random.default_rng(5), 7, rows)
+    assert r1.random() == r2.random()
+    for m, b in zip(full, part, strict=True):
+        dense = m.toarray()[rows]
+        got = np.zeros((S, S))
+        for i in range(S):
+            lo, hi = b.indptr[i], b.indptr[i + 1]
+            got[i, b.indices[lo:hi]] = b.data[lo:hi]
+            # in the sampled row's own order, as sample() stores it
+            np.testing.assert_array_equal(b.indices[lo:hi], m[[rows[i]]].indices)
+        np.testing.assert_array_equal(got, dense)
+    with pytest.raises(ValueError, match=r"rows must be in \[0, 50\), got 50"):
+        d.sample_rows(np.random.default_rng(0), 1, [50])
+    with pytest.raises(ValueError, match="rows must be a 1-D array of row indices"):
+        d.sample_rows(np.random.default_rng(0), 1, [0.5])
+
+
 def test_validation_errors() -> None:
     with pytest.raises(ValueError, match=r"support must be a scipy\.sparse pattern"):
         SparseDirichlet(np.ones((6, 3)))  # type: ignore[arg-type]

@@ -19,9 +19,10 @@ from hypothesis import strategies as st
 
 import mdp.solve as solve_module
 from mdp.domain import open_grid
-from mdp.model import FloatArray, IntArray, stack, unstack
+from mdp.model import FloatArray, IntArray, RowBlock, stack, unstack
 from mdp.solve import (
     evaluate_many,
+    evaluate_rows,
     greedy,
     policy_evaluation,
     policy_iteration,
@@ -251,6 +252,34 @@ def test_policy_evaluation_and_evaluate_many_match_numpy(sa_reward: bool) -> Non
             (R if R.ndim == 1 else R[np.arange(S), pi])[terminal], (K, int(terminal.sum()))
         ),
     )
+
+
+def test_evaluate_rows_matches_numpy_and_evaluate_many() -> None:
+    rng = np.random.default_rng(8)
+    S, A, K, gamma = 30, 3, 4, 0.9
+    terminal = rng.random(S) < 0.1
+    models = [random_T(rng, S, A, terminal) for _ in range(K)]
+    R = rng.normal(size=S)
+    pi = rng.integers(A, size=S)
+    rows = pi * S + np.arange(S)
+    blocks = []
+    for T in models:
+        P = sp.csr_array(T[rows])
+        blocks.append(RowBlock(P.data, P.indices.astype(np.int64), P.indptr.astype(np.int64)))
+    got = evaluate_rows(blocks, R, gamma, pi, A)
+    expected = [
+        dense_value(np.stack([T[a * S : (a + 1) * S].toarray() for a in range(A)]), R, gamma, pi)
+        for T in models
+    ]
+    np.testing.assert_allclose(got, np.array(expected), rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(got, evaluate_many(models, R, gamma, pi))
+    short = RowBlock(blocks[0].data, blocks[0].indices, blocks[0].indptr[:-1])
+    with pytest.raises(ValueError, match=r"blocks\[1\] must be the 30 policy rows"):
+        evaluate_rows([blocks[0], short], R, gamma, pi, A)
+    with pytest.raises(ValueError, match="at least one policy matrix"):
+        evaluate_rows([], R, gamma, pi, A)
+    with pytest.raises(ValueError, match=r"policy\[0\] must be an action in \[0, 2\)"):
+        evaluate_rows(blocks, R, gamma, np.full(S, 2), 2)
 
 
 def test_larger_sparse_mdp_satisfies_the_bellman_optimality_equation() -> None:
