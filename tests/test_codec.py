@@ -486,6 +486,30 @@ def test_sign_is_hmac_sha256_rfc4231_case_1() -> None:
         codec.sign(b"x", b"short")
 
 
+def test_sign_with_keys_longer_than_a_block_rfc4231_cases_6_and_7() -> None:
+    # codec.sign keys SHA-256 once per secret (RFC 2104's pads): a key over 64 bytes is
+    # hashed first; the references are RFC 4231's, and stdlib hmac on every length
+    key = b"\xaa" * 131
+    case6 = b"Test Using Larger Than Block-Size Key - Hash Key First"
+    assert codec.sign(case6, key).hex() == (
+        "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54"
+    )
+    case7 = (
+        b"This is a test using a larger than block-size key and a larger than block-size "
+        b"data. The key needs to be hashed before being used by the HMAC algorithm."
+    )
+    assert codec.sign(case7, key).hex() == (
+        "9b09ffa71b942fcb27635fbcd5b0e944bfdc63644f0713938a7f51535c3a35e2"
+    )
+    rng = np.random.default_rng(3)
+    for n in (16, 32, 63, 64, 65, 128):
+        secret = rng.bytes(n)
+        for m in (0, 1, 64, 151, 5000):
+            data = rng.bytes(m)
+            assert codec.sign(data, secret) == hmac.digest(secret, data, "sha256")
+            assert codec.sign(data, secret) == codec.sign(data, secret)  # the keyed state is copied
+
+
 def test_auth_covers_the_exact_body_bytes() -> None:
     msg = GameEndReply("r", 0, "obs", (Transfer("c", "obs", "men", 2.5),))
     wire = codec.encode(msg, secret=SECRET)
