@@ -22,21 +22,23 @@ from ail.session import run_experiment
 
 
 def measure(
-    name: str, games: int | None = None, seeds: tuple[int, ...] | None = None
+    name: str, games: int | None = None, seeds: tuple[int, ...] | None = None, jobs: int = 1
 ) -> dict[str, Any]:
-    """Play experiment ``name`` in process (optionally fewer games or seeds): its runs
-    (condition × seed), games, wall seconds, seconds per game and games per second."""
+    """Play experiment ``name`` in process (optionally fewer games or seeds; ``jobs`` worker
+    processes, as ``ail sim --jobs``): its runs (condition × seed), games, wall seconds,
+    seconds per game and games per second."""
     cfg = load_experiment(name).with_overrides(seeds=seeds, games=games)
     runs = len(cfg.conditions) * len(cfg.seeds)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        run_experiment(cfg, Path(tmp), show_progress=False)
+        run_experiment(cfg, Path(tmp), show_progress=False, jobs=jobs)
         dt = time.perf_counter() - t0
     n = runs * cfg.games
     return {
         "experiment": name,
         "domain": cfg.domain,
         "runs": runs,
+        "jobs": jobs,
         "games": n,
         "seconds": dt,
         "s_per_game": dt / n,

@@ -24,7 +24,7 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Literal, TypedDict
+from typing import Any, Final, Literal, TypedDict
 
 import numpy as np
 import scipy
@@ -222,6 +222,10 @@ def plain_evaluation_s(domain: str, gamma: float = 0.95) -> float:
     return bench_observer.timed(lambda: policy_evaluation(m.T, m.R, gamma, pi))
 
 
+FIG2B_JOBS_SEEDS: Final = (1, 2, 3, 4, 5)  # 3,000 games: the size issue 14.3's target is for
+FIG2B_JOBS_TARGET_S: Final = 15.0
+
+
 def section_sim(short: bool) -> tuple[list[Row], Any]:
     """(c) games per second of ``ail sim`` per shipped experiment (one seed, few games),
     and (full form) the full fig2b's wall time."""
@@ -253,6 +257,21 @@ def section_sim(short: bool) -> tuple[list[Row], Any]:
                 f"the full fig2b ({r['runs']} runs, {r['games']:,} games), wall time",
                 r["seconds"],
                 note=f"{r['games_per_s']:.0f} games/s, one core",
+                readme=True,
+            )
+        )
+        r = bench_experiments.measure("fig2b", seeds=FIG2B_JOBS_SEEDS, jobs=2)
+        raw.append(r)
+        rows.append(
+            row(
+                "sim",
+                f"fig2b with `--jobs 2`, {len(FIG2B_JOBS_SEEDS)} seeds ({r['runs']} runs, "
+                f"{r['games']:,} games), wall time; absolute by definition (issue 14.3)",
+                r["seconds"],
+                absolute=True,
+                target=FIG2B_JOBS_TARGET_S,
+                better="lower",
+                note=f"{r['games_per_s']:.0f} games/s on 2 worker processes",
                 readme=True,
             )
         )
