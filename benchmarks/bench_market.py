@@ -6,7 +6,9 @@ loopback); each measurement starts one host process of N mentors, seats all N th
 their joins (a ready signal, not a sleep), welcomes them and starts a game, then times:
 
 - ``round``: one negotiation round, ``ZenohHub.propose`` of one offer to every mentor and
-  their signed Replies (N control queries in flight at once), against ``raw_get``;
+  their signed Replies (one ``Batch`` query, or without sharing N control queries in
+  flight at once), against raw gets to an echo process timed in alternating blocks with
+  the rounds (:func:`interleaved`);
 - ``steps/s``: lockstep steps with every mentor active (each acts every step: publish
   the states, collect N signed Actions), as steps per second;
 - the host's resident memory (VmRSS) after the steps, and per hosted agent the growth
@@ -32,21 +34,30 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Final
 
 import msgspec
+import numpy as np
+import zenoh
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # runnable as a script
 
 from agent.brain import Brain
 from agent.settings import AgentConfig
 from benchmarks.bench_step import OTHER_STATE, fig2b_mentor, measure_floors
-from benchmarks.bench_zenoh_rtt import START_TIMEOUT_S, stop, summarize
+from benchmarks.bench_zenoh_rtt import (
+    START_TIMEOUT_S,
+    start_echo,
+    stop,
+    summarize,
+    time_get_samples,
+)
 from mdp.domain import load_domain
+from protocol import keys
 from protocol.messages import GameStart, Kind, Offer, Proposals, StepRequest
-from protocol.zconfig import free_tcp_endpoint, open_session, zenoh_config
+from protocol.zconfig import free_tcp_endpoint, open_session, wait_for_tokens, zenoh_config
 from world_server.node import WorldNode, ZenohHub
 from world_server.wire import Deadlines
 
@@ -54,6 +65,7 @@ SIZES: Final = (1, 4, 16, 64)
 ROUND_TARGET: Final = 3.0  # a 16-mentor round within 3x one raw get (issue 10)
 STEPS_TARGET: Final = 100.0  # 64 active mentors at >= 100 steps/s on 2 cores (issue 10)
 PREFIX: Final = "m"
+BLOCKS: Final = 3  # alternating blocks of raw gets and rounds (interleaved)
 
 
 def rss_kb(pid: int) -> int:
@@ -134,8 +146,8 @@ def measure_size(
             if hub.stats.missing_replies or hub.stats.bad_replies:
                 raise RuntimeError(f"the host did not answer its Welcomes ({hub.stats})")
             if brain == "trivial":
-                samples = []
-                for t in range(warmup + rounds):
+
+                def one_round(t: int) -> int:
                     offers = {n: Proposals(rid, 0, (Offer(f"c{t}-{n}", 0, "observer", n,
                                                           OTHER_STATE, OTHER_STATE % domain.n_cells,
                                                           s0, 0.1, t),))
@@ -145,9 +157,9 @@ def measure_size(
                     dt = time.perf_counter_ns() - t1
                     if sum(len(r) for r in replies.values()) != count:
                         raise RuntimeError(f"round {t}: {len(replies)} of {count} replied")
-                    if t >= warmup:
-                        samples.append(dt)
-                out["round"] = summarize(samples)
+                    return dt
+
+                out.update(interleaved(session, endpoint, one_round, rounds, warmup))
             msgs = [StepRequest(rid, 0, t, states, tuple(names)) for t in range(warmup + steps)]
             for msg in msgs[:warmup]:
                 hub.step(msg)
@@ -169,6 +181,52 @@ def measure_size(
     return out
 
 
+def interleaved(
+    session: zenoh.Session,
+    endpoint: str,
+    one_round: Callable[[int], int],
+    rounds: int,
+    warmup: int,
+    blocks: int = BLOCKS,
+) -> dict[str, Any]:
+    """Rounds against raw gets in alternating blocks, in the same minute: this machine's
+    speed drifts by tens of percent between minutes, so a get timed before every size
+    would flatter or sink a ratio at random. An echo process joins the world's session
+    (its own key space); each block times ``rounds // blocks`` gets and as many rounds;
+    the ratio is the median of the blocks' ratios (as ``bench_step``'s)."""
+    echo_run = f"bench-echo-{os.getpid()}-{time.monotonic_ns()}"
+    echo = start_echo(echo_run, endpoint)
+    try:
+        try:
+            wait_for_tokens(session, keys.alive_role(echo_run, "bench"), 1, START_TIMEOUT_S)
+        except TimeoutError as err:
+            raise RuntimeError(f"echo not ready (exit code {echo.poll()})") from err
+        for t in range(warmup):
+            one_round(t)
+        per = max(1, rounds // blocks)
+        gets: list[int] = []
+        samples: list[int] = []
+        ratios: list[float] = []
+        t = warmup
+        for _ in range(blocks):
+            got = time_get_samples(session, echo_run, per, warmup=20)
+            mine = []
+            for _ in range(per):
+                mine.append(one_round(t))
+                t += 1
+            ratios.append(float(np.median(mine)) / float(np.median(got)))
+            gets += got
+            samples += mine
+        return {
+            "round": summarize(samples),
+            "raw_get": summarize(gets),
+            "round_ratio": float(np.median(ratios)),
+            "round_ratios": ratios,
+        }
+    finally:
+        stop(echo)
+
+
 def measure(sizes: Sequence[int], steps: int, rounds: int) -> dict[str, Any]:
     """The floors, then every size with trivial brains, the largest again with per-agent
     subscribers, and every size with real brains."""
@@ -183,21 +241,32 @@ def measure(sizes: Sequence[int], steps: int, rounds: int) -> dict[str, Any]:
 
 def _row(r: dict[str, Any], get: float) -> str:
     rnd = r.get("round")
-    cells = (f"{rnd['median_us']:>9.0f} {rnd['median_us'] / get:>9.2f}" if rnd
-             else f"{'-':>9} {'-':>9}")  # fmt: skip
+    own_get = r["raw_get"]["median_us"] if "raw_get" in r else get
+    cells = (f"{rnd['median_us']:>9.0f} {own_get:>8.0f} {round_ratio(r, get):>9.2f}" if rnd
+             else f"{'-':>9} {'-':>8} {'-':>9}")  # fmt: skip
     subs = "shared" if r["shared_states"] else "per agent"  # states and control queries
     rate, step, rss = r["steps_per_s"], r["step_us"], r["rss_kb"] / 1024
     return (f"{r['brain']:>7} {r['agents']:>7} {subs:>10} {cells} {rate:>8.0f} {step:>8.0f} "
             f"{rss:>8.1f} {r['join_s']:>7.2f}")  # fmt: skip
 
 
+def round_ratio(r: dict[str, Any], get: float) -> float:
+    """A size's round / raw get: the interleaved blocks' median ratio (older results: the
+    round against the run's one get measurement ``get``)."""
+    if "round_ratio" in r:
+        return float(r["round_ratio"])
+    return float(r["round"]["median_us"]) / get
+
+
 def render(data: dict[str, Any]) -> str:
     get = data["floors"]["raw_get"]["median_us"]
     pubsub = data["floors"]["raw_pubsub"]["median_us"]
-    heads = ("brains", "mentors", "sharing", "round µs", "/raw get", "steps/s", "step µs",
-             "RSS MiB", "join s")  # fmt: skip
-    widths = (7, 7, 10, 9, 9, 8, 8, 8, 7)
+    heads = ("brains", "mentors", "sharing", "round µs", "get µs", "/raw get", "steps/s",
+             "step µs", "RSS MiB", "join s")  # fmt: skip
+    widths = (7, 7, 10, 9, 8, 9, 8, 8, 8, 7)
     lines = [f"raw get round trip (same run): median {get:.1f} µs; raw pub/sub {pubsub:.1f} µs",
+             "a round's ratio: the median over blocks of its rounds against raw gets timed "
+             "just before them (get µs)",
              "", " ".join(h.rjust(w) for h, w in zip(heads, widths, strict=True))]  # fmt: skip
     lines += [_row(r, get) for r in data["sizes"]]
     lines.append("")
@@ -217,7 +286,7 @@ def render(data: dict[str, Any]) -> str:
                          f"{one['rss_kb'] / 1024:.1f} MiB")  # fmt: skip
         for r in shared:
             if r["agents"] == 16 and "round" in r:
-                ratio = r["round"]["median_us"] / get
+                ratio = round_ratio(r, get)
                 ok = "within" if ratio <= ROUND_TARGET else "ABOVE"
                 lines.append(f"16-mentor round / raw get = {ratio:.2f} ({brain} brains): {ok} "
                              f"the {ROUND_TARGET:g}x target")  # fmt: skip

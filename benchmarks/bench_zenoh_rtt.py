@@ -176,6 +176,11 @@ def echoes(
 
 def time_get(session: zenoh.Session, run: str, n: int, warmup: int) -> dict[str, float]:
     """``n`` gets to echo 0's queryable."""
+    return summarize(time_get_samples(session, run, n, warmup))
+
+
+def time_get_samples(session: zenoh.Session, run: str, n: int, warmup: int) -> list[int]:
+    """Each of ``n`` gets to echo 0's queryable, in ns (after ``warmup`` untimed ones)."""
     payload, samples = bench_payload(), []
     with session.declare_querier(
         keys.bench(run, f"{ECHO}0"), target=zenoh.QueryTarget.ALL,
@@ -189,7 +194,7 @@ def time_get(session: zenoh.Session, run: str, n: int, warmup: int) -> dict[str,
                 raise RuntimeError(f"get {i}: expected one ok reply, got {len(replies)}")
             if i >= warmup:
                 samples.append(dt)
-    return summarize(samples)
+    return samples
 
 
 def time_pubsub(

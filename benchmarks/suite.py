@@ -335,8 +335,11 @@ def section_market(short: bool) -> tuple[list[Row], Any]:
 
     sizes, steps, rounds = ((1, 4), 100, 50) if short else (bench_market.SIZES, 500, 300)
     data = bench_market.measure(sizes, steps, rounds)
-    get = data["floors"]["raw_get"]["median_us"] * 1e-6
     pubsub = data["floors"]["raw_pubsub"]["median_us"] * 1e-6
+    blocks = bench_market.BLOCKS
+    interleaved_note = (f"ratio: the median of {blocks} blocks' ratios, each {rounds // blocks} "
+                        f"rounds against {rounds // blocks} raw gets timed just before; times: "
+                        "medians over all blocks")  # fmt: skip
     rows: list[Row] = []
     shared = [r for r in data["sizes"] if r["shared_states"]]
     for r in shared:
@@ -344,18 +347,20 @@ def section_market(short: bool) -> tuple[list[Row], Any]:
             n = r["agents"]
             rows.append(row(
                 "market", f"negotiation round to {n} hosted mentor(s) (trivial brains) / "
-                "raw get round trip", r["round"]["median_us"] * 1e-6, baseline=get,
+                "raw get round trip", r["round"]["median_us"] * 1e-6,
+                baseline=r["raw_get"]["median_us"] * 1e-6, ratio=r["round_ratio"],
                 baseline_what="raw get round trip", better="lower",
                 target=bench_market.ROUND_TARGET if n == 16 else None,
-                note=f"median of {rounds} rounds",
+                note=interleaved_note,
             ))  # fmt: skip
     for r in data["sizes"]:
         if not r["shared_states"] and "round" in r:  # what N one-agent processes would cost
             rows.append(row(
                 "market", f"negotiation round to {r['agents']} hosted mentor(s), one query "
                 "each (no Batch, PROTOCOL §8.11) / raw get round trip",
-                r["round"]["median_us"] * 1e-6, baseline=get, baseline_what="raw get round trip",
-                better="lower", note=f"median of {rounds} rounds",
+                r["round"]["median_us"] * 1e-6, baseline=r["raw_get"]["median_us"] * 1e-6,
+                ratio=r["round_ratio"], baseline_what="raw get round trip",
+                better="lower", note=interleaved_note,
             ))  # fmt: skip
     for r in shared:
         n, brain = r["agents"], r["brain"]
