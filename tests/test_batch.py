@@ -114,6 +114,15 @@ def refuser(cfg: AgentConfig) -> Brain:
     return Refuser(cfg.name)
 
 
+class SlowRefuser(Refuser):
+    """A Refuser that takes 0.3 s to answer: another process's queryable on its key sees
+    the world's query well before its answer is back."""
+
+    def answer_offers(self, msg: Proposals) -> tuple[OfferReply, ...]:
+        time.sleep(0.3)
+        return super().answer_offers(msg)
+
+
 class FakeQuery:
     def __init__(self, data: bytes) -> None:
         self.payload = SimpleNamespace(to_bytes=lambda: data)
@@ -242,6 +251,34 @@ def test_a_round_to_a_host_is_one_query_with_every_signed_answer(batch: bool) ->
 
 
 @pytest.mark.timeout(60)
+@pytest.mark.parametrize("batch", [True, False], ids=["batched", "one-query-each"])
+def test_a_query_held_by_another_process_on_the_key_does_not_hold_the_world(batch: bool) -> None:
+    """Peer mode: a process that also serves the key of m2's requests and never finishes
+    a query. Once every agent of a query has its authentic answer the world stops
+    waiting (the query is cancelled), instead of waiting for its 10 s deadline."""
+    key = keys.batch(RUN, "m1") if batch else keys.agent_control(RUN, "m2")
+    held: list[zenoh.Query] = []
+    with world_and_host(batch=batch) as (hub, host):
+        host.nodes[1].endpoint.brain = SlowRefuser("m2")
+        holder = host.session.declare_queryable(key, held.append)
+        try:
+            deadline = time.monotonic() + 10.0
+            while not held and time.monotonic() < deadline:  # until it is routed
+                list(hub.session.get(key, payload=b"", timeout=0.2))
+            assert held, "the holding queryable was never reached"
+            before = len(held)
+            t0 = time.monotonic()
+            got = hub.propose(proposals())
+            took = time.monotonic() - t0
+            assert len(held) > before, "the world's query did not reach the holder first"
+            assert sorted(got) == sorted(NAMES)
+            assert took < 5.0, f"the world waited {took:.1f} s for a query already answered"
+        finally:
+            held.clear()
+            holder.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks a hint
+
+
+@pytest.mark.timeout(60)
 def test_another_agent_cannot_serve_a_hosts_batch_key(tmp_path: Path) -> None:
     """Secure mode: the host h serves m1 and m2; m3 (its own login) declares a queryable
     on m1's batch key; the world's query on it reaches the host's and never m3's."""
@@ -295,7 +332,10 @@ def test_a_batch_reply_item_for_a_stranger_is_dropped_and_counted() -> None:
         to_bytes=lambda: b"Timeout")))  # fmt: skip
     replies = [reply(keys.batch(RUN, "m1"), good), reply(keys.batch(RUN, "m9"), good),
                reply(keys.batch(RUN, "m1"), b"junk"), timeout]  # fmt: skip
-    got = ZenohHub._collect_batch(hub, replies, "m1", ("m2", "m3"))  # type: ignore[arg-type]
+    got: dict[str, list[Any]] = {}
+    inbox = SimpleNamespace(add=lambda agent, payload: got.setdefault(agent, []).append(payload))
+    for r in replies:  # each as it arrives, into the phase's inbox
+        ZenohHub._batch_reply(hub, r, "m1", ("m2", "m3"), inbox)  # type: ignore[arg-type]
     assert got["m2"][0] == b"m2-reply"
     assert [r.code for r in got["m2"][1:]] == ["transport"]  # Zenoh's timeout, for each
     assert [r.code for r in got["m3"]] == ["transport"]  # type: ignore[union-attr]

@@ -44,7 +44,7 @@ from protocol.messages import (
     WorldEvent,
 )
 from protocol.zconfig import query_payload
-from world_server.wire import Deadlines, HubStats, RefusedError, Reply, Seating, WireHub
+from world_server.wire import Deadlines, HubStats, Inbox, RefusedError, Seating, WireHub
 
 log = logging.getLogger("ail.world")
 DEADLINES = Deadlines()
@@ -226,37 +226,37 @@ class ZenohHub(WireHub):
 
     # -- control queries -----------------------------------------------------------
 
-    def _collect(self, replies: Any, only: str | None = None) -> dict[str, Reply]:
-        """Every reply of one query, by the agent whose control key it came on."""
-        out: dict[str, Reply] = {}
-        for r in replies:
-            ok = r.ok  # each access builds a new wrapper: read it once
-            if ok is None:
-                err = r.err
-                if only is not None and err is not None:  # a query to one agent: its refusal
-                    out.setdefault(only, []).append(codec.decode_error(err.payload.to_bytes()))
-                continue
-            agent = self._control_of.get(str(ok.key_expr))
-            if agent is None or (only is not None and agent != only):
-                self.stats.count("foreign_reply_key")
-                continue
-            out.setdefault(agent, []).append(ok.payload.to_bytes())
-        return out
+    def _control_reply(self, r: Any, agent: str, inbox: Inbox[Any]) -> None:
+        """One reply to a query to ``agent`` alone, into ``inbox``: its refusal, or a
+        payload that came on its control key (one on another key is dropped, counted)."""
+        ok = r.ok  # each access builds a new wrapper: read it once
+        if ok is None:
+            if (err := r.err) is not None:
+                inbox.add(agent, codec.decode_error(err.payload.to_bytes()))
+            return
+        if self._control_of.get(str(ok.key_expr)) != agent:
+            self.stats.count("foreign_reply_key")
+            return
+        inbox.add(agent, ok.payload.to_bytes())
 
-    def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
+    def _ask(self, requests: Mapping[str, bytes], inbox: Inbox[Any]) -> None:
         # every query is under way before the first answer is awaited; ALL: were another
         # process serving the key too (peer mode), the agent's own answer still comes.
         # Each query's replies come through a FIFO channel (a callback costs ~70-100 µs a
-        # query more, docs/BENCHMARKS.md); the wait for it ends when Zenoh ends it, when
-        # every agent it is for is gone (presence cancels it), or, whatever Zenoh does,
-        # QUERY_MARGIN_S past its timeout (the watchdog cancels it)
+        # query more, docs/BENCHMARKS.md), each checked as it comes; the wait for a query
+        # ends once every agent it is for has its authentic answer (then it is cancelled:
+        # in peer mode another process on the key may never finish it), when Zenoh ends
+        # it, when every agent it is for is gone (presence cancels it), or, whatever
+        # Zenoh does, QUERY_MARGIN_S past its timeout (the watchdog cancels it)
         queries = plan_queries(requests, dict(self.seating.batch))  # a copy: joins change it
         timeout = self._timeout()
         deadline = time.monotonic() + timeout + QUERY_MARGIN_S
         inflight: list[tuple[zenoh.CancellationToken, frozenset[str]]] = []
         handles: list[Any] = []
+        tokens: list[zenoh.CancellationToken] = []
         for lead, agents in queries:
             tok, members = zenoh.CancellationToken(), frozenset(agents)
+            tokens.append(tok)
             with self._lock:
                 gone = members <= self._absent
                 if not gone:
@@ -280,13 +280,17 @@ class ZenohHub(WireHub):
             except zenoh.ZError:  # cancelled already: its agents went meanwhile
                 handles.append(())
         watch = self._watchdog.watch(deadline, [tok for tok, _ in inflight])
-        got: list[list[Any]] = []
         try:
-            for (_lead, agents), handle in zip(queries, handles, strict=True):
-                got.append([])
+            for (lead, agents), handle, tok in zip(queries, handles, tokens, strict=True):
                 try:
                     for reply in handle:
-                        got[-1].append(reply)
+                        if lead:
+                            self._batch_reply(reply, lead, agents, inbox)
+                        else:
+                            self._control_reply(reply, agents[0], inbox)
+                        if inbox.answered(agents):  # no need to wait for the query's end
+                            tok.cancel()  # type: ignore[no-untyped-call]  # stub lacks a hint
+                            break
                 except zenoh.ZError:  # cancelled: its agents are gone, or past its deadline
                     pass
                 if time.monotonic() >= deadline:  # ended by the watchdog
@@ -297,44 +301,32 @@ class ZenohHub(WireHub):
             self._watchdog.unwatch(watch)
             with self._lock:
                 self._inflight = [q for q in self._inflight if q not in inflight]
-        out: dict[str, Reply] = {}
-        for (lead, agents), r in zip(queries, got, strict=True):
-            if lead:
-                out.update(self._collect_batch(r, lead, agents))
-            else:
-                out[agents[0]] = self._collect(r, only=agents[0]).get(agents[0], [])
-        return {a: out[a] for a in requests}
 
-    def _collect_batch(self, replies: Any, lead: str, agents: tuple[str, ...]) -> dict[str, Reply]:
-        """Every answer of one Batch, by agent: each item as if it had come on its agent's
+    def _batch_reply(self, r: Any, lead: str, agents: tuple[str, ...], inbox: Inbox[Any]) -> None:
+        """One reply to a Batch, into ``inbox``: each item as if it had come on its agent's
         own control key (an error reply of the whole query, as for each of them); an item
         for an agent not asked, or a reply on another key, is dropped and counted."""
-        out: dict[str, Reply] = {a: [] for a in agents}
-        key = keys.batch(self.run, lead)
-        for r in replies:
-            ok = r.ok
-            if ok is None:
-                err = r.err
-                if err is not None:
-                    why = codec.decode_error(err.payload.to_bytes())
-                    for got in out.values():
-                        got.append(why)
+        ok = r.ok
+        if ok is None:
+            if (err := r.err) is not None:
+                why = codec.decode_error(err.payload.to_bytes())
+                for agent in agents:
+                    inbox.add(agent, why)
+            return
+        if str(ok.key_expr) != keys.batch(self.run, lead):
+            self.stats.count("foreign_reply_key")
+            return
+        try:
+            msg = codec.decode(ok.payload.to_bytes(), BatchReply)
+        except ProtocolError:
+            self.stats.bad_replies += 1
+            self.stats.count("bad_BatchReply")
+            return
+        for item in msg.items:
+            if item.agent not in agents:
+                self.stats.count("foreign_batch_item")
                 continue
-            if str(ok.key_expr) != key:
-                self.stats.count("foreign_reply_key")
-                continue
-            try:
-                msg = codec.decode(ok.payload.to_bytes(), BatchReply)
-            except ProtocolError:
-                self.stats.bad_replies += 1
-                self.stats.count("bad_BatchReply")
-                continue
-            for item in msg.items:
-                if item.agent not in out:
-                    self.stats.count("foreign_batch_item")
-                    continue
-                out[item.agent].append(codec.decode_error(item.data) if item.error else item.data)
-        return out
+            inbox.add(item.agent, codec.decode_error(item.data) if item.error else item.data)
 
     # -- the game's budget (Deadlines.game) -------------------------------------------
 

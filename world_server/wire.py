@@ -21,7 +21,7 @@ import os
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TypeVar
+from typing import Any, Generic, TypeVar
 
 from agent.endpoint import AgentEndpoint
 from protocol import codec, keys
@@ -91,12 +91,6 @@ class Deadlines:
     join: float = 120.0
 
 
-Reply = list[bytes | codec.ErrorReply]
-"""Every answer that came on one agent's control key to one query, in arrival order:
-payloads and error replies (in peer mode another process may answer on the key too:
-the first answer that is the agent's own, authenticated, wins)."""
-
-
 class Seating:
     """Who may sit where: the run's seats, who holds each, and their secrets.
 
@@ -158,6 +152,54 @@ class RefusedError(RemoteProtocolError):
     """A well-formed request that is not allowed (error code ``refused``)."""
 
 
+class Inbox(Generic[M]):
+    """One phase's answers, checked as each arrives: a transport hands every payload to
+    :meth:`add` from its receiving loop, so that checking the first answers overlaps the
+    wait for the rest (and for the end of a query).
+
+    Per agent the first payload that is an authentic ``expected`` answer to its own
+    request wins (in peer mode another process may answer on the key too); each one
+    before it is dropped and counted, one after it is not looked at, and an agent that
+    sent nothing is counted missing by :meth:`result`. So once every agent of a query has
+    its answer (:meth:`answered`), a transport need not wait for the query's end.
+    """
+
+    def __init__(
+        self, hub: WireHub, expected: type[M], about: Mapping[str, Message], *, signed: bool
+    ) -> None:
+        self._hub, self._expected, self._about, self._signed = hub, expected, about, signed
+        self._heard: set[str] = set()
+        self._got: dict[str, M] = {}
+
+    def add(self, agent: str, reply: bytes | codec.ErrorReply) -> None:
+        """One payload (or error reply) that came on ``agent``'s key for this phase."""
+        about = self._about.get(agent)
+        if about is None or agent in self._got:
+            return
+        self._heard.add(agent)
+        stats = self._hub.stats
+        if isinstance(reply, codec.ErrorReply):
+            stats.bad_replies += 1
+            stats.count(f"error_{reply.code}")
+            return
+        msg = self._hub._check(agent, reply, self._expected, signed=self._signed, about=about)
+        if msg is not None:
+            self._got[agent] = msg
+
+    def answered(self, agents: Sequence[str]) -> bool:
+        """Every one of ``agents`` has its authentic answer: nothing later can change it."""
+        return all(agent in self._got for agent in agents)
+
+    def result(self) -> dict[str, M | None]:
+        """Every asked agent's answer (None where none was valid), in the order asked."""
+        stats = self._hub.stats
+        for agent, about in self._about.items():
+            if agent not in self._heard:
+                stats.missing_replies += 1
+                stats.count(f"missing_{type(about).__name__}")
+        return {agent: self._got.get(agent) for agent in self._about}
+
+
 class WireHub:
     """The game loop's hub for agents reached by bytes; subclasses move the bytes.
 
@@ -211,24 +253,41 @@ class WireHub:
             back = sorted(a for a in self._unwelcomed if a in self.seating.secrets)
         if not back or not self._welcomes:
             return
-        replies = self._ask({a: codec.encode(self._welcomes[a]) for a in back})
-        for agent, reply in replies.items():
-            if self._decode(agent, reply, Ack, signed=False, about=self._welcomes[agent]):
+        acks = self._ask_for({a: self._welcomes[a] for a in back}, Ack, signed=False)
+        for agent, ack in acks.items():
+            if ack is not None:
                 with self._seat_lock:
                     self._unwelcomed.discard(agent)
                     self.departures.append(Departure(agent, self.run_id, next_game, "rejoined"))
 
     # -- what a transport provides ---------------------------------------------------
 
-    def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
-        """One control query to each named agent, concurrently; their answers."""
+    def _ask(self, requests: Mapping[str, bytes], inbox: Inbox[Any]) -> None:
+        """One control query to each named agent, concurrently; every payload that comes
+        back handed to ``inbox`` as it arrives."""
         raise NotImplementedError
 
-    def _ask_all(self, data: bytes) -> dict[str, Reply]:
-        """The same control query to every agent in the run (not one lost and not yet
-        welcomed back); their answers."""
+    def _ask_for(
+        self, msgs: Mapping[str, Message], expected: type[M], *, signed: bool
+    ) -> dict[str, M | None]:
+        """Each agent's answer to its request in ``msgs`` (one encoding per distinct
+        message), None where none was a valid ``expected``."""
+        encoded: dict[int, bytes] = {}
+        requests: dict[str, bytes] = {}
+        for agent, msg in msgs.items():
+            if id(msg) not in encoded:
+                encoded[id(msg)] = codec.encode(msg)
+            requests[agent] = encoded[id(msg)]
+        inbox = Inbox(self, expected, msgs, signed=signed)
+        self._ask(requests, inbox)
+        return inbox.result()
+
+    def _ask_all(self, msg: Message, expected: type[M], *, signed: bool) -> dict[str, M | None]:
+        """The same request to every agent in the run (not one lost and not yet welcomed
+        back); their answers."""
         away = self._absentees()
-        return self._ask(dict.fromkeys([a for a in self.agents if a not in away], data))
+        asked = dict.fromkeys([a for a in self.agents if a not in away], msg)
+        return self._ask_for(asked, expected, signed=signed)
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
         """Publish the states; collect each active agent's action (via :meth:`action_of`)."""
@@ -241,25 +300,6 @@ class WireHub:
 
     def _secret(self, msg: object) -> bytes | None:
         return self.seating.secrets.get(getattr(msg, "agent", ""))
-
-    def _decode(
-        self, agent: str, replies: Reply, expected: type[M], *, signed: bool, about: Message
-    ) -> M | None:
-        """``agent``'s answer to ``about``: the first of ``replies`` that is one, else None
-        (every other one dropped and counted)."""
-        if not replies:
-            self.stats.missing_replies += 1
-            self.stats.count(f"missing_{type(about).__name__}")
-            return None
-        for reply in replies:
-            if isinstance(reply, codec.ErrorReply):
-                self.stats.bad_replies += 1
-                self.stats.count(f"error_{reply.code}")
-                continue
-            msg = self._check(agent, reply, expected, signed=signed, about=about)
-            if msg is not None:
-                return msg
-        return None
 
     def _check(
         self, agent: str, reply: bytes, expected: type[M], *, signed: bool, about: Message
@@ -300,13 +340,9 @@ class WireHub:
             return None
         return a.action
 
-    def _offers(self, replies: Mapping[str, Reply], about: Message) -> dict[str, tuple[Offer, ...]]:
-        out = {}
-        for agent, reply in replies.items():
-            got = self._decode(agent, reply, Offers, signed=True, about=about)
-            if got is not None:
-                out[agent] = got.offers
-        return out
+    @staticmethod
+    def _offers(answers: Mapping[str, Offers | None]) -> dict[str, tuple[Offer, ...]]:
+        return {agent: got.offers for agent, got in answers.items() if got is not None}
 
     # -- AgentHub --------------------------------------------------------------------
 
@@ -324,9 +360,9 @@ class WireHub:
                     self.departures.append(Departure(agent, run.run_id, -1, "lost"))
             self._unwelcomed = missing
         self._announce(run)
-        replies = self._ask({a: codec.encode(msgs[a]) for a in seated})
-        for agent, reply in replies.items():
-            ok = self._decode(agent, reply, Ack, signed=False, about=msgs[agent]) is not None
+        acks = self._ask_for({a: msgs[a] for a in seated}, Ack, signed=False)
+        for agent, ack in acks.items():
+            ok = ack is not None
             with self._seat_lock:
                 if not ok:  # seated, but not playing: as good as lost
                     self._unwelcomed.add(agent)
@@ -345,23 +381,14 @@ class WireHub:
         with self._seat_lock:
             self.game = msg.game
         self._announce(msg)
-        return self._offers(self._ask_all(codec.encode(msg)), msg)
+        return self._offers(self._ask_all(msg, Offers, signed=True))
 
     def propose(self, msgs: Mapping[str, Proposals]) -> dict[str, tuple[OfferReply, ...]]:
-        replies = self._ask({m: codec.encode(p) for m, p in msgs.items()})
-        out = {}
-        for mentor, reply in replies.items():
-            got = self._decode(mentor, reply, Replies, signed=True, about=msgs[mentor])
-            if got is not None:
-                out[mentor] = got.replies
-        return out
+        got = self._ask_for(msgs, Replies, signed=True)
+        return {mentor: r.replies for mentor, r in got.items() if r is not None}
 
     def answer(self, msgs: Mapping[str, Answers]) -> dict[str, tuple[Offer, ...]]:
-        replies = self._ask({o: codec.encode(a) for o, a in msgs.items()})
-        out = {}
-        for observer, reply in replies.items():
-            out.update(self._offers({observer: reply}, msgs[observer]))
-        return out
+        return self._offers(self._ask_for(msgs, Offers, signed=True))
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         actions = self._step(codec.encode(msg), msg)
@@ -371,16 +398,11 @@ class WireHub:
 
     def game_end(self, msg: GameEnd) -> dict[str, GameEndReply]:
         self._announce(msg)
-        out = {}
-        for agent, reply in self._ask_all(codec.encode(msg)).items():
-            got = self._decode(agent, reply, GameEndReply, signed=True, about=msg)
-            if got is not None:
-                out[agent] = got
-        return out
+        got = self._ask_all(msg, GameEndReply, signed=True)
+        return {agent: r for agent, r in got.items() if r is not None}
 
     def settlement(self, msg: Settlement) -> None:
-        for agent, reply in self._ask_all(codec.encode(msg)).items():
-            self._decode(agent, reply, Ack, signed=False, about=msg)
+        self._ask_all(msg, Ack, signed=False)
 
     def monitor(self, msg: WorldEvent) -> None:
         self._announce(msg)
@@ -394,10 +416,8 @@ class WireHub:
     def shutdown(self) -> dict[str, bool]:
         """Tell every agent the run is over; who acknowledged."""
         msg = Shutdown()  # to every seat: a process back but not yet welcomed ends too
-        acks = self._ask(dict.fromkeys(self.agents, codec.encode(msg)))
-        return {
-            a: self._decode(a, r, Ack, signed=False, about=msg) is not None for a, r in acks.items()
-        }
+        acks = self._ask_for(dict.fromkeys(self.agents, msg), Ack, signed=False)
+        return {a: ack is not None for a, ack in acks.items()}
 
 
 class LoopbackHub(WireHub):
@@ -412,14 +432,12 @@ class LoopbackHub(WireHub):
         for name, ep in self.endpoints.items():
             ep.joined(seating.join(name, ep.join_request()))
 
-    def _ask(self, requests: Mapping[str, bytes]) -> dict[str, Reply]:
-        out: dict[str, Reply] = {}
+    def _ask(self, requests: Mapping[str, bytes], inbox: Inbox[Any]) -> None:
         for agent, data in requests.items():
             try:
-                out[agent] = [self.endpoints[agent].control(data)]
+                inbox.add(agent, self.endpoints[agent].control(data))
             except ProtocolError as err:
-                out[agent] = [codec.decode_error(codec.encode_error(err))]
-        return out
+                inbox.add(agent, codec.decode_error(codec.encode_error(err)))
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
         out = {}
