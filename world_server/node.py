@@ -8,11 +8,11 @@ control: a state is never dropped), actions collected from
 ``agent/*/act`` by a subscriber until every active agent has answered or the step's
 deadline passes. An agent host's agents (those whose joins named one batch key, §8.11)
 get one query for all of them on that key instead of one each: the same bytes, the same
-checks of each answer, one Zenoh query's cost. Replies come through FIFO channels; a
-query whose agents are all gone is cancelled (``zenoh.CancellationToken``), and one that
-Zenoh has not ended past its deadline too. :class:`WorldNode` owns the session side
-of the world process: the join queryables, the liveliness token and the record of who
-joined and who left.
+checks of each answer, one Zenoh query's cost. Replies come through FIFO channels and are
+checked as they come; a query is cancelled (``zenoh.CancellationToken``) once every agent
+it is for has answered, or is gone, and when Zenoh has not ended it past its deadline.
+:class:`WorldNode` owns the session side of the world process: the join queryables, the
+liveliness token and the record of who joined and who left.
 """
 
 from __future__ import annotations
@@ -252,17 +252,15 @@ class ZenohHub(WireHub):
         timeout = self._timeout()
         deadline = time.monotonic() + timeout + QUERY_MARGIN_S
         inflight: list[tuple[zenoh.CancellationToken, frozenset[str]]] = []
-        handles: list[Any] = []
-        tokens: list[zenoh.CancellationToken] = []
+        handles: list[tuple[zenoh.CancellationToken, Any]] = []  # per query: token, replies
         for lead, agents in queries:
             tok, members = zenoh.CancellationToken(), frozenset(agents)
-            tokens.append(tok)
             with self._lock:
                 gone = members <= self._absent
                 if not gone:
                     self._inflight.append((tok, members))
             if gone:  # nobody to ask: no replies (its answers are missing)
-                handles.append(())
+                handles.append((tok, ()))
                 continue
             inflight.append((tok, members))
             if lead:
@@ -272,16 +270,16 @@ class ZenohHub(WireHub):
             else:
                 selector, data = self._control_keys[agents[0]], requests[agents[0]]
             try:
-                handles.append(self.session.get(
+                handles.append((tok, self.session.get(
                     selector, payload=data, target=zenoh.QueryTarget.ALL,
                     consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout,
                     cancellation_token=tok,
-                ))  # fmt: skip
+                )))  # fmt: skip
             except zenoh.ZError:  # cancelled already: its agents went meanwhile
-                handles.append(())
+                handles.append((tok, ()))
         watch = self._watchdog.watch(deadline, [tok for tok, _ in inflight])
         try:
-            for (lead, agents), handle, tok in zip(queries, handles, tokens, strict=True):
+            for (lead, agents), (tok, handle) in zip(queries, handles, strict=True):
                 try:
                     for reply in handle:
                         if lead:
