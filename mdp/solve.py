@@ -78,6 +78,9 @@ _MAX_SWEEPS = 5000
 #   Below _HUGE states the per-call overheads of an improvement make 12 slower than 25
 #   (14% at 1,024 states, even at 10,000).
 # - P_π gathered from a padded T (_Padded), in place where few actions changed.
+# - A policy that held through an improvement is swept as far as the handover needs (at
+#   the worst-case rate γ a sweep) before the next: at 1,024 states the warm start's last
+#   ten improvements changed nothing and each cost some eight sweeps (12 instead of 22).
 _LARGE = 1_000
 _HANDOVER_LARGE = 1e-14
 _HUGE = 20_000
@@ -115,7 +118,18 @@ def _check_T(T: Any, name: str = "T") -> Transitions:
             raise ValueError(f"{name} must hold finite probabilities")
         if (out.data < 0).any():
             raise ValueError(f"{name} must hold non-negative probabilities")
-        sums = np.asarray(out.sum(axis=1)).ravel()
+        # row sums by the CSR kernel against ones (scipy's sum(axis=1) costs ~0.1 ms in
+        # overhead, a fortieth of a 1,024-state solve)
+        sums = np.zeros(out.shape[0])
+        _sparsetools.csr_matvec(
+            out.shape[0],
+            out.shape[1],
+            out.indptr,
+            out.indices,
+            out.data,
+            np.ones(out.shape[1]),
+            sums,
+        )
         r = int(np.argmax(sums))
         if sums[r] > 1.0 + ROW_SUM_TOL:
             S = out.shape[1]
@@ -353,18 +367,28 @@ class _Backups:
 
     def sweeps(self, P: _CSR, Rpi: FloatArray, V: FloatArray, n: int) -> FloatArray:
         """``n`` partial-evaluation sweeps from V (two buffers, no allocation; the
-        kernel called directly, a sweep costs little more than its nonzeros)."""
+        kernel called directly, a sweep costs little more than its nonzeros). Fused, two
+        sweeps a loop pass with the kernel's arguments unpacked once: at 1,024 states a
+        sweep's own Python and numpy calls were a third of its kernel's time."""
         a, b = np.array(V), np.empty_like(V)
-        kernel, args, gamma = _sparsetools.csr_matvec, P.kernel_args(), self.gamma
+        kernel, gamma = _sparsetools.csr_matvec, self.gamma
+        rows, cols, indptr, indices, data = P.kernel_args()
+        if self.fused:
+            for _ in range(n >> 1):
+                b[...] = Rpi
+                kernel(rows, cols, indptr, indices, data, a, b)
+                a[...] = Rpi
+                kernel(rows, cols, indptr, indices, data, b, a)
+            if n & 1:
+                b[...] = Rpi
+                kernel(rows, cols, indptr, indices, data, a, b)
+                return b
+            return a
         for _ in range(n):
-            if self.fused:
-                np.copyto(b, Rpi)
-                kernel(*args, a, b)
-            else:
-                b.fill(0.0)
-                kernel(*args, a, b)
-                b *= gamma
-                b += Rpi
+            b.fill(0.0)
+            kernel(rows, cols, indptr, indices, data, a, b)
+            b *= gamma
+            b += Rpi
             a, b = b, a
         return a
 
@@ -621,10 +645,16 @@ def _warm_start(
                 err = 2.0 * gamma * resid / (1.0 - gamma) + _tie_tol(gamma, scale)
                 pi = np.where(Q[pi0, s] >= Vn - err, pi0, pi)
             return pi, Vn, n_imp, n_sweeps
+        n = sweeps
+        if B.fused and prev is not None and np.array_equal(pi, prev):
+            # the policy held through an improvement: sweep it as far as the handover
+            # needs at the worst-case contraction, γ a sweep (the large-MDP path)
+            need = np.ceil(np.log(handover * scale / resid) / np.log(gamma))
+            n = int(max(1.0, min(max(float(sweeps), need), float(_MAX_SWEEPS - n_sweeps))))
         P, Rpi = B.policy(pi) if prev is None else B.repolicy(P, Rpi, prev, pi)
         prev = pi
-        V = B.sweeps(P, Rpi, Vn, sweeps)
-        n_sweeps += sweeps
+        V = B.sweeps(P, Rpi, Vn, n)
+        n_sweeps += n
 
 
 def run_policy_iteration(

@@ -381,6 +381,28 @@ def test_gridworld_above_the_threshold_polishes_like_the_lu() -> None:
     assert np.abs(Q.max(axis=0) - res.V).max() <= 1e-12
 
 
+def test_a_policy_that_holds_is_swept_to_the_handover_in_one_go() -> None:
+    # 1,200 states, two actions with the same random successor row; action 0 pays 1, action
+    # 1 nothing: the greedy policy at V = max R is already optimal (all 0), V = 1/(1 − γ).
+    # Improvement 1 picks it, 25 sweeps follow; improvement 2 finds it unchanged, so the
+    # sweeps run as far as the handover needs at rate γ; improvement 3 meets the handover.
+    # With a fixed 25 sweeps an improvement the warm start would take 1 + ⌈log_γ(handover ×
+    # scale / residual) / 25⌉ improvements (12 here).
+    S, gamma = 1_200, 0.9
+    rng = np.random.default_rng(7)
+    succ = rng.integers(S, size=S)
+    row = sp.csr_array((np.ones(S), (np.arange(S), succ)), shape=(S, S))
+    T = sp.csr_array(sp.vstack([row, row]))
+    R = np.zeros((S, 2))
+    R[:, 0] = 1.0
+    assert S >= solve_module._LARGE
+    res = run_policy_iteration(T, R, gamma)
+    np.testing.assert_array_equal(res.policy, np.zeros(S, dtype=np.int64))
+    np.testing.assert_allclose(res.V, 1.0 / (1.0 - gamma), rtol=1e-14)
+    assert res.n_mpi_improvements == 3
+    assert res.n_improvements == 1
+
+
 def test_polish_declines_when_gamma_is_close_to_one() -> None:
     # at γ = 0.999 the sweeps to the fixed point would number ~10⁴: the policy found is
     # evaluated by the LU instead, bit for bit what policy_evaluation returns for it
