@@ -46,6 +46,7 @@ BrainFactory = Callable[[AgentConfig], Brain]
 """Builds the brain for the settings a Welcome carries (``agent.brain.build_agent``)."""
 
 _CONTROL = (Welcome, GameStart, Proposals, Answers, GameEnd, Settlement, Shutdown)
+_IN_GAME = GameStart | Proposals | Answers | GameEnd | Settlement  # of one run and game
 
 
 @dataclass
@@ -125,7 +126,7 @@ class AgentEndpoint:
         if isinstance(msg, Shutdown):
             self.shut_down = True
             return codec.encode(Ack(self.name, "bye"))
-        assert isinstance(msg, GameStart | Proposals | Answers | GameEnd | Settlement)
+        assert isinstance(msg, _IN_GAME)
         brain = self._current(msg.run_id)
         if isinstance(msg, GameStart):
             if msg.game <= self.game:

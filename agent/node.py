@@ -202,7 +202,8 @@ class AgentNode:
         """One control request: ``(True, reply)``, or ``(False, error reply)`` for a bad
         one (the bytes a ``reply_err`` carries). Its caller ends the agent, after the
         reply is sent, if it was the Shutdown (:meth:`done`)."""
-        self.seated.wait(JOIN_QUERY_S)  # a request right behind our Joined: read it first
+        if not self.seated.is_set():  # a request right behind our Joined: read it first
+            self.seated.wait(JOIN_QUERY_S)
         try:
             with self.lock:
                 return True, self.endpoint.control(data)

@@ -264,17 +264,21 @@ def _body_decoder(expected: tuple[type[Message], ...]) -> msgspec.msgpack.Decode
     return msgspec.msgpack.Decoder(union, dec_hook=_dec_hook)
 
 
-_SELF_CHECK: Final[Mapping[type[Message], msgspec.msgpack.Decoder[Any]]] = {
-    cls: _body_decoder((cls,)) for cls in MESSAGE_TYPES.values()
+_WRITERS: Final[Mapping[type[Message], tuple[msgspec.msgpack.Decoder[Any], int]]] = {
+    cls: (_body_decoder((cls,)), limit_of(cls)) for cls in MESSAGE_TYPES.values()
 }
-"""Each message type's own decoder, by class: what :func:`encode` checks its bytes with."""
+"""Each message type's own decoder and size limit, by class: what :func:`encode` checks
+its bytes with (one lookup a message)."""
 
 
 @functools.lru_cache(maxsize=128)
-def _reader(expected: tuple[type[Message], ...]) -> tuple[int, msgspec.msgpack.Decoder[Any]]:
-    """What decoding one of ``expected`` needs, once per set of types: the size cap
-    before parsing, and the body's decoder."""
-    return max(limit_of(t) for t in expected), _body_decoder(expected)
+def _reader(
+    expected: type[Message] | tuple[type[Message], ...],
+) -> tuple[tuple[type[Message], ...], int, msgspec.msgpack.Decoder[Any]]:
+    """What decoding one of ``expected`` needs, once per type or set of types: the types,
+    the size cap before parsing, and the body's decoder."""
+    types = expected if isinstance(expected, tuple) else (expected,)
+    return types, max(limit_of(t) for t in types), _body_decoder(types)
 
 
 # ------------------------------------------------------------------ authentication
@@ -298,7 +302,9 @@ def _keyed(secret: bytes) -> tuple[Any, Any]:
     """The SHA-256 states after the inner and the outer padded key of HMAC (RFC 2104 §2),
     once per secret: an HMAC is then two copies, two updates and two digests, 0.9 µs a
     message against 2.1 µs for ``hmac.digest`` (which keys OpenSSL afresh every call),
-    and the world and an agent host sign or verify one per request, reply and action."""
+    and the world and an agent host sign or verify one per request, reply and action.
+    The secret is checked on a miss (a bad one raises, and is not cached)."""
+    _check_secret(secret)
     key = hashlib.sha256(secret).digest() if len(secret) > _SHA256_BLOCK else secret
     key = key.ljust(_SHA256_BLOCK, b"\0")
     return hashlib.sha256(key.translate(_IPAD)), hashlib.sha256(key.translate(_OPAD))
@@ -307,7 +313,11 @@ def _keyed(secret: bytes) -> tuple[Any, Any]:
 def sign(data: bytes, secret: bytes) -> bytes:
     """HMAC-SHA256 of ``data`` under ``secret`` (32 bytes; what ``hmac.digest(secret, data,
     "sha256")`` gives)."""
-    inner, outer = _keyed(_check_secret(secret))
+    try:
+        inner, outer = _keyed(secret)
+    except TypeError:  # unhashable, so no secret: say so
+        _check_secret(secret)
+        raise
     i = inner.copy()
     i.update(data)
     o = outer.copy()
@@ -333,9 +343,10 @@ def encode(msg: Message, *, secret: bytes | None = None) -> bytes:
     to reject it.
     """
     cls = type(msg)
-    check = _SELF_CHECK.get(cls)  # exactly one of the protocol's message types
-    if check is None:
+    writer = _WRITERS.get(cls)  # exactly one of the protocol's message types
+    if writer is None:
         raise LocalProtocolError("not a protocol message", field="t", got=cls.__name__)
+    check, limit = writer
     body = _ENCODER.encode(msg)
     try:  # what a peer would refuse, refused here: our bug, named before it is sent
         check.decode(body)
@@ -347,7 +358,7 @@ def encode(msg: Message, *, secret: bytes | None = None) -> bytes:
         raise LocalProtocolError(f"cannot encode {cls.__name__}: {err}", field="b") from None
     auth = None if secret is None else sign(body, secret)
     data = _ENCODER.encode(_Envelope(PROTOCOL_VERSION, msgspec.Raw(body), auth))
-    if len(data) > (limit := limit_of(cls)):
+    if len(data) > limit:
         raise LocalProtocolError(
             f"{cls.__name__} too large", expected=f"at most {limit} bytes", got=len(data)
         )
@@ -415,10 +426,9 @@ def decode(
     raises :class:`RemoteProtocolError` naming the field (``v``, ``auth``, ``b.type``,
     ``b.offers[0].price``), what was expected and what arrived.
     """
-    types = expected if isinstance(expected, tuple) else (expected,)
-    if not isinstance(data, bytes | bytearray | memoryview):
+    if type(data) is not bytes and not isinstance(data, bytes | bytearray | memoryview):
         raise LocalProtocolError("decode takes bytes", expected="bytes", got=type(data).__name__)
-    cap, body = _reader(types)
+    types, cap, body = _reader(expected)
     if len(data) > cap:
         raise RemoteProtocolError("message too large", expected=f"at most {cap} bytes",
                                   got=len(data))  # fmt: skip
@@ -442,10 +452,9 @@ def decode(
         raise bad from None
     except (ProtocolError, InvalidValueError) as err:  # a hook's own complaint
         raise RemoteProtocolError(f"bad message: {err}"[:MAX_ERROR_TEXT], field="b") from None
-    if len(data) > limit_of(type(msg)):
+    if len(types) > 1 and len(data) > (limit := limit_of(type(msg))):  # one type: its cap
         raise RemoteProtocolError(f"{type(msg).__name__} too large",
-                                  expected=f"at most {limit_of(type(msg))} bytes",
-                                  got=len(data))  # fmt: skip
+                                  expected=f"at most {limit} bytes", got=len(data))  # fmt: skip
     if secret is not None:
         _check_auth(msg, env.auth, bytes(env.b), secret)
     return msg

@@ -335,7 +335,7 @@ def test_a_batch_reply_item_for_a_stranger_is_dropped_and_counted() -> None:
     got: dict[str, list[Any]] = {}
     inbox = SimpleNamespace(add=lambda agent, payload: got.setdefault(agent, []).append(payload))
     for r in replies:  # each as it arrives, into the phase's inbox
-        ZenohHub._batch_reply(hub, r, "m1", ("m2", "m3"), inbox)  # type: ignore[arg-type]
+        ZenohHub._batch_reply(hub, r, keys.batch(RUN, "m1"), ("m2", "m3"), inbox)  # type: ignore[arg-type]
     assert got["m2"][0] == b"m2-reply"
     assert [r.code for r in got["m2"][1:]] == ["transport"]  # Zenoh's timeout, for each
     assert [r.code for r in got["m3"]] == ["transport"]  # type: ignore[union-attr]

@@ -72,7 +72,11 @@ def plan_queries(
         else:
             by_lead.setdefault(lead, []).append(agent)
     for lead, agents in by_lead.items():
-        for run in codec.fit_batches([len(requests[a]) for a in agents], budget):
+        sizes = [len(requests[a]) for a in agents]
+        if sum(sizes) + len(sizes) * codec.ITEM_FRAMING <= budget:  # the usual case: one
+            out.append((lead, tuple(agents)) if len(agents) > 1 else ("", (agents[0],)))
+            continue
+        for run in codec.fit_batches(sizes, budget):
             names = tuple(agents[i] for i in run)
             out.append((lead, names) if len(names) > 1 else ("", names))
     return out
@@ -147,6 +151,7 @@ class ZenohHub(WireHub):
         self._control_keys = {a: keys.agent_control(run, a) for a in self.agents}
         self._control_of = {k: a for a, k in self._control_keys.items()}
         self._act_of = {keys.act(run, a): a for a in self.agents}
+        self._batch_keys: dict[str, str] = {}  # lead -> its batch key, as first used
         self._states = session.declare_publisher(
             keys.states(run),
             congestion_control=zenoh.CongestionControl.BLOCK,
@@ -266,7 +271,7 @@ class ZenohHub(WireHub):
             if lead:
                 items = tuple(BatchItem(a, requests[a]) for a in agents)
                 self.stats.count("batch_queries")
-                selector, data = keys.batch(self.run, lead), codec.encode(Batch(items))
+                selector, data = self._batch_key(lead), codec.encode(Batch(items))
             else:
                 selector, data = self._control_keys[agents[0]], requests[agents[0]]
             try:
@@ -283,7 +288,7 @@ class ZenohHub(WireHub):
                 try:
                     for reply in handle:
                         if lead:
-                            self._batch_reply(reply, lead, agents, inbox)
+                            self._batch_reply(reply, self._batch_key(lead), agents, inbox)
                         else:
                             self._control_reply(reply, agents[0], inbox)
                         if inbox.answered(agents):  # no need to wait for the query's end
@@ -300,7 +305,13 @@ class ZenohHub(WireHub):
             with self._lock:
                 self._inflight = [q for q in self._inflight if q not in inflight]
 
-    def _batch_reply(self, r: Any, lead: str, agents: tuple[str, ...], inbox: Inbox[Any]) -> None:
+    def _batch_key(self, lead: str) -> str:
+        key = self._batch_keys.get(lead)
+        if key is None:
+            key = self._batch_keys[lead] = keys.batch(self.run, lead)
+        return key
+
+    def _batch_reply(self, r: Any, key: str, agents: tuple[str, ...], inbox: Inbox[Any]) -> None:
         """One reply to a Batch, into ``inbox``: each item as if it had come on its agent's
         own control key (an error reply of the whole query, as for each of them); an item
         for an agent not asked, or a reply on another key, is dropped and counted."""
@@ -311,7 +322,7 @@ class ZenohHub(WireHub):
                 for agent in agents:
                     inbox.add(agent, why)
             return
-        if str(ok.key_expr) != keys.batch(self.run, lead):
+        if str(ok.key_expr) != key:
             self.stats.count("foreign_reply_key")
             return
         try:

@@ -21,7 +21,7 @@ import os
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Generic, TypeVar
+from typing import Any, Final, Generic, TypeVar
 
 from agent.endpoint import AgentEndpoint
 from protocol import codec, keys
@@ -53,6 +53,7 @@ from world_server.ports import Departure, RunStoppedError
 
 M = TypeVar("M", bound=Message)
 SECRET_BYTES = 32
+_NO_FIELD: Final = object()  # a message type without the field (``WireHub._check``)
 
 
 @dataclass
@@ -298,25 +299,26 @@ class WireHub:
 
     # -- checking answers --------------------------------------------------------------
 
-    def _secret(self, msg: object) -> bytes | None:
-        return self.seating.secrets.get(getattr(msg, "agent", ""))
-
     def _check(
         self, agent: str, reply: bytes, expected: type[M], *, signed: bool, about: Message
     ) -> M | None:
-        """One payload as ``agent``'s answer to ``about``, or None (dropped and counted)."""
+        """One payload as ``agent``'s answer to ``about``, or None (dropped and counted).
+        Signed, it must verify under the secret of ``agent`` (whose key it came on) and
+        name that agent: an answer in another's name fails one or the other."""
         try:
-            msg = codec.decode(reply, expected, secret=self._secret if signed else None)
-            if getattr(msg, "agent", agent) != agent:
-                raise RemoteProtocolError(
-                    "an answer in another agent's name", field="b.agent",
-                    expected=agent, got=getattr(msg, "agent", None),
-                )  # fmt: skip
+            secret = None
+            if signed and (secret := self.seating.secrets.get(agent)) is None:
+                raise RemoteProtocolError("unknown signer", field="auth",
+                                          expected="an answer from a seated agent")  # fmt: skip
+            msg = codec.decode(reply, expected, secret=secret)
+            if (signer := getattr(msg, "agent", agent)) != agent:
+                raise RemoteProtocolError("an answer in another agent's name", field="b.agent",
+                                          expected=agent, got=signer)  # fmt: skip
             for name in ("run_id", "game"):
-                if hasattr(msg, name) and getattr(msg, name) != getattr(about, name):
+                got = getattr(msg, name, _NO_FIELD)
+                if got is not _NO_FIELD and got != (want := getattr(about, name)):
                     raise RemoteProtocolError(f"an answer for another {name}", field=f"b.{name}",
-                                              expected=str(getattr(about, name)),
-                                              got=getattr(msg, name))  # fmt: skip
+                                              expected=str(want), got=got)  # fmt: skip
         except ProtocolError:
             self.stats.bad_replies += 1
             self.stats.count(f"bad_{expected.__name__}")
