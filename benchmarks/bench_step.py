@@ -32,12 +32,14 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Final, Literal
 
 import msgspec
 import numpy as np
+import zenoh
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # runnable as a script
 
@@ -84,23 +86,68 @@ def fig2b_mentor() -> tuple[ExperimentConfig, AgentConfig]:
     return cfg, mentor
 
 
-def serve_trivial(run: str, name: str, connect: str) -> None:
-    """An AgentNode with :class:`TrivialBrain` until Shutdown or the world's death."""
+class TimedAgentNode(AgentNode):
+    """An AgentNode that times each StepRequest it answers (``bench_legs``): when its
+    subscriber's callback began, when the Action's publication began and ended
+    (``time.monotonic_ns``, one clock for every process of the machine)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.times: list[tuple[int, int, int]] = []
+        self._began = 0
+
+    def open(self, *, states: bool = True) -> None:
+        super().open(states=states)
+        self._act = TimedPublisher(self._act, self._record)  # type: ignore[assignment]
+
+    def _record(self, t0: int, t1: int) -> None:
+        self.times.append((self._began, t0, t1))
+
+    def _on_states(self, sample: zenoh.Sample) -> None:
+        self._began = time.monotonic_ns()
+        super()._on_states(sample)
+
+
+class TimedPublisher:
+    """A publisher whose ``put`` hands its start and end (``time.monotonic_ns``) to
+    ``record``."""
+
+    def __init__(self, inner: zenoh.Publisher, record: Callable[[int, int], None]) -> None:
+        self._inner, self._record = inner, record
+
+    def put(self, data: bytes) -> None:
+        t0 = time.monotonic_ns()
+        self._inner.put(data)
+        self._record(t0, time.monotonic_ns())
+
+    def undeclare(self) -> None:
+        self._inner.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
+
+
+def serve_trivial(run: str, name: str, connect: str, stamps: str | None = None) -> None:
+    """An AgentNode with :class:`TrivialBrain` until Shutdown or the world's death; with
+    ``stamps``, a :class:`TimedAgentNode` that writes its times there at the end."""
     endpoint = AgentEndpoint(name, Kind.MENTOR, lambda cfg: TrivialBrain(name))
     with open_session(zenoh_config(connect=[connect])) as session:
-        node = AgentNode(session, run, endpoint)
+        node = (AgentNode if stamps is None else TimedAgentNode)(session, run, endpoint)
         node.install_signal_handlers()
         node.serve(join_timeout=START_TIMEOUT_S)
+    if isinstance(node, TimedAgentNode) and stamps is not None:
+        Path(stamps).write_text(json.dumps(node.times))
 
 
-def start_agent(name: str, run: str, endpoint: str) -> subprocess.Popen[bytes]:
-    """A real ``ail mentor`` for :data:`MENTOR`, else a trivial agent (this file)."""
+def start_agent(
+    name: str, run: str, endpoint: str, stamps: str | None = None
+) -> subprocess.Popen[bytes]:
+    """A real ``ail mentor`` for :data:`MENTOR`, else a trivial agent (this file; timed
+    into the file ``stamps`` if given)."""
     if name == MENTOR:
         cmd = [sys.executable, "-m", "ail.cli", "mentor", "--run", run, "--name", MENTOR,
                "--connect", endpoint]  # fmt: skip
     else:
         cmd = [sys.executable, os.path.abspath(__file__), "--serve-trivial", run,
                "--name", name, "--connect", endpoint]  # fmt: skip
+        cmd += ["--stamps", stamps] if stamps is not None else []
     return subprocess.Popen(cmd, stdin=subprocess.PIPE)
 
 
@@ -117,6 +164,51 @@ def measure_step(
     signed Replies back (the world's control exchange, a get round trip)."""
     if n < 1 or warmup < 0:
         raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
+    samples: list[int] = []
+    with seated(agent, on_start=on_start) as (hub, game, n_cells):
+        s0 = game.states[agent]
+        if exchange == "propose":
+            offers = [
+                Proposals(game.run_id, 0, (Offer(f"c{t}", 0, "observer", agent, OTHER_STATE,
+                                                 OTHER_STATE % n_cells, s0, 0.1, t),))
+                for t in range(warmup + n)
+            ]  # fmt: skip
+            for t, proposals in enumerate(offers):
+                t0 = time.perf_counter_ns()
+                replies = hub.propose({agent: proposals})
+                dt = time.perf_counter_ns() - t0
+                if len(replies.get(agent, ())) != 1:
+                    raise RuntimeError(f"round {t}: no reply ({hub.stats})")
+                if t >= warmup:
+                    samples.append(dt)
+            return summarize(samples)
+        for t, msg in enumerate(steps(game, agent, warmup + n)):
+            t0 = time.perf_counter_ns()
+            got = hub.step(msg)
+            dt = time.perf_counter_ns() - t0
+            if len(got) != 1:
+                raise RuntimeError(f"step {t}: no action ({hub.stats})")
+            if t >= warmup:
+                samples.append(dt)
+    return summarize(samples)
+
+
+def steps(game: GameStart, agent: str, n: int) -> list[StepRequest]:
+    """``n`` steps of ``game`` with ``agent`` active in each."""
+    return [StepRequest(game.run_id, game.game, t, dict(game.states), (agent,)) for t in range(n)]
+
+
+@contextmanager
+def seated(
+    agent: str,
+    *,
+    on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
+    hub_type: type[ZenohHub] = ZenohHub,
+    stamps: str | None = None,
+) -> Iterator[tuple[ZenohHub, GameStart, int]]:
+    """A world (this process) with ``agent``'s process joined, welcomed to fig2b's first
+    run and in its game 0: the hub (a ``hub_type``), the GameStart and the domain's cell
+    count; the agent is shut down and its process stopped after."""
     run = f"bench-step-{os.getpid()}-{time.monotonic_ns()}"
     endpoint = free_tcp_endpoint()
     cfg, mentor = fig2b_mentor()
@@ -126,10 +218,9 @@ def measure_step(
     seat = msgspec.structs.replace(mentor, name=agent, role=mentor.domain_role)
     welcome = welcomes(cfg, domain, (seat,), rid, 1)[agent]
     s0 = int(welcome.model.start_states[0])
-    samples: list[int] = []
     with open_session(zenoh_config(listen=[endpoint])) as session:
         node = WorldNode(session, run, {agent: Kind.MENTOR})
-        proc = start_agent(agent, run, endpoint)
+        proc = start_agent(agent, run, endpoint, stamps)
         if on_start is not None:
             on_start(proc)
         hub: ZenohHub | None = None
@@ -138,45 +229,21 @@ def measure_step(
                 node.wait_for_agents(START_TIMEOUT_S)
             except TimeoutError as err:
                 raise RuntimeError(f"agent process not ready (exit code {proc.poll()})") from err
-            hub = ZenohHub(session, run, [agent], node.seating,
+            hub = hub_type(session, run, [agent], node.seating,
                            deadlines=Deadlines(step=5.0, phase=10.0))  # fmt: skip
             hub.welcome(run_start(cfg, domain, cond, 1), {agent: welcome})
             if hub.stats.missing_replies or hub.stats.bad_replies:
                 raise RuntimeError(f"the agent did not acknowledge its Welcome ({hub.stats})")
-            states = {"observer": OTHER_STATE, agent: s0}
-            hub.game_start(GameStart(rid, 0, dict(states)))
-            if exchange == "propose":
-                offers = [
-                    Proposals(rid, 0, (Offer(f"c{t}", 0, "observer", agent, OTHER_STATE,
-                                             OTHER_STATE % domain.n_cells, s0, 0.1, t),))
-                    for t in range(warmup + n)
-                ]  # fmt: skip
-                for t, proposals in enumerate(offers):
-                    t0 = time.perf_counter_ns()
-                    replies = hub.propose({agent: proposals})
-                    dt = time.perf_counter_ns() - t0
-                    if len(replies.get(agent, ())) != 1:
-                        raise RuntimeError(f"round {t}: no reply ({hub.stats})")
-                    if t >= warmup:
-                        samples.append(dt)
-                return summarize(samples)
-            msgs = [StepRequest(rid, 0, t, states, (agent,)) for t in range(warmup + n)]
-            for t, msg in enumerate(msgs):
-                t0 = time.perf_counter_ns()
-                got = hub.step(msg)
-                dt = time.perf_counter_ns() - t0
-                if len(got) != 1:
-                    raise RuntimeError(f"step {t}: no action ({hub.stats})")
-                if t >= warmup:
-                    samples.append(dt)
+            game = GameStart(rid, 0, {"observer": OTHER_STATE, agent: s0})
+            hub.game_start(game)
+            yield hub, game, domain.n_cells
         finally:
             if hub is not None:
                 node.closing = True
                 hub.shutdown()
                 hub.undeclare()
             node.close()
-            stop(proc)
-    return summarize(samples)
+            stop(proc)  # a timed agent writes its times as it ends (at its Shutdown)
 
 
 def measure_floors(n: int, warmup: int = 200) -> dict[str, dict[str, float]]:
@@ -272,9 +339,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--serve-trivial", metavar="RUN", help=argparse.SUPPRESS)  # the child
     ap.add_argument("--name", default=TRIVIAL, help=argparse.SUPPRESS)
     ap.add_argument("--connect", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--stamps", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.serve_trivial:
-        serve_trivial(args.serve_trivial, args.name, args.connect)
+        serve_trivial(args.serve_trivial, args.name, args.connect, args.stamps)
         return 0
     if args.rounds < 1:
         ap.error(f"--rounds must be >= 1, got {args.rounds}")

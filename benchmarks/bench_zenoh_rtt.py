@@ -28,6 +28,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
@@ -84,9 +85,12 @@ def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
 # ------------------------------------------------------------------ the echo process
 
 
-def serve(conf: zenoh.Config, run: str, k: int) -> None:
+def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> None:
     """Echo queries and publications until SIGTERM / SIGINT or stdin closes (the parent
-    died), then close the session: a session left open hangs the exit (ZENOH.md)."""
+    died), then close the session: a session left open hangs the exit (ZENOH.md). With
+    ``stamps`` (a file), each publication echoed is timed (``time.monotonic_ns`` as it
+    arrives and after its echo is published) and the times are written there at the end
+    (``bench_legs``)."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -110,11 +114,18 @@ def serve(conf: zenoh.Config, run: str, k: int) -> None:
         def on_ping(sample: zenoh.Sample) -> None:
             back.put(sample.payload)
 
+        times: list[tuple[int, int]] = []
+
+        def on_ping_timed(sample: zenoh.Sample) -> None:
+            t0 = time.monotonic_ns()
+            back.put(sample.payload)
+            times.append((t0, time.monotonic_ns()))
+
         # The token after the queryable and the subscriber: seeing it means they are
         # routable. Hold it: a dropped token is undeclared at once.
         with (
             session.declare_queryable(key, on_query),
-            session.declare_subscriber(ping(run, k), on_ping),
+            session.declare_subscriber(ping(run, k), on_ping if stamps is None else on_ping_timed),
             session.liveliness().declare_token(keys.alive(run, "bench", f"{ECHO}{k}")),
         ):
             # Poll: the OS may deliver SIGTERM to one of Zenoh's threads, and Python runs
@@ -122,15 +133,20 @@ def serve(conf: zenoh.Config, run: str, k: int) -> None:
             while not stop.wait(SIGNAL_POLL_S):
                 pass
         back.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
+    if stamps is not None:
+        Path(stamps).write_text(json.dumps(times))
 
 
 # --------------------------------------------------------------------- the measuring side
 
 
-def start_echo(run: str, endpoint: str, k: int = 0) -> subprocess.Popen[bytes]:
-    """Echo process ``k`` of ``run``, connecting to ``endpoint`` (stop it with :func:`stop`)."""
+def start_echo(
+    run: str, endpoint: str, k: int = 0, stamps: str | None = None
+) -> subprocess.Popen[bytes]:
+    """Echo process ``k`` of ``run``, connecting to ``endpoint`` (stop it with :func:`stop`);
+    with ``stamps``, it times each echo into that file (:func:`serve`)."""
     cmd = [sys.executable, os.path.abspath(__file__), "--serve", run, "--connect", endpoint,
-           "--index", str(k)]  # fmt: skip
+           "--index", str(k)] + (["--stamps", stamps] if stamps is not None else [])  # fmt: skip
     return subprocess.Popen(cmd, stdin=subprocess.PIPE)
 
 
@@ -151,13 +167,16 @@ def stop(proc: subprocess.Popen[bytes], timeout: float = STOP_TIMEOUT_S) -> None
 
 @contextmanager
 def echoes(
-    count: int = 1, on_start: Callable[[subprocess.Popen[bytes]], None] | None = None
+    count: int = 1,
+    on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
+    stamps: str | None = None,
 ) -> Iterator[tuple[zenoh.Session, str]]:
-    """A listening session with ``count`` ready echo processes; every child stopped after."""
+    """A listening session with ``count`` ready echo processes; every child stopped after
+    (echo 0 timing its echoes into ``stamps`` if given, :func:`serve`)."""
     run = f"bench-{os.getpid()}-{time.monotonic_ns()}"
     endpoint = free_tcp_endpoint()
     with open_session(zenoh_config(listen=[endpoint])) as session:
-        procs = [start_echo(run, endpoint, k) for k in range(count)]
+        procs = [start_echo(run, endpoint, k, stamps if k == 0 else None) for k in range(count)]
         try:
             for p in procs:
                 if on_start is not None:
@@ -198,12 +217,20 @@ def time_get_samples(session: zenoh.Session, run: str, n: int, warmup: int) -> l
 
 
 def time_pubsub(
-    session: zenoh.Session, run: str, n: int, warmup: int, fanout: int = 1
+    session: zenoh.Session,
+    run: str,
+    n: int,
+    warmup: int,
+    fanout: int = 1,
+    legs: list[tuple[int, int, int, int]] | None = None,
 ) -> dict[str, float]:
-    """``n`` publications to ``fanout`` echoes, each timed until every echo's copy is back."""
+    """``n`` publications to ``fanout`` echoes, each timed until every echo's copy is back.
+    With ``legs``, each round trip's ``time.monotonic_ns`` before and after the publication,
+    when the last copy's callback ran and when this thread woke are appended to it."""
     payload, samples = bench_payload(), []
     lock, done = threading.Lock(), threading.Event()
     waiting = [0]
+    arrived = [0]
 
     def on_pong(sample: zenoh.Sample) -> None:
         with lock:
@@ -211,7 +238,15 @@ def time_pubsub(
             if waiting[0] == 0:
                 done.set()
 
-    subs = [session.declare_subscriber(pong(run, k), on_pong) for k in range(fanout)]
+    def on_pong_timed(sample: zenoh.Sample) -> None:
+        with lock:
+            waiting[0] -= 1
+            if waiting[0] == 0:
+                arrived[0] = time.monotonic_ns()
+                done.set()
+
+    callback = on_pong if legs is None else on_pong_timed
+    subs = [session.declare_subscriber(pong(run, k), callback) for k in range(fanout)]
     pubs = [reliable(session, ping(run, k)) for k in range(fanout)]
     try:
         for i in range(warmup + n):
@@ -219,11 +254,15 @@ def time_pubsub(
                 waiting[0] = fanout
                 done.clear()
             t0 = time.perf_counter_ns()
+            m0 = time.monotonic_ns() if legs is not None else 0
             for p in pubs:
                 p.put(payload)
+            m1 = time.monotonic_ns() if legs is not None else 0
             if not done.wait(ROUND_TRIP_TIMEOUT_S):
                 raise RuntimeError(f"publication {i}: an echo did not come back")
             dt = time.perf_counter_ns() - t0
+            if legs is not None:
+                legs.append((m0, m1, arrived[0], time.monotonic_ns()))
             if i >= warmup:
                 samples.append(dt)
     finally:
@@ -287,9 +326,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--serve", metavar="RUN", help=argparse.SUPPRESS)  # the echo child
     ap.add_argument("--connect", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--stamps", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.serve:
-        serve(zenoh_config(connect=[args.connect] if args.connect else []), args.serve, args.index)
+        conf = zenoh_config(connect=[args.connect] if args.connect else [])
+        serve(conf, args.serve, args.index, args.stamps)
         return 0
     names = args.only or list(MEASUREMENTS)
     results: dict[str, Any] = {name: MEASUREMENTS[name](args.n) for name in names}

@@ -93,3 +93,17 @@ def test_the_short_solve_section_passes_its_ratio_gate(tmp_path: Path) -> None:
     check_schema(data)
     assert data["short"] is True and data["sections"] == ["solve"]
     assert not any(suite.far_from_target(r) for r in data["rows"])
+
+
+def test_the_step_legs_cover_each_round_trip() -> None:
+    # a short run of benchmarks/bench_legs.py: every leg of both kinds is measured (> 0)
+    # and, each round trip's legs adding up to its total by construction, their medians
+    # come near it (medians do not add exactly)
+    from benchmarks import bench_legs
+
+    raw, step = bench_legs.raw_legs(30), bench_legs.step_legs(30)
+    for legs in (raw, step):
+        parts = [v for k, v in legs.items() if k != "total"]
+        assert all(v > 0 for v in parts), legs
+        assert 0.5 * legs["total"] < sum(parts) < 1.5 * legs["total"], legs
+    assert len(step) == 10 and len(raw) == 6
