@@ -391,7 +391,8 @@ def test_ail_run_restarts_a_dead_agent(procs: ProcessGroup, tmp_path: Path) -> N
     assert "run degraded: mentor lost in" in err and "mentor rejoined in" in err
     info = summary(out)
     assert info["status"] == "degraded"
-    assert [(a, w) for a, w, _ in lost_at(info)] == [("mentor", "lost"), ("mentor", "rejoined")]
+    departures = [(a, w) for a, w, _ in lost_at(info)]
+    assert departures == [("mentor", "lost"), ("mentor", "rejoined")], (departures, err)
     assert games_done(out) == 2 * 30  # every game of both conditions was played
     for name, pid in kids.items():
         assert not alive(pid), f"ail run left its {name} (pid {pid}) running"

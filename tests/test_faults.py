@@ -312,3 +312,24 @@ def test_a_world_that_cannot_run_says_why_in_one_line(procs: ProcessGroup, tmp_p
     assert err.startswith("ail world: Zenoh: ") and "Address already in use" in err, err
     assert len(err.splitlines()) == 1 and "Traceback" not in err
     assert not (out / "games.csv").exists()
+
+
+def test_a_token_lost_twice_before_it_returns_is_one_departure() -> None:
+    """Zenoh may deliver a token's DELETE twice (zenoh#1438): the agent left once; a loss
+    after its token came back is a second one."""
+    from protocol.messages import Kind
+    from protocol.zconfig import open_session, zenoh_config
+    from world_server.node import ZenohHub
+    from world_server.wire import Seating
+
+    with open_session(zenoh_config()) as session:
+        hub = ZenohHub(session, "run1", ["m1"], Seating({"m1": Kind.MENTOR}))
+        try:
+            hub.presence("m1", False)
+            hub.presence("m1", False)
+            assert [(d.agent, d.what) for d in hub.departures] == [("m1", "lost")]
+            hub.presence("m1", True)
+            hub.presence("m1", False)
+            assert [(d.agent, d.what) for d in hub.departures] == [("m1", "lost")] * 2
+        finally:
+            hub.undeclare()

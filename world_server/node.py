@@ -197,10 +197,14 @@ class ZenohHub(WireHub):
 
     def presence(self, agent: str, present: bool) -> None:
         """An agent's token came or went: a step or a control query never waits for an
-        agent that is gone, whose seat is free for its return (``WireHub.agent_left``)."""
+        agent that is gone, whose seat is free for its return (``WireHub.agent_left``).
+        A loss seen again before the agent's token is back is the same loss (Zenoh may
+        report a token's end twice, zenoh#1438): one departure."""
         with self._lock:
             if present:
                 self._absent.discard(agent)
+                return
+            if agent in self._absent:
                 return
             self._absent.add(agent)
             if agent in self._waiting:
