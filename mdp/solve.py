@@ -120,16 +120,7 @@ def _check_T(T: Any, name: str = "T") -> Transitions:
             raise ValueError(f"{name} must hold non-negative probabilities")
         # row sums by the CSR kernel against ones (scipy's sum(axis=1) costs ~0.1 ms in
         # overhead, a fortieth of a 1,024-state solve)
-        sums = np.zeros(out.shape[0])
-        _sparsetools.csr_matvec(
-            out.shape[0],
-            out.shape[1],
-            out.indptr,
-            out.indices,
-            out.data,
-            np.ones(out.shape[1]),
-            sums,
-        )
+        sums = _CSR.of(out).matvec(np.ones(out.shape[1]))
         r = int(np.argmax(sums))
         if sums[r] > 1.0 + ROW_SUM_TOL:
             S = out.shape[1]
@@ -650,7 +641,7 @@ def _warm_start(
             # the policy held through an improvement: sweep it as far as the handover
             # needs at the worst-case contraction, γ a sweep (the large-MDP path)
             need = np.ceil(np.log(handover * scale / resid) / np.log(gamma))
-            n = int(max(1.0, min(max(float(sweeps), need), float(_MAX_SWEEPS - n_sweeps))))
+            n = int(min(max(sweeps, need), _MAX_SWEEPS - n_sweeps))  # >= 1: not yet spent
         P, Rpi = B.policy(pi) if prev is None else B.repolicy(P, Rpi, prev, pi)
         prev = pi
         V = B.sweeps(P, Rpi, Vn, n)

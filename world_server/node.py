@@ -151,7 +151,6 @@ class ZenohHub(WireHub):
         self._control_keys = {a: keys.agent_control(run, a) for a in self.agents}
         self._control_of = {k: a for a, k in self._control_keys.items()}
         self._act_of = {keys.act(run, a): a for a in self.agents}
-        self._batch_keys: dict[str, str] = {}  # lead -> its batch key, as first used
         self._states = session.declare_publisher(
             keys.states(run),
             congestion_control=zenoh.CongestionControl.BLOCK,
@@ -261,7 +260,8 @@ class ZenohHub(WireHub):
         timeout = self._timeout()
         deadline = time.monotonic() + timeout + QUERY_MARGIN_S
         inflight: list[tuple[zenoh.CancellationToken, frozenset[str]]] = []
-        handles: list[tuple[zenoh.CancellationToken, Any]] = []  # per query: token, replies
+        # per query: its token, its key, its replies
+        handles: list[tuple[zenoh.CancellationToken, str, Any]] = []
         for lead, agents in queries:
             tok, members = zenoh.CancellationToken(), frozenset(agents)
             with self._lock:
@@ -269,30 +269,30 @@ class ZenohHub(WireHub):
                 if not gone:
                     self._inflight.append((tok, members))
             if gone:  # nobody to ask: no replies (its answers are missing)
-                handles.append((tok, ()))
+                handles.append((tok, "", ()))
                 continue
             inflight.append((tok, members))
             if lead:
                 items = tuple(BatchItem(a, requests[a]) for a in agents)
                 self.stats.count("batch_queries")
-                selector, data = self._batch_key(lead), codec.encode(Batch(items))
+                selector, data = keys.batch(self.run, lead), codec.encode(Batch(items))
             else:
                 selector, data = self._control_keys[agents[0]], requests[agents[0]]
             try:
-                handles.append((tok, self.session.get(
+                handles.append((tok, selector, self.session.get(
                     selector, payload=data, target=zenoh.QueryTarget.ALL,
                     consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout,
                     cancellation_token=tok,
                 )))  # fmt: skip
             except zenoh.ZError:  # cancelled already: its agents went meanwhile
-                handles.append((tok, ()))
+                handles.append((tok, selector, ()))
         watch = self._watchdog.watch(deadline, [tok for tok, _ in inflight])
         try:
-            for (lead, agents), (tok, handle) in zip(queries, handles, strict=True):
+            for (lead, agents), (tok, selector, handle) in zip(queries, handles, strict=True):
                 try:
                     for reply in handle:
                         if lead:
-                            self._batch_reply(reply, self._batch_key(lead), agents, inbox)
+                            self._batch_reply(reply, selector, agents, inbox)
                         else:
                             self._control_reply(reply, agents[0], inbox)
                         if inbox.answered(agents):  # no need to wait for the query's end
@@ -308,12 +308,6 @@ class ZenohHub(WireHub):
             self._watchdog.unwatch(watch)
             with self._lock:
                 self._inflight = [q for q in self._inflight if q not in inflight]
-
-    def _batch_key(self, lead: str) -> str:
-        key = self._batch_keys.get(lead)
-        if key is None:
-            key = self._batch_keys[lead] = keys.batch(self.run, lead)
-        return key
 
     def _batch_reply(self, r: Any, key: str, agents: tuple[str, ...], inbox: Inbox[Any]) -> None:
         """One reply to a Batch, into ``inbox``: each item as if it had come on its agent's
