@@ -39,7 +39,7 @@ SEAT_GRACE_S: Final = 15.0
 #: how long the world's token may be gone before the agent believes the world is: a
 #: link closed by a lease (this process was paused) comes back at once, a dead world not
 WORLD_GRACE_S: Final = 3.0
-SEAT_TAKEN: Final = "the seat is taken"  # the world's refusal of a held seat (PROTOCOL §4.3)
+SEAT_TAKEN: Final = "the seat is taken"  # the refusal of a held seat (PROTOCOL §4.4)
 
 
 class JoinRefusedError(RuntimeError):
