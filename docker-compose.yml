@@ -3,6 +3,8 @@
 # access policy (docs/PROTOCOL.md §6); the world and one process per agent log in to it
 # as clients. Multicast does not cross Docker networks, so every config names the router.
 #
+# Each service mounts only its own file (its password): the router alone sees the
+# dictionary and the policy; no process can read another's login.
 # Once, on the host (writes ./secrets, mode 0600; the configs name /secrets, the mount):
 #   ail acl fig2b --run compose --listen tcp/router:7447 --router --out secrets --mounted-at /secrets
 # Then: docker compose up --build ; results land in ./results/compose on the host.
@@ -14,15 +16,14 @@ x-agent: &agent
   depends_on:
     - router
   restart: "no"
-  volumes:
-    - ./secrets:/secrets:ro
 
 services:
   router:
     image: eclipse/zenoh:1.10.2
     command: ["-c", "/secrets/router.json5"]
     volumes:
-      - ./secrets:/secrets:ro
+      - ./secrets/router.json5:/secrets/router.json5:ro
+      - ./secrets/users.txt:/secrets/users.txt:ro
     ports:
       - "7447:7447"
 
@@ -33,17 +34,21 @@ services:
               "--config", "/secrets/world.json5"]
     volumes:
       - ./results:/results
-      - ./secrets:/secrets:ro
+      - ./secrets/world.json5:/secrets/world.json5:ro
 
   observer:
     <<: *agent
     command: ["observer", "--run", "compose", "--name", "observer",
               "--config", "/secrets/observer.json5"]
+    volumes:
+      - ./secrets/observer.json5:/secrets/observer.json5:ro
 
   mentor:
     <<: *agent
     command: ["mentor", "--run", "compose", "--name", "mentor",
               "--config", "/secrets/mentor.json5"]
+    volumes:
+      - ./secrets/mentor.json5:/secrets/mentor.json5:ro
 
   # The shipped market experiment (profile "market": two observers, four mentors m1 .. m4)
   # with a scalable mentor service: ONE process hosts every mentor, each with its own
@@ -58,7 +63,8 @@ services:
     profiles: ["market"]
     command: ["-c", "/secrets/market/router.json5"]
     volumes:
-      - ./secrets:/secrets:ro
+      - ./secrets/market/router.json5:/secrets/market/router.json5:ro
+      - ./secrets/market/users.txt:/secrets/market/users.txt:ro
 
   world-market:
     <<: *agent
@@ -70,7 +76,7 @@ services:
               "--config", "/secrets/market/world.json5"]
     volumes:
       - ./results:/results
-      - ./secrets:/secrets:ro
+      - ./secrets/market/world.json5:/secrets/market/world.json5:ro
 
   observers-market:
     <<: *agent
@@ -79,6 +85,8 @@ services:
       - router-market
     command: ["observer", "--run", "market", "--name", "o1", "--name", "o2",
               "--config", "/secrets/market/host-observer-1.json5"]
+    volumes:
+      - ./secrets/market/host-observer-1.json5:/secrets/market/host-observer-1.json5:ro
 
   mentors-market:
     <<: *agent
@@ -87,3 +95,5 @@ services:
       - router-market
     command: ["mentor", "--run", "market", "--name", "m", "--count", "4",
               "--config", "/secrets/market/host-mentor-1.json5"]
+    volumes:
+      - ./secrets/market/host-mentor-1.json5:/secrets/market/host-mentor-1.json5:ro

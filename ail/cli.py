@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ail.config import ConfigError, ExperimentConfig, load_experiment, parse_seeds
+from ail.config import MAX_GAMES, ConfigError, ExperimentConfig, load_experiment, parse_seeds
 from ail.results import Mode
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
@@ -72,6 +72,13 @@ def _add_packing_flag(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _games(text: str) -> int:
+    n = _positive_int(text)
+    if n > MAX_GAMES:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_GAMES} games, got {n}")
+    return n
+
+
 def _seeds(text: str) -> tuple[int, ...]:
     try:
         return parse_seeds(text)
@@ -93,7 +100,7 @@ def _add_run_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--games",
-        type=_positive_int,
+        type=_games,
         default=None,
         help="games per condition and seed; default: the experiment's",
     )

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 import msgspec
 
 from agent.settings import AgentConfig
+from mdp.domain import MAX_STEPS_LIMIT
 from protocol.errors import UNSET, split_validation, value_at
 
 if TYPE_CHECKING:
@@ -25,13 +26,20 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
+NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$"  # an experiment's or ablation's: a folder name
+MAX_GAMES = 1_000_000  # games per (condition, seed)
+MAX_SEED = 2**63 - 1  # a master seed (an int64 on the wire)
+
 __all__ = [
+    "MAX_GAMES",
+    "MAX_SEED",
     "AgentConfig",
     "ConditionConfig",
     "ConfigError",
     "ExperimentConfig",
     "convert",
     "dump_experiment",
+    "format_seeds",
     "load_experiment",
     "parse_experiment",
     "parse_seeds",
@@ -114,13 +122,13 @@ class AblationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     horizon."""
 
     #: its name (``ail sim EXPERIMENT@NAME``; results/<experiment>@<name>; RESULTS.md rows)
-    name: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")]
+    name: Annotated[str, msgspec.Meta(pattern=NAME_PATTERN)]
     #: what it changes against the paper's method, and why (required: a row says so)
     description: Annotated[str, msgspec.Meta(min_length=1)]
     #: another map (a registered domain or a .map file relative to the experiment file)
     domain: str | None = None
     #: another number of games per (condition, seed) (a longer or shorter horizon)
-    games: Annotated[int, msgspec.Meta(ge=1)] | None = None
+    games: Annotated[int, msgspec.Meta(ge=1, le=MAX_GAMES)] | None = None
     #: agent name -> a partial agent table applied to every condition, under the
     #: condition's own overrides, e.g. {observer = {observer = {ng_mu0 = "observer"}}}
     agents: dict[str, dict[str, Any]] = {}
@@ -129,12 +137,12 @@ class AblationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
 class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """An experiment: a domain, agents, conditions, seeds and game counts."""
 
-    #: the experiment's name (results folder, summary)
-    name: str
+    #: the experiment's name (its default results folder ``results/<name>``, the summary)
+    name: Annotated[str, msgspec.Meta(pattern=NAME_PATTERN)]
     #: a registered domain name, or a .map file (relative to the experiment file)
     domain: str
     #: games per (condition, seed)
-    games: Annotated[int, msgspec.Meta(ge=1)]
+    games: Annotated[int, msgspec.Meta(ge=1, le=MAX_GAMES)]
     #: the agents (at least one)
     agents: Annotated[tuple[AgentConfig, ...], msgspec.Meta(min_length=1)]
     #: the conditions compared (default: one, "default", with no overrides)
@@ -142,9 +150,9 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: what the experiment reproduces
     description: str = ""
     #: master seeds; each derives the seed of the world and of every agent
-    seeds: tuple[Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)], ...] = (1,)
+    seeds: tuple[Annotated[int, msgspec.Meta(ge=0, le=MAX_SEED)], ...] = (1,)
     #: step limit per game; unset = the map's own ``max_steps:`` (the paper: 150)
-    max_steps: Annotated[int, msgspec.Meta(ge=1)] | None = None
+    max_steps: Annotated[int, msgspec.Meta(ge=1, le=MAX_STEPS_LIMIT)] | None = None
     #: within-game discount γ (the paper gives none; DESIGN.md: 0.95)
     gamma: Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)] = 0.95
     #: probability that an action fails to one of the other three directions; unset =
@@ -279,6 +287,9 @@ def parse_experiment(
     if base is not None:
         _anchor_plugins(data, base)
     cfg = convert(data, ExperimentConfig, "experiment")
+    if late := [g for g in cfg.record_games if g >= cfg.games]:  # never reached: a typo
+        raise ConfigError("experiment.record_games", f"expected games in [-1, {cfg.games}) "
+                          f"(games = {cfg.games}), got {late}")  # fmt: skip
     for cond in cfg.conditions:
         cfg.agents_for(cond)  # every override now, not when its condition starts
     for ab in cfg.ablations:
@@ -356,9 +367,11 @@ def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise ConfigError(str(p), "no such experiment file")
-        return parse_experiment(
-            p.read_text(encoding="utf-8"), source=str(p), base=p.resolve().parent
-        )
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError as err:
+            raise ConfigError(str(p), f"not UTF-8 text (byte {err.start})") from None
+        return parse_experiment(text, source=str(p), base=p.resolve().parent)
     entry = REGISTRY.entry("experiment", str(name_or_path))
     return parse_experiment(
         entry.obj, source=f"experiment {name_or_path}", base=entry.meta.get("folder")
@@ -366,30 +379,57 @@ def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
 
 
 def dump_experiment(cfg: ExperimentConfig) -> str:
-    """The resolved experiment as TOML (written to ``config.toml`` of every run)."""
+    """The resolved experiment as TOML (written to ``config.toml`` of every run). A map
+    file's digest follows as a comment, so that ``--resume`` refuses a folder whose map
+    was edited since (the folder would hold games of two maps)."""
+    import hashlib
+
     import tomli_w
 
-    return tomli_w.dumps(to_table(cfg))
+    text = tomli_w.dumps(to_table(cfg))
+    if cfg.domain.endswith(".map"):
+        try:
+            digest = hashlib.sha256(Path(cfg.domain).read_bytes()).hexdigest()
+        except OSError:  # no such file: resolve() says so, precisely
+            return text
+        text += f"# map {Path(cfg.domain).name} sha256 {digest}\n"
+    return text
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``--seeds``: ``N`` means seeds 1..N; ``a,b,c`` lists them; ``a-b`` is a range."""
+    """``--seeds``: ``N`` means seeds 1..N; ``a,b,c`` lists them; ``a-b`` is a range.
+    :func:`format_seeds` writes any tuple of seeds so that this reads it back exactly."""
     text = text.strip()
+    form = "N (seeds 1..N), a,b,c or a-b"
     try:
         if "," in text:
             seeds = tuple(int(x) for x in text.split(",") if x.strip())
         elif "-" in text[1:]:
-            lo, hi = text.split("-", 1)
-            seeds = tuple(range(int(lo), int(hi) + 1))
+            lo, hi = (int(x) for x in text.split("-", 1))
+            if lo > hi:
+                raise ConfigError("--seeds", f"expected a range a-b with a <= b, got {text!r}")
+            if hi - lo >= MAX_GAMES:
+                raise ConfigError("--seeds", f"expected at most {MAX_GAMES} seeds, got {text!r}")
+            seeds = tuple(range(lo, hi + 1))
         else:
             n = int(text)
-            if n < 1:
-                raise ValueError
+            if not 1 <= n <= MAX_GAMES:
+                raise ConfigError("--seeds", f"expected N in [1, {MAX_GAMES}], got {text!r}")
             seeds = tuple(range(1, n + 1))
+    except ConfigError:
+        raise
     except ValueError:
-        raise ConfigError(
-            "--seeds", f"expected N (seeds 1..N), a,b,c or a-b, got {text!r}"
-        ) from None
-    if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
-        raise ConfigError("--seeds", f"expected distinct seeds >= 0, got {text!r}")
+        raise ConfigError("--seeds", f"expected {form}, got {text!r}") from None
+    if not seeds or any(not 0 <= s <= MAX_SEED for s in seeds):
+        raise ConfigError("--seeds", f"expected seeds in [0, 2**63 - 1], got {text!r}")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError("--seeds", f"expected distinct seeds, got {text!r}")
     return seeds
+
+
+def format_seeds(seeds: tuple[int, ...]) -> str:
+    """``--seeds`` text that :func:`parse_seeds` reads back as exactly ``seeds`` (a lone
+    seed k is ``k-k``: a bare ``k`` would mean seeds 1..k)."""
+    if not seeds:
+        raise ValueError("no seeds")
+    return f"{seeds[0]}-{seeds[0]}" if len(seeds) == 1 else ",".join(map(str, seeds))

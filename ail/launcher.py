@@ -29,7 +29,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ail.config import ExperimentConfig
+from ail.config import ExperimentConfig, format_seeds
 from ail.lifetime import die_with_parent
 from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
 from protocol.zconfig import free_tcp_endpoint
@@ -226,7 +226,7 @@ def launch(
                          *extra_world_args]  # fmt: skip
             world_cmd += ["--config", str(files["world"])] if files else []
             if seeds is not None:
-                world_cmd += ["--seeds", ",".join(str(s) for s in seeds)]
+                world_cmd += ["--seeds", format_seeds(tuple(seeds))]
             world_cmd += ["--games", str(games)] if games is not None else []
             world_cmd += ["--quiet"] if quiet else []
             world_cmd += [f"--{mode}"] if mode != "new" else []

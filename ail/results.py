@@ -9,6 +9,7 @@ transport ran them.
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
 import math
 import os
@@ -215,11 +216,30 @@ _JOURNAL = msgspec.json.Decoder(JournalEntry)
 DATA_FILES = ("games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "states.csv")
 
 
+def _lock(out: Path) -> int:
+    """An exclusive lock on the results folder (``flock`` on the folder itself, released
+    when the descriptor is closed or the process ends): two processes never write one
+    folder, e.g. a ``--resume`` started while the run it resumes is still playing."""
+    fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise ConfigError(
+            "--out", f"{out} is being written by another process: wait until it ends, or "
+            "choose another folder",
+        ) from None  # fmt: skip
+    return fd
+
+
 def check_out(out: Path, config_toml: str, mode: Mode) -> bool:
     """Whether ``out`` already holds results; ConfigError if ``mode`` does not allow
-    writing there (checked before any process starts or game is played)."""
+    writing there, or another process is writing it (checked before any process starts
+    or game is played)."""
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", f"{out} is a file, not a results folder")
+    if out.is_dir():
+        os.close(_lock(out))  # free now: its writer takes it again (ResultsWriter)
     present = out.is_dir() and any((out / n).exists() for n in RESULT_FILES)
     if present and mode == "new":
         try:
@@ -285,14 +305,19 @@ class ResultsWriter:
         self._state_keys: tuple[str, ...] = ()
         present = check_out(out, config_toml, mode)
         out.mkdir(parents=True, exist_ok=True)
-        if mode == "resume" and present:
-            self._resume()
-        else:
-            for name in (*RESULT_FILES, JOURNAL):
-                (out / name).unlink(missing_ok=True)
-            (out / "config.toml").write_text(config_toml, encoding="utf-8")
-        self._open()
-        self.flush()
+        self._lock = _lock(out)  # held until close(): nobody else writes the folder
+        try:
+            if mode == "resume" and present:
+                self._resume()
+            else:
+                for name in (*RESULT_FILES, JOURNAL):
+                    (out / name).unlink(missing_ok=True)
+                (out / "config.toml").write_text(config_toml, encoding="utf-8")
+            self._open()
+            self.flush()
+        except BaseException:
+            os.close(self._lock)
+            raise
 
     def _resume(self) -> None:
         """Truncate the folder to its last complete run; remember what is done."""
@@ -612,9 +637,14 @@ class ResultsWriter:
         return dict(summary)
 
     def close(self) -> None:
-        self.flush()
-        for f in self._files():
-            f.close()
+        try:
+            self.flush()
+            for f in self._files():
+                f.close()
+        finally:
+            if self._lock >= 0:  # once: the number may name another file after
+                os.close(self._lock)
+                self._lock = -1
 
 
 def _mean(xs: Sequence[float]) -> float:

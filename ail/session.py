@@ -190,6 +190,14 @@ def run_start(cfg: ExperimentConfig, domain: Domain, cond: ConditionConfig, seed
     )  # fmt: skip
 
 
+def seat_of(a: AgentConfig) -> Seat:
+    """An agent's seat in the world: its role and kind, and the settings the world
+    enforces whoever wrote the agent (docs/PROTOCOL.md §4.2)."""
+    return Seat(a.name, a.domain_role, a.kind, a.start_role, a.observer.target,
+                offers=a.observer.offers, ask_only=tuple(a.observer.ask_only),
+                responds=a.mentor.responds)  # fmt: skip
+
+
 def open_run(
     cfg: ExperimentConfig,
     domain: Domain,
@@ -206,7 +214,7 @@ def open_run(
     rid = run_id(cfg, cond.name, seed)
     world = World(
         domain,
-        [Seat(a.name, a.domain_role, a.kind, a.start_role, a.observer.target) for a in agents],
+        [seat_of(a) for a in agents],
         hub,
         np.random.default_rng(derive_seed(seed, "world")),
         run_id=rid,

@@ -275,6 +275,14 @@ def _cell(d: Domain | None, role: str, s_or_cell: int, *, is_cell: bool) -> str:
     return f"#{s_or_cell}" if is_cell else f"s={s_or_cell}"
 
 
+def _printable(text: str) -> str:
+    """``text`` with every non-printable character escaped (``\\n``, ``\\x1b``): an agent's
+    words never start a line of their own or move a terminal's cursor."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def format_event(msg: WorldEvent, d: Domain | None = None) -> str:
     """One log line, ``g0   offer     observer -> mentor at (0,5) for 2.29 [id]``:
     the game (from 0), what happened, its terms, the contract id last."""
@@ -282,7 +290,7 @@ def format_event(msg: WorldEvent, d: Domain | None = None) -> str:
 
     def line(what: str, text: str, cid: str = "") -> str:
         tail = f" [{cid}]" if cid else ""
-        return f"g{msg.game:<3} {what:<9} {text}{tail}"
+        return _printable(f"g{msg.game:<3} {what:<9} {text}{tail}")
 
     if isinstance(e, Offer | Contract):
         where = _cell(d, "", e.cell, is_cell=True)

@@ -68,6 +68,8 @@ DEFAULT_MAX_STEPS = 150  # the paper: "each one maximum 150 steps long"
 DEFAULT_STEP_REWARD = -0.04  # the paper: "white squares have small negative reward"
 IMPLICIT_PARTITION = "main"  # the one partition of a map that declares none
 MAX_FLAGS = 8  # flags per role; the state space grows as 2**flags
+MAX_STEPS_LIMIT = 1_000_000  # a game's longest horizon (a step's number travels as int64)
+MAX_ABS_REWARD = 1e9  # |R| of any cell: discounted sums, VODs and prices stay far from overflow
 
 KINDS = ("wall", "floor", "start", "terminal", "warp", "flag")
 _KEYS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
@@ -754,12 +756,21 @@ class _Builder:
             )
         return x
 
-    def integer(self, tok: _Tok, what: str) -> int:
-        if not re.fullmatch(r"[0-9]+", tok.text) or int(tok.text) < 1:
+    def integer(self, tok: _Tok, what: str, limit: int) -> int:
+        if not re.fullmatch(r"[0-9]+", tok.text) or not 1 <= int(tok.text) <= limit:
             raise self.r.at(
-                tok, f"bad number for {what}: expected a positive integer, got {tok.text!r}"
+                tok,
+                f"bad number for {what}: expected an integer in [1, {limit}], got {tok.text!r}",
             )
         return int(tok.text)
+
+    def reward(self, tok: _Tok, what: str) -> float:
+        x = self.number(tok, what)
+        if abs(x) > MAX_ABS_REWARD:
+            raise self.r.at(
+                tok, f"bad number for {what}: expected |R| <= {MAX_ABS_REWARD:g}, got {x:g}"
+            )
+        return x
 
     def names(
         self, tok: _Tok, known: Sequence[str], what: str, special: Sequence[str] = ()
@@ -807,10 +818,12 @@ class _Builder:
             self.probability(h["failure"][1], "failure") if "failure" in h else DEFAULT_FAILURE
         )
         max_steps = (
-            self.integer(h["max_steps"][1], "max_steps") if "max_steps" in h else DEFAULT_MAX_STEPS
+            self.integer(h["max_steps"][1], "max_steps", MAX_STEPS_LIMIT)
+            if "max_steps" in h
+            else DEFAULT_MAX_STEPS
         )
         step = (
-            self.number(h["step_reward"][1], "step_reward")
+            self.reward(h["step_reward"][1], "step_reward")
             if "step_reward" in h
             else DEFAULT_STEP_REWARD
         )
@@ -902,7 +915,7 @@ class _Builder:
             if "expert" in e.keys
             else ()
         )
-        goal = self.number(e.keys["goal"][1], "goal") if "goal" in e.keys else None
+        goal = self.reward(e.keys["goal"][1], "goal") if "goal" in e.keys else None
         return Role(e.head.text, expert, goal)
 
     def legend(self, role_names: list[str]) -> tuple[Symbol, ...]:
@@ -926,7 +939,7 @@ class _Builder:
             kind = e.words[0].text
             self.check_keys(e, f"a {kind}", *_KEYS[kind])
             k = e.keys
-            reward = self.number(k["reward"][1], "reward") if "reward" in k else None
+            reward = self.reward(k["reward"][1], "reward") if "reward" in k else None
             weight = 1.0
             if "weight" in k:
                 weight = self.number(k["weight"][1], "weight")
@@ -1157,6 +1170,19 @@ def _load_resource(name: str, failure: float | None) -> Domain:
     return parse_map(item.read_text(encoding="utf-8"), source=f"mdp/domains/{name}.map")
 
 
+def read_map(path: Path) -> str:
+    """A map file's text: UTF-8 (a file that is not is a :class:`MapError` at its first bad
+    byte, not a traceback)."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        before = data[: err.start]
+        line, col = before.count(b"\n") + 1, err.start - (before.rfind(b"\n") + 1) + 1
+        raise MapError(f"not UTF-8 text: byte 0x{data[err.start]:02x}", line, col,
+                       str(path)) from None  # fmt: skip
+
+
 def load_domain(name_or_path: str | Path, *, failure: float | None = None) -> Domain:
     """A shipped domain by registered name, or any ``*.map`` file by path.
 
@@ -1169,7 +1195,7 @@ def load_domain(name_or_path: str | Path, *, failure: float | None = None) -> Do
         path = Path(name_or_path)
         if not path.is_file():
             raise FileNotFoundError(f"no map file at {path}")
-        domain = parse_map(path.read_text(encoding="utf-8"), source=str(path))
+        domain = parse_map(read_map(path), source=str(path))
         return domain if failure is None else domain.with_failure(failure)
     loader: _Loader = REGISTRY.get("domain", str(name_or_path))
     return loader(failure=failure)

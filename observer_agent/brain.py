@@ -250,7 +250,7 @@ class ObserverRole:
         if price is None:
             return ()
         self._last_ceiling = ceiling
-        cid = f"{self.name}-g{self.game}-{mentor}-p{probe}"
+        cid = f"{self.name}:g{self.game}-{mentor}-p{probe}"  # the world requires "<name>:"
         cell = self.model.cell_of(s)
         return (Offer(cid, self.game, self.name, mentor, s, cell, s_m, float(price), probe),)
 

@@ -356,7 +356,9 @@ def write_deployment(
     elif endpoint.startswith("tls/"):
         raise InvalidValueError("deployment", "endpoint", "tcp/HOST:PORT (a tls/ endpoint "
                                 "needs tls=True: certificates)", endpoint)  # fmt: skip
-    users = (WORLD, *logins(names, served), WATCHER)
+    # the logins: a world that is the router logs in nowhere, so it has none (a password
+    # it does not need is one more to steal: with it, any process could speak as the world)
+    users = (*((WORLD,) if router else ()), *logins(names, served), WATCHER)
     given = dict(passwords or {})
     pw = {u: given.get(u) or secrets.token_hex(16) for u in users}
     for u, p in pw.items():
@@ -375,8 +377,6 @@ def write_deployment(
     links = _tls_links(directory, run, endpoint, server, clients, key_type, seen_as) if tls else {}
     dictionary = _write(directory / "users.txt", "".join(f"{u}:{pw[u]}\n" for u in users))
     usrpwd = {"dictionary_file": seen_as(dictionary)}
-    if not router:  # the world's own login, were it to connect to another router
-        usrpwd = {"user": WORLD, "password": pw[WORLD], **usrpwd}
     hub = _config("router", "listen", endpoint, usrpwd, links.get(server))
     hub["access_control"] = access_control(run, names, certificates=tls, hosts=served)
     out = {server: _write(directory / f"{server}.json5", json.dumps(hub, indent=2))}

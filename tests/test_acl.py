@@ -35,9 +35,11 @@ def test_deployment_files(tmp_path: Path) -> None:
                              passwords={"mentor": "m-secret"})  # fmt: skip
     assert set(files) == {WORLD, WATCHER, *AGENTS}
     users = (tmp_path / "users.txt").read_text().splitlines()
-    assert [u.split(":")[0] for u in users] == [WORLD, "observer", "mentor", WATCHER]
+    # the world is the router: it logs in nowhere, so nobody can log in as the world
+    assert [u.split(":")[0] for u in users] == ["observer", "mentor", WATCHER]
+    assert "password" not in json.dumps(json.loads(files[WORLD].read_text()))
     assert "mentor:m-secret" in users
-    assert len({u.split(":")[1] for u in users}) == 4  # everyone its own password
+    assert len({u.split(":")[1] for u in users}) == 3  # everyone its own password
     for path in [tmp_path / "users.txt", *files.values()]:
         assert stat.S_IMODE(path.stat().st_mode) == 0o600, path  # only the owner reads
 

@@ -9,6 +9,7 @@ of ``world_server.game`` and docs/PROTOCOL.md, not from running the code.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -80,7 +81,7 @@ def offer(msg: GameStart, sender: str, mentor: str = "mentor", **kw: object) -> 
     observer = sender
     s = msg.states[observer]
     terms: dict[str, object] = {
-        "contract_id": f"{observer}-{mentor}-g{msg.game}", "game": msg.game,
+        "contract_id": f"{observer}:{mentor}-g{msg.game}", "game": msg.game,
         "observer": observer, "mentor": mentor, "s": s, "cell": s % 4,
         "s_m": msg.states.get(mentor, 0), "price": 0.5, "probe": 0,
     }  # fmt: skip
@@ -88,10 +89,19 @@ def offer(msg: GameStart, sender: str, mentor: str = "mentor", **kw: object) -> 
     return Offer(**terms)  # type: ignore[arg-type]
 
 
-def world(brains: Sequence[Brain], kinds: dict[str, Kind]) -> tuple[World, list[Event]]:
+def world(
+    brains: Sequence[Brain], kinds: dict[str, Kind], **settings: dict[str, Any]
+) -> tuple[World, list[Event]]:
+    """A world of ``brains`` on the corridor; ``settings``: agent -> Seat fields (what the
+    world enforces of its settings: offers, ask_only, responds)."""
     events: list[Event] = []
     seats = [
-        Seat(b.name, "mentor" if kinds[b.name] is Kind.MENTOR else "observer", kinds[b.name])
+        Seat(
+            b.name,
+            "mentor" if kinds[b.name] is Kind.MENTOR else "observer",
+            kinds[b.name],
+            **settings.get(b.name, {}),
+        )
         for b in brains
     ]
     w = World(
@@ -117,6 +127,27 @@ def contracts(events: Sequence[Event]) -> list[str]:
 # ------------------------------------------------------------ order and consistency
 
 
+def test_an_observer_cannot_squat_another_observers_contract_ids() -> None:
+    """Ids are unique within a game; were they one namespace, obs_a (seated first) could
+    send cheap offers under obs_b's predictable ids so that obs_b's own offers come back
+    ``invalid`` (duplicate) and are booked as obs_b's fault. Every id is ``<observer>:``:
+    the squatter's offers are its own invalid ones, the victim's reach the mentor."""
+    squat = "obs_b:mentor-g0"  # what obs_b will use (offer() below)
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a", contract_id=squat, price=0.01),))
+    b = Prober("obs_b", lambda m: (offer(m, "obs_b"),))
+    men = Mentor("mentor")
+    w, events = world([a, b, men], {"obs_a": OBS, "obs_b": OBS, "mentor": MEN})
+    w.play(0)
+    (p,) = men.proposals
+    assert [(o.observer, o.contract_id) for o in p.offers] == [("obs_b", squat)]
+    assert contracts(events) == [squat]
+    bad = [e for e in events if isinstance(e, BadMessage)]
+    assert [(e.agent, e.reason) for e in bad] == [
+        ("obs_a", f"offer.contract_id is {squat!r}, expected 'obs_a:...'")
+    ]
+    assert [(r.accepted, r.reason) for r in a.answers] == [(False, Reason.INVALID)]
+
+
 def test_two_observers_one_mentor_in_seat_order_and_one_sale_per_game() -> None:
     """Both offers reach the mentor in ONE proposal, in seat order; the mentor (here one
     that accepts everything) sells one visit: the second acceptance is answered busy."""
@@ -128,10 +159,10 @@ def test_two_observers_one_mentor_in_seat_order_and_one_sale_per_game() -> None:
     (p,) = men.proposals
     assert [o.observer for o in p.offers] == ["obs_b", "obs_a"]
     assert answers(events) == [
-        ("obs_b-mentor-g0", True, Reason.ACCEPTED),
-        ("obs_a-mentor-g0", False, Reason.BUSY),
+        ("obs_b:mentor-g0", True, Reason.ACCEPTED),
+        ("obs_a:mentor-g0", False, Reason.BUSY),
     ]
-    assert contracts(events) == ["obs_b-mentor-g0"]
+    assert contracts(events) == ["obs_b:mentor-g0"]
     assert [(r.accepted, r.reason) for r in a.answers] == [(False, Reason.BUSY)]
     assert [(r.accepted, r.reason) for r in b.answers] == [(True, Reason.ACCEPTED)]
 
@@ -144,7 +175,7 @@ def test_a_mentor_that_accepted_in_an_earlier_round_is_busy_for_the_rest_of_the_
         (r,) = ans.replies
         if r.reason is not Reason.PRICE_TOO_LOW:
             return ()
-        return (msgspec.structs.replace(r.offer, contract_id="b2", price=0.9, probe=1),)
+        return (msgspec.structs.replace(r.offer, contract_id="obs_b:b2", price=0.9, probe=1),)
 
     b = Prober("obs_b", lambda m: (offer(m, "obs_b", price=0.1),), probe)
 
@@ -160,15 +191,15 @@ def test_a_mentor_that_accepted_in_an_earlier_round_is_busy_for_the_rest_of_the_
     w, events = world([a, b, men], {"obs_a": OBS, "obs_b": OBS, "mentor": MEN})
     w.play(0)
     assert [[o.contract_id for o in p.offers] for p in men.proposals] == [
-        ["obs_a-mentor-g0", "obs_b-mentor-g0"],
-        ["b2"],
+        ["obs_a:mentor-g0", "obs_b:mentor-g0"],
+        ["obs_b:b2"],
     ]
     assert answers(events) == [
-        ("obs_a-mentor-g0", True, Reason.ACCEPTED),
-        ("obs_b-mentor-g0", False, Reason.PRICE_TOO_LOW),
-        ("b2", False, Reason.BUSY),  # the mentor's own yes, overruled: one visit per game
+        ("obs_a:mentor-g0", True, Reason.ACCEPTED),
+        ("obs_b:mentor-g0", False, Reason.PRICE_TOO_LOW),
+        ("obs_b:b2", False, Reason.BUSY),  # the mentor's own yes, overruled: one visit per game
     ]
-    assert contracts(events) == ["obs_a-mentor-g0"]
+    assert contracts(events) == ["obs_a:mentor-g0"]
 
 
 def test_each_mentor_gets_only_its_own_offers() -> None:
@@ -178,7 +209,7 @@ def test_each_mentor_gets_only_its_own_offers() -> None:
     w.play(0)
     assert [o.mentor for p in m1.proposals for o in p.offers] == ["m1"]
     assert [o.mentor for p in m2.proposals for o in p.offers] == ["m2"]
-    assert contracts(events) == ["obs_a-m1-g0", "obs_a-m2-g0"]
+    assert contracts(events) == ["obs_a:m1-g0", "obs_a:m2-g0"]
 
 
 # ------------------------------------------------------------- what the world refuses
@@ -220,18 +251,19 @@ def test_duplicate_ids_are_invalid() -> None:
     )
     w, events = world([a, men], {"obs_a": OBS, "mentor": MEN})
     w.play(0)
-    assert [o.contract_id for p in men.proposals for o in p.offers] == ["obs_a-mentor-g0"]
+    assert [o.contract_id for p in men.proposals for o in p.offers] == ["obs_a:mentor-g0"]
     (bad,) = [e.reason for e in events if isinstance(e, BadMessage)]
-    assert "duplicate contract_id 'obs_a-mentor-g0'" in bad
+    assert "duplicate contract_id 'obs_a:mentor-g0'" in bad
 
 
 def test_an_observer_that_never_stops_offering_is_cut_off_at_the_cap() -> None:
-    """Offers past the cap (valid or not) are dropped unanswered: the game goes on."""
+    """Offers past the cap (valid or not) are dropped unanswered, the ones before it are
+    answered, no further offer is taken: the game goes on."""
     count = iter(range(10**6))
 
     def again(ans: Answers | GameStart) -> tuple[Offer, ...]:
         return tuple(
-            Offer(f"x{next(count)}", 0, "obs_a", "mentor", 0, 0, 1, 0.5, 99) for _ in range(3)
+            Offer(f"obs_a:x{next(count)}", 0, "obs_a", "mentor", 0, 0, 1, 0.5, 99) for _ in range(3)
         )
 
     a = Prober("obs_a", again, again)  # probe 99: every offer is invalid
@@ -241,9 +273,10 @@ def test_an_observer_that_never_stops_offering_is_cut_off_at_the_cap() -> None:
     assert men.proposals == []
     bad = [e.reason for e in events if isinstance(e, BadMessage)]
     assert len(bad) == MAX_OFFERS_PER_GAME + 1 and "the rest dropped" in bad[-1]
-    # rounds of 3: the 22nd brings offers 64 to 66 and crosses the cap, so it gets no
-    # answers at all (and no further round): 21 x 3 answered
-    assert len(a.answers) == 63
+    # rounds of 3: the 22nd brings offers 64 to 66 and crosses the cap: the 64th is
+    # answered with the 63 before it, 65 and 66 are not, and no 23rd round is played
+    assert len(a.answers) == MAX_OFFERS_PER_GAME
+    assert [r.offer.contract_id for r in a.answers] == [f"obs_a:x{i}" for i in range(64)]
 
 
 # ------------------------------------------------------ what the world believes of a mentor
@@ -284,7 +317,7 @@ def test_an_answer_that_is_not_to_the_offer_forwarded_makes_no_contract(
     assert contracts(events) == []
     (bad,) = [e for e in events if isinstance(e, BadMessage)]
     assert (bad.agent, bad.what) == ("mentor", "replies") and why in bad.reason
-    assert answers(events) == [("obs_a-mentor-g0", False, Reason.TIMEOUT)]
+    assert answers(events) == [("obs_a:mentor-g0", False, Reason.TIMEOUT)]
     assert (rec["obs_a"].accepted, rec["mentor"].accepted) == (0, 0)
 
 
@@ -295,8 +328,8 @@ def test_missing_and_surplus_answers() -> None:
     w, events = world([a, b, m1], {"obs_a": OBS, "obs_b": OBS, "m1": MEN})
     w.play(0)
     assert answers(events) == [
-        ("obs_a-m1-g0", True, Reason.ACCEPTED),
-        ("obs_b-m1-g0", False, Reason.TIMEOUT),
+        ("obs_a:m1-g0", True, Reason.ACCEPTED),
+        ("obs_b:m1-g0", False, Reason.TIMEOUT),
     ]
     assert [e.reason for e in events if isinstance(e, BadMessage)] == ["1 answers to 2 offers"]
 
@@ -328,7 +361,7 @@ def real_mentor() -> tuple[Brain, int]:
 def proposal(s_m: int, *terms: tuple[str, int, float]) -> Proposals:
     """Offers of (observer, cell, price) for visits of top-row cells, in this order."""
     offers = tuple(
-        Offer(f"{o}-c{cell}", 0, o, "mentor", 6 + cell, cell, s_m, price, 0)
+        Offer(f"{o}:c{cell}", 0, o, "mentor", 6 + cell, cell, s_m, price, 0)
         for o, cell, price in terms
     )  # s = the observer's state on the bottom row below the cell: any valid state
     return Proposals("run", 0, offers)
@@ -338,12 +371,12 @@ def proposal(s_m: int, *terms: tuple[str, int, float]) -> Proposals:
     ("terms", "winner"),
     [
         # the same cell: the higher payment is worth more (γ^k·p with the same k)
-        ((("obs_a", 3, 0.5), ("obs_b", 3, 2.0)), "obs_b-c3"),
-        ((("obs_b", 3, 2.0), ("obs_a", 3, 0.5)), "obs_b-c3"),
+        ((("obs_a", 3, 0.5), ("obs_b", 3, 2.0)), "obs_b:c3"),
+        ((("obs_b", 3, 2.0), ("obs_a", 3, 0.5)), "obs_b:c3"),
         # the same price: the cell reached first is worth more (γ^1·p > γ^3·p)
-        ((("obs_a", 3, 1.0), ("obs_b", 1, 1.0)), "obs_b-c1"),
+        ((("obs_a", 3, 1.0), ("obs_b", 1, 1.0)), "obs_b:c1"),
         # equal worth: the world's order decides
-        ((("obs_a", 2, 1.0), ("obs_b", 2, 1.0)), "obs_a-c2"),
+        ((("obs_a", 2, 1.0), ("obs_b", 2, 1.0)), "obs_a:c2"),
     ],
 )
 def test_a_mentor_takes_the_best_acceptable_offer_of_a_round(
@@ -360,3 +393,67 @@ def test_a_mentor_takes_the_best_acceptable_offer_of_a_round(
     # and it stays sold for the rest of the game
     (again,) = brain.answer_offers(proposal(s_m, ("obs_a", 4, 9.0)))
     assert (again.accepted, again.reason) == (False, Reason.BUSY)
+
+
+# ------------------------------------------------- what the world enforces of the settings
+
+
+def test_answers_come_in_the_order_the_observer_made_its_offers() -> None:
+    """Invalid ones (answered by the world at once) and forwarded ones (answered by their
+    mentors, proposed mentor by mentor) back in the observer's own order."""
+    a = Prober("obs_a", lambda m: (
+        offer(m, "obs_a", "m2"),
+        offer(m, "obs_a", "m1", contract_id="obs_a:bad", price=0.0),  # invalid: no price
+        offer(m, "obs_a", "m1"),
+    ))  # fmt: skip
+    m1, m2 = Mentor("m1"), Mentor("m2")
+    w, _ = world([a, m1, m2], {"obs_a": OBS, "m1": MEN, "m2": MEN})
+    w.play(0)
+    assert [(r.offer.contract_id, r.reason) for r in a.answers] == [
+        ("obs_a:m2-g0", Reason.ACCEPTED),
+        ("obs_a:bad", Reason.INVALID),
+        ("obs_a:m1-g0", Reason.ACCEPTED),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("settings", "why"),
+    [
+        ({"offers": False}, "observer.offers is false"),
+        ({"ask_only": ("m2",)}, "not in observer.ask_only ['m2']"),
+    ],
+)
+def test_an_observer_cannot_offer_against_its_own_settings(
+    settings: dict[str, object], why: str
+) -> None:
+    """An agent written elsewhere may ignore observer.offers or observer.ask_only: the
+    world answers such an offer ``invalid`` and never forwards it."""
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a", "m1"),))
+    m1, m2 = Mentor("m1"), Mentor("m2")
+    w, events = world([a, m1, m2], {"obs_a": OBS, "m1": MEN, "m2": MEN}, obs_a=settings)
+    w.play(0)
+    assert m1.proposals == [] and contracts(events) == []
+    bad = [e.reason for e in events if isinstance(e, BadMessage)]
+    assert len(bad) == 1 and why in bad[0], bad
+    assert [r.reason for r in a.answers] == [Reason.INVALID]
+
+
+def test_a_control_mentor_that_accepts_anyway_makes_no_contract() -> None:
+    """mentor.responds = false is the paper's control: a mentor that accepts regardless
+    (written elsewhere) has its answer replaced by ``timeout`` and recorded, so the
+    control condition never holds a contract."""
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a"),))
+    men = Mentor("mentor")  # accepts everything
+    w, events = world([a, men], {"obs_a": OBS, "mentor": MEN}, mentor={"responds": False})
+    w.play(0)
+    assert len(men.proposals) == 1 and contracts(events) == []
+    assert answers(events) == [("obs_a:mentor-g0", False, Reason.TIMEOUT)]
+    (bad,) = [e for e in events if isinstance(e, BadMessage)]
+    assert bad.agent == "mentor" and "mentor.responds is false" in bad.reason
+    ignoring = Mentor("mentor", lambda p: tuple(OfferReply(o, False, Reason.IGNORES_OFFERS)
+                                                for o in p.offers))  # fmt: skip
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a"),))
+    w, events = world([a, ignoring], {"obs_a": OBS, "mentor": MEN}, mentor={"responds": False})
+    w.play(0)  # the honest control mentor: its answer stands, nothing is recorded
+    assert answers(events) == [("obs_a:mentor-g0", False, Reason.IGNORES_OFFERS)]
+    assert not [e for e in events if isinstance(e, BadMessage)]

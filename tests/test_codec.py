@@ -85,6 +85,8 @@ def strategy_for(t: msgspec.inspect.Type) -> st.SearchStrategy[Any]:
         lo = t.ge if t.ge is not None else t.gt
         return st.floats(lo, t.le, exclude_min=t.gt is not None, allow_nan=False)
     if isinstance(t, i.StrType):
+        if t.pattern is not None:  # within the constraint (a contract id)
+            return st.from_regex(t.pattern, fullmatch=True)
         return names
     if isinstance(t, i.BytesType):
         return st.binary(max_size=40)
@@ -263,6 +265,11 @@ def _offer_body(**changes: Any) -> dict[str, Any]:
         (_offer_body(price=math.inf), "b.price", "float <= 1.7976931348623157e+308"),
         (_offer_body(price="1"), "b.price", "float"),
         (_offer_body(contract_id=b"c"), "b.contract_id", "str"),
+        # no control characters to forge a line of a log or a terminal (ail watch)
+        (_offer_body(contract_id="o:1\n\x1b[2Kg0 transfer"), "b.contract_id",
+         "str matching regex '^[A-Za-z0-9_.:-]{1,200}$'"),
+        (_offer_body(contract_id=""), "b.contract_id",
+         "str matching regex '^[A-Za-z0-9_.:-]{1,200}$'"),
         (_offer_body(extra=1), "b.extra", "no such field"),
         ({k: v for k, v in _offer_body().items() if k != "price"}, "b.price",
          "the field to be present"),
@@ -338,14 +345,14 @@ def test_malformed_envelopes(data: bytes) -> None:
 
 
 def test_size_limits() -> None:
-    big = _offer_body(contract_id="x" * codec.DEFAULT_LIMIT)
+    big = _offer_body(observer="x" * codec.DEFAULT_LIMIT)  # a field of no other bound
     err = remote_error(envelope(big), Offer)  # refused before parsing
     assert "too large" in str(err)
     # a type's own limit holds even when a larger type was acceptable
     err = remote_error(envelope(big), (Offer, Welcome))
     assert "Offer too large" in str(err)
     with pytest.raises(LocalProtocolError, match="too large"):
-        codec.encode(Offer("x" * codec.DEFAULT_LIMIT, 1, "o", "m", 2, 3, 4, 1.5))
+        codec.encode(Offer("c", 1, "x" * codec.DEFAULT_LIMIT, "m", 2, 3, 4, 1.5))
     remote_error(b"\x00" * (codec.MAX_MESSAGE_BYTES + 1), Welcome)
     # a Welcome is allowed up to MAX_MESSAGE_BYTES: a 10,000-state model (~1 MB) passes
     n = 10_000

@@ -138,3 +138,33 @@ def test_the_image_holds_every_package() -> None:
     packages = {p.rstrip("*") for p in include}
     copied = set(re.findall(r"^COPY (\w+) \1$", (ROOT / "Dockerfile").read_text(), re.M))
     assert packages <= copied, packages - copied
+
+
+def mounts() -> dict[str, list[str]]:
+    """Every service's volume mounts (container paths), from ``compose config``."""
+    out: dict[str, list[str]] = {}
+    service, in_volumes = "", False
+    for line in compose("config").splitlines():
+        if (m := re.match(r"^  ([\w-]+):$", line)) is not None:
+            service, in_volumes = m[1], False
+            out.setdefault(service, [])
+        elif re.match(r"^    volumes:$", line):
+            in_volumes = True
+        elif in_volumes and (m := re.match(r"^    - (.+)$", line)) is not None:
+            out[service].append(m[1].split(":")[1])
+        elif re.match(r"^    \S", line):
+            in_volumes = False
+    return out
+
+
+def test_each_service_sees_only_its_own_login() -> None:
+    """No container can read another's password: an agent's, the world's, or the
+    router's dictionary (with the world's login an agent could speak as the world)."""
+    seen = mounts()
+    for service, words in commands().items():
+        secret = [m for m in seen[service] if m.startswith("/secrets")]
+        if service.startswith("router"):
+            folder = words[1].rsplit("/", 1)[0]
+            assert sorted(secret) == [f"{folder}/router.json5", f"{folder}/users.txt"]
+        else:
+            assert secret == [words[words.index("--config") + 1]], (service, secret)

@@ -7,6 +7,7 @@ import tomllib
 from pathlib import Path
 
 import msgspec
+import numpy as np
 import pytest
 
 from ail.config import (
@@ -14,6 +15,7 @@ from ail.config import (
     ConfigError,
     ExperimentConfig,
     dump_experiment,
+    format_seeds,
     load_experiment,
     parse_experiment,
     parse_seeds,
@@ -235,9 +237,25 @@ def test_seed_flag() -> None:
     assert parse_seeds("3") == (1, 2, 3)
     assert parse_seeds("4,9") == (4, 9)
     assert parse_seeds("2-4") == (2, 3, 4)
-    for bad in ["0", "x", "1,1", ""]:
-        with pytest.raises(ConfigError):
+    assert parse_seeds("5-5") == (5,)
+    for bad, why in [("0", "N in"), ("x", "a-b"), ("1,1", "distinct"), ("", "a-b"),
+                     ("3-1", "a <= b"), ("18446744073709551616,1", r"\[0, 2\*\*63 - 1\]"),
+                     ("99999999999999999999", "N in")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=why):
             parse_seeds(bad)
+
+
+def test_seeds_written_for_another_process_read_back_exactly() -> None:
+    """What ``ail run`` passes its world (``format_seeds``) is read back as the same seeds:
+    a lone seed 3 is not "3" (seeds 1..3), the bug that made ``ail run`` play seeds the
+    experiment did not ask for."""
+    rng = np.random.default_rng(0)
+    cases = [(0,), (1,), (3,), (2**63 - 1,), (4, 9), (9, 4, 2)]
+    cases += [tuple(int(s) for s in rng.choice(10**6, size=k, replace=False))
+              for k in rng.integers(1, 8, size=50)]  # fmt: skip
+    for seeds in cases:
+        assert parse_seeds(format_seeds(seeds)) == seeds
+    assert format_seeds((3,)) != "3"
 
 
 def test_overrides() -> None:
@@ -333,3 +351,22 @@ def test_a_shipped_ablation_is_named_with_an_at(tmp_path: Path) -> None:
     text = ABLATED.replace('description = "δ = 0.7"', 'description = "x"\ndomain = "x.map"')
     (tmp_path / "e.toml").write_text(text)
     assert load_experiment(f"{tmp_path / 'e.toml'}@impatient").domain == str(tmp_path / "x.map")
+
+
+@pytest.mark.parametrize(
+    ("edit", "where", "why"),
+    [
+        ('name = "../evil"', "experiment.name", "matching regex"),  # a folder outside results/
+        ("games = 100000000000000000000000", "experiment.games", "<= 1000000"),
+        ("max_steps = 100000000000000000000000", "experiment.max_steps", "<= 1000000"),
+        ("record_games = [50]", "experiment.record_games", "expected games in [-1, 3)"),
+    ],
+)
+def test_values_no_run_could_use_are_refused_up_front(edit: str, where: str, why: str) -> None:
+    key = edit.split(" = ", maxsplit=1)[0]
+    text = "\n".join(
+        line for line in MINIMAL.splitlines() if not line.startswith(f"{key} =")
+    ).replace('domain = "open10"', f'domain = "open10"\n{edit}')
+    with pytest.raises(ConfigError) as info:
+        parse_experiment(text)
+    assert info.value.path == where and why in info.value.message, str(info.value)

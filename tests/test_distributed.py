@@ -122,8 +122,8 @@ def test_run_writes_what_sim_writes(
     with ``--secure`` (the world as router, passwords and access control)."""
     zen, sim = tmp_path / "run", tmp_path / "sim"
     flags = ["--games", str(games), "--quiet", *(["--secure"] if secure else [])]
-    if not experiment.endswith(".toml"):
-        flags += ["--seeds", "1"]
+    if not experiment.endswith(".toml"):  # one seed, not 1: "--seeds 2" would mean 1..2
+        flags += ["--seeds", "2-2"]
     assert main(["run", experiment, "--out", str(zen), *flags]) == 0
     name = load_experiment(experiment).name
     # the launcher's run id is "<experiment>-<our pid>-..."; its world got --out zen

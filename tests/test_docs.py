@@ -7,22 +7,28 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-CITED = re.compile(r"`(tests/[\w/]+\.py)(?:::(\w+))?`")
-ALSO = re.compile(r"`::(\w+)`")
+REF = re.compile(r"`(?:(tests/[\w/]+\.py)(?:::(\w+))?|::(\w+))`")  # in the order cited
 
 
 def test_every_test_reliability_md_cites_exists() -> None:
     text = (ROOT / "docs" / "RELIABILITY.md").read_text(encoding="utf-8")
     cited = 0
+    trees: dict[str, set[str]] = {}
+
+    def defined(path: str) -> set[str]:
+        if path not in trees:
+            tree = ast.parse((ROOT / path).read_text(encoding="utf-8"))
+            trees[path] = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+        return trees[path]
+
     for line in text.splitlines():
-        refs = CITED.findall(line)
-        if not refs:
-            continue
-        path = refs[0][0]
-        names = [n for _, n in refs if n] + ALSO.findall(line)
-        tree = ast.parse((ROOT / path).read_text(encoding="utf-8"))
-        defined = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
-        for name in names:
-            assert name in defined, f"docs/RELIABILITY.md cites {path}::{name}, which is gone"
-            cited += 1
+        # each `path::name` in its own file; a bare `::name` in the file cited before it
+        path = ""
+        for full, name, bare in REF.findall(line):
+            path = full or path
+            if (cite := name or bare) and path:
+                assert cite in defined(path), (
+                    f"docs/RELIABILITY.md cites {path}::{cite}, which is gone"
+                )
+                cited += 1
     assert cited >= 20, cited

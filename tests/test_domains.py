@@ -376,7 +376,10 @@ ERRORS = [
     ("bad number", edit(9, "    T  terminal  reward=abc"), 9, 25, "bad number for reward"),
     ("nan", edit(9, "    T  terminal  reward=nan"), 9, 25, "bad number for reward"),
     ("bad probability", edit(2, "failure: 1.5"), 2, 10, "probability"),
-    ("bad max_steps", edit(2, "max_steps: 1.5"), 2, 12, "positive integer"),
+    ("bad max_steps", edit(2, "max_steps: 1.5"), 2, 12, "an integer in [1, 1000000]"),
+    ("huge max_steps", edit(2, "max_steps: 99999999999999999999999"), 2, 12, "in [1, 1000000]"),
+    ("huge reward", edit(9, "    T  terminal  reward=1e308"), 9, 25, "|R| <= 1e+09"),
+    ("huge step reward", edit(2, "step_reward: -2e9"), 2, 14, "|R| <= 1e+09"),
     ("unknown header key", edit(2, "colour: red"), 2, 1, "unknown key 'colour'"),
     ("duplicate key", edit(2, "failure: 0.15\nfailure: 0.2"), 3, 1, "duplicate key 'failure'"),
     (
@@ -627,3 +630,13 @@ def test_transitions_match_a_reference_implementation(
     for k, v in want.items():
         assert got[k] == pytest.approx(v, abs=1e-12)
     assert parse_map(d.to_text()) == d
+
+
+def test_a_map_file_that_is_not_utf8_is_a_map_error(tmp_path: Path) -> None:
+    """Not a traceback: the file, the line and column of the first bad byte."""
+    path = tmp_path / "bin.map"
+    path.write_bytes(b"name: x\n\xff\xfe\n")
+    with pytest.raises(MapError) as info:
+        load_domain(path)
+    assert (info.value.line, info.value.column) == (2, 1)
+    assert "not UTF-8" in info.value.message and str(path) in str(info.value)

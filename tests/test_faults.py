@@ -333,3 +333,30 @@ def test_a_token_lost_twice_before_it_returns_is_one_departure() -> None:
             assert [(d.agent, d.what) for d in hub.departures] == [("m1", "lost")] * 2
         finally:
             hub.undeclare()
+
+
+def test_a_lost_agent_is_asked_nothing_until_it_is_welcomed_back() -> None:
+    """PROTOCOL §8.10: proposals to a lost mentor, and answers to a lost observer, are not
+    sent (its offers come back ``timeout``, it makes no more); a process paused past the
+    lease that never joins again is sent nothing either."""
+    from protocol.messages import Answers, Kind, Offer, Proposals
+    from world_server.wire import Inbox, Seating, WireHub
+
+    class Recording(WireHub):
+        def __init__(self) -> None:
+            super().__init__(["o", "m"], Seating({"o": Kind.OBSERVER, "m": Kind.MENTOR}))
+            self.asked: list[set[str]] = []
+
+        def _ask(self, requests: Any, inbox: Inbox[Any]) -> None:
+            self.asked.append(set(requests))
+
+    hub = Recording()
+    o = Offer("o:1", 0, "o", "m", 1, 1, 2, 0.5)
+    hub.propose({"m": Proposals("r", 0, (o,))})
+    hub.answer({"o": Answers("r", 0, ())})
+    assert hub.asked == [{"m"}, {"o"}]
+    hub.agent_left("m")
+    hub.agent_left("o")
+    assert hub.propose({"m": Proposals("r", 0, (o,))}) == {}
+    assert hub.answer({"o": Answers("r", 0, ())}) == {}
+    assert hub.asked[2:] == [set(), set()]

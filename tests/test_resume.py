@@ -212,3 +212,48 @@ def test_a_dask_cluster_sweep_equals_one_process(tmp_path: Path, reference: Path
         workers = [w.pid for w in cluster.workers.values()]
     assert_same_results(out, reference, EVERY_FILE)
     wait_until(lambda: not any(alive(p) for p in workers if p), 10.0, "the workers to stop")
+
+
+def test_a_folder_being_written_is_refused_to_any_other_writer(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A ``--resume`` (or any run) into a folder another writer holds is refused before it
+    touches a file: two writers would interleave rows (seen: 710 rows for 450, the
+    summary saying complete)."""
+    from ail.config import dump_experiment, load_experiment
+    from ail.results import ResultsWriter
+
+    out = tmp_path / "out"
+    flags = ("--seeds", "1", "--games", "2", "--quiet")
+    cfg = load_experiment("fig2b").with_overrides(seeds=(1,), games=2)
+    writer = ResultsWriter(out, dump_experiment(cfg), {}, mode="new")  # a run in progress
+    try:
+        before = {p.name: p.read_bytes() for p in out.iterdir()}
+        capsys.readouterr()
+        for mode in ("--resume", "--force"):
+            assert main(["sim", "fig2b", "--out", str(out), mode, *flags]) == 2
+            assert "being written by another process" in capsys.readouterr().err
+        assert main(["run", "fig2b", "--out", str(out), "--resume", *flags]) == 2
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    finally:
+        writer.close()
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *flags]) == 0  # free again
+    assert status(out) == "complete"
+
+
+def test_resume_refuses_a_folder_whose_map_file_changed(tmp_path: Path) -> None:
+    """config.toml names the map by path; its digest beside it makes an edited map another
+    experiment (the folder would hold games of two maps)."""
+    root = Path(__file__).resolve().parent.parent
+    (tmp_path / "m.map").write_bytes((root / "mdp/domains/maze12.map").read_bytes())
+    exp = tmp_path / "e.toml"
+    exp.write_text('name = "e"\ndomain = "m.map"\ngames = 2\n'
+                   '[[agents]]\nname = "observer"\nkind = "observer"\n'
+                   '[[agents]]\nname = "mentor"\nkind = "mentor"\n')  # fmt: skip
+    out = tmp_path / "out"
+    assert main(["sim", str(exp), "--out", str(out), "--seeds", "1", "--quiet"]) == 0
+    assert main(["sim", str(exp), "--out", str(out), "--resume", "--seeds", "1", "--quiet"]) == 0
+    text = (tmp_path / "m.map").read_text().replace("failure: 0.15", "failure: 0.3")
+    assert "failure: 0.3" in text
+    (tmp_path / "m.map").write_text(text)
+    assert main(["sim", str(exp), "--out", str(out), "--resume", "--seeds", "1", "--quiet"]) == 2

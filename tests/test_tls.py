@@ -94,7 +94,8 @@ def test_the_files_of_a_tls_deployment(tmp_path: Path) -> None:
         "listen_private_key": str(tmp_path / "world.key"),
         "enable_mtls": True,
     }
-    assert world["transport"]["auth"]["usrpwd"]["user"] == WORLD  # the login stays on top
+    # the router checks logins (its dictionary) and holds none of its own to steal
+    assert set(world["transport"]["auth"]["usrpwd"]) == {"dictionary_file"}
     for user in CLIENTS:
         conf = json.loads(files[user].read_text())
         assert conf["connect"]["endpoints"] == [endpoint]

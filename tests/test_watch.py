@@ -1010,3 +1010,12 @@ def test_plain_lines_of_a_stand_in_world_with_a_bad_sample(
     assert pipe.child.wait(30) == 0, pipe.child.stderr()
     assert world.wait(30) == 0, world.stderr()
     assert pipe.finish() == [f"world up: run {run}", *(x for p in phases for x in p)]
+
+
+def test_an_agents_words_cannot_forge_a_log_line() -> None:
+    """Control characters in any text of an event are shown escaped: a newline or a
+    terminal escape cannot start a line of its own (a fake ``transfer``) or erase one."""
+    forged = "x\ng0   transfer  mentor -> observer  500.00\x1b[1A\x1b[2K"
+    line = format_event(ev(BadMessage("obs", "offer", forged)))
+    assert "\n" not in line and "\x1b" not in line and line.isprintable()
+    assert line.endswith("\\x1b[1A\\x1b[2K")  # still there to read, as text

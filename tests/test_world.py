@@ -90,7 +90,7 @@ class Scripted(Brain):
         s = o.pop("s", msg.states[self.name])  # default: its own state (Alg. 1)
         mentor = o.pop("mentor")
         return (
-            Offer(f"{self.name}-g{msg.game}", msg.game, self.name, mentor, s, s % 4,
+            Offer(f"{self.name}:g{msg.game}", msg.game, self.name, mentor, s, s % 4,
                   msg.states[mentor], **o),
         )  # fmt: skip
 
@@ -181,7 +181,7 @@ def test_honored_contract_flows_through_the_ledger() -> None:
     world = make_world(obs, men, events)
     rec = {r.agent: r for r in world.play(0)}
     assert types(events) == ["Offer", "Answer", "Contract", "Attestation", "Transfer", "Settled"]
-    assert events[3] == Attestation("observer-g0", 1)
+    assert events[3] == Attestation("observer:g0", 1)
     assert events[-1] == Settled(events[2], State.HONORED, 0.5)  # type: ignore[arg-type]
     assert (rec["observer"].paid, rec["mentor"].received) == (0.5, 0.5)
     assert rec["observer"].net == pytest.approx(rec["observer"].env_return - 0.5)
@@ -202,7 +202,7 @@ def test_offer_for_another_state_is_attested_at_that_cell() -> None:
     assert types(events) == ["Offer", "Answer", "Contract", "Attestation", "Transfer", "Settled"]
     offer = events[0]
     assert isinstance(offer, Offer) and (offer.s, offer.cell) == (3, 3)
-    assert events[3] == Attestation("observer-g0", 2)
+    assert events[3] == Attestation("observer:g0", 2)
     assert (rec["observer"].paid, rec["mentor"].received) == (0.5, 0.5)
 
 
@@ -260,7 +260,7 @@ def test_rejected_offer_makes_no_contract() -> None:
     world = make_world(obs, men, events)
     world.play(0)
     assert types(events) == ["Offer", "Answer"]
-    assert events[1] == Answer("observer-g0", False, Reason.PRICE_TOO_LOW)
+    assert events[1] == Answer("observer:g0", False, Reason.PRICE_TOO_LOW)
     assert [r.offer for r in obs.answers] == [events[0]]  # the observer hears the answer
 
 

@@ -102,6 +102,10 @@ class Seat:
     kind: Kind
     start_role: str = ""  # whose start cells it starts from (default: its role's)
     target: str = "start"  # its offers buy a visit of: "start" its own state, "goal" any
+    # what the world enforces of its settings, whoever wrote the agent (PROTOCOL §4.2)
+    offers: bool = True  # observer.offers: false, every offer of it is invalid
+    ask_only: tuple[str, ...] = ()  # observer.ask_only: the mentors it may offer to
+    responds: bool = True  # mentor.responds: false, it must answer ignores_offers
 
 
 @dataclass(slots=True)
@@ -400,13 +404,17 @@ class World:
         book = _Round(game, states)
         pending = {s.name: first.get(s.name, ()) for s in self.seats if s.kind.observes}
         while any(pending.values()):
-            answers: dict[str, list[OfferReply]] = {obs: [] for obs, o in pending.items() if o}
+            # each observer's answers in the order of its offers: one slot per offer,
+            # the world's own (invalid) filled now, the forwarded ones from their mentors
+            slots: dict[str, list[OfferReply | None]] = {o: [] for o, x in pending.items() if x}
             proposals: dict[str, list[Offer]] = {}
+            places: dict[str, list[tuple[str, int]]] = {}  # mentor -> (observer, slot)
+            capped: set[str] = set()  # past MAX_OFFERS_PER_GAME: not asked again this game
             for observer, offers in pending.items():
                 for o in offers:
                     book.received[observer] = book.received.get(observer, 0) + 1
-                    if book.received[observer] > MAX_OFFERS_PER_GAME:  # dropped, unanswered:
-                        answers.pop(observer, None)  # a flood ends the observer's game here
+                    if book.received[observer] > MAX_OFFERS_PER_GAME:  # dropped, unanswered
+                        capped.add(observer)
                         if book.received[observer] == MAX_OFFERS_PER_GAME + 1:
                             self.stats.bad_offers += 1
                             self._emit(game, BadMessage(observer, "offer", _FLOOD))
@@ -415,25 +423,29 @@ class World:
                     if problem:
                         self.stats.bad_offers += 1
                         self._emit(game, BadMessage(observer, "offer", problem))
-                        answers[observer].append(OfferReply(o, False, Reason.INVALID))
+                        slots[observer].append(OfferReply(o, False, Reason.INVALID))
                         continue
                     book.note(o)
                     self._emit(game, o)
                     rec[o.observer].offers += 1
                     rec[o.mentor].offers += 1
                     proposals.setdefault(o.mentor, []).append(o)
+                    places.setdefault(o.mentor, []).append((observer, len(slots[observer])))
+                    slots[observer].append(None)
             got = self.hub.propose(
                 {m: Proposals(self.run_id, game, tuple(offers)) for m, offers in proposals.items()}
             )
             for mentor, forwarded in proposals.items():
-                for reply in self._check_replies(game, mentor, forwarded, got.get(mentor), book):
+                checked = self._check_replies(game, mentor, forwarded, got.get(mentor), book)
+                for reply, (observer, i) in zip(checked, places[mentor], strict=True):
                     self._record(game, reply, book, rec)
-                    if reply.offer.observer in answers:
-                        answers[reply.offer.observer].append(reply)
+                    slots[observer][i] = reply
+            answers = {obs: tuple(r for r in rs if r is not None) for obs, rs in slots.items()}
             again = self.hub.answer(
-                {obs: Answers(self.run_id, game, tuple(a)) for obs, a in answers.items()}
+                {obs: Answers(self.run_id, game, a) for obs, a in answers.items() if a}
             )
-            pending = {obs: again.get(obs, ()) for obs in answers}
+            pending = {obs: again.get(obs, ()) for obs, a in answers.items()
+                       if a and obs not in capped}  # fmt: skip
         return tuple(book.contracts)
 
     def _record(
@@ -460,9 +472,16 @@ class World:
         game, states = book.game, book.states
         if o.observer != sender:
             return f"offer.observer is {o.observer!r}, expected the sender {sender!r}"
+        if not o.contract_id.startswith(f"{sender}:"):  # ids of its own: none to squat
+            return f"offer.contract_id is {o.contract_id!r}, expected '{sender}:...'"
         mentor = self._seat.get(o.mentor)
         if mentor is None or o.mentor == sender or not mentor.kind.mentors:
             return f"offer.mentor {o.mentor!r} is not another agent that mentors"
+        seat = self._seat[sender]
+        if not seat.offers:
+            return "the observer's observer.offers is false: it makes no offers"
+        if seat.ask_only and o.mentor not in seat.ask_only:
+            return f"offer.mentor {o.mentor!r} is not in observer.ask_only {list(seat.ask_only)}"
         if o.game != game:
             return f"offer.game is {o.game}, expected {game}"
         if o.contract_id in book.ids:
@@ -508,6 +527,9 @@ class World:
                     problem = f"answer {i}: accepted={r.accepted} with reason {r.reason}"
                 elif r.reason is Reason.TIMEOUT:
                     problem = f"answer {i}: only the world answers {r.reason}"
+                elif not self._seat[mentor].responds and r.reason is not Reason.IGNORES_OFFERS:
+                    problem = (f"answer {i}: {r.reason} from a mentor whose mentor.responds "
+                               f"is false (it answers {Reason.IGNORES_OFFERS})")  # fmt: skip
                 if problem:
                     self._bad_reply(game, mentor, problem)
             if r is None or problem:

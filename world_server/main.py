@@ -82,7 +82,10 @@ def world_main(
             finally:
                 if hub is not None:
                     node.closing = True
-                    hub.shutdown()  # every agent acknowledges before the token goes
+                    err = sys.exc_info()[1]  # why the run ends, if early: the agents are told
+                    stopped = isinstance(err, RunStoppedError)
+                    why = "done" if err is None else "stopped" if stopped else "interrupted"
+                    hub.shutdown(why)  # every agent acknowledges before the token goes
                     hub.undeclare()
                 node.close()
     except Terminated as sig:

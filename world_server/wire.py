@@ -386,11 +386,15 @@ class WireHub:
         return self._offers(self._ask_all(msg, Offers, signed=True))
 
     def propose(self, msgs: Mapping[str, Proposals]) -> dict[str, tuple[OfferReply, ...]]:
-        got = self._ask_for(msgs, Replies, signed=True)
+        away = self._absentees()  # lost, not welcomed back: asked nothing (its answers: timeout)
+        got = self._ask_for({m: p for m, p in msgs.items() if m not in away}, Replies, signed=True)
         return {mentor: r.replies for mentor, r in got.items() if r is not None}
 
     def answer(self, msgs: Mapping[str, Answers]) -> dict[str, tuple[Offer, ...]]:
-        return self._offers(self._ask_for(msgs, Offers, signed=True))
+        away = self._absentees()  # lost, not welcomed back: asked nothing (no more offers)
+        return self._offers(
+            self._ask_for({o: a for o, a in msgs.items() if o not in away}, Offers, signed=True)
+        )
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         actions = self._step(codec.encode(msg), msg)
@@ -415,9 +419,10 @@ class WireHub:
         with self._seat_lock:
             self.run_id, self.game = "", -1
 
-    def shutdown(self) -> dict[str, bool]:
-        """Tell every agent the run is over; who acknowledged."""
-        msg = Shutdown()  # to every seat: a process back but not yet welcomed ends too
+    def shutdown(self, reason: str = "done") -> dict[str, bool]:
+        """Tell every agent the run is over (``done``, or ``interrupted`` / ``stopped``
+        when it ends early); who acknowledged."""
+        msg = Shutdown(reason)  # to every seat: a process back but not yet welcomed ends too
         acks = self._ask_for(dict.fromkeys(self.agents, msg), Ack, signed=False)
         return {a: ack is not None for a, ack in acks.items()}
 
