@@ -20,6 +20,7 @@ from ail.config import MAX_GAMES, ConfigError, ExperimentConfig, load_experiment
 from ail.results import Mode
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
+from protocol.zconfig import endpoint_arg
 from world_server.wire import Deadlines
 
 EXIT_USAGE = 2
@@ -161,6 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_flags(p)
     p.add_argument(
         "--listen",
+        type=endpoint_arg(listen=True),
         default=None,
         metavar="ENDPOINT",
         help="where the world listens (default: a free loopback TCP port)",

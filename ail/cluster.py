@@ -40,6 +40,8 @@ def dask_executor(address: str) -> OrderedMap:
         if not text.isdigit() or int(text) < 1:
             raise ConfigError("--cluster", f"expected local:N with N >= 1, got {address!r}")
         workers = int(text)
+    else:
+        _check_scheduler(address)  # before the results folder is touched
 
     def ordered_map(fn: Callable[[Task], Part], tasks: list[Task]) -> Iterator[Part]:
         cluster = None
@@ -61,3 +63,27 @@ def dask_executor(address: str) -> OrderedMap:
                 cluster.close()
 
     return ordered_map
+
+
+CONNECT_S = 10.0  # how long a scheduler is given to answer the first time
+
+
+def _check_scheduler(address: str) -> None:
+    """A precise error for a scheduler address that is malformed or does not answer."""
+    from distributed import Client
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    form = "tcp://HOST:PORT (or local:N)"
+    try:
+        scheme, location = parse_address(address, strict=True)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except ValueError:
+        raise ConfigError("--cluster", f"expected {form}, got {address!r}") from None
+    try:
+        with Client(address, timeout=CONNECT_S):  # type: ignore[no-untyped-call]
+            pass
+    except (OSError, TimeoutError) as err:
+        raise ConfigError(
+            "--cluster", f"no Dask scheduler answers at {address} within {CONNECT_S:g} s ({err})"
+        ) from None

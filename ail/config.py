@@ -10,6 +10,7 @@ file gets one error naming the key path, what was expected and what was found.
 
 from __future__ import annotations
 
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -78,8 +79,49 @@ def convert(data: object, cls: type[T], path: str) -> T:
         message = (text[0].lower() + text[1:] if text else "invalid value").replace("`", "")
         if message.startswith("expected") and got is not UNSET:  # the value, not its type
             message = message.split(", got ")[0] + f", got {_describe(got)}"
+        elif message.startswith("invalid") and (choices := _choices(_type_at(cls, where))):
+            message = f"expected one of {', '.join(choices)}, got {_describe(got)}"
         raise ConfigError(where_dotted, message) from None
     return out
+
+
+def _type_at(cls: type, where: str) -> msgspec.inspect.Type | None:
+    """The schema type of the value at ``where`` (``.agents[0].kind``) below ``cls``."""
+    i = msgspec.inspect
+    t: i.Type | None = i.type_info(cls)
+    for name, _index in re.findall(r"\.(\w+)|\[(\d+)\]", where):
+        if isinstance(t, i.UnionType):  # X | None: the X
+            t = next((x for x in t.types if not isinstance(x, i.NoneType)), None)
+        if name and isinstance(t, i.StructType):
+            t = next((f.type for f in t.fields if f.encode_name == name), None)
+        elif name and isinstance(t, i.DictType):
+            t = t.value_type
+        elif not name and isinstance(t, i.VarTupleType | i.ListType):
+            t = t.item_type
+        else:
+            return None
+    return t
+
+
+def _choices(t: msgspec.inspect.Type | None) -> list[str]:
+    """What a value of an enum, literal or union-with-either type may be, for a message."""
+    i = msgspec.inspect
+    if isinstance(t, i.EnumType):
+        return [repr(m.value) for m in t.cls]
+    if isinstance(t, i.LiteralType):
+        return [repr(v) for v in t.values]
+    if isinstance(t, i.UnionType):
+        out: list[str] = []
+        for x in t.types:
+            out += _choices(x) or ([] if isinstance(x, i.NoneType) else [_kind_name(x)])
+        return out
+    return []
+
+
+def _kind_name(t: msgspec.inspect.Type) -> str:
+    i = msgspec.inspect
+    return {i.FloatType: "a number", i.IntType: "an integer", i.StrType: "a string",
+            i.BoolType: "true or false"}.get(type(t), type(t).__name__)  # fmt: skip
 
 
 def to_table(obj: object) -> Any:
@@ -242,11 +284,14 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             where = f"experiment.conditions[{ci}].agents.{a.name}"
             out.append(convert(_merge(to_table(a), over), AgentConfig, where))
         mentors = sorted(a.name for a in out if a.kind.mentors)
-        for a in out:
+        for i, a in enumerate(out):
             unknown = [m for m in a.observer.ask_only if m not in mentors]
-            if unknown:
+            if unknown:  # named where the list was written: the condition's, or the agent's
+                over = condition.agents.get(a.name, {}).get("observer", {})
+                where = (f"experiment.conditions[{ci}].agents.{a.name}" if "ask_only" in over
+                         else f"experiment.agents[{i}]")  # fmt: skip
                 raise ConfigError(
-                    f"experiment.conditions[{ci}].agents.{a.name}.observer.ask_only",
+                    f"{where}.observer.ask_only",
                     f"expected names of the experiment's mentors {mentors}, got {unknown}",
                 )
         return tuple(out)
@@ -324,6 +369,9 @@ def resolve(cfg: ExperimentConfig) -> Domain:
     from mdp.domain import MapError, load_domain
     from mdp.registry import UnknownNameError
 
+    if Path(cfg.domain).is_dir():
+        raise ConfigError("experiment.domain", f"{cfg.domain} is a folder: expected a "
+                          "registered domain (ail list) or a .map file")  # fmt: skip
     try:
         domain = load_domain(cfg.domain, failure=cfg.failure)
     except (FileNotFoundError, UnknownNameError, MapError) as err:

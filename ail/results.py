@@ -244,6 +244,8 @@ def check_out(out: Path, config_toml: str, mode: Mode) -> bool:
     if present and mode == "new":
         try:
             status = json.loads((out / "summary.json").read_text()).get("status", "?")
+        except FileNotFoundError:
+            status = "missing"
         except (OSError, ValueError, AttributeError):
             status = "unreadable"
         raise ConfigError(

@@ -161,7 +161,7 @@ def zenoh_config(
     return conf
 
 
-def _endpoint_arg(listen: bool) -> Callable[[str], str]:
+def endpoint_arg(*, listen: bool) -> Callable[[str], str]:
     def parse(text: str) -> str:
         try:
             return check_endpoint(text, field="--listen" if listen else "--connect", listen=listen)
@@ -192,7 +192,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         action="append",
         default=[],
-        type=_endpoint_arg(listen=True),
+        type=endpoint_arg(listen=True),
         help=f"endpoint to listen on, repeatable (default for a peer: {DEFAULT_PEER_LISTEN})",
     )
     g.add_argument(
@@ -201,7 +201,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         action="append",
         default=[],
-        type=_endpoint_arg(listen=False),
+        type=endpoint_arg(listen=False),
         help="endpoint to connect to, repeatable (e.g. tcp/127.0.0.1:7447)",
     )
     g.add_argument("-c", "--config", metavar="FILE", default=None, help="a Zenoh JSON5 config file")

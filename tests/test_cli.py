@@ -110,6 +110,25 @@ def test_unknown_experiment_and_bad_flags(capsys: pytest.CaptureFixture[str]) ->
     with pytest.raises(SystemExit) as exc:
         run(["sim", "fig2b", "--games", "0"])
     assert exc.value.code == 2
+    for argv, why in [
+        (["sim", "fig2b", "--games", "10000000"], "at most 1000000 games"),
+        (["sim", "fig2b", "--seeds", "3-1"], "a <= b"),
+        (["run", "fig2b", "--listen", "garbage"], "field '--listen'"),  # before any process
+    ]:
+        with pytest.raises(SystemExit) as exc:
+            run(argv)
+        assert exc.value.code == 2 and why in capsys.readouterr().err, argv
+
+
+def test_a_bad_cluster_address_is_refused_before_the_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("distributed")
+    for address, why in [("bogus", "expected tcp://HOST:PORT"),
+                         ("tcp://127.0.0.1", "expected tcp://HOST:PORT")]:  # fmt: skip
+        out = tmp_path / "out"
+        assert run(["sim", "fig2b", "--cluster", address, "--out", str(out)]) == 2
+        assert why in capsys.readouterr().err and not out.exists()
 
 
 def test_console_script_lists_the_registry() -> None:

@@ -121,7 +121,8 @@ def test_a_flat_key_of_a_part_is_an_unknown_key() -> None:
 @pytest.mark.parametrize(
     ("table", "line", "path", "message"),
     [
-        ("", 'kind = "teacher"', "agents[0].kind", "invalid enum value 'teacher'"),
+        ("", 'kind = "teacher"', "agents[0].kind",
+         "expected one of 'observer', 'mentor', 'both', got str 'teacher'"),
         ("learner", "epsilon = 1.5", "agents[0].learner.epsilon",
          "expected float <= 1.0, got float 1.5"),
         ("observer", "mentor_prior = -1.0", "agents[0].observer.mentor_prior",
@@ -370,3 +371,21 @@ def test_values_no_run_could_use_are_refused_up_front(edit: str, where: str, why
     with pytest.raises(ConfigError) as info:
         parse_experiment(text)
     assert info.value.path == where and why in info.value.message, str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("table", "where", "message"),
+    [
+        ('kind = "spy"', "experiment.agents[0].kind",
+         "expected one of 'observer', 'mentor', 'both', got str 'spy'"),
+        ('kind = "observer"\n[agents.observer]\nng_mu0 = "mentor"',
+         "experiment.agents[0].observer.ng_mu0", "expected one of a number, 'observer'"),
+        ('kind = "observer"\n[agents.observer]\nask_only = ["ghost"]',
+         "experiment.agents[0].observer.ask_only", "got ['ghost']"),  # not a condition's
+    ],
+)  # fmt: skip
+def test_a_value_outside_its_choices_names_them(table: str, where: str, message: str) -> None:
+    text = MINIMAL.replace('kind = "observer"', table, 1)
+    with pytest.raises(ConfigError) as info:
+        parse_experiment(text)
+    assert info.value.path == where and message in info.value.message, str(info.value)

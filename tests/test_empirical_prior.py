@@ -48,7 +48,7 @@ def test_ng_mu0_parses_a_number_or_observer() -> None:
     with pytest.raises(ConfigError) as err:
         observer_cfg('ng_mu0 = "own"')
     assert err.value.path == "experiment.agents[0].observer.ng_mu0"
-    assert "invalid enum value 'own'" in str(err.value)
+    assert "expected one of a number, 'observer', got str 'own'" in str(err.value)
     with pytest.raises(ConfigError, match='ng_mu0 must be a finite number or "observer"'):
         observer_cfg("ng_mu0 = nan")
     with pytest.raises(ConfigError) as err:

@@ -314,6 +314,25 @@ def test_a_world_that_cannot_run_says_why_in_one_line(procs: ProcessGroup, tmp_p
     assert not (out / "games.csv").exists()
 
 
+def test_the_agents_of_a_run_that_never_starts_are_told_so(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """The mentor never comes: the world exits 1 at its join timeout, and the observer that
+    did join gets a Shutdown (``interrupted``) and exits 0 then, rather than 3 after
+    waiting for a world that is gone."""
+    from protocol import keys
+    from protocol.zconfig import open_session, wait_for_tokens, zenoh_config
+
+    run = procs.run_id("half")
+    world = procs.world("fig2b", tmp_path / "out", "--join-timeout", "12", run=run)
+    observer = procs.agent("observer", run, "observer", world.endpoint)
+    with open_session(zenoh_config(connect=[world.endpoint])) as session:
+        wait_for_tokens(session, keys.alive(run, "observer", "observer"), 1, 60.0)
+    assert world.wait() == 1
+    assert observer.wait() == 0, observer.stderr()
+    assert "did not join" in world.stderr()
+
+
 def test_a_token_lost_twice_before_it_returns_is_one_departure() -> None:
     """Zenoh may deliver a token's DELETE twice (zenoh#1438): the agent left once; a loss
     after its token came back is a second one."""

@@ -12,6 +12,7 @@ import signal
 import sys
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import zenoh
 
@@ -20,14 +21,35 @@ from ail.results import Mode, check_out, describe_departures
 from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session
 from world_server.ports import RunStoppedError
 
+if TYPE_CHECKING:
+    from world_server.node import WorldNode
+
 READY = "READY"  # the world's first stdout line: "READY <run> <endpoint>"
 EXIT_FAILED = 1  # no run: the agents did not all join in time, or Zenoh would not open
 EXIT_DEGRADED = 3  # every game played, but an agent was lost on the way
 EXIT_STOPPED = 4  # stopped early: an agent was lost and --on-agent-lost is stop
+RELEASE_S = 5.0  # how long the agents of a run that never started have to acknowledge
 
 
 class Terminated(Exception):  # noqa: N818 (a signal, not an error)
     """SIGTERM, turned into an exception so ``finally`` blocks close the session."""
+
+
+def _release(session: zenoh.Session, run: str, node: WorldNode) -> None:
+    """Shutdown (``interrupted``) to the agents that joined a run that will not start, so
+    that they end at once, not after waiting for a world that is gone."""
+    from world_server.node import ZenohHub
+    from world_server.wire import Deadlines
+
+    seated = sorted(node.seating.secrets)
+    if not seated:
+        return
+    node.closing = True
+    hub = ZenohHub(session, run, seated, node.seating, deadlines=Deadlines(phase=RELEASE_S))
+    try:
+        hub.shutdown("interrupted")
+    finally:
+        hub.undeclare()
 
 
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
@@ -58,7 +80,11 @@ def world_main(
             print(f"{READY} {args.run} {endpoint}", flush=True)
             hub: ZenohHub | None = None
             try:
-                node.wait_for_agents(args.join_timeout)
+                try:
+                    node.wait_for_agents(args.join_timeout)
+                except TimeoutError:  # no run: the agents that came are told (exit 0)
+                    _release(session, args.run, node)
+                    raise
                 deadlines = Deadlines(
                     step=args.step_timeout, phase=args.phase_timeout, game=args.game_timeout
                 )
