@@ -76,10 +76,6 @@ Finite = Annotated[float, msgspec.Meta(ge=-_MAX, le=_MAX)]
 """A float that is neither NaN nor ±inf (the bounds reject both; an int is accepted)."""
 Money = Annotated[float, msgspec.Meta(ge=0.0, le=_MAX)]
 """A finite amount >= 0."""
-CONTRACT_ID_PATTERN: Final = r"^[A-Za-z0-9_.:-]{1,200}$"
-ContractId = Annotated[str, msgspec.Meta(pattern=CONTRACT_ID_PATTERN)]
-"""A contract's id: printable key-safe characters only (no control characters reach a log
-or a terminal). The world further requires ``<observer>:`` in front (``Offer``)."""
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
@@ -234,7 +230,7 @@ class RunStart(Message, frozen=True):
 class Offer(Message, frozen=True):
     """Observer → world → mentor: a side payment for passing a cell (Alg. 1)."""
 
-    contract_id: ContractId
+    contract_id: str
     game: NonNegInt
     observer: str
     mentor: str
@@ -295,7 +291,7 @@ class Answers(Message, frozen=True):
 class Contract(Message, frozen=True):
     """An accepted offer's terms, as the world records them (from a verified reply)."""
 
-    contract_id: ContractId
+    contract_id: str
     observer: str
     mentor: str
     game: NonNegInt
@@ -348,7 +344,7 @@ class Action(Message, frozen=True):
 class Attestation(Message, frozen=True):
     """World: the mentor of a contract passed the contract's cell at step t."""
 
-    contract_id: ContractId
+    contract_id: str
     t: NonNegInt
 
 
@@ -367,7 +363,7 @@ class GameEnd(Message, frozen=True):
 class Transfer(Message, frozen=True):
     """A payment through the ledger; it travels inside its payer's signed GameEndReply."""
 
-    contract_id: ContractId
+    contract_id: str
     payer: str
     payee: str
     amount: Money
@@ -387,7 +383,7 @@ class GameEndReply(Message, frozen=True):
 class TransferReceipt(Message, frozen=True):
     """The ledger's answer to one transfer: made, or refused with a reason code."""
 
-    contract_id: ContractId
+    contract_id: str
     payer: str
     accepted: bool
     reason: str = ""  # e.g. not_due, unknown_contract, insufficient_balance
@@ -455,7 +451,7 @@ class Shutdown(Message, frozen=True):
 class Answer(Message, frozen=True):
     """Event: how an offer was answered (by its mentor, or by the world: timeout, invalid)."""
 
-    contract_id: ContractId
+    contract_id: str
     accepted: bool
     reason: Reason
 

@@ -124,6 +124,22 @@ def contracts(events: Sequence[Event]) -> list[str]:
     return [e.contract_id for e in events if isinstance(e, Contract)]
 
 
+@pytest.mark.parametrize(
+    "cid",
+    ["obs_a:1\ng0   transfer  mentor -> obs_a  500.00\x1b[2K", "obs_a:", "obs_a:" + "x" * 201],
+)
+def test_a_contract_id_that_could_forge_a_log_line_is_invalid(cid: str) -> None:
+    """A newline or a terminal escape in an id would print a fake line in ``ail watch``
+    and in every log: such an offer (or an empty or overlong id) is answered invalid."""
+    a = Prober("obs_a", lambda m: (offer(m, "obs_a", contract_id=cid),))
+    men = Mentor("mentor")
+    w, events = world([a, men], {"obs_a": OBS, "mentor": MEN})
+    w.play(0)
+    assert men.proposals == [] and [r.reason for r in a.answers] == [Reason.INVALID]
+    (bad,) = [e for e in events if isinstance(e, BadMessage)]
+    assert "\n" not in bad.reason and "\x1b" not in bad.reason  # the repr: escaped
+
+
 # ------------------------------------------------------------ order and consistency
 
 
@@ -143,7 +159,10 @@ def test_an_observer_cannot_squat_another_observers_contract_ids() -> None:
     assert contracts(events) == [squat]
     bad = [e for e in events if isinstance(e, BadMessage)]
     assert [(e.agent, e.reason) for e in bad] == [
-        ("obs_a", f"offer.contract_id is {squat!r}, expected 'obs_a:...'")
+        (
+            "obs_a",
+            f"offer.contract_id is {squat!r}, expected 'obs_a:' then 1-200 of A-Z a-z 0-9 _ . : -",
+        )
     ]
     assert [(r.accepted, r.reason) for r in a.answers] == [(False, Reason.INVALID)]
 

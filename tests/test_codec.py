@@ -85,8 +85,6 @@ def strategy_for(t: msgspec.inspect.Type) -> st.SearchStrategy[Any]:
         lo = t.ge if t.ge is not None else t.gt
         return st.floats(lo, t.le, exclude_min=t.gt is not None, allow_nan=False)
     if isinstance(t, i.StrType):
-        if t.pattern is not None:  # within the constraint (a contract id)
-            return st.from_regex(t.pattern, fullmatch=True)
         return names
     if isinstance(t, i.BytesType):
         return st.binary(max_size=40)
@@ -265,11 +263,6 @@ def _offer_body(**changes: Any) -> dict[str, Any]:
         (_offer_body(price=math.inf), "b.price", "float <= 1.7976931348623157e+308"),
         (_offer_body(price="1"), "b.price", "float"),
         (_offer_body(contract_id=b"c"), "b.contract_id", "str"),
-        # no control characters to forge a line of a log or a terminal (ail watch)
-        (_offer_body(contract_id="o:1\n\x1b[2Kg0 transfer"), "b.contract_id",
-         "str matching regex '^[A-Za-z0-9_.:-]{1,200}$'"),
-        (_offer_body(contract_id=""), "b.contract_id",
-         "str matching regex '^[A-Za-z0-9_.:-]{1,200}$'"),
         (_offer_body(extra=1), "b.extra", "no such field"),
         ({k: v for k, v in _offer_body().items() if k != "price"}, "b.price",
          "the field to be present"),

@@ -27,6 +27,7 @@ A game has four phases, each in one fixed order whatever the transport:
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -62,6 +63,9 @@ from world_server.ports import AgentHub
 
 EventSink = Callable[[int, Event], None]
 MAX_OFFERS_PER_GAME = 64
+ID_CHARS = "A-Z a-z 0-9 _ . : -"  # of a contract id after its observer's name and colon
+MAX_ID_TAIL = 200
+_ID_TAIL = re.compile(rf"[A-Za-z0-9_.-]+:[A-Za-z0-9_.:-]{{1,{MAX_ID_TAIL}}}")
 """Offers an observer may send in one game, valid or not; the rest are dropped unanswered,
 which ends its negotiation for the game (so a flood cannot keep the world in phase 1)."""
 _FLOOD = f"more than {MAX_OFFERS_PER_GAME} offers this game: the rest dropped"
@@ -472,8 +476,10 @@ class World:
         game, states = book.game, book.states
         if o.observer != sender:
             return f"offer.observer is {o.observer!r}, expected the sender {sender!r}"
-        if not o.contract_id.startswith(f"{sender}:"):  # ids of its own: none to squat
-            return f"offer.contract_id is {o.contract_id!r}, expected '{sender}:...'"
+        if not (o.contract_id.startswith(f"{sender}:") and _ID_TAIL.fullmatch(o.contract_id)):
+            # ids of its own (none to squat), and nothing that could forge a log line
+            return (f"offer.contract_id is {o.contract_id[:250]!r}, expected '{sender}:' "
+                    f"then 1-{MAX_ID_TAIL} of {ID_CHARS}")  # fmt: skip
         mentor = self._seat.get(o.mentor)
         if mentor is None or o.mentor == sender or not mentor.kind.mentors:
             return f"offer.mentor {o.mentor!r} is not another agent that mentors"
