@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ail.config import MAX_GAMES, ConfigError, ExperimentConfig, load_experiment, parse_seeds
+from ail.entry import EXIT_INTERRUPTED
 from ail.results import Mode
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
@@ -613,8 +614,11 @@ COMMANDS = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:  # the parser imports what each command's flags need: a Ctrl-C may come here too
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print("ail: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     try:
         return COMMANDS[args.command](args)
     except (ConfigError, MapError, UnknownNameError) as err:
@@ -622,7 +626,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"ail {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Final
 
 from ail.config import ExperimentConfig, format_seeds
 from ail.lifetime import die_with_parent
@@ -60,7 +61,12 @@ class Interrupted(Exception):  # noqa: N818 (a signal, not an error)
         self.signum = signum
 
 
+SIGNALS: Final = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+
+
 def _interrupt(signum: int, frame: object) -> None:
+    for sig in SIGNALS:  # stopping now: a second signal must not cut the stop short
+        signal.signal(sig, signal.SIG_IGN)
     raise Interrupted(signum)
 
 
@@ -70,8 +76,7 @@ def _stopped_by_signals() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield  # only the main thread may set handlers (a test calling launch() on a thread)
         return
-    sigs = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
-    before = {sig: signal.signal(sig, _interrupt) for sig in sigs}
+    before = {sig: signal.signal(sig, _interrupt) for sig in SIGNALS}
     try:
         yield
     finally:
@@ -213,7 +218,7 @@ def launch(
     procs = handle if handle is not None else Launch()
     plan = processes(cfg, agents_per_process)
     files: dict[str, Path] = {}
-    py = [sys.executable, "-m", "ail.cli"]
+    py = [sys.executable, "-m", "ail.entry"]  # Ctrl-C while importing: one line
     with _stopped_by_signals():
         try:
             if secrets is not None:

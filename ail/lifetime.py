@@ -21,3 +21,11 @@ def die_with_parent() -> None:
         return
     libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def worker_of_parent() -> None:
+    """A pool worker's start: it dies with its parent and leaves a terminal's Ctrl-C
+    (sent to the whole process group) to the parent, which stops the pool; so one
+    Ctrl-C prints one line, not a traceback per worker."""
+    die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -33,7 +33,7 @@ from ail.config import (
     resolve,
     to_table,
 )
-from ail.lifetime import die_with_parent
+from ail.lifetime import worker_of_parent
 from ail.progress import Progress
 from ail.results import Mode, ResultsWriter
 from mdp.domain import Domain
@@ -134,7 +134,7 @@ def local_pool(jobs: int) -> OrderedMap:
 
     def ordered_map(fn: Callable[[Task], Part], tasks: list[Task]) -> Iterator[Part]:
         pool = multiprocessing.get_context("spawn").Pool(
-            min(jobs, len(tasks)), initializer=die_with_parent
+            min(jobs, len(tasks)), initializer=worker_of_parent
         )
         finished = False
         try:

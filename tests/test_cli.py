@@ -212,3 +212,37 @@ def test_version_list_and_every_subcommand_describes_itself(
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for name, command in sub.choices.items():
         assert command.description, f"ail {name} --help has no description"
+
+
+def test_a_ctrl_c_while_the_cli_imports_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The ``ail`` command's first second is imports: a Ctrl-C there ends as any other
+    interruption (exit 130, one line), not in a traceback."""
+    import types
+
+    from ail import entry
+
+    class Importing(types.ModuleType):
+        def __getattr__(self, name: str) -> object:
+            raise KeyboardInterrupt
+
+    monkeypatch.setitem(sys.modules, "ail.cli", Importing("ail.cli"))
+    assert entry.main() == entry.EXIT_INTERRUPTED == 130
+    assert capsys.readouterr().err == "ail: interrupted\n"
+
+
+def test_a_second_signal_while_ail_run_stops_its_processes_changes_nothing() -> None:
+    """The first signal raises (every child is then stopped); one more during the stop is
+    ignored rather than cutting it short with a traceback; afterwards the handlers are
+    the caller's again."""
+    import signal
+
+    from ail import launcher
+
+    before = signal.getsignal(signal.SIGINT)
+    with launcher._stopped_by_signals():
+        with pytest.raises(launcher.Interrupted):
+            launcher._interrupt(signal.SIGINT, None)
+        assert all(signal.getsignal(s) == signal.SIG_IGN for s in launcher.SIGNALS)
+    assert signal.getsignal(signal.SIGINT) == before

@@ -406,7 +406,7 @@ def run_children(launcher: Child) -> dict[str, int]:
     def seated() -> bool:
         for pid in children_of(launcher.pid):
             cmd = cmdline(pid).split()
-            # python -m ail.cli <command> ...; a child not yet exec'd shows "run", ours
+            # python -m ail.entry <command> ...; a child not yet exec'd shows "run", ours
             if len(cmd) > 3 and cmd[3] in ("world", "observer", "mentor"):
                 kids[cmd[3]] = pid
         return len(kids) == 3 or launcher.proc.poll() is not None
