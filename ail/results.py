@@ -319,6 +319,7 @@ class ResultsWriter:
             self.flush()
         except BaseException:
             os.close(self._lock)
+            self._lock = -1
             raise
 
     def _resume(self) -> None:

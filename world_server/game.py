@@ -63,11 +63,11 @@ from world_server.ports import AgentHub
 
 EventSink = Callable[[int, Event], None]
 MAX_OFFERS_PER_GAME = 64
+"""Offers an observer may send in one game, valid or not; the rest are dropped unanswered,
+which ends its negotiation for the game (so a flood cannot keep the world in phase 1)."""
 ID_CHARS = "A-Z a-z 0-9 _ . : -"  # of a contract id after its observer's name and colon
 MAX_ID_TAIL = 200
 _ID_TAIL = re.compile(rf"[A-Za-z0-9_.-]+:[A-Za-z0-9_.:-]{{1,{MAX_ID_TAIL}}}")
-"""Offers an observer may send in one game, valid or not; the rest are dropped unanswered,
-which ends its negotiation for the game (so a flood cannot keep the world in phase 1)."""
 _FLOOD = f"more than {MAX_OFFERS_PER_GAME} offers this game: the rest dropped"
 
 _ANSWER_EVENTS = {True: NegotiationEvent.ACCEPT, False: NegotiationEvent.REJECT}
@@ -410,7 +410,9 @@ class World:
         while any(pending.values()):
             # each observer's answers in the order of its offers: one slot per offer,
             # the world's own (invalid) filled now, the forwarded ones from their mentors
-            slots: dict[str, list[OfferReply | None]] = {o: [] for o, x in pending.items() if x}
+            slots: dict[str, list[OfferReply | None]] = {
+                obs: [] for obs, offers in pending.items() if offers
+            }
             proposals: dict[str, list[Offer]] = {}
             places: dict[str, list[tuple[str, int]]] = {}  # mentor -> (observer, slot)
             capped: set[str] = set()  # past MAX_OFFERS_PER_GAME: not asked again this game
