@@ -344,6 +344,13 @@ def summary_table(summary: dict[str, Any]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    worlds = summary.get("world", {}).values()
+    offers, answers = (sum(int(w.get(k, 0)) for w in worlds) for k in ("bad_offers", "bad_replies"))
+    if offers or answers:  # an agent broke a rule of the protocol: the run says so
+        lines.append(
+            f"\nthe world answered {offers} offers invalid and replaced {answers} mentor "
+            "answers by timeout (why: the BadMessage events in events.jsonl)"
+        )
     status = summary.get("status", "complete")
     if status != "complete":
         from ail.results import describe_departures

@@ -246,3 +246,17 @@ def test_a_second_signal_while_ail_run_stops_its_processes_changes_nothing() -> 
             launcher._interrupt(signal.SIGINT, None)
         assert all(signal.getsignal(s) == signal.SIG_IGN for s in launcher.SIGNALS)
     assert signal.getsignal(signal.SIGINT) == before
+
+
+def test_the_summary_table_says_when_the_world_refused_what_an_agent_said() -> None:
+    """A run whose agent broke a rule the world enforces (an offer answered ``invalid``, a
+    mentor's answer replaced by ``timeout``) completes, and its table says so: the only
+    other trace is the events."""
+    from ail.cli import summary_table
+
+    clean = {"status": "complete", "conditions": {}, "world": {"r1": {"bad_offers": 0,
+             "bad_replies": 0}}}  # fmt: skip
+    assert "the world answered" not in summary_table(clean)
+    broke = {**clean, "world": {"r1": {"bad_offers": 3, "bad_replies": 0},
+                                "r2": {"bad_offers": 2, "bad_replies": 1}}}  # fmt: skip
+    assert "answered 5 offers invalid and replaced 1 mentor answers" in summary_table(broke)
