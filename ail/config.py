@@ -29,6 +29,7 @@ T = TypeVar("T")
 
 NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$"  # an experiment's or ablation's: a folder name
 MAX_GAMES = 1_000_000  # games per (condition, seed)
+MAX_SEEDS = 1_000_000  # seeds one --seeds may name
 MAX_SEED = 2**63 - 1  # a master seed (an int64 on the wire)
 
 __all__ = [
@@ -456,13 +457,13 @@ def parse_seeds(text: str) -> tuple[int, ...]:
             lo, hi = (int(x) for x in text.split("-", 1))
             if lo > hi:
                 raise ConfigError("--seeds", f"expected a range a-b with a <= b, got {text!r}")
-            if hi - lo >= MAX_GAMES:
-                raise ConfigError("--seeds", f"expected at most {MAX_GAMES} seeds, got {text!r}")
+            if hi - lo >= MAX_SEEDS:
+                raise ConfigError("--seeds", f"expected at most {MAX_SEEDS} seeds, got {text!r}")
             seeds = tuple(range(lo, hi + 1))
         else:
             n = int(text)
-            if not 1 <= n <= MAX_GAMES:
-                raise ConfigError("--seeds", f"expected N in [1, {MAX_GAMES}], got {text!r}")
+            if not 1 <= n <= MAX_SEEDS:
+                raise ConfigError("--seeds", f"expected N in [1, {MAX_SEEDS}], got {text!r}")
             seeds = tuple(range(1, n + 1))
     except ConfigError:
         raise

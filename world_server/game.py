@@ -67,7 +67,7 @@ MAX_OFFERS_PER_GAME = 64
 which ends its negotiation for the game (so a flood cannot keep the world in phase 1)."""
 ID_CHARS = "A-Z a-z 0-9 _ . : -"  # of a contract id after its observer's name and colon
 MAX_ID_TAIL = 200
-_ID_TAIL = re.compile(rf"[A-Za-z0-9_.-]+:[A-Za-z0-9_.:-]{{1,{MAX_ID_TAIL}}}")
+_ID_TAIL = re.compile(rf"[A-Za-z0-9_.:-]{{1,{MAX_ID_TAIL}}}")
 _FLOOD = f"more than {MAX_OFFERS_PER_GAME} offers this game: the rest dropped"
 
 _ANSWER_EVENTS = {True: NegotiationEvent.ACCEPT, False: NegotiationEvent.REJECT}
@@ -478,10 +478,10 @@ class World:
         game, states = book.game, book.states
         if o.observer != sender:
             return f"offer.observer is {o.observer!r}, expected the sender {sender!r}"
-        if not (o.contract_id.startswith(f"{sender}:") and _ID_TAIL.fullmatch(o.contract_id)):
-            # ids of its own (none to squat), and nothing that could forge a log line
-            return (f"offer.contract_id is {o.contract_id[:250]!r}, expected '{sender}:' "
-                    f"then 1-{MAX_ID_TAIL} of {ID_CHARS}")  # fmt: skip
+        cid, prefix = o.contract_id, f"{sender}:"  # its own ids: none to squat, no forged log
+        if not (cid.startswith(prefix) and _ID_TAIL.fullmatch(cid, len(prefix))):
+            return (f"offer.contract_id is {cid[:250]!r}, expected '{prefix}' then "
+                    f"1-{MAX_ID_TAIL} of {ID_CHARS}")  # fmt: skip
         mentor = self._seat.get(o.mentor)
         if mentor is None or o.mentor == sender or not mentor.kind.mentors:
             return f"offer.mentor {o.mentor!r} is not another agent that mentors"

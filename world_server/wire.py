@@ -283,12 +283,18 @@ class WireHub:
         self._ask(requests, inbox)
         return inbox.result()
 
-    def _ask_all(self, msg: Message, expected: type[M], *, signed: bool) -> dict[str, M | None]:
-        """The same request to every agent in the run (not one lost and not yet welcomed
-        back); their answers."""
+    def _ask_present(
+        self, msgs: Mapping[str, Message], expected: type[M], *, signed: bool
+    ) -> dict[str, M | None]:
+        """:meth:`_ask_for` of the agents of ``msgs`` that are in the run: one lost and
+        not yet welcomed back is asked nothing (PROTOCOL §8.10), and its answer is none."""
         away = self._absentees()
-        asked = dict.fromkeys([a for a in self.agents if a not in away], msg)
+        asked = {a: m for a, m in msgs.items() if a not in away}
         return self._ask_for(asked, expected, signed=signed)
+
+    def _ask_all(self, msg: Message, expected: type[M], *, signed: bool) -> dict[str, M | None]:
+        """The same request to every agent in the run; their answers."""
+        return self._ask_present(dict.fromkeys(self.agents, msg), expected, signed=signed)
 
     def _step(self, data: bytes, msg: StepRequest) -> dict[str, int]:
         """Publish the states; collect each active agent's action (via :meth:`action_of`)."""
@@ -386,15 +392,11 @@ class WireHub:
         return self._offers(self._ask_all(msg, Offers, signed=True))
 
     def propose(self, msgs: Mapping[str, Proposals]) -> dict[str, tuple[OfferReply, ...]]:
-        away = self._absentees()  # lost, not welcomed back: asked nothing (its answers: timeout)
-        got = self._ask_for({m: p for m, p in msgs.items() if m not in away}, Replies, signed=True)
+        got = self._ask_present(msgs, Replies, signed=True)  # a lost mentor's: timeout
         return {mentor: r.replies for mentor, r in got.items() if r is not None}
 
     def answer(self, msgs: Mapping[str, Answers]) -> dict[str, tuple[Offer, ...]]:
-        away = self._absentees()  # lost, not welcomed back: asked nothing (no more offers)
-        return self._offers(
-            self._ask_for({o: a for o, a in msgs.items() if o not in away}, Offers, signed=True)
-        )
+        return self._offers(self._ask_present(msgs, Offers, signed=True))
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         actions = self._step(codec.encode(msg), msg)
