@@ -33,7 +33,7 @@ from ail.config import (
     resolve,
     to_table,
 )
-from ail.lifetime import worker_of_parent
+from ail.lifetime import scratch, worker_of_parent
 from ail.progress import Progress
 from ail.results import Mode, ResultsWriter
 from mdp.domain import Domain
@@ -88,7 +88,7 @@ def play_part(task: Task) -> Part:
     [cond] = [c for c in cfg.conditions if c.name == cond_name]
     one = msgspec.structs.replace(cfg, conditions=(cond,), seeds=(seed,))
     factory = next(f for f, name in PARALLEL_HUBS.items() if name == hub)
-    with tempfile.TemporaryDirectory(prefix="ail-part-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="ail-part-", dir=scratch()) as tmp:
         folder = Path(tmp) / "run"
         run_experiment(one, folder, hub_factory=factory, show_progress=False, mode="force",
                        durable=False)  # fmt: skip

@@ -21,7 +21,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -227,12 +227,19 @@ class ProcessGroup:
         return run
 
     def start(
-        self, label: str, args: Sequence[str], *, stdout: int | None = subprocess.DEVNULL
+        self,
+        label: str,
+        args: Sequence[str],
+        *,
+        stdout: int | None = subprocess.DEVNULL,
+        env: Mapping[str, str] | None = None,
     ) -> Child:
+        """``args`` as a child (its stderr logged); ``env`` is added to this environment."""
         log = self.logs / f"{label}-{len(self.children)}.stderr"
         f = log.open("w", encoding="utf-8")
         self._files.append(f)
-        proc = subprocess.Popen(list(args), stdout=stdout, stderr=f, text=True)
+        full = None if env is None else {**os.environ, **env}
+        proc = subprocess.Popen(list(args), stdout=stdout, stderr=f, text=True, env=full)
         child = Child(label, proc, log)
         self.children.append(child)
         return child

@@ -85,19 +85,23 @@ def test_parallel_sim_equals_one_job_and_resumes_after_a_sigkill(
 ) -> None:
     """``--jobs 2``: the same bytes as one job (the reference); SIGKILLed after its first
     run was absorbed, its workers die with it and ``--resume --jobs 2`` finishes the
-    folder byte-identically; the workers' folders are gone."""
+    folder byte-identically; the workers' folders are gone, their temporary ones too."""
     both = tmp_path / "both"
     assert main(["sim", "fig2b", "--out", str(both), *FLAGS, "--jobs", "2"]) == 0
     assert_same_results(both, reference, EVERY_FILE)
     out = tmp_path / "out"
     procs.markers.append(str(out))
-    sim = procs.start("sim", [*CLI, "sim", "fig2b", "--out", str(out), *FLAGS, "--jobs", "2"])
+    tmp = tmp_path / "tmp"  # the workers' temporary directory
+    tmp.mkdir()
+    sim = procs.start("sim", [*CLI, "sim", "fig2b", "--out", str(out), *FLAGS, "--jobs", "2"],
+                      env={"TMPDIR": str(tmp)})  # fmt: skip
     wait_until(lambda: games_done(out) >= GAMES or sim.proc.poll() is not None,
                EXIT_TIMEOUT_S * 2, "the first run absorbed")  # fmt: skip
     workers = children_of(sim.pid)
     assert len(workers) >= 2, workers  # the pool (and multiprocessing's resource tracker)
     kill_when(sim, out, GAMES)
     wait_until(lambda: not any(alive(p) for p in workers), 10.0, "the workers to die")
+    assert not list(tmp.iterdir()), "a worker left its folder behind"
     assert main(["sim", "fig2b", "--out", str(out), "--resume", *FLAGS, "--jobs", "2"]) == 0
     assert_same_results(out, reference, EVERY_FILE)
     assert not (out / ".parts").exists()
