@@ -32,6 +32,7 @@ log = logging.getLogger("ail.agent")
 POLL_S: Final = 0.05  # the main thread wakes this often, so SIGTERM is never slept through
 JOIN_RETRY_S: Final = 0.1
 JOIN_QUERY_S: Final = 2.0
+SEATED_POLL_S: Final = 0.05  # a control request waiting for our seat looks at stop this often
 #: how long a held seat may stay held: the world frees the seat of a process it saw go
 #: (at once for a killed one, after the lease for a stopped one), so a restarted agent
 #: whose join races that is refused a little while before it is seated
@@ -119,9 +120,14 @@ class AgentNode:
         self._watch_world()
 
     def close(self) -> None:
-        """Undeclare everything, the world's watch and the token first."""
+        """Undeclare everything, the world's watch and the token first. An entity whose
+        callback is running on another thread right now cannot be undeclared (zenoh-python
+        raises ``RuntimeError: Already borrowed``): it goes when the session closes."""
         for e in reversed(self._entities):
-            e.undeclare()
+            try:
+                e.undeclare()
+            except RuntimeError as err:
+                log.debug("agent %s: left to the session's close: %s", self.name, err)
         self._entities.clear()
 
     def _on_world(self, sample: zenoh.Sample) -> None:
@@ -187,6 +193,9 @@ class AgentNode:
                     f"the world refused agent {self.name!r}: {why.code}: {why.message}"
                 )
             if time.monotonic() > deadline:
+                if taken_since is not None:
+                    raise JoinRefusedError(f"the world refused agent {self.name!r}: the seat "
+                                           "stayed taken (another process holds it)")  # fmt: skip
                 raise TimeoutError(
                     f"no world answered the join of {self.name!r} on run {self.run!r}"
                 )
@@ -202,8 +211,12 @@ class AgentNode:
         """One control request: ``(True, reply)``, or ``(False, error reply)`` for a bad
         one (the bytes a ``reply_err`` carries). Its caller ends the agent, after the
         reply is sent, if it was the Shutdown (:meth:`done`)."""
-        if not self.seated.is_set():  # a request right behind our Joined: read it first
-            self.seated.wait(JOIN_QUERY_S)
+        # a request right behind our Joined: read it first; but a process whose join
+        # failed (or that is stopping) answers at once: in peer mode the holder's requests
+        # reach it too, and a queue of them, each waiting, would keep it from exiting
+        deadline = time.monotonic() + JOIN_QUERY_S
+        while not (self.seated.is_set() or self.stop.is_set()) and time.monotonic() < deadline:
+            self.seated.wait(SEATED_POLL_S)
         try:
             with self.lock:
                 return True, self.endpoint.control(data)

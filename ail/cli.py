@@ -320,6 +320,9 @@ def _load(args: argparse.Namespace) -> ExperimentConfig:
 
     cfg = load_experiment(args.experiment).with_overrides(seeds=args.seeds, games=args.games)
     resolve(cfg)
+    if late := cfg.unreached_records():  # a shortened run: said now, not found missing later
+        print(f"ail: warning: --games {cfg.games} ends before recorded game(s) {late}: "
+              "states.csv will not have them", file=sys.stderr)  # fmt: skip
     return cfg
 
 
@@ -553,7 +556,7 @@ def cmd_acl(args: argparse.Namespace) -> int:
 
     cfg = load_experiment(args.experiment)
     try:
-        seats = {a.name: a.kind for a in cfg.agents}
+        seats = cfg.seats
         plan = processes(cfg, args.agents_per_process)
         hosts = {label: p.agents for label, p in plan.items() if p.agents != (label,)}
         files = write_deployment(args.run, seats, args.listen, args.out, tls=args.tls,

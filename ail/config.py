@@ -20,7 +20,9 @@ import msgspec
 
 from agent.settings import AgentConfig
 from mdp.domain import MAX_STEPS_LIMIT
+from protocol.acl import RESERVED
 from protocol.errors import UNSET, split_validation, value_at
+from protocol.messages import Kind
 
 if TYPE_CHECKING:
     from mdp.domain import Domain
@@ -31,6 +33,7 @@ NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$"  # an experiment's or ablation'
 MAX_GAMES = 1_000_000  # games per (condition, seed)
 MAX_SEEDS = 1_000_000  # seeds one --seeds may name
 MAX_SEED = 2**63 - 1  # a master seed (an int64 on the wire)
+MAX_ENDOWMENT = 1e12  # a float64 balance this large still keeps rewards to ~1e-4
 
 __all__ = [
     "MAX_GAMES",
@@ -139,13 +142,22 @@ def _drop_none(v: Any) -> Any:
 
 
 def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    """``base`` with ``over`` on top, sub-tables merged key by key."""
+    """``base`` with ``over`` on top, sub-tables merged key by key; except a strategy's
+    parameters (``honesty_params``, ``trust_params``), which belong to the strategy: a
+    table of them replaces the base's, and naming another strategy without them resets
+    them (the base's were another strategy's)."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = (
-            _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
-        )
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) and not k.endswith(PARAMS):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+        if (params := k + PARAMS) in out and params not in over and v != base.get(k):
+            out[params] = {}
     return out
+
+
+PARAMS = "_params"  # the suffix of a strategy's parameter table
 
 
 class ConditionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -202,11 +214,11 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: the map's own ``failure:``
     failure: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None = None
     #: opening balance of every agent's ledger account
-    endowment: Annotated[float, msgspec.Meta(ge=0.0, le=1e300)] = 1000.0
+    endowment: Annotated[float, msgspec.Meta(ge=0.0, le=MAX_ENDOWMENT)] = 1000.0
     #: per-state data to write (fig3's maps, the learned route of the map figure) after
     #: these games (0-based; -1 = the last game, whatever ``games`` is)
     record_games: tuple[Annotated[int, msgspec.Meta(ge=-1)], ...] = ()
-    #: which observer's per-state data to record (default: every observer)
+    #: whose per-state data ``states.csv`` keeps (default: every agent that reports some)
     record_agent: str = ""
     #: named departures from the paper's method, each run on its own (``NAME@ABLATION``)
     ablations: tuple[AblationConfig, ...] = ()
@@ -235,6 +247,23 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             for agent in ab.agents:
                 if agent not in names:
                     raise ValueError(f"ablation {ab.name!r} overrides unknown agent {agent!r}")
+
+    @property
+    def seats(self) -> dict[str, Kind]:
+        """Each agent's seat: the kind of process that can host it in every condition (a
+        mentor process if any condition makes it a mentor, an observer process if any
+        makes it an observer, either if it is of kind both throughout); the loader refuses
+        an agent that is an observer in one condition and a mentor in another."""
+        kinds: dict[str, set[Kind]] = {a.name: {a.kind} for a in self.agents}
+        for cond in self.conditions:
+            for a in self.agents_for(cond):
+                kinds[a.name].add(a.kind)
+        return {name: next((k for k in (Kind.MENTOR, Kind.OBSERVER) if k in ks), Kind.BOTH)
+                for name, ks in kinds.items()}  # fmt: skip
+
+    def unreached_records(self) -> list[int]:
+        """The games of ``record_games`` past the last game (none are recorded)."""
+        return [g for g in self.record_games if g >= self.games]
 
     def records(self, game: int) -> bool:
         """Whether per-state data is written after ``game`` (``record_games``, -1 the last)."""
@@ -271,6 +300,8 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
         )
         for cond in out.conditions:
             out.agents_for(cond)
+        if ab.games:
+            _check_records(out, f"experiment.ablations[{i}].games")
         return out
 
     def agents_for(self, condition: ConditionConfig) -> tuple[AgentConfig, ...]:
@@ -314,6 +345,13 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
         return msgspec.structs.replace(self, **changes) if changes else self
 
 
+def _check_records(cfg: ExperimentConfig, where: str) -> None:
+    """A recorded game the experiment never reaches is a typo in its file."""
+    if late := cfg.unreached_records():
+        raise ConfigError(where, f"expected games in [-1, {cfg.games}) (games = {cfg.games}), "
+                          f"got {late}")  # fmt: skip
+
+
 def parse_experiment(
     text: str, *, source: str = "<string>", base: Path | None = None
 ) -> ExperimentConfig:
@@ -333,11 +371,29 @@ def parse_experiment(
     if base is not None:
         _anchor_plugins(data, base)
     cfg = convert(data, ExperimentConfig, "experiment")
-    if late := [g for g in cfg.record_games if g >= cfg.games]:  # never reached: a typo
-        raise ConfigError("experiment.record_games", f"expected games in [-1, {cfg.games}) "
-                          f"(games = {cfg.games}), got {late}")  # fmt: skip
-    for cond in cfg.conditions:
-        cfg.agents_for(cond)  # every override now, not when its condition starts
+    for i, a in enumerate(cfg.agents):
+        if a.name in RESERVED:  # the ledger's, the router's and the listener's names
+            raise ConfigError(
+                f"experiment.agents[{i}].name",
+                f"expected a name other than {list(RESERVED)}, got {a.name!r}",
+            )
+    _check_records(cfg, "experiment.record_games")
+    first: dict[str, tuple[Kind, str]] = {}  # agent -> a pure kind it has, and where
+    for ci, cond in enumerate(cfg.conditions):
+        for i, a in enumerate(cfg.agents_for(cond)):  # every override now, not at its turn
+            if a.kind is Kind.BOTH:
+                continue
+            over = "kind" in cond.agents.get(a.name, {})
+            where = (
+                f"experiment.conditions[{ci}].agents.{a.name}"
+                if over
+                else f"experiment.agents[{i}]"
+            )
+            seen = first.setdefault(a.name, (a.kind, where))
+            if seen[0] is not a.kind:  # no one process can host it in both
+                raise ConfigError(f"{where}.kind", f"expected {seen[0]} or both, as at "
+                                  f"{seen[1]}: one process serves an agent in every "
+                                  f"condition, got {a.kind}")  # fmt: skip
     for ab in cfg.ablations:
         cfg.ablated(ab.name)
     return cfg

@@ -33,6 +33,7 @@ from typing import Final
 from ail.config import ExperimentConfig, format_seeds
 from ail.lifetime import die_with_parent
 from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
+from protocol.messages import Kind
 from protocol.zconfig import free_tcp_endpoint
 from world_server.main import READY
 
@@ -143,8 +144,8 @@ def processes(cfg: ExperimentConfig, per_process: int | None = None) -> dict[str
     by an agent or reserved): its login in a secure run."""
     k = per_process_for(cfg, per_process)
     by_kind: dict[str, list[str]] = {}
-    for a in cfg.agents:
-        by_kind.setdefault("mentor" if a.kind == "mentor" else "observer", []).append(a.name)
+    for name, kind in cfg.seats.items():  # the process kind that hosts it in every condition
+        by_kind.setdefault("mentor" if kind is Kind.MENTOR else "observer", []).append(name)
     taken = {a.name for a in cfg.agents} | set(RESERVED)
     out: dict[str, AgentProcess] = {}
     for command, names in by_kind.items():
@@ -222,7 +223,7 @@ def launch(
     with _stopped_by_signals():
         try:
             if secrets is not None:
-                seats = {a.name: a.kind for a in cfg.agents}
+                seats = cfg.seats
                 hosts = {label: p.agents for label, p in plan.items() if p.agents != (label,)}
                 files = write_deployment(run, seats, endpoint, Path(secrets.name), tls=tls,
                                          hosts=hosts)  # fmt: skip

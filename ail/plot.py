@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from ail.config import AgentConfig, ConfigError, ExperimentConfig, parse_experiment
-from ail.results import GameRow
+from ail.results import STATE_COLUMNS, GameRow
 from ail.results import read_games as read_game_rows
 from mdp.domain import ACTIONS, DELTAS, Domain, MapError, load_domain
 from mdp.model import FloatArray
@@ -161,7 +161,7 @@ class Results:
 
 
 _METRIC_COLUMNS = ("condition", "seed", "game", "agent", "metric", "value")
-_STATE_KEYS = ("condition", "seed", "game", "agent", "state", "row", "col", "aux")
+_STATE_KEYS = STATE_COLUMNS
 
 
 class _Reader:
@@ -245,25 +245,20 @@ def read_metrics(path: Path) -> tuple[MetricRow, ...]:
 
 
 def read_states(path: Path) -> tuple[StateRow, ...]:
-    """Per-state maps; every column beyond the keys is a map (empty = not recorded)."""
+    """Per-state maps: the long rows of one (condition, seed, game, agent, state) as one
+    row of values by map name, in the file's order."""
     r = _Reader(path, _STATE_KEYS)
-    maps = [c for c in r.columns if c not in _STATE_KEYS]
-    out = []
+    out: dict[tuple[str, int, int, str, int], tuple[tuple[int, int, int], dict[str, float]]] = {}
     for row in r:
-        values = {k: r.number(row, k) for k in maps if row.get(k) not in (None, "")}
-        out.append(
-            StateRow(
-                r.text(row, "condition"),
-                r.index(row, "seed"),
-                r.index(row, "game"),
-                r.text(row, "agent"),
-                r.integer(row, "row"),
-                r.integer(row, "col"),
-                r.index(row, "aux"),
-                values,
-            )
-        )
-    return tuple(out)
+        key = (r.text(row, "condition"), r.index(row, "seed"), r.index(row, "game"),
+               r.text(row, "agent"), r.index(row, "state"))  # fmt: skip
+        if key not in out:
+            out[key] = ((r.integer(row, "row"), r.integer(row, "col"), r.index(row, "aux")), {})
+        out[key][1][r.text(row, "map")] = r.number(row, "value")
+    return tuple(
+        StateRow(cond, seed, game, agent, *where, values)
+        for (cond, seed, game, agent, _), (where, values) in out.items()
+    )
 
 
 def _load_domain(config: Mapping[str, Any]) -> Domain | None:

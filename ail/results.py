@@ -76,7 +76,11 @@ RESULT_FILES = (
     "config.toml",
 )  # fmt: skip
 METRIC_COLUMNS = ("condition", "seed", "game", "agent", "metric", "value")
-STATE_COLUMNS = ("condition", "seed", "game", "agent", "state", "row", "col", "aux")
+STATE_COLUMNS = (
+    "condition", "seed", "game", "agent", "state", "row", "col", "aux", "map", "value",
+)  # fmt: skip
+"""``states.csv``, long: one row per (state, map), so every agent's maps are kept whatever
+their names (one agent's names decide no other's columns)."""
 
 
 def _cells(row: GameRow) -> list[str | int]:
@@ -216,10 +220,27 @@ _JOURNAL = msgspec.json.Decoder(JournalEntry)
 DATA_FILES = ("games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "states.csv")
 
 
+_RESERVED: dict[Path, int] = {}  # folders this process locked ahead of its writer
+
+
+def reserve(out: Path) -> None:
+    """Lock ``out`` now (made if missing) for the writer this process starts later: a
+    world holds its folder from before READY, through the wait for its agents, so no other
+    run writes there meanwhile (to be replaced by this one's)."""
+    out.mkdir(parents=True, exist_ok=True)
+    key = out.resolve()
+    if key not in _RESERVED:
+        _RESERVED[key] = _lock(out)
+
+
 def _lock(out: Path) -> int:
     """An exclusive lock on the results folder (``flock`` on the folder itself, released
     when the descriptor is closed or the process ends): two processes never write one
-    folder, e.g. a ``--resume`` started while the run it resumes is still playing."""
+    folder, e.g. a ``--resume`` started while the run it resumes is still playing. A
+    folder this process :func:`reserve`-d is handed over as it is."""
+    held = _RESERVED.pop(out.resolve(), None)
+    if held is not None:
+        return held
     fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -238,7 +259,7 @@ def check_out(out: Path, config_toml: str, mode: Mode) -> bool:
     or game is played)."""
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", f"{out} is a file, not a results folder")
-    if out.is_dir():
+    if out.is_dir() and out.resolve() not in _RESERVED:
         os.close(_lock(out))  # free now: its writer takes it again (ResultsWriter)
     present = out.is_dir() and any((out / n).exists() for n in RESULT_FILES)
     if present and mode == "new":
@@ -294,17 +315,17 @@ class ResultsWriter:
         self.durable = durable
         self.meta = dict(meta)
         self.cells: tuple[tuple[int, int], ...] = ()
+        self.record_agent = ""  # whose maps states.csv keeps ("": every agent's)
         self._totals: dict[tuple[str, int, str], _RunTotals] = {}
         self._pairs: dict[tuple[str, int, str, str], _PairTotals] = {}
         self._offered: dict[tuple[str, int, str], tuple[str, str]] = {}  # contract -> pair
         self._cum: dict[tuple[str, int, str], float] = {}  # games.csv's cum_net, exact
-        self._kinds: dict[str, str] = {}
+        self._kinds: dict[tuple[str, str], str] = {}  # (condition, agent) -> kind
         self.extra: dict[str, Any] = {}
         self.status: Literal["running", "complete", "stopped", "interrupted"] = "running"
         self.departures: list[DepartureRow] = []  # every agent lost (and back), in order
         self.done: set[tuple[str, int]] = set()  # (condition, seed) runs already complete
         self.notes: list[str] = []  # what resuming found and did, for the user
-        self._state_keys: tuple[str, ...] = ()
         present = check_out(out, config_toml, mode)
         out.mkdir(parents=True, exist_ok=True)
         self._lock = _lock(out)  # held until close(): nobody else writes the folder
@@ -369,6 +390,12 @@ class ResultsWriter:
         def open_csv(name: str, header: Sequence[str]) -> tuple[IO[str], Any]:
             path = self.out / name
             fresh = not path.exists() or path.stat().st_size == 0
+            if not fresh:  # resumed: the columns must be these (a folder of another version)
+                with path.open(encoding="utf-8", newline="") as f:
+                    have = next(csv.reader(f), [])
+                if tuple(have) != tuple(header):
+                    raise ConfigError("--resume", f"{path}: columns {have}, expected "
+                                      f"{list(header)} (written by another version?)")  # fmt: skip
             f = path.open("a", encoding="utf-8", newline="")
             w = csv.writer(f, lineterminator="\n")
             if fresh:
@@ -377,17 +404,9 @@ class ResultsWriter:
 
         self._games, self._csv = open_csv("games.csv", GAME_COLUMNS)
         self._metrics, self._metrics_csv = open_csv("metrics.csv", METRIC_COLUMNS)
+        self._states, self._states_csv = open_csv("states.csv", STATE_COLUMNS)
         self._events: IO[str] = (self.out / "events.jsonl").open("a", encoding="utf-8")
         self._ledger: IO[str] = (self.out / "ledger.jsonl").open("a", encoding="utf-8")
-        self._states: IO[str] | None = None
-        states = self.out / "states.csv"
-        if states.exists() and states.stat().st_size > 0:
-            with states.open(encoding="utf-8", newline="") as f:
-                header = next(csv.reader(f))
-            self._state_keys = tuple(header[len(STATE_COLUMNS) :])
-            self._states = states.open("a", encoding="utf-8", newline="")
-        else:
-            states.unlink(missing_ok=True)
 
     def end_run(
         self, condition: str, seed: int, run_id: str, world: Mapping[str, Any],
@@ -419,32 +438,14 @@ class ResultsWriter:
         for name, handle in (
             ("games.csv", self._games),
             ("metrics.csv", self._metrics),
+            ("states.csv", self._states),
             ("events.jsonl", self._events),
             ("ledger.jsonl", self._ledger),
         ):
             lines = _lines(part / name)
             handle.writelines(lines[1:] if name.endswith(".csv") else lines)  # fmt: skip
-        states = part / "states.csv"
-        if states.exists():
-            self._absorb_states(states)
         departures = [Departure(d.agent, d.run_id, d.game, d.what) for d in entry.departures]
         self.end_run(entry.condition, entry.seed, entry.run_id, entry.world, departures)
-
-    def _absorb_states(self, path: Path) -> None:
-        with path.open(encoding="utf-8", newline="") as f:
-            rows = list(csv.reader(f))
-        if not rows:
-            return
-        header, body = tuple(rows[0]), rows[1:]
-        if self._states is None:  # its maps name the columns, as the first run's would
-            self._state_keys = header[len(STATE_COLUMNS) :]
-            self._states = (self.out / "states.csv").open("w", encoding="utf-8", newline="")
-            csv.writer(self._states, lineterminator="\n").writerow(header)
-        keys = header[len(STATE_COLUMNS) :]
-        w = csv.writer(self._states, lineterminator="\n")
-        for r in body:  # columns in this folder's order ("" for a map this run lacks)
-            vals = dict(zip(keys, r[len(STATE_COLUMNS) :], strict=True))
-            w.writerow((*r[: len(STATE_COLUMNS)], *(vals.get(k, "") for k in self._state_keys)))
 
     # -- sinks for one (condition, seed) run ---------------------------------------
 
@@ -505,7 +506,7 @@ class ResultsWriter:
                 self._metrics_csv.writerow(
                     (condition, seed, game, r.agent, key, fmt_float(r.metrics[key]))
                 )
-            if r.maps:
+            if r.maps and self.record_agent in ("", r.agent):
                 self._write_maps(condition, seed, game, r.agent, r.maps)
         self.flush()
 
@@ -514,7 +515,7 @@ class ResultsWriter:
         (12 significant digits): a resumed folder, which reads its finished runs back,
         sums exactly what an uninterrupted one does."""
         tot = self._totals.setdefault((row.condition, row.seed, row.agent), _RunTotals())
-        self._kinds[row.agent] = str(row.kind)
+        self._kinds[row.condition, row.agent] = str(row.kind)  # a condition may change it
         tot.cum_net += float(fmt_float(row.net))
         tot.env_return += float(fmt_float(row.env_return))
         tot.paid += float(fmt_float(row.paid))
@@ -530,22 +531,19 @@ class ResultsWriter:
     def _write_maps(
         self, condition: str, seed: int, game: int, agent: str, maps: Mapping[str, Sequence[float]]
     ) -> None:
-        """Per-state values (fig3) as long rows: one per state, one column per map."""
-        if self._states is None:
-            self._state_keys = tuple(sorted(maps))
-            self._states = (self.out / "states.csv").open("w", encoding="utf-8", newline="")
-            csv.writer(self._states, lineterminator="\n").writerow(STATE_COLUMNS + self._state_keys)
-        w = csv.writer(self._states, lineterminator="\n")
+        """Per-state values (fig3): a row per state and map, states in order, maps by name
+        (the world checked that each map holds one value per state of the agent)."""
+        w = self._states_csv
         n_cells = len(self.cells) or 1
-        n = len(next(iter(maps.values())))
-        for s in range(n):
+        names = sorted(maps)
+        for s in range(len(maps[names[0]])):
             cell = self.cells[s % n_cells] if self.cells else (-1, -1)
-            vals = [fmt_float(float(maps[k][s])) if k in maps else "" for k in self._state_keys]
-            w.writerow((condition, seed, game, agent, s, cell[0], cell[1], s // n_cells, *vals))
+            key = (condition, seed, game, agent, s, cell[0], cell[1], s // n_cells)
+            for k in names:
+                w.writerow((*key, k, fmt_float(float(maps[k][s]))))
 
     def _files(self) -> list[IO[str]]:
-        files = [self._games, self._events, self._ledger, self._metrics]
-        return files + ([self._states] if self._states is not None else [])
+        return [self._games, self._events, self._ledger, self._metrics, self._states]
 
     def flush(self) -> None:
         for f in self._files():
@@ -568,7 +566,7 @@ class ResultsWriter:
             for agent, runs in agents.items():
                 finals = [t.cum_net for t in runs]
                 block[agent] = {
-                    "kind": self._kinds.get(agent, ""),
+                    "kind": self._kinds.get((cond, agent), ""),
                     "seeds": len(runs),
                     "games": runs[0].games,
                     "cum_net_mean": _mean(finals),

@@ -258,6 +258,7 @@ def play_run(
         "noops": world.stats.noops,
         "bad_offers": world.stats.bad_offers,
         "bad_replies": world.stats.bad_replies,
+        "bad_reports": world.stats.bad_reports,
         "refused_transfers": world.stats.refused_transfers,
         "ledger_total": world.ledger.total(),
     })  # fmt: skip
@@ -302,6 +303,7 @@ def run_experiment(
     for note in writer.notes:
         print(f"resume: {note}", file=sys.stderr)
     writer.cells = tuple((int(r), int(c)) for r, c in domain.cells)
+    writer.record_agent = cfg.record_agent
     writer.write_summary()  # status "running" from the first moment
     progress = Progress(
         cfg.games * len(cfg.seeds) * len(cfg.conditions), cfg.name, enabled=show_progress

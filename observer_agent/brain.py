@@ -17,6 +17,7 @@ strategy says.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -246,6 +247,9 @@ class ObserverRole:
     def _offer(
         self, mentor: str, s: int, s_m: int, ceiling: float, probe: int
     ) -> tuple[Offer, ...]:
+        if not math.isfinite(ceiling):  # a prior so vague its VOD overflows prices nothing
+            self.metrics["ceiling_overflow"] = 1.0
+            return ()
         price = self.books[mentor].propose(s, s_m, ceiling)
         if price is None:
             return ()
@@ -384,8 +388,15 @@ class ObserverRole:
 
     def state_maps(self, rng: np.random.Generator, start: int) -> dict[str, FloatArray]:
         """VOD, policy regret, relevance (Eq. 15), the inferred mentor action and the
-        observer's own greedy action (its learned route, drawn on the map figure) per state."""
+        observer's own greedy action (its learned route, drawn on the map figure) per state;
+        with no mentor to watch (a condition made every other agent an observer), the
+        greedy action alone."""
         m = self.model
+        action = np.array(
+            [self.learner.greedy_action(s) for s in range(m.n_states)], dtype=np.float64
+        )
+        if not self.mentors:
+            return {"action": action}
         mentor = self.mentors[0]
         post = self.posteriors[mentor]
         vod = post.vod_exact_all(self.settings.delta)
@@ -405,7 +416,5 @@ class ObserverRole:
             "mentor_reach": reach,
             "demos": np.asarray(post.counts, dtype=np.float64),
             "mentor_action": self.inferred[mentor].astype(np.float64),
-            "action": np.array(
-                [self.learner.greedy_action(s) for s in range(m.n_states)], dtype=np.float64
-            ),
+            "action": action,
         }

@@ -43,6 +43,7 @@ import ipaddress
 import json
 import os
 import secrets
+import stat
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Final
@@ -306,10 +307,38 @@ def _tls_host(address: str) -> str:
 
 def _write(path: Path, text: str) -> Path:
     """A file only its owner can read (it holds a password)."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
+    return write_exact(path, text.encode("utf-8"), 0o600)
+
+
+def write_exact(path: Path, data: bytes, mode: int) -> Path:
+    """``data`` in a fresh file of exactly ``mode`` (whatever the umask) renamed onto
+    ``path``: a file planted there before (with a mode others can read) or a symlink (to
+    a file they can read) is replaced, never written through; no byte is written before
+    the mode is set."""
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, mode)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), mode)
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
+
+
+def private_folder(directory: Path, field: str = "directory") -> Path:
+    """``directory``, made if missing (mode 0700), refused if another user owns it or could
+    write it (so could swap the files written there for their own)."""
+    directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+    st = directory.stat()
+    if st.st_uid != os.geteuid() or (st.st_mode & 0o002 and not st.st_mode & stat.S_ISVTX):
+        raise InvalidValueError(
+            "deployment", field, "a folder this user owns that other users cannot write",
+            f"{directory} (owner uid {st.st_uid}, mode {stat.S_IMODE(st.st_mode):o})",
+        )  # fmt: skip
+    return directory
 
 
 def write_deployment(
@@ -367,7 +396,7 @@ def write_deployment(
                 "deployment", f"passwords[{u!r}]", "a str without ':' or newlines",
                 type(p).__name__,
             )  # fmt: skip
-    directory.mkdir(parents=True, exist_ok=True)
+    private_folder(directory)
 
     def seen_as(path: Path) -> str:
         return f"{mounted_at.rstrip('/')}/{path.name}" if mounted_at else str(path.resolve())

@@ -125,7 +125,12 @@ MESSAGE_TYPES: Final[Mapping[str, type[Message]]] = {
 TYPE_LIMITS: Final[Mapping[type[Message], int]] = {
     messages.Welcome: MAX_MESSAGE_BYTES,  # a 10,000-state public model
     messages.GameEndReply: MAX_MESSAGE_BYTES,  # per-state maps (fig3): 6 x 10,000 floats
-    messages.GameEnd: 1024 * 1024,  # state histories: max_steps x agents ints
+    # what grows with the number of agents: state histories (max_steps x agents ints),
+    # and up to MAX_OFFERS_PER_GAME offers, contracts and transfers per observer
+    messages.GameEnd: MAX_MESSAGE_BYTES,
+    messages.Settlement: MAX_MESSAGE_BYTES,
+    messages.Proposals: MAX_MESSAGE_BYTES,  # every observer's offers to one mentor
+    messages.Replies: MAX_MESSAGE_BYTES,
     # a host's batch: the world packs its requests up to the message limit, a host its
     # replies likewise (one GameEndReply may fill it alone, plus its item's framing)
     messages.Batch: MAX_MESSAGE_BYTES,

@@ -25,9 +25,13 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
+from protocol import keys
 from protocol.negotiation import State
 
 __all__ = [
+    "MAX_CONTRACT_ID",
+    "MAX_ID_TAIL",
+    "MAX_OFFERS_PER_GAME",
     "MESSAGES",
     "Ack",
     "Action",
@@ -39,6 +43,7 @@ __all__ = [
     "BatchItem",
     "BatchReply",
     "Contract",
+    "ContractId",
     "Event",
     "Finite",
     "GameEnd",
@@ -49,6 +54,7 @@ __all__ = [
     "Kind",
     "Message",
     "Money",
+    "Name",
     "NonNegInt",
     "Offer",
     "OfferReply",
@@ -76,6 +82,18 @@ Finite = Annotated[float, msgspec.Meta(ge=-_MAX, le=_MAX)]
 """A float that is neither NaN nor ±inf (the bounds reject both; an int is accepted)."""
 Money = Annotated[float, msgspec.Meta(ge=0.0, le=_MAX)]
 """A finite amount >= 0."""
+MAX_OFFERS_PER_GAME: Final = 64
+"""Offers an observer may send in one game, valid or not (the world drops the rest); so
+no payer has more contracts in a game, and no ``GameEndReply`` carries more transfers."""
+MAX_ID_TAIL: Final = 200
+"""A contract id is its observer's name, ``:`` and 1 to this many characters (the world
+checks which, docs/PROTOCOL.md §5.2)."""
+MAX_CONTRACT_ID: Final = keys.MAX_NAME_LENGTH + 1 + MAX_ID_TAIL
+Name = Annotated[str, msgspec.Meta(max_length=keys.MAX_NAME_LENGTH)]
+"""An agent's name where an agent writes one: no longer than a seat's name can be (what
+the world echoes into its events and settlements stays bounded)."""
+ContractId = Annotated[str, msgspec.Meta(max_length=MAX_CONTRACT_ID)]
+"""A contract id (its form is checked by the world); bounded, like :data:`Name`."""
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
@@ -230,10 +248,10 @@ class RunStart(Message, frozen=True):
 class Offer(Message, frozen=True):
     """Observer → world → mentor: a side payment for passing a cell (Alg. 1)."""
 
-    contract_id: str
+    contract_id: ContractId
     game: NonNegInt
-    observer: str
-    mentor: str
+    observer: Name
+    mentor: Name
     s: NonNegInt  # the state to demonstrate, in the observer's space
     cell: NonNegInt  # the cell of s: the mentor must pass it
     s_m: NonNegInt  # the mentor's state when the offer is made
@@ -259,7 +277,7 @@ class Offers(Message, frozen=True):
 
     run_id: str
     game: NonNegInt
-    agent: str
+    agent: Name
     offers: tuple[Offer, ...] = ()
 
 
@@ -276,7 +294,7 @@ class Replies(Message, frozen=True):
 
     run_id: str
     game: NonNegInt
-    agent: str
+    agent: Name
     replies: tuple[OfferReply, ...]
 
 
@@ -291,9 +309,9 @@ class Answers(Message, frozen=True):
 class Contract(Message, frozen=True):
     """An accepted offer's terms, as the world records them (from a verified reply)."""
 
-    contract_id: str
-    observer: str
-    mentor: str
+    contract_id: ContractId
+    observer: Name
+    mentor: Name
     game: NonNegInt
     s: NonNegInt
     s_m: NonNegInt
@@ -337,14 +355,14 @@ class Action(Message, frozen=True):
     run_id: str
     game: NonNegInt
     t: NonNegInt
-    agent: str
+    agent: Name
     action: int
 
 
 class Attestation(Message, frozen=True):
     """World: the mentor of a contract passed the contract's cell at step t."""
 
-    contract_id: str
+    contract_id: ContractId
     t: NonNegInt
 
 
@@ -363,9 +381,9 @@ class GameEnd(Message, frozen=True):
 class Transfer(Message, frozen=True):
     """A payment through the ledger; it travels inside its payer's signed GameEndReply."""
 
-    contract_id: str
-    payer: str
-    payee: str
+    contract_id: ContractId
+    payer: Name
+    payee: Name
     amount: Money
 
 
@@ -374,8 +392,8 @@ class GameEndReply(Message, frozen=True):
 
     run_id: str
     game: NonNegInt
-    agent: str
-    transfers: tuple[Transfer, ...] = ()
+    agent: Name
+    transfers: Annotated[tuple[Transfer, ...], msgspec.Meta(max_length=MAX_OFFERS_PER_GAME)] = ()
     metrics: dict[str, float] = {}  # e.g. VOD and regret at s (NaN or inf allowed)
     maps: dict[str, tuple[float, ...]] = {}  # per-state values (fig3; NaN or inf allowed)
 
@@ -383,8 +401,8 @@ class GameEndReply(Message, frozen=True):
 class TransferReceipt(Message, frozen=True):
     """The ledger's answer to one transfer: made, or refused with a reason code."""
 
-    contract_id: str
-    payer: str
+    contract_id: ContractId
+    payer: Name
     accepted: bool
     reason: str = ""  # e.g. not_due, unknown_contract, insufficient_balance
 
@@ -451,7 +469,7 @@ class Shutdown(Message, frozen=True):
 class Answer(Message, frozen=True):
     """Event: how an offer was answered (by its mentor, or by the world: timeout, invalid)."""
 
-    contract_id: str
+    contract_id: ContractId
     accepted: bool
     reason: Reason
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import datetime
 import ipaddress
-import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec, ed25519, rsa
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from protocol.acl import private_folder, write_exact
 from protocol.errors import InvalidValueError
 
 __all__ = ["KEY_TYPES", "KeyType", "RunCertificates", "san_for_host", "write_certificates"]
@@ -132,16 +132,6 @@ def _sign(
     return builder.sign(issuer_key, digest)
 
 
-def _write(path: Path, data: bytes, mode: int) -> Path:
-    """``data`` in a file of exactly ``mode`` (whatever the umask, or the mode of a file
-    that was there) before its first byte is written."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
-    with os.fdopen(fd, "wb") as f:
-        os.fchmod(fd, mode)  # O_CREAT's mode (less the umask) spares a file that existed
-        f.write(data)
-    return path
-
-
 def _pem(cert: x509.Certificate) -> bytes:
     return cert.public_bytes(serialization.Encoding.PEM)
 
@@ -170,18 +160,18 @@ def write_certificates(
     that common name. Files: ``ca.crt``, ``NAME.crt`` (PEM, mode 0644: public) and
     ``NAME.key`` (PKCS#8 PEM, unencrypted, mode 0600). The CA's key is not written.
     """
-    directory.mkdir(parents=True, exist_ok=True)
+    private_folder(directory)
     ca_key = _new_key(key_type)
     ca_name = _name(f"ail run {run} CA")
     ca_cert = _sign(f"ail run {run} CA", ca_key, (ca_name, ca_key), ca=True)
     issuer = (ca_name, ca_key)
-    ca_path = _write(directory / CA_FILE, _pem(ca_cert), 0o644)
+    ca_path = write_exact(directory / CA_FILE, _pem(ca_cert), 0o644)
     out: dict[str, tuple[Path, Path]] = {}
     roles = [(server, ExtendedKeyUsageOID.SERVER_AUTH, [san_for_host(server_host)])]
     roles += [(c, ExtendedKeyUsageOID.CLIENT_AUTH, []) for c in clients]
     for name, usage, alt_names in roles:
         key = _new_key(key_type)
         cert = _sign(name, key, issuer, usage=usage, alt_names=alt_names)
-        key_path = _write(directory / f"{name}.key", _pem_key(key), 0o600)
-        out[name] = (_write(directory / f"{name}.crt", _pem(cert), 0o644), key_path)
+        key_path = write_exact(directory / f"{name}.key", _pem_key(key), 0o600)
+        out[name] = (write_exact(directory / f"{name}.crt", _pem(cert), 0o644), key_path)
     return RunCertificates(ca_path, out)

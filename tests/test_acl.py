@@ -44,6 +44,35 @@ def test_deployment_files(tmp_path: Path) -> None:
         assert stat.S_IMODE(path.stat().st_mode) == 0o600, path  # only the owner reads
 
 
+def test_files_planted_before_are_replaced_not_written_through(tmp_path: Path) -> None:
+    """Another process that could write the folder earlier leaves a world-readable file
+    and a symlink to a file it reads: neither gets a password."""
+    out = tmp_path / "out"
+    out.mkdir(mode=0o700)
+    planted = out / "users.txt"
+    planted.write_text("")
+    planted.chmod(0o666)
+    bait = tmp_path / "bait.txt"
+    bait.write_text("")
+    bait.chmod(0o666)
+    (out / f"{WATCHER}.json5").symlink_to(bait)
+    write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", out)
+    assert stat.S_IMODE(planted.stat().st_mode) == 0o600
+    assert not (out / f"{WATCHER}.json5").is_symlink() and bait.read_text() == ""
+    assert sorted(p.name for p in out.iterdir()) == sorted(  # no temporary file left
+        ["users.txt", f"{WORLD}.json5", f"{WATCHER}.json5", *(f"{a}.json5" for a in AGENTS)]
+    )
+
+
+def test_a_folder_other_users_can_write_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "open"
+    out.mkdir()
+    out.chmod(0o777)  # no sticky bit: anyone could swap the files after they are written
+    with pytest.raises(InvalidValueError, match="other users cannot write"):
+        write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", out)
+    assert list(out.iterdir()) == []
+
+
 @pytest.mark.parametrize(
     ("agents", "field"),
     [(("world", "mentor"), "agents"), (("watcher",), "agents"), (("bad name",), "agent")],

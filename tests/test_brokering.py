@@ -24,6 +24,8 @@ from protocol.messages import (
     BadMessage,
     Contract,
     Event,
+    GameEnd,
+    GameEndReply,
     GameStart,
     Kind,
     Offer,
@@ -476,3 +478,57 @@ def test_a_control_mentor_that_accepts_anyway_makes_no_contract() -> None:
     w.play(0)  # the honest control mentor: its answer stands, nothing is recorded
     assert answers(events) == [("obs_a:mentor-g0", False, Reason.IGNORES_OFFERS)]
     assert not [e for e in events if isinstance(e, BadMessage)]
+
+
+# ------------------------------------------------------------- what an agent reports
+
+
+class Reporter(Scripted):
+    """An observer whose GameEndReply reports the given metrics and maps."""
+
+    def __init__(
+        self, name: str, metrics: dict[str, float], maps: dict[str, tuple[float, ...]]
+    ) -> None:
+        super().__init__(name, [N])
+        self.metrics, self.maps = metrics, maps
+
+    def game_end(self, msg: GameEnd) -> GameEndReply:
+        return GameEndReply(msg.run_id, msg.game, self.name, (), self.metrics, self.maps)
+
+
+CELLS = 4  # the corridor's states for every role: 4 cells, no flags
+GOOD_MAPS = {"vod": (0.0, 0.5, float("nan"), 1.0), "x.y:z-1": (1.0,) * CELLS}
+
+
+@pytest.mark.parametrize(
+    ("record", "metrics", "maps", "kept_metrics", "kept_maps"),
+    [
+        (True, {"vod": 1.0}, GOOD_MAPS, True, True),
+        (False, {"vod": 1.0}, GOOD_MAPS, True, False),  # maps of a game nobody recorded
+        (True, {"vod": 1.0}, {**GOOD_MAPS, "regret": (0.0,) * (CELLS - 1)}, True, False),
+        (True, {"vod": 1.0}, {**GOOD_MAPS, "regret": (0.0,) * (CELLS + 1)}, True, False),
+        (True, {"a b": 1.0}, GOOD_MAPS, False, True),  # no column holds a space
+        (True, {"x" * 65: 1.0}, GOOD_MAPS, False, True),
+        (True, {f"m{i}": 1.0 for i in range(65)}, GOOD_MAPS, False, True),  # 65 > 64
+        (True, {"vod": 1.0}, {f"m{i}": (0.0,) * CELLS for i in range(65)}, True, False),
+        (True, {"vod": 1.0}, {"\n": (0.0,) * CELLS}, True, False),
+    ],
+)
+def test_the_world_keeps_only_well_formed_reports(
+    record: bool,
+    metrics: dict[str, float],
+    maps: dict[str, tuple[float, ...]],
+    kept_metrics: bool,
+    kept_maps: bool,
+) -> None:
+    """Metrics and maps go into the results only well formed: names a column can hold,
+    at most 64 of each, maps only when asked for and one value per state; one rogue
+    reply cannot grow the results without bound or break their writer."""
+    w, events = world([Reporter("observer", metrics, maps), Mentor("mentor")],
+                      {"observer": OBS, "mentor": MEN})  # fmt: skip
+    rec = {r.agent: r for r in w.play(0, record=record)}
+    assert rec["observer"].metrics == (metrics if kept_metrics else {})
+    assert (rec["observer"].maps.keys() == maps.keys()) is kept_maps
+    bad = [e.what for e in events if isinstance(e, BadMessage)]
+    want = [w for w, kept in (("metrics", kept_metrics), ("maps", kept_maps)) if not kept]
+    assert bad == want and w.stats.bad_reports == len(want)

@@ -30,6 +30,7 @@ from protocol import codec, messages
 from protocol.codec import ErrorReply
 from protocol.errors import InvalidValueError, LocalProtocolError, RemoteProtocolError
 from protocol.messages import (
+    Ack,
     Action,
     Contract,
     GameEndReply,
@@ -338,14 +339,31 @@ def test_malformed_envelopes(data: bytes) -> None:
 
 
 def test_size_limits() -> None:
-    big = _offer_body(observer="x" * codec.DEFAULT_LIMIT)  # a field of no other bound
-    err = remote_error(envelope(big), Offer)  # refused before parsing
+    big = {"type": "Ack", "agent": "a", "note": "x" * codec.DEFAULT_LIMIT}  # no other bound
+    err = remote_error(envelope(big), Ack)  # refused before parsing
     assert "too large" in str(err)
     # a type's own limit holds even when a larger type was acceptable
-    err = remote_error(envelope(big), (Offer, Welcome))
-    assert "Offer too large" in str(err)
+    err = remote_error(envelope(big), (Ack, Welcome))
+    assert "Ack too large" in str(err)
     with pytest.raises(LocalProtocolError, match="too large"):
-        codec.encode(Offer("c", 1, "x" * codec.DEFAULT_LIMIT, "m", 2, 3, 4, 1.5))
+        codec.encode(Ack("a", "x" * codec.DEFAULT_LIMIT))
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        (_offer_body(observer="o" * 65), "b.observer"),
+        (_offer_body(mentor="\x01" * 65), "b.mentor"),
+        (_offer_body(contract_id="o:" + "c" * 264), "b.contract_id"),
+    ],
+)
+def test_names_and_contract_ids_are_bounded(body: dict[str, Any], field: str) -> None:
+    """What the world echoes into events and settlements (a name, a contract id) is as
+    long as a seat's name (64) or a contract id (64 + 1 + 200) at most."""
+    err = remote_error(envelope(body), Offer)
+    assert err.field == field and "length <= " in str(err)
+    ok = _offer_body(observer="o" * 64, mentor="m" * 64, contract_id="o" * 64 + ":" + "c" * 200)
+    assert codec.decode(envelope(ok), Offer).contract_id.endswith("c" * 200)
     remote_error(b"\x00" * (codec.MAX_MESSAGE_BYTES + 1), Welcome)
     # a Welcome is allowed up to MAX_MESSAGE_BYTES: a 10,000-state model (~1 MB) passes
     n = 10_000

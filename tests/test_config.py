@@ -389,3 +389,76 @@ def test_a_value_outside_its_choices_names_them(table: str, where: str, message:
     with pytest.raises(ConfigError) as info:
         parse_experiment(text)
     assert info.value.path == where and message in info.value.message, str(info.value)
+
+
+@pytest.mark.parametrize("reserved", ["world", "watcher", "router"])
+def test_an_agent_may_not_take_a_name_the_run_reserves(reserved: str) -> None:
+    """The ledger's world account, the listen-only login, a router's login."""
+    with pytest.raises(ConfigError) as info:
+        parse_experiment(MINIMAL.replace('name = "mentor"', f'name = "{reserved}"'))
+    assert info.value.path == "experiment.agents[1].name" and reserved in info.value.message
+
+
+BOTH = MINIMAL.replace('name = "mentor"\nkind = "mentor"', 'name = "mentor"\nkind = "both"')
+
+
+def test_one_process_kind_hosts_an_agent_in_every_condition() -> None:
+    """An agent of kind both that one condition makes a mentor sits in a mentor process
+    (which hosts both too); observer in one condition and mentor in another: no process
+    hosts it in both, refused where the second kind is written."""
+    from ail.launcher import processes
+    from protocol.messages import Kind
+
+    cfg = parse_experiment(BOTH + '[[conditions]]\nname = "a"\n[conditions.agents.mentor]\n'
+                           'kind = "mentor"\n[[conditions]]\nname = "b"\n')  # fmt: skip
+    assert cfg.seats == {"observer": Kind.OBSERVER, "mentor": Kind.MENTOR}
+    assert processes(cfg)["mentor"].command == "mentor"
+    assert parse_experiment(BOTH).seats["mentor"] is Kind.BOTH
+    text = BOTH + "".join(
+        f'[[conditions]]\nname = "{c}"\n[conditions.agents.mentor]\nkind = "{k}"\n'
+        for c, k in (("a", "observer"), ("b", "mentor"))
+    )
+    with pytest.raises(ConfigError) as info:
+        parse_experiment(text)
+    assert info.value.path == "experiment.conditions[1].agents.mentor.kind"
+    assert "expected observer or both" in info.value.message
+
+
+def test_an_ablations_games_must_reach_the_recorded_games() -> None:
+    text = ABLATED.replace("games = 3", "games = 3\nrecord_games = [2]").replace(
+        'description = "δ = 0.7"', 'description = "δ = 0.7"\ngames = 2'
+    )
+    with pytest.raises(ConfigError) as info:
+        parse_experiment(text)
+    assert info.value.path == "experiment.ablations[0].games"
+
+
+def test_a_strategys_parameters_belong_to_it_in_an_override() -> None:
+    """A condition that names another strategy drops the base's parameters (they were the
+    other strategy's); a parameter table replaces the base's; the same strategy restated
+    keeps them."""
+    base = MINIMAL.replace(
+        'name = "observer"\nkind = "observer"',
+        'name = "observer"\nkind = "observer"\n[agents.observer]\nhonesty = "cheat_every"\n'
+        "honesty_params = {k = 2}",
+    )
+    conds = {
+        "other": 'observer.honesty = "always_cheat"',
+        "cleared": 'observer.honesty = "always_cheat"\nobserver.honesty_params = {}',
+        "same": 'observer.honesty = "cheat_every"',
+        "params": "observer.honesty_params = {k = 3}",
+    }
+    cfg = parse_experiment(base + "".join(
+        f'[[conditions]]\nname = "{c}"\n[conditions.agents.observer]\n{o}\n'
+        for c, o in conds.items()
+    ))  # fmt: skip
+    got = {}
+    for cond in cfg.conditions:
+        obs = cfg.agents_for(cond)[0].observer
+        got[cond.name] = (obs.honesty, obs.honesty_params)
+    assert got == {
+        "other": ("always_cheat", {}),
+        "cleared": ("always_cheat", {}),
+        "same": ("cheat_every", {"k": 2}),
+        "params": ("cheat_every", {"k": 3}),
+    }

@@ -354,6 +354,49 @@ def test_a_token_lost_twice_before_it_returns_is_one_departure() -> None:
             hub.undeclare()
 
 
+class _Token:
+    """What the world's liveliness callback reads of a sample: its key and its kind."""
+
+    def __init__(self, key: str, kind: Any) -> None:
+        self.key_expr, self.kind = key, kind
+
+
+def test_only_the_seat_holders_token_says_it_left() -> None:
+    """A second process for a held seat declares its token under its own role (PROTOCOL
+    §2), is refused and exits: its token's end is not the holder's, whose seat stays
+    taken, before the run and during it; the holder's own token's end is a departure."""
+    import zenoh
+
+    from protocol import codec, keys
+    from protocol.messages import JoinRequest, Kind
+    from protocol.zconfig import open_session, zenoh_config
+    from world_server.node import WorldNode, ZenohHub
+
+    put, delete = zenoh.SampleKind.PUT, zenoh.SampleKind.DELETE
+    with open_session(zenoh_config()) as session:
+        node = WorldNode(session, "run1", {"m1": Kind.MENTOR, "o1": Kind.OBSERVER})
+        hub = None
+        try:
+            for name, kind in (("m1", Kind.MENTOR), ("o1", Kind.OBSERVER)):
+                node.seating.join(name, codec.encode(JoinRequest(name, kind)))
+            impostor = keys.alive("run1", "observer", "m1")
+            node._on_alive(_Token(impostor, put))  # before the run
+            node._on_alive(_Token(impostor, delete))
+            assert "m1" in node.seating.secrets
+            hub = ZenohHub(session, "run1", ["m1", "o1"], node.seating)
+            node.attach(hub)
+            node._on_alive(_Token(impostor, put))
+            node._on_alive(_Token(impostor, delete))
+            assert hub.departures == [] and "m1" in node.seating.secrets
+            node._on_alive(_Token(keys.alive("run1", "mentor", "m1"), delete))
+            assert [(d.agent, d.what) for d in hub.departures] == [("m1", "lost")]
+            assert "m1" not in node.seating.secrets  # free for its return
+        finally:
+            if hub is not None:
+                hub.undeclare()
+            node.close()
+
+
 def test_a_lost_agent_is_asked_nothing_until_it_is_welcomed_back() -> None:
     """PROTOCOL §8.10: proposals to a lost mentor, and answers to a lost observer, are not
     sent (its offers come back ``timeout``, it makes no more); a process paused past the

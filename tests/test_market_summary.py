@@ -82,3 +82,41 @@ def test_per_pair_results_are_the_same_from_worker_processes(market: Path, tmp_p
     run_experiment(cfg, tmp_path / "jobs", show_progress=False, jobs=2)
     want = json.loads((market / "summary.json").read_text())["market"]
     assert json.loads((tmp_path / "jobs" / "summary.json").read_text())["market"] == want
+
+
+def test_each_conditions_kind_and_only_the_recorded_agents_maps(tmp_path: Path) -> None:
+    """A condition may change an agent's kind: the summary gives each condition's own
+    (as games.csv does); ``record_agent`` keeps that agent's maps alone in states.csv."""
+    import csv
+
+    from ail.config import parse_experiment
+
+    text = """
+name = "kinds"
+domain = "flags"
+games = 2
+record_games = [1]
+record_agent = "black"
+[[agents]]
+name = "black"
+kind = "both"
+[[agents]]
+name = "white"
+kind = "both"
+[[conditions]]
+name = "white_watches"
+[conditions.agents.white]
+kind = "observer"
+[[conditions]]
+name = "both"
+"""
+    out = tmp_path / "out"
+    run_experiment(parse_experiment(text), out, show_progress=False)
+    conds = json.loads((out / "summary.json").read_text())["conditions"]
+    kinds = {c: {a: s["kind"] for a, s in block.items() if a != "_combined"}
+             for c, block in conds.items()}  # fmt: skip
+    assert kinds == {"white_watches": {"black": "both", "white": "observer"},
+                     "both": {"black": "both", "white": "both"}}  # fmt: skip
+    with (out / "states.csv").open(newline="") as f:
+        agents = {row["agent"] for row in csv.DictReader(f)}
+    assert agents == {"black"}

@@ -337,36 +337,22 @@ def test_cmd_plot_reports_a_bad_folder(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def maze12_states(games: Sequence[int]) -> list[tuple[Any, ...]]:
-    """Per-state rows on maze12's cells: vod = row + col, the mentor going north."""
+    """Per-state long rows on maze12's cells: vod = row + col, the mentor going north."""
     d = load_domain("maze12")
     rows = []
     for g in games:
         for s, (r, c) in enumerate(d.cells):
-            action = 0 if c == 0 else -1
-            rows.append(
-                (
-                    "demo",
-                    1,
-                    g,
-                    "obs",
-                    s,
-                    int(r),
-                    int(c),
-                    0,
-                    g + 1,
-                    action,
-                    1.0,
-                    float(r - c),
-                    float(r * c),
-                    float(r + c),
-                )
-            )
+            key = ("demo", 1, g, "obs", s, int(r), int(c), 0)
+            maps = {
+                "demos": g + 1, "mentor_action": 0 if c == 0 else -1, "mentor_reach": 1.0,
+                "regret": float(r - c), "relevance": float(r * c), "vod": float(r + c),
+            }  # fmt: skip
+            rows += [(*key, name, value) for name, value in maps.items()]
     return rows
 
 
 STATE_HEADER = (
-    "condition", "seed", "game", "agent", "state", "row", "col", "aux", "demos",
-    "mentor_action", "mentor_reach", "regret", "relevance", "vod",
+    "condition", "seed", "game", "agent", "state", "row", "col", "aux", "map", "value",
 )  # fmt: skip
 
 
@@ -691,10 +677,8 @@ def test_the_map_figure_draws_each_observers_learned_route(tmp_path: Path) -> No
         for r in range(10):
             for c in range(10):
                 s = d.state_of("observer", (r, c))
-                rows.append((cond, 1, 0, "obs", s, r, c, 0, action))
-    write_csv(folder / "states.csv",
-              ("condition", "seed", "game", "agent", "state", "row", "col", "aux", "action"),
-              rows)  # fmt: skip
+                rows.append((cond, 1, 0, "obs", s, r, c, 0, "action", action))
+    write_csv(folder / "states.csv", STATE_HEADER, rows)
     res = plot.load_results(folder)
     routes = plot.learned_routes(res)
     assert [(r.condition, r.agent, r.game, r.ends) for r in routes] == [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -200,3 +201,36 @@ def test_record_and_propose_validation() -> None:
         book.record(0, -1, 1.0, True)
     with pytest.raises(ValueError, match="ceiling"):
         book.propose(0, 0, math.nan)
+
+
+def test_a_prior_so_vague_its_vod_overflows_makes_no_offer(tmp_path: Path) -> None:
+    """Settings within their ranges (α just above 1/2, λ tiny, β huge) make the VOD, and so
+    the ceiling, infinite: the observer offers nothing that game (metric
+    ``ceiling_overflow``), the run completes (it crashed with "ceiling must be finite")."""
+    import csv
+
+    from ail.config import parse_experiment
+    from ail.session import run_experiment
+
+    text = """
+name = "vague"
+domain = "maze12"
+games = 2
+[[agents]]
+name = "observer"
+kind = "observer"
+[agents.observer]
+ng_alpha = 0.5000001
+ng_lambda = 1e-300
+ng_beta = 1e300
+[[agents]]
+name = "mentor"
+kind = "mentor"
+"""
+    out = tmp_path / "out"
+    run_experiment(parse_experiment(text), out, show_progress=False)
+    with (out / "metrics.csv").open(newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["metric"] == "ceiling_overflow"]
+    assert [r["value"] for r in rows] == ["1", "1"]
+    with (out / "games.csv").open(newline="") as f:
+        assert {r["offers"] for r in csv.DictReader(f)} == {"0"}

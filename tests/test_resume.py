@@ -261,3 +261,22 @@ def test_resume_refuses_a_folder_whose_map_file_changed(tmp_path: Path) -> None:
     assert "failure: 0.3" in text
     (tmp_path / "m.map").write_text(text)
     assert main(["sim", str(exp), "--out", str(out), "--resume", "--seeds", "1", "--quiet"]) == 2
+
+
+@pytest.mark.timeout(60)
+def test_a_world_waiting_for_its_agents_holds_its_folder(
+    procs: ProcessGroup, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """From READY, while its agents have not come yet, the world's folder is taken: a run
+    into it with --force is refused (it finished there, then the world replaced its
+    results when its agents came)."""
+    out = tmp_path / "out"
+    world = procs.world("fig2b", out, "--seeds", "1", "--games", "2", "--force")
+    capsys.readouterr()
+    try:
+        assert main(["sim", "fig2b", "--out", str(out), "--force", *FLAGS]) == 2
+        assert "being written by another process" in capsys.readouterr().err
+        assert not (out / "games.csv").exists()
+    finally:
+        world.proc.send_signal(signal.SIGTERM)
+        world.wait(EXIT_TIMEOUT_S)

@@ -167,12 +167,12 @@ def test_domain_scale_gives_the_same_games_and_prices_times_c(
         assert float(b["value"]) == pytest.approx(k * float(a["value"]), rel=1e-9, abs=1e-9 * k)
     s1, sc = rows(base / "states.csv"), rows(other / "states.csv")
     assert s1 and len(s1) == len(sc)
-    for a, b in zip(s1, sc, strict=True):
+    for a, b in zip(s1, sc, strict=True):  # long rows: one per state and map
         for k in a:
-            if k in VALUE_MAPS:
-                assert float(b[k]) == pytest.approx(c * float(a[k]), rel=1e-9, abs=1e-9 * c), k
+            if k == "value" and a["map"] in VALUE_MAPS:
+                assert float(b[k]) == pytest.approx(c * float(a[k]), rel=1e-9, abs=1e-9 * c), a
             else:
-                assert b[k] == a[k], k
+                assert b[k] == a[k], (k, a)
 
 
 def test_prior_for_scales_mu0_and_beta_only() -> None:

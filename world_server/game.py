@@ -36,6 +36,8 @@ import numpy as np
 
 from mdp.model import BoolArray, FloatArray, IntArray, SparseMDP
 from protocol.messages import (
+    MAX_ID_TAIL,
+    MAX_OFFERS_PER_GAME,
     Answer,
     Answers,
     Attestation,
@@ -62,12 +64,15 @@ from world_server.ledger import Ledger, TransferRefusedError
 from world_server.ports import AgentHub
 
 EventSink = Callable[[int, Event], None]
-MAX_OFFERS_PER_GAME = 64
-"""Offers an observer may send in one game, valid or not; the rest are dropped unanswered,
-which ends its negotiation for the game (so a flood cannot keep the world in phase 1)."""
+# MAX_OFFERS_PER_GAME: past it an observer's offers are dropped unanswered, which ends its
+# negotiation for the game (so a flood cannot keep the world in phase 1)
 ID_CHARS = "A-Z a-z 0-9 _ . : -"  # of a contract id after its observer's name and colon
-MAX_ID_TAIL = 200
 _ID_TAIL = re.compile(rf"[A-Za-z0-9_.:-]{{1,{MAX_ID_TAIL}}}")
+MAX_REPORTS = 64
+"""Metrics, and maps, one GameEndReply may report (the reference observer: 16 and 7)."""
+REPORT_NAME = re.compile(r"[A-Za-z0-9_.:-]{1,64}")
+"""A metric's or a map's name: a column of ``metrics.csv`` / ``states.csv``."""
+MAX_REASON = 1000  # characters of a BadMessage's reason
 _FLOOD = f"more than {MAX_OFFERS_PER_GAME} offers this game: the rest dropped"
 
 _ANSWER_EVENTS = {True: NegotiationEvent.ACCEPT, False: NegotiationEvent.REJECT}
@@ -189,6 +194,7 @@ class WorldStats:
     noops: int = 0
     bad_offers: int = 0
     bad_replies: int = 0
+    bad_reports: int = 0  # metrics or maps of a GameEndReply left out of the results
     refused_transfers: int = 0
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -286,6 +292,8 @@ class World:
         return self._dyn[seat.role, seat.start_role]
 
     def _emit(self, game: int, event: Event) -> None:
+        if isinstance(event, BadMessage) and len(event.reason) > MAX_REASON:
+            event = BadMessage(event.agent, event.what, event.reason[: MAX_REASON - 3] + "...")
         kind = type(event).__name__
         self.stats.counts[kind] = self.stats.counts.get(kind, 0) + 1
         if self.on_event is not None:
@@ -388,8 +396,7 @@ class World:
         replies = self.hub.game_end(end)
         for a, reply in replies.items():
             if a in rec:
-                rec[a].metrics = dict(reply.metrics)
-                rec[a].maps = dict(reply.maps)
+                rec[a].metrics, rec[a].maps = self._reports(game, a, reply, g.record)
         settlement = self._settle(game, g.contracts, g.attested, replies, rec)
         self.hub.settlement(settlement)
         for a, r in rec.items():
@@ -546,6 +553,36 @@ class World:
                 r = OfferReply(o, False, Reason.BUSY)
             out.append(r)
         return out
+
+    def _reports(
+        self, game: int, agent: str, reply: GameEndReply, record: bool
+    ) -> tuple[dict[str, float], dict[str, tuple[float, ...]]]:
+        """What of ``agent``'s reply goes into the results: its metrics, and its maps when
+        the game is recorded, each kept only if well formed (names a column can hold, at
+        most :data:`MAX_REPORTS`, a map one value per state of the agent); one agent's
+        reports decide nothing of another's, and cannot grow the results without bound."""
+        metrics, maps = dict(reply.metrics), dict(reply.maps)
+        if len(metrics) > MAX_REPORTS or not all(map(REPORT_NAME.fullmatch, metrics)):
+            self._bad_report(game, agent, "metrics", f"at most {MAX_REPORTS} names of "
+                             f"1-64 of {ID_CHARS}, got {len(metrics)}")  # fmt: skip
+            metrics = {}
+        if maps and not record:
+            self._bad_report(game, agent, "maps", "maps of a game GameEnd.record did not ask for")
+            maps = {}
+        n_states = self.dynamics(agent).mdp.n_states
+        if len(maps) > MAX_REPORTS or not all(map(REPORT_NAME.fullmatch, maps)):
+            self._bad_report(game, agent, "maps", f"at most {MAX_REPORTS} names of "
+                             f"1-64 of {ID_CHARS}, got {len(maps)}")  # fmt: skip
+            maps = {}
+        elif short := sorted(k for k, v in maps.items() if len(v) != n_states):
+            self._bad_report(game, agent, "maps", f"maps {short[:5]} do not hold one value "
+                             f"per state ({n_states})")  # fmt: skip
+            maps = {}
+        return metrics, maps
+
+    def _bad_report(self, game: int, agent: str, what: str, problem: str) -> None:
+        self.stats.bad_reports += 1
+        self._emit(game, BadMessage(agent, what, problem))
 
     def _bad_reply(self, game: int, mentor: str, problem: str) -> None:
         self.stats.bad_replies += 1

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment
-from ail.results import Mode, check_out, describe_departures
+from ail.results import Mode, check_out, describe_departures, reserve
 from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session
 from world_server.ports import RunStoppedError
 
@@ -65,6 +65,7 @@ def world_main(
     from world_server.wire import Deadlines, HubStats
 
     check_out(out, dump_experiment(cfg), mode)  # before READY: a bad --out fails fast
+    reserve(out)  # and nobody else writes it while the agents come
     peer = args.mode == "peer" or (args.mode is None and not args.config)
     if not args.listen and not args.connect and peer:  # somewhere agents can reach
         args.listen = [free_tcp_endpoint()]
@@ -75,7 +76,7 @@ def world_main(
     stop_on_loss = getattr(args, "on_agent_lost", "continue") == "stop"
     try:
         with open_session(conf) as session:
-            node = WorldNode(session, args.run, {a.name: a.kind for a in cfg.agents})
+            node = WorldNode(session, args.run, cfg.seats)
             endpoint = (args.listen or args.connect or ["-"])[0]
             print(f"{READY} {args.run} {endpoint}", flush=True)
             hub: ZenohHub | None = None

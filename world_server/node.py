@@ -26,7 +26,7 @@ from typing import Any
 import zenoh
 
 from protocol import codec, keys
-from protocol.errors import ProtocolError, RemoteProtocolError
+from protocol.errors import LocalProtocolError, ProtocolError, RemoteProtocolError
 from protocol.messages import (
     Answers,
     Batch,
@@ -369,10 +369,14 @@ class ZenohHub(WireHub):
         super().close()
 
     def _announce(self, msg: Message) -> None:
-        if isinstance(msg, WorldEvent):
-            self._events.put(codec.encode(msg))
-        elif isinstance(msg, RunStart | GameStart | GameEnd):
-            self._game.put(codec.encode(msg))
+        """For monitors only: one the codec refuses (our bug) is counted, not sent."""
+        try:
+            if isinstance(msg, WorldEvent):
+                self._events.put(codec.encode(msg))
+            elif isinstance(msg, RunStart | GameStart | GameEnd):
+                self._game.put(codec.encode(msg))
+        except LocalProtocolError:
+            self.stats.count(f"unsent_{type(msg).__name__}")
 
     def undeclare(self) -> None:
         self._watchdog.stop()
@@ -391,6 +395,7 @@ class WorldNode:
         self.closing = False  # set once Shutdown is sent: departures are then expected
         self.hub: ZenohHub | None = None  # told who comes and goes (it must not wait for them)
         self._cv = threading.Condition()
+        self._tokens: dict[str, set[str]] = {}  # agent name -> roles of its tokens up now
         self._entities: list[Any] = [
             session.declare_queryable(keys.join_all(self.run), self._on_join),
             session.liveliness().declare_subscriber(keys.alive_all(self.run), self._on_alive),
@@ -404,7 +409,10 @@ class WorldNode:
                 _run, agent = keys.parse_join(str(query.key_expr))
                 with self._cv:
                     reply = self.seating.join(agent, query_payload(query))
+                    back = self.seating.roles[agent] in self._tokens.get(agent, ())
                     self._cv.notify_all()
+                if back and self.hub is not None:  # its token came before its join
+                    self.hub.presence(agent, True)
             except RefusedError as err:
                 self.bad_joins += 1
                 query.reply_err(codec.encode_error(err, "refused"))
@@ -423,11 +431,15 @@ class WorldNode:
         if role == "world" or agent not in self.seating.seats or self.closing:
             return
         present = sample.kind != zenoh.SampleKind.DELETE
+        with self._cv:  # only the token of the seat's holder says it came or went: one of
+            up = self._tokens.setdefault(agent, set())  # another role with its name (a
+            (up.add if present else up.discard)(role)  # refused process's) says nothing
+            if self.seating.roles.get(agent) != role:
+                return
+            if not present and self.hub is None:  # before the run: its seat is free again
+                self.seating.leave(agent)
         if self.hub is not None:
             self.hub.presence(agent, present)
-        elif not present:  # before the run: its seat is free again
-            with self._cv:
-                self.seating.leave(agent)
         if not present:
             log.warning("world: agent %s left the run", agent)
 

@@ -106,6 +106,7 @@ class Seating:
         self.seats = dict(seats)
         self.secrets: dict[str, bytes] = {}
         self.batch: dict[str, str] = {}  # agent -> the agent whose batch key serves it
+        self.roles: dict[str, str] = {}  # agent -> its holder's token role (its JoinRequest.kind)
         self.refused = 0
 
     def join(self, key_agent: str, data: bytes) -> bytes:
@@ -135,6 +136,7 @@ class Seating:
                           expected="a seat nobody holds", got=req.agent)  # fmt: skip
         secret = os.urandom(SECRET_BYTES)
         self.secrets[req.agent] = secret
+        self.roles[req.agent] = str(req.kind)
         if req.batch:
             self.batch[req.agent] = req.batch
         return codec.encode(Joined(req.agent, secret))
@@ -143,6 +145,7 @@ class Seating:
         """The holder of ``agent``'s seat is gone: the seat may be taken again."""
         self.secrets.pop(agent, None)
         self.batch.pop(agent, None)
+        self.roles.pop(agent, None)
 
     @property
     def full(self) -> bool:
