@@ -48,8 +48,14 @@ def agent_main(args: argparse.Namespace, kind: Kind) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     endpoints = [AgentEndpoint(name, kind, build_agent) for name in names]
     stop = threading.Event()
+    signals: list[int] = []  # what stopped us, if a signal did
+
+    def on_signal(signum: int, frame: object) -> None:
+        signals.append(signum)
+        stop.set()
+
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_signal)
     try:
         with _session(conf, args.join_timeout, stop) as session:
             host = AgentHost(session, args.run, endpoints, stop=stop)
@@ -65,6 +71,9 @@ def agent_main(args: argparse.Namespace, kind: Kind) -> int:
     if host.world_gone:
         print(f"ail {kind}: the world vanished without a Shutdown", file=sys.stderr)
         return EXIT_WORLD_VANISHED
+    if signals and not all(e.shut_down for e in endpoints):  # stopped before the run's end
+        print(f"ail {kind}: stopped by {signal.Signals(signals[0]).name}", file=sys.stderr)
+        return 128 + signals[0]
     return 0
 
 

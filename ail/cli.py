@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -18,6 +19,7 @@ from typing import Any
 
 from ail.config import MAX_GAMES, ConfigError, ExperimentConfig, load_experiment, parse_seeds
 from ail.entry import EXIT_INTERRUPTED
+from ail.lifetime import Terminated, WorkerLostError, raise_on_signals
 from ail.results import Mode
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
@@ -25,6 +27,7 @@ from protocol.zconfig import endpoint_arg
 from world_server.wire import Deadlines
 
 EXIT_USAGE = 2
+EXIT_FAILED = 1
 DEADLINES = Deadlines()
 
 
@@ -367,6 +370,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from ail.session import in_process_hub, loopback_hub, run_experiment
 
     cfg = _load(args)
+    raise_on_signals(signal.SIGTERM, signal.SIGHUP)  # the folder then says interrupted
     out = args.out or Path("results") / cfg.label
     hub = loopback_hub if args.wire else in_process_hub
     transport = "in-process (wire)" if args.wire else "in-process"
@@ -413,7 +417,7 @@ def _distributed(
         return 1, None
     if code not in (0, EXIT_DEGRADED, EXIT_STOPPED):
         print(f"ail {command}: the world exited with code {code}", file=sys.stderr)
-        return (code or 1), None
+        return (code if code > 0 else EXIT_FAILED), None  # killed by a signal: -N, named
     summary: dict[str, Any] = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     print(summary_table(summary))
     if code != 0:
@@ -637,6 +641,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"ail {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Terminated as sig:  # ail sim's SIGTERM / SIGHUP, ail run's: the folder says interrupted
+        print(f"ail {args.command}: stopped by {sig}: every process it started is stopped",
+              file=sys.stderr)  # fmt: skip
+        return sig.exit_code
+    except WorkerLostError as err:
+        print(f"ail {args.command}: {err}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -485,20 +485,40 @@ def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
 
 def dump_experiment(cfg: ExperimentConfig) -> str:
     """The resolved experiment as TOML (written to ``config.toml`` of every run). A map
-    file's digest follows as a comment, so that ``--resume`` refuses a folder whose map
-    was edited since (the folder would hold games of two maps)."""
+    file's digest follows as a comment, and each strategy file's, so that ``--resume``
+    refuses a folder whose map or strategy was edited since (the folder would hold games
+    of two experiments)."""
     import hashlib
 
     import tomli_w
 
-    text = tomli_w.dumps(to_table(cfg))
-    if cfg.domain.endswith(".map"):
+    table = to_table(cfg)
+    text = tomli_w.dumps(table)
+    files = [("map", cfg.domain)] if cfg.domain.endswith(".map") else []
+    files += [("plugin", path) for path in sorted(_plugin_files(table))]
+    for what, path in files:
         try:
-            digest = hashlib.sha256(Path(cfg.domain).read_bytes()).hexdigest()
-        except OSError:  # no such file: resolve() says so, precisely
-            return text
-        text += f"# map {Path(cfg.domain).name} sha256 {digest}\n"
+            digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        except OSError:  # no such file: resolve() (or the plugin's import) says so, precisely
+            continue
+        text += f"# {what} {Path(path).name if what == 'map' else path} sha256 {digest}\n"
     return text
+
+
+def _plugin_files(table: Any) -> set[str]:
+    """The strategy files a table names (``path.py:Class``; their digests go into
+    ``config.toml`` like the map's, so that an edited strategy is another experiment)."""
+    if isinstance(table, list):
+        return set().union(*map(_plugin_files, table)) if table else set()
+    if not isinstance(table, dict):
+        return set()
+    out: set[str] = set()
+    for key, value in table.items():
+        if key in PLUGIN_KEYS and isinstance(value, str) and ".py:" in value:
+            out.add(value.rpartition(":")[0])
+        else:
+            out |= _plugin_files(value)
+    return out
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Final
 
 from ail.config import ExperimentConfig, format_seeds
-from ail.lifetime import die_with_parent
+from ail.lifetime import Terminated, die_with_parent
 from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
 from protocol.messages import Kind
 from protocol.zconfig import free_tcp_endpoint
@@ -54,26 +54,18 @@ class LaunchError(RuntimeError):
     """A child process failed; the message says which and how."""
 
 
-class Interrupted(Exception):  # noqa: N818 (a signal, not an error)
-    """SIGTERM, SIGINT or SIGHUP to the launcher: every child is stopped, then it exits."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
 SIGNALS: Final = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 
 
 def _interrupt(signum: int, frame: object) -> None:
     for sig in SIGNALS:  # stopping now: a second signal must not cut the stop short
         signal.signal(sig, signal.SIG_IGN)
-    raise Interrupted(signum)
+    raise Terminated(signum)
 
 
 @contextlib.contextmanager
 def _stopped_by_signals() -> Iterator[None]:
-    """Turn SIGTERM, SIGINT and SIGHUP into :class:`Interrupted` while children run."""
+    """Turn SIGTERM, SIGINT and SIGHUP into :class:`Terminated` while children run."""
     if threading.current_thread() is not threading.main_thread():
         yield  # only the main thread may set handlers (a test calling launch() on a thread)
         return
@@ -257,11 +249,7 @@ def launch(
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     p.wait(STOP_TIMEOUT_S)
             return code
-        except Interrupted as sig:
-            print(f"ail run: stopped by {sig}: every process of the run is stopped",
-                  file=sys.stderr)  # fmt: skip
-            return 128 + sig.signum
-        finally:
+        finally:  # a signal (Terminated) goes on to the caller once every child is stopped
             procs.stop()
             if secrets is not None:
                 secrets.cleanup()  # after the processes that read it have stopped

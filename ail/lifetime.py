@@ -8,6 +8,7 @@ dies, SIGKILL included. Elsewhere it does nothing (the parents' own handlers rem
 from __future__ import annotations
 
 import atexit
+import contextlib
 import ctypes
 import ctypes.util
 import os
@@ -28,18 +29,22 @@ def die_with_parent() -> None:
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def worker_of_parent() -> None:
+def worker_of_parent(root: str | None = None) -> None:
     """A pool worker's start: it dies with its parent and leaves a terminal's Ctrl-C
     (sent to the whole process group) to the parent, which stops the pool; so one
     Ctrl-C prints one line, not a traceback per worker. Its SIGTERM (the pool's
     ``terminate``, or its parent's death) removes its :func:`scratch` folder and ends
-    it: an abandoned worker leaves nothing in the system's temporary directory."""
+    it: an abandoned worker leaves nothing in the system's temporary directory. With
+    ``root`` (the pool's folder, which its parent removes), the scratch folder is made
+    there: one SIGKILLed is removed with it."""
     die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _end_on_term)
+    _root[:] = [Path(root)] if root is not None else []
 
 
 _scratch: list[Path] = []  # this process's scratch folder, once made
+_root: list[Path] = []  # where it is made (a pool's folder), else the system's
 
 
 def scratch() -> Path:
@@ -49,7 +54,8 @@ def scratch() -> Path:
         # no SIGTERM between the folder's creation and its note: it would be left behind
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
         try:
-            _scratch.append(Path(tempfile.mkdtemp(prefix="ail-worker-")))
+            where = str(_root[0]) if _root else None
+            _scratch.append(Path(tempfile.mkdtemp(prefix="ail-worker-", dir=where)))
             atexit.register(shutil.rmtree, _scratch[0], ignore_errors=True)
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
@@ -61,4 +67,30 @@ def _end_on_term(signum: int, frame: object) -> None:
     signal could cut short), its folder first."""
     for folder in _scratch:
         shutil.rmtree(folder, ignore_errors=True)
+    for root in _root:  # the pool's folder, once its last worker is gone (a dead parent's)
+        with contextlib.suppress(OSError):
+            root.rmdir()
     os._exit(128 + signum)
+
+
+class Terminated(Exception):  # noqa: N818 (a signal, not an error)
+    """A signal (SIGTERM, SIGHUP, ...), turned into an exception so that ``finally``
+    blocks run: a results folder says ``interrupted``, a session is closed."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.exit_code = 128 + signum
+
+
+def raise_on_signals(*signals: signal.Signals) -> None:
+    """From now on each of ``signals`` raises :class:`Terminated` in the main thread."""
+    for sig in signals:
+        signal.signal(sig, _raise_terminated)
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated(signum)
+
+
+class WorkerLostError(RuntimeError):
+    """A worker process of ``--jobs`` died before its run was done."""

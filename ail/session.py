@@ -10,6 +10,7 @@ for byte.
 
 from __future__ import annotations
 
+import concurrent.futures
 import multiprocessing
 import shutil
 import sys
@@ -33,7 +34,7 @@ from ail.config import (
     resolve,
     to_table,
 )
-from ail.lifetime import scratch, worker_of_parent
+from ail.lifetime import WorkerLostError, scratch, worker_of_parent
 from ail.progress import Progress
 from ail.results import Mode, ResultsWriter
 from mdp.domain import Domain
@@ -130,26 +131,43 @@ def _play_parallel(
 
 def local_pool(jobs: int) -> OrderedMap:
     """``jobs`` spawned worker processes on this machine (no fork: a parent may hold
-    threads), which die with their parent."""
+    threads), which die with their parent. A worker that dies (killed, out of memory)
+    breaks the pool: the run ends with an error at once (``BrokenProcessPool``) rather
+    than waiting for a result that will never come."""
 
     def ordered_map(fn: Callable[[Task], Part], tasks: list[Task]) -> Iterator[Part]:
-        pool = multiprocessing.get_context("spawn").Pool(
-            min(jobs, len(tasks)), initializer=worker_of_parent
-        )
+        root = tempfile.mkdtemp(prefix="ail-pool-")  # the workers' folders, even a killed one's
+        pool = concurrent.futures.ProcessPoolExecutor(
+            min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn"),
+            initializer=worker_of_parent, initargs=(root,),
+        )  # fmt: skip
         finished = False
         try:
-            yield from pool.imap(fn, tasks)
+            futures = [pool.submit(fn, t) for t in tasks]
+            for f in futures:
+                try:
+                    yield f.result()
+                except concurrent.futures.process.BrokenProcessPool:
+                    raise WorkerLostError(
+                        "a worker process of --jobs died (killed, or out of memory): the "
+                        "run stopped; --resume finishes it"
+                    ) from None
             finished = True
         finally:
-            # close() then join() when every task is done; terminate() only to abandon
-            # work (after close(), terminate() can deadlock on the task queue's lock)
-            if finished:
-                pool.close()
-            else:
-                pool.terminate()
-            pool.join()
+            if not finished:  # abandon the work: its workers are stopped, not waited for
+                workers = list(getattr(pool, "_processes", {}).values())
+                pool.shutdown(wait=False, cancel_futures=True)
+                for w in workers:
+                    w.terminate()  # SIGTERM: each removes its scratch folder (worker_of_parent)
+                for w in workers:
+                    w.join(STOP_WORKER_S)
+            pool.shutdown(wait=True)
+            shutil.rmtree(root, ignore_errors=True)
 
     return ordered_map
+
+
+STOP_WORKER_S = 10.0  # a worker abandoned with SIGTERM has this long to end
 
 
 def max_steps_of(cfg: ExperimentConfig, domain: Domain) -> int:

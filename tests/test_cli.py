@@ -242,7 +242,7 @@ def test_a_second_signal_while_ail_run_stops_its_processes_changes_nothing() -> 
 
     before = signal.getsignal(signal.SIGINT)
     with launcher._stopped_by_signals():
-        with pytest.raises(launcher.Interrupted):
+        with pytest.raises(launcher.Terminated):
             launcher._interrupt(signal.SIGINT, None)
         assert all(signal.getsignal(s) == signal.SIG_IGN for s in launcher.SIGNALS)
     assert signal.getsignal(signal.SIGINT) == before

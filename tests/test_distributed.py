@@ -391,8 +391,12 @@ def test_ail_run_restarts_a_dead_agent(procs: ProcessGroup, tmp_path: Path) -> N
     assert "run degraded: mentor lost in" in err and "mentor rejoined in" in err
     info = summary(out)
     assert info["status"] == "degraded"
-    departures = [(a, w) for a, w, _ in lost_at(info)]
-    assert departures == [("mentor", "lost"), ("mentor", "rejoined")], (departures, err)
+    departures = lost_at(info)
+    # lost, then back; a restart slower than the rest of its run (a loaded machine) is
+    # also missing from the next run's start, one "lost before its first game" more
+    (first, *between, last) = departures
+    assert first[:2] == ("mentor", "lost") and last[:2] == ("mentor", "rejoined"), departures
+    assert all(d == ("mentor", "lost", -1) for d in between) and len(between) <= 1, departures
     assert games_done(out) == 2 * 30  # every game of both conditions was played
     for name, pid in kids.items():
         assert not alive(pid), f"ail run left its {name} (pid {pid}) running"

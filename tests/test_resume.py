@@ -263,6 +263,35 @@ def test_resume_refuses_a_folder_whose_map_file_changed(tmp_path: Path) -> None:
     assert main(["sim", str(exp), "--out", str(out), "--resume", "--seeds", "1", "--quiet"]) == 2
 
 
+def test_resume_refuses_a_folder_whose_strategy_file_changed(tmp_path: Path) -> None:
+    """A strategy plugin (``file.py:Class``) edited between the kill and the resume: the
+    folder would hold games of two strategies, the summary saying complete (seen: seed 1
+    accepting, seeds 2 and 3 refusing). Its digest in config.toml makes it another
+    experiment."""
+    (tmp_path / "mine.py").write_text(
+        "from mentor_agent.trust import TrustClassifier, TrustStrategy\n"
+        "ANSWER = True\n"
+        "class Flip(TrustStrategy):\n"
+        '    name = "flip"\n'
+        "    CLASSIFIER = TrustClassifier(memory_depth=0, stochastic=False, retaliates=False,"
+        " forgives=True)\n"
+        "    def will_negotiate(self, history, rng):\n"
+        "        return ANSWER\n"
+    )
+    exp = tmp_path / "e.toml"
+    exp.write_text('name = "e"\ndomain = "maze12"\ngames = 2\n'
+                   '[[agents]]\nname = "observer"\nkind = "observer"\n'
+                   '[[agents]]\nname = "mentor"\nkind = "mentor"\n'
+                   '[agents.mentor]\ntrust = "mine.py:Flip"\n')  # fmt: skip
+    out = tmp_path / "out"
+    flags = ("--seeds", "1", "--quiet")
+    assert main(["sim", str(exp), "--out", str(out), *flags]) == 0
+    assert main(["sim", str(exp), "--out", str(out), "--resume", *flags]) == 0
+    code = (tmp_path / "mine.py").read_text().replace("ANSWER = True", "ANSWER = False")
+    (tmp_path / "mine.py").write_text(code)
+    assert main(["sim", str(exp), "--out", str(out), "--resume", *flags]) == 2
+
+
 @pytest.mark.timeout(60)
 def test_a_world_waiting_for_its_agents_holds_its_folder(
     procs: ProcessGroup, tmp_path: Path, capsys: pytest.CaptureFixture[str]

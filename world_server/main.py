@@ -11,12 +11,12 @@ import argparse
 import signal
 import sys
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING
 
 import zenoh
 
 from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment
+from ail.lifetime import Terminated, raise_on_signals
 from ail.results import Mode, check_out, describe_departures, reserve
 from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session
 from world_server.ports import RunStoppedError
@@ -29,10 +29,6 @@ EXIT_FAILED = 1  # no run: the agents did not all join in time, or Zenoh would n
 EXIT_DEGRADED = 3  # every game played, but an agent was lost on the way
 EXIT_STOPPED = 4  # stopped early: an agent was lost and --on-agent-lost is stop
 RELEASE_S = 5.0  # how long the agents of a run that never started have to acknowledge
-
-
-class Terminated(Exception):  # noqa: N818 (a signal, not an error)
-    """SIGTERM, turned into an exception so ``finally`` blocks close the session."""
 
 
 def _release(session: zenoh.Session, run: str, node: WorldNode) -> None:
@@ -52,10 +48,6 @@ def _release(session: zenoh.Session, run: str, node: WorldNode) -> None:
         hub.undeclare()
 
 
-def _raise_terminated(signum: int, frame: FrameType | None) -> None:
-    raise Terminated(signal.Signals(signum).name)
-
-
 def world_main(
     args: argparse.Namespace, cfg: ExperimentConfig, out: Path, mode: Mode = "new"
 ) -> int:
@@ -70,8 +62,7 @@ def world_main(
     if not args.listen and not args.connect and peer:  # somewhere agents can reach
         args.listen = [free_tcp_endpoint()]
     conf = config_from_args(args)
-    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-        signal.signal(sig, _raise_terminated)
+    raise_on_signals(signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
     stats = HubStats()
     stop_on_loss = getattr(args, "on_agent_lost", "continue") == "stop"
     try:
@@ -117,7 +108,7 @@ def world_main(
                 node.close()
     except Terminated as sig:
         print(f"ail world: stopped by {sig}", file=sys.stderr)
-        return 128 + signal.Signals[str(sig)].value
+        return sig.exit_code
     except TimeoutError as err:  # the seats were not all taken in time: no game was played
         print(f"ail world: {err}", file=sys.stderr)
         return EXIT_FAILED
