@@ -19,7 +19,7 @@ from typing import Any
 
 from ail.config import MAX_GAMES, ConfigError, ExperimentConfig, load_experiment, parse_seeds
 from ail.entry import EXIT_INTERRUPTED
-from ail.lifetime import Terminated, WorkerLostError, raise_on_signals
+from ail.lifetime import Terminated, WorkerLostError, raising_on_signals
 from ail.results import Mode
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
@@ -370,7 +370,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from ail.session import in_process_hub, loopback_hub, run_experiment
 
     cfg = _load(args)
-    raise_on_signals(signal.SIGTERM, signal.SIGHUP)  # the folder then says interrupted
     out = args.out or Path("results") / cfg.label
     hub = loopback_hub if args.wire else in_process_hub
     transport = "in-process (wire)" if args.wire else "in-process"
@@ -379,10 +378,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from ail.cluster import dask_executor
 
         executor = dask_executor(args.cluster)
-    info = run_experiment(
-        cfg, out, hub_factory=hub, transport=transport, show_progress=not args.quiet,
-        mode=_mode(args), jobs=args.jobs, executor=executor,
-    )  # fmt: skip
+    with raising_on_signals(signal.SIGTERM, signal.SIGHUP):  # the folder says interrupted
+        info = run_experiment(
+            cfg, out, hub_factory=hub, transport=transport, show_progress=not args.quiet,
+            mode=_mode(args), jobs=args.jobs, executor=executor,
+        )  # fmt: skip
     print(summary_table(info.summary))
     print(f"\n{cfg.label}: {info.seconds:.1f} s; results in {out}")
     return 0

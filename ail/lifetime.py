@@ -16,6 +16,8 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
@@ -86,6 +88,22 @@ def raise_on_signals(*signals: signal.Signals) -> None:
     """From now on each of ``signals`` raises :class:`Terminated` in the main thread."""
     for sig in signals:
         signal.signal(sig, _raise_terminated)
+
+
+@contextlib.contextmanager
+def raising_on_signals(*signals: signal.Signals) -> Iterator[None]:
+    """:func:`raise_on_signals` for a block, the caller's handlers back after it (a
+    caller on another thread than the main one, which cannot set handlers, gets none)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = {sig: signal.getsignal(sig) for sig in signals}
+    raise_on_signals(*signals)
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
 
 
 def _raise_terminated(signum: int, frame: object) -> None:
