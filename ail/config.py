@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
@@ -402,21 +402,27 @@ def parse_experiment(
 PLUGIN_KEYS = frozenset({"honesty", "trust", "brain"})  # settings that may name a plugin
 
 
-def _anchor_plugins(table: Any, base: Path) -> None:
-    """A plugin named by a relative file (``strategies.py:Mine``) is read beside the
-    experiment file, as a map is: the path is made absolute, in agents and overrides."""
+def _plugin_refs(table: Any) -> Iterator[tuple[dict[str, Any], str, str]]:
+    """Every strategy a table names by file (``path.py:Class``), in agents and overrides:
+    the table holding it, its key and its file's path."""
     if isinstance(table, list):
         for item in table:
-            _anchor_plugins(item, base)
+            yield from _plugin_refs(item)
     if not isinstance(table, dict):
         return
     for key, value in table.items():
         if key in PLUGIN_KEYS and isinstance(value, str) and ".py:" in value:
-            path, _, name = value.rpartition(":")
-            if not Path(path).is_absolute():
-                table[key] = f"{(base / path).resolve()}:{name}"
+            yield table, key, value.rpartition(":")[0]
         else:
-            _anchor_plugins(value, base)
+            yield from _plugin_refs(value)
+
+
+def _anchor_plugins(table: Any, base: Path) -> None:
+    """A plugin named by a relative file (``strategies.py:Mine``) is read beside the
+    experiment file, as a map is: the path is made absolute, in agents and overrides."""
+    for holder, key, path in list(_plugin_refs(table)):
+        if not Path(path).is_absolute():
+            holder[key] = f"{(base / path).resolve()}:{holder[key].rpartition(':')[2]}"
 
 
 def resolve(cfg: ExperimentConfig) -> Domain:
@@ -495,7 +501,7 @@ def dump_experiment(cfg: ExperimentConfig) -> str:
     table = to_table(cfg)
     text = tomli_w.dumps(table)
     files = [("map", cfg.domain)] if cfg.domain.endswith(".map") else []
-    files += [("plugin", path) for path in sorted(_plugin_files(table))]
+    files += [("plugin", path) for path in sorted({p for _, _, p in _plugin_refs(table)})]
     for what, path in files:
         try:
             digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -503,22 +509,6 @@ def dump_experiment(cfg: ExperimentConfig) -> str:
             continue
         text += f"# {what} {Path(path).name if what == 'map' else path} sha256 {digest}\n"
     return text
-
-
-def _plugin_files(table: Any) -> set[str]:
-    """The strategy files a table names (``path.py:Class``; their digests go into
-    ``config.toml`` like the map's, so that an edited strategy is another experiment)."""
-    if isinstance(table, list):
-        return set().union(*map(_plugin_files, table)) if table else set()
-    if not isinstance(table, dict):
-        return set()
-    out: set[str] = set()
-    for key, value in table.items():
-        if key in PLUGIN_KEYS and isinstance(value, str) and ".py:" in value:
-            out.add(value.rpartition(":")[0])
-        else:
-            out |= _plugin_files(value)
-    return out
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:

@@ -25,13 +25,13 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
 
 from ail.config import ExperimentConfig, format_seeds
-from ail.lifetime import Terminated, die_with_parent
+from ail.lifetime import die_with_parent, raising_on_signals
 from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
 from protocol.messages import Kind
 from protocol.zconfig import free_tcp_endpoint
@@ -55,26 +55,6 @@ class LaunchError(RuntimeError):
 
 
 SIGNALS: Final = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    for sig in SIGNALS:  # stopping now: a second signal must not cut the stop short
-        signal.signal(sig, signal.SIG_IGN)
-    raise Terminated(signum)
-
-
-@contextlib.contextmanager
-def _stopped_by_signals() -> Iterator[None]:
-    """Turn SIGTERM, SIGINT and SIGHUP into :class:`Terminated` while children run."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # only the main thread may set handlers (a test calling launch() on a thread)
-        return
-    before = {sig: signal.signal(sig, _interrupt) for sig in SIGNALS}
-    try:
-        yield
-    finally:
-        for sig, handler in before.items():
-            signal.signal(sig, handler)
 
 
 @dataclass
@@ -212,7 +192,7 @@ def launch(
     plan = processes(cfg, agents_per_process)
     files: dict[str, Path] = {}
     py = [sys.executable, "-m", "ail.entry"]  # Ctrl-C while importing: one line
-    with _stopped_by_signals():
+    with raising_on_signals(*SIGNALS, once=True):  # every child is stopped after one
         try:
             if secrets is not None:
                 seats = cfg.seats

@@ -84,30 +84,35 @@ class Terminated(Exception):  # noqa: N818 (a signal, not an error)
         self.exit_code = 128 + signum
 
 
-def raise_on_signals(*signals: signal.Signals) -> None:
-    """From now on each of ``signals`` raises :class:`Terminated` in the main thread."""
+def raise_on_signals(*signals: signal.Signals, once: bool = False) -> None:
+    """From now on each of ``signals`` raises :class:`Terminated` in the main thread;
+    ``once``: the first one also sets them all to be ignored (a process stopping its
+    children must not have that stop cut short by a second signal)."""
+
+    def handler(signum: int, frame: object) -> None:
+        if once:
+            for sig in signals:
+                signal.signal(sig, signal.SIG_IGN)
+        raise Terminated(signum)
+
     for sig in signals:
-        signal.signal(sig, _raise_terminated)
+        signal.signal(sig, handler)
 
 
 @contextlib.contextmanager
-def raising_on_signals(*signals: signal.Signals) -> Iterator[None]:
+def raising_on_signals(*signals: signal.Signals, once: bool = False) -> Iterator[None]:
     """:func:`raise_on_signals` for a block, the caller's handlers back after it (a
     caller on another thread than the main one, which cannot set handlers, gets none)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     before = {sig: signal.getsignal(sig) for sig in signals}
-    raise_on_signals(*signals)
+    raise_on_signals(*signals, once=once)
     try:
         yield
     finally:
         for sig, handler in before.items():
             signal.signal(sig, handler)
-
-
-def _raise_terminated(signum: int, frame: object) -> None:
-    raise Terminated(signum)
 
 
 class WorkerLostError(RuntimeError):

@@ -239,11 +239,14 @@ def test_a_second_signal_while_ail_run_stops_its_processes_changes_nothing() -> 
     import signal
 
     from ail import launcher
+    from ail.lifetime import Terminated, raising_on_signals
 
     before = signal.getsignal(signal.SIGINT)
-    with launcher._stopped_by_signals():
-        with pytest.raises(launcher.Terminated):
-            launcher._interrupt(signal.SIGINT, None)
+    with raising_on_signals(*launcher.SIGNALS, once=True):  # as launch() sets them
+        handler = signal.getsignal(signal.SIGINT)
+        assert callable(handler)
+        with pytest.raises(Terminated):
+            handler(signal.SIGINT, None)
         assert all(signal.getsignal(s) == signal.SIG_IGN for s in launcher.SIGNALS)
     assert signal.getsignal(signal.SIGINT) == before
 

@@ -67,10 +67,11 @@ EventSink = Callable[[int, Event], None]
 # MAX_OFFERS_PER_GAME: past it an observer's offers are dropped unanswered, which ends its
 # negotiation for the game (so a flood cannot keep the world in phase 1)
 ID_CHARS = "A-Z a-z 0-9 _ . : -"  # of a contract id after its observer's name and colon
-_ID_TAIL = re.compile(rf"[A-Za-z0-9_.:-]{{1,{MAX_ID_TAIL}}}")
+_ID_CHAR = "[A-Za-z0-9_.:-]"  # ID_CHARS, as a regex class
+_ID_TAIL = re.compile(rf"{_ID_CHAR}{{1,{MAX_ID_TAIL}}}")
 MAX_REPORTS = 64
 """Metrics, and maps, one GameEndReply may report (the reference observer: 16 and 7)."""
-REPORT_NAME = re.compile(r"[A-Za-z0-9_.:-]{1,64}")
+REPORT_NAME = re.compile(rf"{_ID_CHAR}{{1,64}}")
 """A metric's or a map's name: a column of ``metrics.csv`` / ``states.csv``."""
 MAX_REASON = 1000  # characters of a BadMessage's reason
 _FLOOD = f"more than {MAX_OFFERS_PER_GAME} offers this game: the rest dropped"
@@ -562,23 +563,27 @@ class World:
         most :data:`MAX_REPORTS`, a map one value per state of the agent); one agent's
         reports decide nothing of another's, and cannot grow the results without bound."""
         metrics, maps = dict(reply.metrics), dict(reply.maps)
-        if len(metrics) > MAX_REPORTS or not all(map(REPORT_NAME.fullmatch, metrics)):
-            self._bad_report(game, agent, "metrics", f"at most {MAX_REPORTS} names of "
-                             f"1-64 of {ID_CHARS}, got {len(metrics)}")  # fmt: skip
+        if not self._well_named(game, agent, "metrics", metrics):
             metrics = {}
         if maps and not record:
             self._bad_report(game, agent, "maps", "maps of a game GameEnd.record did not ask for")
             maps = {}
         n_states = self.dynamics(agent).mdp.n_states
-        if len(maps) > MAX_REPORTS or not all(map(REPORT_NAME.fullmatch, maps)):
-            self._bad_report(game, agent, "maps", f"at most {MAX_REPORTS} names of "
-                             f"1-64 of {ID_CHARS}, got {len(maps)}")  # fmt: skip
+        if not self._well_named(game, agent, "maps", maps):
             maps = {}
         elif short := sorted(k for k, v in maps.items() if len(v) != n_states):
             self._bad_report(game, agent, "maps", f"maps {short[:5]} do not hold one value "
                              f"per state ({n_states})")  # fmt: skip
             maps = {}
         return metrics, maps
+
+    def _well_named(self, game: int, agent: str, what: str, table: Mapping[str, object]) -> bool:
+        """At most :data:`MAX_REPORTS` entries, each a :data:`REPORT_NAME` (else said)."""
+        if len(table) <= MAX_REPORTS and all(map(REPORT_NAME.fullmatch, table)):
+            return True
+        self._bad_report(game, agent, what, f"at most {MAX_REPORTS} names of 1-64 of "
+                         f"{ID_CHARS}, got {len(table)}")  # fmt: skip
+        return False
 
     def _bad_report(self, game: int, agent: str, what: str, problem: str) -> None:
         self.stats.bad_reports += 1
