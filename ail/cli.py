@@ -648,6 +648,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WorkerLostError as err:
         print(f"ail {args.command}: {err}", file=sys.stderr)
         return EXIT_FAILED
+    except OSError as err:  # a results folder on a read-only or full disk, say: one line
+        out = getattr(args, "out", None)
+        where = f": {err.filename}" if err.filename else f" (writing to {out})" if out else ""
+        print(f"ail {args.command}: error: {err.strerror or err}{where}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ import re
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -31,7 +30,7 @@ from pathlib import Path
 from typing import Final
 
 from ail.config import ExperimentConfig, format_seeds
-from ail.lifetime import die_with_parent, raising_on_signals
+from ail.lifetime import die_with_parent, owned_tempdir, raising_on_signals
 from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
 from protocol.messages import Kind
 from protocol.zconfig import free_tcp_endpoint
@@ -151,10 +150,17 @@ def _read_ready(proc: subprocess.Popen[str], timeout: float) -> str:
     t = threading.Thread(target=read, daemon=True)
     t.start()
     t.join(timeout)
-    if not line or not line[0].startswith(READY):
-        code = proc.poll()
-        raise LaunchError(f"the world did not become ready (exit code {code}, said {line!r})")
-    return line[0].strip()
+    if line and line[0].startswith(READY):
+        return line[0].strip()
+    if line and line[0]:
+        raise LaunchError(f"the world printed {line[0].strip()!r} instead of {READY!r}")
+    try:  # its output ended: it exited (or is exiting), its own error on stderr above
+        code = proc.wait(timeout=1.0) if line else proc.poll()
+    except subprocess.TimeoutExpired:
+        code = None
+    if code is None:
+        raise LaunchError(f"the world did not print {READY!r} within {timeout:g} s")
+    raise LaunchError(f"the world exited with code {code} before it was ready (its error is above)")
 
 
 def launch(
@@ -187,7 +193,7 @@ def launch(
     run = run_id_for(cfg)
     endpoint = listen or free_tcp_endpoint()
     endpoint = tls_endpoint(endpoint) if tls else endpoint  # the flags override the files
-    secrets = tempfile.TemporaryDirectory(prefix="ail-acl-") if secure else None
+    secrets = owned_tempdir("acl") if secure else None
     procs = handle if handle is not None else Launch()
     plan = processes(cfg, agents_per_process)
     files: dict[str, Path] = {}

@@ -14,6 +14,7 @@ import ctypes.util
 import os
 import shutil
 import signal
+import stat
 import sys
 import tempfile
 import threading
@@ -62,6 +63,30 @@ def scratch() -> Path:
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
     return _scratch[0]
+
+
+def owned_tempdir(kind: str) -> tempfile.TemporaryDirectory[str]:
+    """A temporary folder named after this process (``ail-<kind>-<pid>-*``), removed by
+    ``cleanup``; first, such folders of this user whose process is gone (SIGKILLed before
+    its cleanup: ``ail run --secure``'s passwords) are removed."""
+    mine = os.getuid()
+    for old in Path(tempfile.gettempdir()).glob(f"ail-{kind}-*-*"):
+        pid = old.name.split("-")[2]
+        with contextlib.suppress(OSError, ValueError):
+            st = old.lstat()  # a symlink planted there is left alone
+            if st.st_uid == mine and stat.S_ISDIR(st.st_mode) and not _alive(int(pid)):
+                shutil.rmtree(old, ignore_errors=True)
+    return tempfile.TemporaryDirectory(prefix=f"ail-{kind}-{os.getpid()}-")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def _end_on_term(signum: int, frame: object) -> None:

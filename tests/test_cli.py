@@ -263,3 +263,66 @@ def test_the_summary_table_says_when_the_world_refused_what_an_agent_said() -> N
     broke = {**clean, "world": {"r1": {"bad_offers": 3, "bad_replies": 0},
                                 "r2": {"bad_offers": 2, "bad_replies": 1}}}  # fmt: skip
     assert "answered 5 offers invalid and replaced 1 mentor answers" in summary_table(broke)
+
+
+def test_a_results_folder_that_cannot_be_made_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An OSError from the results folder (here a file where a folder must go; a read-only
+    or full disk alike) is one line naming the path, exit 1, not a traceback."""
+    (tmp_path / "file").write_text("")
+    out = tmp_path / "file" / "x"
+    assert run(["sim", "fig2b", "--seeds", "1", "--games", "1", "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == f"ail sim: error: Not a directory: {out}"
+
+
+def test_the_launcher_says_why_the_world_never_became_ready() -> None:
+    """A world that exits before READY (a busy port, a refused folder: its own error is on
+    stderr) and one that prints something else are told apart, not one vague line."""
+    from ail.launcher import LaunchError, _read_ready
+
+    cases = {
+        "import sys; sys.exit(2)": "the world exited with code 2 before it was ready",
+        "print('hello')": "the world printed 'hello' instead of 'READY'",
+    }
+    for code, said in cases.items():
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+        with pytest.raises(LaunchError, match=said):
+            _read_ready(proc, 30.0)
+        proc.wait(10)
+        assert proc.stdout is not None
+        proc.stdout.close()
+
+
+def test_a_killed_runs_private_folder_is_removed_by_the_next(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``ail run --secure`` SIGKILLed cannot remove its passwords' folder: the next run
+    removes this user's folders whose process is gone, and no other."""
+    import tempfile
+
+    from ail.lifetime import owned_tempdir
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    gone = subprocess.Popen([sys.executable, "-c", ""])
+    gone.wait(10)
+    dead = tmp_path / f"ail-acl-{gone.pid}-abc"
+    (dead / "sub").mkdir(parents=True)
+    (dead / "sub" / "users.txt").write_text("secret")
+    live = tmp_path / f"ail-acl-{os.getppid()}-def"  # pytest's parent is alive
+    live.mkdir()
+    target = tmp_path / "elsewhere"
+    target.mkdir()
+    link = tmp_path / f"ail-acl-{gone.pid}-lnk"
+    link.symlink_to(target)
+    other_kind = tmp_path / f"ail-pool-{gone.pid}-x"
+    other_kind.mkdir()
+    mine = owned_tempdir("acl")
+    try:
+        assert Path(mine.name).name.startswith(f"ail-acl-{os.getpid()}-")
+        assert not dead.exists()
+        assert live.is_dir() and link.is_symlink() and target.is_dir() and other_kind.is_dir()
+    finally:
+        mine.cleanup()
+    assert not Path(mine.name).exists()
