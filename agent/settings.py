@@ -26,7 +26,7 @@ import msgspec
 from mdp.learner import LearnerSettings
 from mentor_agent.settings import MentorSettings
 from observer_agent.settings import ObserverSettings
-from protocol.errors import RemoteProtocolError
+from protocol.errors import RemoteProtocolError, field_error, split_validation
 from protocol.keys import MAX_NAME_LENGTH, NAME_PATTERN
 from protocol.messages import Kind
 
@@ -59,15 +59,16 @@ class AgentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_on
 
     def __post_init__(self) -> None:
         if len(self.name) > MAX_NAME_LENGTH or not NAME_PATTERN.fullmatch(self.name):
-            raise ValueError(
-                f"name must be 1 to {MAX_NAME_LENGTH} characters of [A-Za-z0-9_.-], "
-                f"got {self.name!r}"
-            )
+            raise field_error("name", f"expected 1 to {MAX_NAME_LENGTH} characters of "
+                              f"[A-Za-z0-9_.-], got {self.name!r}")  # fmt: skip
         if set(self.name) == {"."}:
-            raise ValueError(f"name must not be only dots, got {self.name!r}")
+            raise field_error("name", f"expected a name that is not only dots, got {self.name!r}")
         from agent.brain import brain_class  # (agent.brain imports this module)
 
-        brain_class(self.brain)  # an unknown or broken plugin fails here, before any game
+        try:  # an unknown or broken plugin fails here, before any game
+            brain_class(self.brain)
+        except ValueError as err:
+            raise field_error("brain", str(err)) from None
 
     @property
     def domain_role(self) -> str:
@@ -91,7 +92,7 @@ def agent_config(table: dict[str, Any], *, path: str = "b.config") -> AgentConfi
     try:
         return msgspec.convert(table, AgentConfig)
     except msgspec.ValidationError as err:
-        text, _, where = str(err).partition(" - at `$")
+        text, where = split_validation(err)
         raise RemoteProtocolError(
-            f"bad agent config: {text}", field=path + where.rstrip("`"), expected="an agent table"
+            f"bad agent config: {text}", field=path + where, expected="an agent table"
         ) from None

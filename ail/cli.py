@@ -17,7 +17,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ail.config import MAX_GAMES, ConfigError, ExperimentConfig, load_experiment, parse_seeds
+from ail.config import (
+    COMBINED,
+    MAX_GAMES,
+    ConfigError,
+    ExperimentConfig,
+    load_experiment,
+    parse_seeds,
+)
 from ail.entry import EXIT_INTERRUPTED
 from ail.lifetime import Terminated, WorkerLostError, raising_on_signals
 from ail.results import Mode
@@ -334,7 +341,7 @@ def summary_table(summary: dict[str, Any]) -> str:
     rows = [("condition", "agent", "kind", "cum. net reward", "offers", "accepted", "honored")]
     for cond, block in summary.get("conditions", {}).items():
         for agent, s in block.items():
-            if agent.startswith("_"):
+            if agent == COMBINED:
                 continue
             rows.append(
                 (

@@ -14,7 +14,7 @@ import re
 import tomllib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, Final, TypeVar
 
 import msgspec
 
@@ -29,6 +29,8 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
+INTERNAL_KEYS: Final = frozenset({"ablation"})  # set by the loader, not written in a file
+COMBINED: Final = "_combined"  # summary.json's key for a condition's agents together
 NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$"  # an experiment's or ablation's: a folder name
 MAX_GAMES = 1_000_000  # games per (condition, seed)
 MAX_SEEDS = 1_000_000  # seeds one --seeds may name
@@ -73,14 +75,25 @@ def convert(data: object, cls: type[T], path: str) -> T:
         out: T = msgspec.convert(data, cls)
     except msgspec.ValidationError as err:
         text, where = split_validation(err)
+        where = _name_keys(data, cls, where)
         got = value_at(data, where)
         where_dotted = path + where
         if text.startswith("Object contains unknown field"):
-            raise ConfigError(where_dotted + "." + text.split("`")[1], "unknown key") from None
+            keys = [k for k in _keys(_type_at(cls, where)) if k not in INTERNAL_KEYS]
+            known = f"; expected one of {', '.join(keys)}" if keys else ""
+            raise ConfigError(
+                where_dotted + "." + text.split("`")[1], "unknown key" + known
+            ) from None
         if text.startswith("Object missing required field"):
-            key = where_dotted + "." + text.split("`")[1]
-            raise ConfigError(key, "missing required key") from None
+            name = text.split("`")[1]
+            t = _type_at(cls, f"{where}.{name}")
+            choices = _choices(t)
+            what = f" ({_kind_name(t)})" if t is not None else ""
+            what = f" (one of {', '.join(choices)})" if choices else what
+            raise ConfigError(f"{where_dotted}.{name}", f"missing required key{what}") from None
         message = (text[0].lower() + text[1:] if text else "invalid value").replace("`", "")
+        message = message.replace("expected object", "expected a table")
+        message = message.replace("expected array", "expected a list")
         if message.startswith("expected") and got is not UNSET:  # the value, not its type
             message = message.split(", got ")[0] + f", got {_describe(got)}"
         elif message.startswith("invalid") and (choices := _choices(_type_at(cls, where))):
@@ -107,6 +120,37 @@ def _type_at(cls: type, where: str) -> msgspec.inspect.Type | None:
     return t
 
 
+def _keys(t: msgspec.inspect.Type | None) -> list[str]:
+    """The keys a table of schema type ``t`` may have (none if it is not a Struct)."""
+    return [f.encode_name for f in t.fields] if isinstance(t, msgspec.inspect.StructType) else []
+
+
+def _name_keys(data: object, cls: type, where: str) -> str:
+    """``where`` with each ``[...]`` (msgspec's placeholder for a dict's key) replaced by
+    the key whose value fails the dict's value type: ``.agents[...]`` -> ``.agents.mentor``."""
+    while "[...]" in where:
+        head, _, tail = where.partition("[...]")
+        t, table = _type_at(cls, head), value_at(data, head)
+        if not (isinstance(t, msgspec.inspect.DictType) and isinstance(table, dict)):
+            return where
+        bad = next((k for k, v in table.items() if not _fits(v, t.value_type)), None)
+        if bad is None:
+            return where
+        where = f"{head}.{bad}{tail}"
+    return where
+
+
+def _fits(value: object, t: msgspec.inspect.Type) -> bool:
+    """Whether ``value`` has the plain shape of ``t`` (a table, a list, a string, ...)."""
+    i = msgspec.inspect
+    shapes: dict[type, type | tuple[type, ...]] = {
+        i.DictType: dict, i.StructType: dict, i.ListType: list, i.VarTupleType: list,
+        i.StrType: str, i.BoolType: bool, i.IntType: int, i.FloatType: (int, float),
+    }  # fmt: skip
+    shape = shapes.get(type(t))
+    return shape is None or isinstance(value, shape)
+
+
 def _choices(t: msgspec.inspect.Type | None) -> list[str]:
     """What a value of an enum, literal or union-with-either type may be, for a message."""
     i = msgspec.inspect
@@ -124,8 +168,10 @@ def _choices(t: msgspec.inspect.Type | None) -> list[str]:
 
 def _kind_name(t: msgspec.inspect.Type) -> str:
     i = msgspec.inspect
-    return {i.FloatType: "a number", i.IntType: "an integer", i.StrType: "a string",
-            i.BoolType: "true or false"}.get(type(t), type(t).__name__)  # fmt: skip
+    names = {i.FloatType: "a number", i.IntType: "an integer", i.StrType: "a string",
+             i.BoolType: "true or false", i.StructType: "a table", i.DictType: "a table",
+             i.VarTupleType: "a list", i.ListType: "a list"}  # fmt: skip
+    return names.get(type(t), type(t).__name__)
 
 
 def to_table(obj: object) -> Any:
@@ -164,7 +210,7 @@ class ConditionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     """One arm of the comparison: per-agent overrides of the agents' settings."""
 
     #: the condition's name in games.csv (e.g. side_payments, control)
-    name: str
+    name: Annotated[str, msgspec.Meta(pattern=NAME_PATTERN)]
     #: what this condition tests
     description: str = ""
     #: agent name -> a partial agent table, e.g. {mentor = {responds = false}}
@@ -201,7 +247,9 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: the agents (at least one)
     agents: Annotated[tuple[AgentConfig, ...], msgspec.Meta(min_length=1)]
     #: the conditions compared (default: one, "default", with no overrides)
-    conditions: tuple[ConditionConfig, ...] = (ConditionConfig(name="default"),)
+    conditions: Annotated[tuple[ConditionConfig, ...], msgspec.Meta(min_length=1)] = (
+        ConditionConfig(name="default"),
+    )
     #: what the experiment reproduces
     description: str = ""
     #: master seeds; each derives the seed of the world and of every agent
@@ -302,6 +350,13 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             out.agents_for(cond)
         if ab.games:
             _check_records(out, f"experiment.ablations[{i}].games")
+        if ab.domain:  # its map is checked with the file, not only when it is run
+            try:
+                resolve(out)
+            except ConfigError as err:
+                if err.path != "experiment.domain":
+                    raise
+                raise ConfigError(f"experiment.ablations[{i}].domain", err.message) from None
         return out
 
     def agents_for(self, condition: ConditionConfig) -> tuple[AgentConfig, ...]:
@@ -372,10 +427,10 @@ def parse_experiment(
         _anchor_plugins(data, base)
     cfg = convert(data, ExperimentConfig, "experiment")
     for i, a in enumerate(cfg.agents):
-        if a.name in RESERVED:  # the ledger's, the router's and the listener's names
+        if a.name in (*RESERVED, COMBINED):  # the ledger's, router's, listener's, summary's
             raise ConfigError(
                 f"experiment.agents[{i}].name",
-                f"expected a name other than {list(RESERVED)}, got {a.name!r}",
+                f"expected a name other than {[*RESERVED, COMBINED]}, got {a.name!r}",
             )
     _check_records(cfg, "experiment.record_games")
     first: dict[str, tuple[Kind, str]] = {}  # agent -> a pure kind it has, and where

@@ -21,7 +21,7 @@ from typing import IO, Any, Literal
 
 import msgspec
 
-from ail.config import ConfigError
+from ail.config import COMBINED, ConfigError
 from protocol.errors import split_validation
 from protocol.messages import Answer, Event, Kind, Offer, Settled
 from protocol.negotiation import State
@@ -583,7 +583,7 @@ class ResultsWriter:
                 combined = (
                     [a + b for a, b in zip(combined, finals, strict=True)] if combined else finals
                 )
-            block["_combined"] = {"cum_net_mean": _mean(combined), "cum_net_sd": _sd(combined)}
+            block[COMBINED] = {"cum_net_mean": _mean(combined), "cum_net_sd": _sd(combined)}
             out["conditions"][cond] = block
         out["market"] = self._market()
         out.update(self.extra)

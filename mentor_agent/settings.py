@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import msgspec
 
 from mdp.registry import UnknownNameError
+from protocol.errors import InvalidValueError, field_error, param_error
 
 if TYPE_CHECKING:
     from mentor_agent.trust import TrustStrategy
@@ -33,8 +34,10 @@ class MentorSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     def __post_init__(self) -> None:
         try:  # an unknown strategy or parameter fails here, before any game
             self.make_trust()
-        except UnknownNameError as err:
-            raise ValueError(str(err)) from None
+        except (UnknownNameError, TypeError) as err:  # no such strategy, or not one
+            raise field_error("trust", str(err)) from None
+        except InvalidValueError as err:
+            raise param_error("trust_params", err) from None
 
     def make_trust(self) -> TrustStrategy:
         """A fresh trust strategy built from ``trust`` and ``trust_params``."""

@@ -62,6 +62,7 @@ from protocol.errors import (
     check_probability,
 )
 from protocol.negotiation import (
+    BASES,
     TERMINAL_STATES,
     AxelrodPlay,
     State,
@@ -132,6 +133,9 @@ def _punishment_due(history: Sequence[State], k: int) -> bool:
         if move is not State.REJECTED:
             return move is State.CHEATED
     return False
+
+
+BASES[KIND] = TrustStrategy
 
 
 @REGISTRY.register(KIND, "always_trust")

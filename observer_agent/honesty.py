@@ -46,7 +46,7 @@ import numpy as np
 
 from mdp.registry import REGISTRY
 from protocol.errors import InvalidValueError, check_int, check_probability, check_real
-from protocol.negotiation import AxelrodPlay, Strategy, axelrod_class, make_strategy
+from protocol.negotiation import BASES, AxelrodPlay, Strategy, axelrod_class, make_strategy
 
 __all__ = [
     "AlwaysCheat",
@@ -113,6 +113,9 @@ class HonestyStrategy(Strategy):
     @abc.abstractmethod
     def will_pay(self, context: PaymentContext, rng: np.random.Generator) -> bool:
         """``True`` pays the price in full; ``False`` cheats."""
+
+
+BASES[KIND] = HonestyStrategy
 
 
 @REGISTRY.register(KIND, "honest")

@@ -17,6 +17,7 @@ import numpy.typing as npt
 from mdp.registry import UnknownNameError
 from observer_agent.pricing import PricingConfig
 from observer_agent.vod import NormalGamma
+from protocol.errors import InvalidValueError, field_error, param_error
 
 Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e300)]
@@ -104,11 +105,15 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
 
     def __post_init__(self) -> None:
         if isinstance(self.ng_mu0, float) and not math.isfinite(self.ng_mu0):
-            raise ValueError(f'ng_mu0 must be a finite number or "observer", got {self.ng_mu0}')
+            raise field_error(
+                "ng_mu0", f'expected a finite number or "observer", got {self.ng_mu0}'
+            )
         try:  # an unknown strategy or parameter fails here, before any game
             self.make_honesty()
-        except UnknownNameError as err:
-            raise ValueError(str(err)) from None
+        except (UnknownNameError, TypeError) as err:  # no such strategy, or not one
+            raise field_error("honesty", str(err)) from None
+        except InvalidValueError as err:
+            raise param_error("honesty_params", err) from None
 
     def make_honesty(self) -> HonestyStrategy:
         """A fresh honesty strategy built from ``honesty`` and ``honesty_params``."""

@@ -190,9 +190,29 @@ def check_name(owner: str, field: str, value: object) -> str:
 
 def split_validation(err: Exception) -> tuple[str, str]:
     """msgspec's ``"Expected `int`, got `str` - at `$.agents[0].epsilon`"`` as the text and
-    the path after ``$`` (``".agents[0].epsilon"``; ``""`` at the top)."""
+    the path after ``$`` (``".agents[0].epsilon"``; ``""`` at the top). A Struct's own
+    check of one of its fields (:func:`field_error`) is placed at that field."""
     text, _, where = str(err).partition(" - at `$")
-    return text, where.removesuffix("`")
+    where = where.removesuffix("`")
+    if m := _FIELD.match(text):
+        return text[m.end() :], f"{where}.{m[1]}"
+    return text, where
+
+
+_FIELD: Final = re.compile(r"\[field ([\w.]+)\] ")
+
+
+def field_error(field: str, message: str) -> ValueError:
+    """What a Struct's ``__post_init__`` raises for its field ``field`` (dotted below the
+    Struct): msgspec reports it at the Struct, :func:`split_validation` at the field."""
+    return ValueError(f"[field {field}] {message}")
+
+
+def param_error(params: str, err: InvalidValueError) -> ValueError:
+    """:func:`field_error` for a strategy's parameter table ``params`` (``trust_params``)
+    whose entry ``err.field`` the strategy refused."""
+    said = f"{err.owner}: expected {err.expected}, got {err.got!r}" if err.expected else str(err)
+    return field_error(f"{params}.{err.field}", said)
 
 
 _STEP: Final = re.compile(r"\.([^.\[]+)|\[(\d+)\]|\[\.\.\.\]")

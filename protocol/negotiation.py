@@ -404,6 +404,10 @@ class Strategy(abc.ABC):
         return f"{type(self).__name__}({args})"
 
 
+BASES: dict[str, type] = {}
+"""Each kind's base class (``trust``: ``TrustStrategy``), registered by the kind's module."""
+
+
 def make_strategy(kind: str, name: str, **params: object) -> Strategy:
     """The registered ``kind`` strategy ``name`` built from ``params``, validated.
 
@@ -412,8 +416,11 @@ def make_strategy(kind: str, name: str, **params: object) -> Strategy:
     strategy, the parameter, what was expected and what was got.
     """
     cls = REGISTRY.get(kind, name)
-    if not (isinstance(cls, type) and issubclass(cls, Strategy)):
-        raise TypeError(f"{kind} {name!r} is registered as {cls!r}, not a Strategy")
+    base = BASES.get(kind, Strategy)
+    if not (isinstance(cls, type) and issubclass(cls, Strategy) and issubclass(cls, base)):
+        what = f"the class {cls.__qualname__}" if isinstance(cls, type) else type(cls).__name__
+        raise TypeError(f"{kind} {name!r} is {what}, not a subclass of "
+                        f"{base.__module__}.{base.__qualname__}")  # fmt: skip
     allowed = strategy_parameters(cls)
     for key, value in params.items():
         if key not in allowed:

@@ -80,7 +80,7 @@ def test_record_games_minus_one_is_the_last_game_whatever_games_is() -> None:
         ('games = "many"', "experiment.games", "expected int, got str 'many'"),
         ("games = 2.5", "experiment.games", "expected int, got float 2.5"),
         ("gamma = true", "experiment.gamma", "expected float, got bool True"),
-        ("seeds = 3", "experiment.seeds", "expected array, got int 3"),
+        ("seeds = 3", "experiment.seeds", "expected a list, got int 3"),
         ("colour = 1", "experiment.colour", "unknown key"),
     ],
 )
@@ -115,7 +115,11 @@ def test_a_flat_key_of_a_part_is_an_unknown_key() -> None:
     """Each part owns its keys: epsilon belongs to [agents.learner], not to the agent."""
     with pytest.raises(ConfigError) as err:
         parse_experiment(MINIMAL.replace('kind = "observer"', 'kind = "observer"\nepsilon = 0.1'))
-    assert (err.value.path, err.value.message) == ("experiment.agents[0].epsilon", "unknown key")
+    assert (err.value.path, err.value.message) == (
+        "experiment.agents[0].epsilon",
+        "unknown key; expected one of name, kind, role, start_role, learner, observer, mentor, "
+        "brain",
+    )
 
 
 @pytest.mark.parametrize(
@@ -131,7 +135,8 @@ def test_a_flat_key_of_a_part_is_an_unknown_key() -> None:
          "expected float < 1.0, got float 1.0"),
         ("observer", "ng_alpha = 0.5", "agents[0].observer.ng_alpha",
          "expected float > 0.5, got float 0.5"),
-        ("observer", 'honesty = "sometimes"', "agents[0].observer", "unknown honesty 'sometimes'"),
+        ("observer", 'honesty = "sometimes"', "agents[0].observer.honesty",
+         "unknown honesty 'sometimes'"),
         ("mentor", "accept_fraction = 0.0", "agents[0].mentor.accept_fraction",
          "expected float > 0.0, got float 0.0"),
     ],
@@ -157,8 +162,9 @@ def test_a_strategy_parameter_is_checked_with_its_strategy() -> None:
     )
     with pytest.raises(ConfigError) as err:
         parse_experiment(text)
-    assert err.value.path == "experiment.agents[1].mentor"
-    assert "forgiving_tit_for_tat: field 'g'" in err.value.message
+    assert err.value.path == "experiment.agents[1].mentor.trust_params.g"
+    assert err.value.message.startswith("forgiving_tit_for_tat: expected ")
+    assert err.value.message.endswith(", got 2.0")
 
 
 def test_condition_overrides_are_validated_when_the_file_is_read() -> None:
@@ -462,3 +468,82 @@ def test_a_strategys_parameters_belong_to_it_in_an_override() -> None:
         "same": ("cheat_every", {"k": 2}),
         "params": ("cheat_every", {"k": 3}),
     }
+
+
+PLUGIN = """
+from mentor_agent.trust import TrustStrategy
+
+class NotOne:
+    pass
+"""
+
+
+@pytest.mark.parametrize(
+    ("edit", "path", "message"),
+    [
+        # a Struct's own check of a field is placed at that field
+        (
+            'kind = "mentor"\n[agents.mentor]\ntrust = "nonesuch"',
+            "agents[1].mentor.trust",
+            "unknown trust 'nonesuch'; known: ",
+        ),
+        (
+            'kind = "mentor"\n[agents.mentor]\ntrust = "grim_trigger"\ntrust_params = {g = 1}',
+            "agents[1].mentor.trust_params.g",
+            "grim_trigger: expected no parameter",
+        ),
+        ('kind = "mentor"\nbrain = "nonesuch"', "agents[1].brain", "unknown brain 'nonesuch'"),
+        (
+            'kind = "mentor"\n[agents.mentor]\ntrust = "plug.py:NotOne"',
+            "agents[1].mentor.trust",
+            "is the class NotOne, not a subclass of mentor_agent.trust.TrustStrategy",
+        ),
+        # a dict's key is named, not msgspec's [...]
+        (
+            'kind = "mentor"\n[[conditions]]\nname = "c"\n[conditions.agents]\nmentor = 5',
+            "conditions[0].agents.mentor",
+            "expected a table, got int 5",
+        ),
+        # what a missing key should be
+        (
+            'name = "x"',
+            "agents[2].kind",
+            "missing required key (one of 'observer', 'mentor', 'both')",
+        ),
+        (
+            'kind = "mentor"\n[[conditions]]\nname = "a,b"',
+            "conditions[0].name",
+            "expected str matching regex",
+        ),
+        (
+            'kind = "mentor"\n[[ablations]]\nname = "other"\ndescription = "d"\n'
+            'domain = "missing.map"',
+            "ablations[0].domain",
+            "no map file at ",
+        ),
+    ],
+)
+def test_each_bad_value_is_named_where_it_was_written(
+    tmp_path: Path, edit: str, path: str, message: str
+) -> None:
+    """The path points at the key the file got wrong (written by hand from the file below)
+    and the message says what it should be; an ablation's map is checked with the file."""
+    (tmp_path / "plug.py").write_text(PLUGIN)
+    exp = tmp_path / "e.toml"
+    exp.write_text(MINIMAL.replace('kind = "mentor"', edit) if "kind" in edit else
+                   MINIMAL + "[[agents]]\n" + edit + "\n")  # fmt: skip
+    with pytest.raises(ConfigError) as err:
+        load_experiment(exp)
+    assert err.value.path == "experiment." + path
+    assert message in err.value.message, err.value.message
+
+
+def test_no_conditions_and_the_summarys_own_name_are_refused() -> None:
+    """``conditions = []`` played nothing and said complete; an agent named ``_combined``
+    vanished from the summary under the condition's total."""
+    with pytest.raises(ConfigError) as err:
+        parse_experiment(MINIMAL.replace("games = 3", "games = 3\nconditions = []"))
+    assert err.value.path == "experiment.conditions"
+    with pytest.raises(ConfigError) as err:
+        parse_experiment(MINIMAL.replace('name = "mentor"', 'name = "_combined"'))
+    assert err.value.path == "experiment.agents[1].name"

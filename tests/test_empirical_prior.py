@@ -49,8 +49,12 @@ def test_ng_mu0_parses_a_number_or_observer() -> None:
         observer_cfg('ng_mu0 = "own"')
     assert err.value.path == "experiment.agents[0].observer.ng_mu0"
     assert "expected one of a number, 'observer', got str 'own'" in str(err.value)
-    with pytest.raises(ConfigError, match='ng_mu0 must be a finite number or "observer"'):
+    with pytest.raises(ConfigError) as err:
         observer_cfg("ng_mu0 = nan")
+    assert (err.value.path, err.value.message) == (
+        "experiment.agents[0].observer.ng_mu0",
+        'expected a finite number or "observer", got float nan',
+    )
     with pytest.raises(ConfigError) as err:
         observer_cfg("ng_mu0 = true")
     assert err.value.message == "expected float | str, got bool True"

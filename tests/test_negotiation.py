@@ -511,5 +511,7 @@ def test_make_strategy_validates(monkeypatch: pytest.MonkeyPatch) -> None:
     assert info.value.expected == "a parameter of fine (q, r)"
     with pytest.raises(UnknownNameError, match="known: fine, junk"):
         make_strategy("test", "nope")
-    with pytest.raises(TypeError, match="not a Strategy"):
+    with pytest.raises(
+        TypeError, match=r"is object, not a subclass of protocol\.negotiation\.Strategy"
+    ):
         make_strategy("test", "junk")

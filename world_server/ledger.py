@@ -1,11 +1,12 @@
 """The world's bank: a double-entry ledger of every reward and side payment.
 
 Every entry moves an amount from one account to another, so the sum of all balances is
-always exactly zero (the ``world`` account is the environment: it pays rewards and
-receives penalties). Only the payer can move its own money, and the world checks every
-transfer against the contract it settles. Entries are appended to a JSON-lines file as
-they are made (through a sink the results writer flushes per game), so a crashed run
-keeps its ledger.
+zero (the ``world`` account is the environment: it pays rewards and receives penalties):
+every entry is exact, the balances are floats, so their sum is zero up to rounding
+(|total| of the order of 1e-16 times the largest amounts moved). Only the payer can move
+its own money, and the world checks every transfer against the contract it settles.
+Entries are appended to a JSON-lines file as they are made (through a sink the results
+writer flushes per game), so a crashed run keeps its ledger.
 """
 
 from __future__ import annotations
