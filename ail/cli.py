@@ -364,6 +364,11 @@ def summary_table(summary: dict[str, Any]) -> str:
             f"\nthe world answered {offers} offers invalid and replaced {answers} mentor "
             "answers by timeout (why: the BadMessage events in events.jsonl)"
         )
+    if insolvent := sum(int(w.get("insolvent", 0)) for w in worlds):
+        lines.append(
+            f"\n{insolvent} contracts count as cheated because the payer's balance could not "
+            "cover the payment it sent (the TransferReceipt events: insufficient_balance)"
+        )
     status = summary.get("status", "complete")
     if status != "complete":
         from ail.results import describe_departures

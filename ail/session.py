@@ -278,6 +278,7 @@ def play_run(
         "bad_replies": world.stats.bad_replies,
         "bad_reports": world.stats.bad_reports,
         "refused_transfers": world.stats.refused_transfers,
+        "insolvent": world.stats.insolvent,
         "ledger_total": world.ledger.total(),
     })  # fmt: skip
 

@@ -263,6 +263,9 @@ def test_the_summary_table_says_when_the_world_refused_what_an_agent_said() -> N
     broke = {**clean, "world": {"r1": {"bad_offers": 3, "bad_replies": 0},
                                 "r2": {"bad_offers": 2, "bad_replies": 1}}}  # fmt: skip
     assert "answered 5 offers invalid and replaced 1 mentor answers" in summary_table(broke)
+    short = {**clean, "world": {"r1": {"insolvent": 2}, "r2": {"insolvent": 1}}}
+    assert "3 contracts count as cheated because the payer's balance" in summary_table(short)
+    assert "balance could not" not in summary_table(clean)
 
 
 def test_a_results_folder_that_cannot_be_made_is_one_line(

@@ -241,6 +241,22 @@ def test_cheating_is_settled_as_cheated() -> None:
     assert men.settled[0].settled[0].outcome is State.CHEATED
 
 
+def test_a_payment_beyond_the_payers_balance_is_cheated_and_counted_insolvent() -> None:
+    """An observer that promised 50 holding 10 (less its game's step costs) sends the 50:
+    refused as insufficient_balance, the contract cheated (the mentor was not paid), and
+    the world counts it apart from a plain cheat (§8.8); a cheat that sends nothing is not."""
+    for pay, insolvent in ((50.0, 1), (None, 0)):
+        events: Events = []
+        obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 50.0}, pay=pay)
+        men = Scripted("mentor", [W, E], accept=True)
+        world = make_world(obs, men, events)
+        rec = {r.agent: r for r in world.play(0)}
+        receipts = [(e.accepted, e.reason) for e in events if isinstance(e, TransferReceipt)]
+        assert receipts == ([(False, "insufficient_balance")] if pay else [])
+        assert isinstance(events[-1], Settled) and events[-1].outcome is State.CHEATED
+        assert rec["observer"].cheated == 1 and world.stats.insolvent == insolvent
+
+
 def test_payment_not_due_when_mentor_never_passes() -> None:
     events: Events = []
     obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 0.5}, pay=0.5)

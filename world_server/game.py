@@ -197,6 +197,9 @@ class WorldStats:
     bad_replies: int = 0
     bad_reports: int = 0  # metrics or maps of a GameEndReply left out of the results
     refused_transfers: int = 0
+    # contracts settled cheated whose payer did send the payment, refused only because its
+    # balance could not cover it (an observer that promised more than it had: §8.8)
+    insolvent: int = 0
     counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -622,6 +625,7 @@ class World:
         by_id = {c.contract_id: c for c in contracts}
         paid = dict.fromkeys(by_id, 0.0)
         receipts: list[TransferReceipt] = []
+        short: set[str] = set()  # contracts a payment was refused for lack of balance
         for seat in self.seats:
             reply = replies.get(seat.name)
             for tr in reply.transfers if reply else ():
@@ -634,6 +638,8 @@ class World:
                     receipt = TransferReceipt(tr.contract_id, tr.payer, False, err.reason)
                     receipts.append(receipt)
                     self.stats.refused_transfers += 1
+                    if err.reason == "insufficient_balance":
+                        short.add(tr.contract_id)
                     self._emit(game, receipt)
                     continue
                 receipts.append(TransferReceipt(c.contract_id, tr.payer, True))
@@ -655,6 +661,7 @@ class World:
             elif state is State.CHEATED:
                 rec[c.observer].cheated += 1
                 rec[c.mentor].cheated += 1
+                self.stats.insolvent += c.contract_id in short
             verdict = Settled(c, state, paid[c.contract_id])
             settled.append(verdict)
             self._emit(game, verdict)
