@@ -117,6 +117,11 @@ class AgentHost:
                 e.batch = lead
 
     @property
+    def failure(self) -> tuple[str, Exception] | None:
+        """The first hosted agent whose brain raised, and what: the process ends."""
+        return next(((n.name, n.failure) for n in self.nodes if n.failure is not None), None)
+
+    @property
     def world_gone(self) -> bool:
         """Some agent saw the world vanish without its Shutdown."""
         return any(n.world_gone.is_set() and not n.endpoint.shut_down for n in self.nodes)
@@ -133,8 +138,8 @@ class AgentHost:
                 node.open(states=not self.shared_states)
             self._join_all(join_timeout)
             while not all(n.stop.is_set() for n in self.nodes):
-                if self.stop.wait(POLL_S):
-                    break
+                if self.stop.wait(POLL_S) or self.failure is not None:
+                    break  # a signal, or a broken brain: the whole process goes
                 for node in self.nodes:
                     if not node.stop.is_set():
                         node.poll()

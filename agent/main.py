@@ -6,9 +6,11 @@ agents named (one ``--name``, several, or ``--name P --count K`` for ``P1``..``P
 agent process is launched the same way: a run id, its names and where to connect. Exit
 status: 0 once every agent it serves got the world's Shutdown (or on SIGTERM/SIGINT); 1
 if a join failed or was refused (for a host: any one agent's, and then it serves none and
-names each agent that failed); 3 if the world vanished without a Shutdown (its token gone
-for ``agent.node.WORLD_GRACE_S``: a token that comes back, as after this process was
-paused past the lease, means a rejoin instead). A client started before its router (the
+names each agent that failed), or if an agent's own brain raised (a plugin's bug: the
+process ends, its traceback logged, and the world counts its agents lost); 3 if the
+world vanished without a Shutdown (its token gone for ``agent.node.WORLD_GRACE_S``: a
+token that comes back, as after this process was paused past the lease, means a rejoin
+instead). A client started before its router (the
 world of a secure run) retries opening its session until ``--join-timeout``. With
 ``--stats FILE`` it writes its counters there at exit (``agent.endpoint.EndpointStats``;
 for several agents, an object of them keyed by name).
@@ -37,6 +39,7 @@ from protocol.zconfig import config_from_args
 
 EXIT_JOIN_FAILED = 1
 EXIT_WORLD_VANISHED = 3
+EXIT_BRAIN_FAILED = 1  # an agent's own brain raised (a plugin's bug, say)
 OPEN_RETRY_S = 0.25
 
 
@@ -68,6 +71,10 @@ def agent_main(args: argparse.Namespace, kind: Kind) -> int:
             stats = {e.name: e.stats.as_dict() for e in endpoints}
             body = stats[names[0]] if len(names) == 1 else stats
             args.stats.write_text(json.dumps(body) + "\n", encoding="utf-8")
+    if (failed := host.failure) is not None:  # its traceback is logged above
+        print(f"ail {kind}: agent {failed[0]}'s brain raised {failed[1]!r}: the process "
+              "ends (the world counts the agent lost)", file=sys.stderr)  # fmt: skip
+        return EXIT_BRAIN_FAILED
     if host.world_gone:
         print(f"ail {kind}: the world vanished without a Shutdown", file=sys.stderr)
         return EXIT_WORLD_VANISHED

@@ -64,6 +64,9 @@ class AgentNode:
         self.name = keys.check_name("agent", endpoint.name)
         self.stop = stop if stop is not None else threading.Event()  # set: serve() returns
         self.world_gone = threading.Event()
+        #: the agent's own brain raised (a bug, not a peer's bad bytes): the agent stops,
+        #: and its process exits 1, so the world sees it go and the run says degraded
+        self.failure: Exception | None = None
         #: set once the agent holds its seat and has read its secret: a control request
         #: waits for it (the world's first request can overtake our reading of Joined,
         #: which arrives on another thread), for at most JOIN_QUERY_S
@@ -223,6 +226,16 @@ class AgentNode:
         except ProtocolError as err:
             log.warning("agent %s: bad control request: %s", self.name, err)
             return False, codec.encode_error(err)
+        except Exception as err:  # its own brain's bug (not a peer's): it ends the agent
+            self._fail(err)
+            return False, codec.encode_error(err, "internal")
+
+    def _fail(self, err: Exception) -> None:
+        """The brain raised: the error logged with its traceback, the agent stopped."""
+        log.error("agent %s: its brain raised; the agent stops", self.name, exc_info=err)
+        if self.failure is None:
+            self.failure = err
+        self.stop.set()
 
     def done(self) -> None:
         """After a reply: the agent stops once it has answered its Shutdown."""
@@ -245,6 +258,9 @@ class AgentNode:
         except ProtocolError as err:
             log.debug("agent %s: dropped states: %s", self.name, err)
             return
+        except Exception as err:  # its own brain's bug (not a peer's): it ends the agent
+            self._fail(err)
+            return
         if out is not None:
             self._act.put(out)
 
@@ -255,6 +271,9 @@ class AgentNode:
                 out = self.endpoint.step(msg)
         except ProtocolError as err:
             log.debug("agent %s: dropped states: %s", self.name, err)
+            return
+        except Exception as err:  # its own brain's bug (not a peer's): it ends the agent
+            self._fail(err)
             return
         if out is not None:
             self._act.put(out)

@@ -138,6 +138,28 @@ def significant(p: float) -> bool:
 WELCH = f"Welch's t-test over seeds, one-sided p < {ALPHA} (ours)"
 
 
+def sign_test_greater(wins: int, n: int) -> float:
+    """One-sided p-value of the sign test that more than half of ``n`` paired comparisons
+    favour the first arm: ``wins`` of ``n`` against a fair coin (a tie is not a win)."""
+    if n < 1:
+        return math.nan
+    return float(stats.binomtest(wins, n, 0.5, alternative="greater").pvalue)
+
+
+GENERATED_RULE = (
+    "paid's mean final cumulative net above the control's on more than half of the domains, "
+    f"by a one-sided sign test over the domains, p < {ALPHA} (ours)"
+)
+
+
+def generated_verdict(wins: int, domains: int) -> tuple[bool, float]:
+    """The generated-domains claim (``scripts/generated_sweep.py``) from its counts: whether
+    it holds under :data:`GENERATED_RULE`, and the sign test's p. Eleven wins of 20 is not
+    evidence of "most" (p = 0.41); 15 of 20 is (p = 0.021)."""
+    p = sign_test_greater(wins, domains)
+    return wins > domains / 2 and significant(p), p
+
+
 def per_seed_final(res: Results, agent: str, column: str = "cum_net") -> dict[str, list[float]]:
     """Per condition, ``agent``'s ``column`` after its last game, one value per seed."""
     from ail.plot import conditions_of, per_seed_series

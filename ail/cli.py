@@ -27,7 +27,7 @@ from ail.config import (
 )
 from ail.entry import EXIT_INTERRUPTED
 from ail.lifetime import Terminated, WorkerLostError, raising_on_signals
-from ail.results import Mode
+from ail.results import Mode, check_own, mark_own
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
 from protocol.zconfig import endpoint_arg
@@ -294,6 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
     p.add_argument("--games", type=_positive_int, default=60, help="games per condition")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--force", action="store_true", help="replace results there that an "
+                   "earlier ail demo did not write (its own it replaces anyway)")  # fmt: skip
     from ail.plot import add_plot_parser
     from ail.watch import add_watch_parser
 
@@ -521,13 +523,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"ail demo: fig2b on {cfg.domain}, {args.games} games per condition, seed 1;")
     print("  one world and two agent processes over Zenoh (loopback, peer to peer)")
     t0 = time.perf_counter()
+    check_own(args.out, "ail-demo", force=args.force)
     if (args.out / "summary.json").exists():
-        print(f"  (replacing the earlier demo in {args.out})")
+        print(f"  (replacing the results in {args.out})")
     code, summary = _distributed(
         "demo", "fig2b", cfg, args.out, listen=None, quiet=args.quiet, mode="force"
     )
     if code != 0 or summary is None:
         return code or 1
+    mark_own(args.out, "ail-demo")
     blocks = summary["conditions"]
     gain = (
         blocks["side_payments"]["observer"]["cum_net_mean"]

@@ -25,7 +25,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from ail.claims import Claim, check
+from ail.claims import GENERATED_RULE, Claim, check, generated_verdict
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "docs" / "results" / "claims.json"
@@ -158,11 +158,12 @@ def render_generated(gen: dict[str, Any] | None) -> str:
             "(not recorded yet: `python scripts/generated_sweep.py --record "
             "docs/results/generated.json`)"
         )
+    holds, p = generated_verdict(gen["wins"], gen["domains"])
     lines = [
-        f"**{gen['claim']}**: {'yes' if gen['holds'] else '**no**'} — paid beats the control "
-        f"on **{gen['wins']} of {gen['domains']}** domains ({gen['seeds']} seeds × "
-        f"{gen['games']} games each, generator seeds {gen['first']}–"
-        f"{gen['first'] + gen['domains'] - 1}; rule: {gen['rule']}; recorded {gen['date']}).",
+        f"**{gen['claim']}**: {'yes' if holds else '**no**'} — paid beats the control "
+        f"on **{gen['wins']} of {gen['domains']}** domains (sign test p = {p:.2g}; "
+        f"{gen['seeds']} seeds × {gen['games']} games each, generator seeds {gen['first']}–"
+        f"{gen['first'] + gen['domains'] - 1}; rule: {GENERATED_RULE}; recorded {gen['date']}).",
         "",
         "| domain | size | paid | control | seeds paid ahead | offers | accepted | why not |",
         "|---|---|---|---|---|---|---|---|",
@@ -211,7 +212,7 @@ def failed(record: dict[str, Any]) -> list[str]:
         f"{r['label']}: {c['text']}" for r in record["runs"] for c in r["claims"] if not c["holds"]
     ]
     gen = load_generated()
-    if gen is not None and not gen["holds"]:
+    if gen is not None and not generated_verdict(gen["wins"], gen["domains"])[0]:
         out.append(f"generated domains: {gen['claim']}")
     return out
 

@@ -286,6 +286,58 @@ def check_out(out: Path, config_toml: str, mode: Mode) -> bool:
     return present
 
 
+def _add_counts(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    """Two invocations' ``wire`` counters added key by key (nested maps too)."""
+    out: dict[str, Any] = dict(a)
+    for k, v in b.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = _add_counts(out[k], v)
+        elif isinstance(v, int) and isinstance(out.get(k), int):
+            out[k] = out[k] + v
+        else:
+            out[k] = v
+    return out
+
+
+OWN_MARK = "made_by.txt"
+"""Beside the results of a command that replaces its own earlier results by default
+(``ail demo``, ``ail tournament``): the command and the digest of the ``summary.json`` it
+left, so that a folder any other run has written since (or that it never finished) is
+not taken for its own."""
+
+
+def _summary_digest(out: Path) -> str:
+    import hashlib
+
+    try:
+        return hashlib.sha256((out / "summary.json").read_bytes()).hexdigest()
+    except OSError:
+        return ""
+
+
+def check_own(out: Path, command: str, *, force: bool) -> None:
+    """Refuse (ConfigError) a folder holding results ``command`` did not leave there
+    itself, unless ``force``: a user's finished ``ail sim`` folder is never replaced by
+    the command's default of replacing its own."""
+    if force or not out.is_dir() or not any((out / n).exists() for n in RESULT_FILES):
+        return
+    try:
+        said = (out / OWN_MARK).read_text(encoding="utf-8").split()
+    except (OSError, UnicodeDecodeError):
+        said = []
+    if said != [command, _summary_digest(out)]:
+        who = command.replace("-", " ")
+        raise ConfigError(
+            "--out", f"{out} holds results that {who} did not write (or did not finish): "
+            "choose another folder, or pass --force to replace them",
+        )  # fmt: skip
+
+
+def mark_own(out: Path, command: str) -> None:
+    """Note that the results now in ``out`` are ``command``'s own (:func:`check_own`)."""
+    (out / OWN_MARK).write_text(f"{command} {_summary_digest(out)}\n", encoding="utf-8")
+
+
 class ResultsWriter:
     """Owns the results folder of one experiment invocation.
 
@@ -326,6 +378,7 @@ class ResultsWriter:
         self.departures: list[DepartureRow] = []  # every agent lost (and back), in order
         self.done: set[tuple[str, int]] = set()  # (condition, seed) runs already complete
         self.notes: list[str] = []  # what resuming found and did, for the user
+        self._earlier: dict[str, Any] = {}  # a resumed folder's transport and wire counts
         present = check_out(out, config_toml, mode)
         out.mkdir(parents=True, exist_ok=True)
         self._lock = _lock(out)  # held until close(): nobody else writes the folder
@@ -369,6 +422,12 @@ class ResultsWriter:
                                       "unfinished run removed")  # fmt: skip
                 with path.open("r+b") as f:
                     f.truncate(cut)
+        try:  # who played the runs kept, and what their wire lost: kept beside ours
+            before = json.loads((self.out / "summary.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            before = {}
+        if isinstance(before, dict):
+            self._earlier = {k: before[k] for k in ("transport", "wire") if k in before}
         with journal.open("w", encoding="utf-8") as f:  # without a torn line
             f.writelines(msgspec.json.encode(e).decode() + "\n" for e in entries)
         for e in entries:
@@ -587,6 +646,11 @@ class ResultsWriter:
             out["conditions"][cond] = block
         out["market"] = self._market()
         out.update(self.extra)
+        if isinstance(t := self._earlier.get("transport"), str) and "transport" in out:
+            seen = [x for x in t.split(", ") if x]  # e.g. "zenoh", then "in-process": both
+            out["transport"] = ", ".join([*seen, *[x for x in [out["transport"]] if x not in seen]])
+        if isinstance(w := self._earlier.get("wire"), dict):
+            out["wire"] = _add_counts(w, out["wire"]) if isinstance(out.get("wire"), dict) else w
         return out
 
     def _market(self) -> dict[str, list[dict[str, Any]]]:

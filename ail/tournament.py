@@ -174,6 +174,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
     p.add_argument("--out", type=Path, default=Path("results/tournament"), help="results folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--force", action="store_true", help="replace results there that an "
+                   "earlier ail tournament did not write (its own it replaces anyway)")  # fmt: skip
 
 
 def _names(text: str | None, kind: str) -> list[str]:
@@ -192,6 +194,7 @@ def _names(text: str | None, kind: str) -> list[str]:
 def cmd_tournament(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    from ail.results import check_own, mark_own
     from ail.session import in_process_hub, run_experiment
 
     if args.games < 1 or args.jobs < 1:
@@ -201,8 +204,10 @@ def cmd_tournament(args: argparse.Namespace) -> int:
         seeds=parse_seeds(args.seeds), games=args.games
     )
     cfg = tournament_experiment(base, args.condition, trusts, honesties)
+    check_own(args.out, "ail-tournament", force=args.force)
     info = run_experiment(cfg, args.out, hub_factory=in_process_hub, show_progress=not args.quiet,
                           mode="force", jobs=args.jobs)  # fmt: skip
+    mark_own(args.out, "ail-tournament")
     results = matches(info.summary, cfg, trusts, honesties)
     Console(width=max(100, 24 + 18 * len(honesties))).print(table(results, trusts, honesties))
     write_csv(args.out / "tournament.csv", results)

@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ail.claims import GENERATED_RULE, generated_verdict
 from ail.config import AgentConfig, ExperimentConfig, parse_experiment, to_table
 from ail.plot import Results, end_state_shares, load_results, per_seed_series
 from ail.session import run_experiment
@@ -37,7 +38,7 @@ from mdp.domain import parse_map
 from mdp.generate import generate, measure
 from protocol.messages import Kind
 
-# fig2b's two conditions, with the agents left at their defaults (fig2b sets delta = 0.7)
+# fig2b's two conditions, with the agents left at their defaults (the paper's delta = 0.9)
 EXPERIMENT = """\
 name = {name}
 description = "fig2b's conditions on a generated domain (scripts/generated_sweep.py)"
@@ -279,13 +280,12 @@ def main(argv: list[str] | None = None) -> int:
         f"paid beats control on {wins}/{len(results)} domains ({wins / len(results):.0%}); "
         f"median gap {statistics.median(gaps):.1f}"
     )
-    holds = wins > len(results) / 2
+    holds, p = generated_verdict(wins, len(results))  # the code's verdict, not the record's
+    verdict = "holds" if holds else "does not hold"
+    print(f"sign test over the domains: p = {p:.2g}; {GENERATED_RULE}: {verdict}")
     if args.record is not None:
         record = {
             "claim": "side payments beat the control on most generated domains",
-            "rule": "paid's mean final cumulative net above the control's on more than half "
-            "of the domains (ours)",
-            "holds": holds,
             "domains": len(results),
             "wins": wins,
             "seeds": args.seeds,

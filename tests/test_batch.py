@@ -175,6 +175,34 @@ def test_a_host_answers_each_item_as_its_own_control_key_would() -> None:
     assert bad.replies == [] and codec.decode_error(bad.errors[0]).code == "bad_message"
 
 
+def test_a_brain_that_raises_ends_its_process_not_a_peer_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A plugin that raises (a bug of the agent's own): the request gets an ``internal``
+    error, the agent stops and its host says which agent failed (its process exits 1, so
+    the world counts it lost and the run is degraded). It was logged by Zenoh's thread
+    and ignored: the run said complete, every answer a timeout."""
+    endpoints = [AgentEndpoint(n, Kind.MENTOR, refuser) for n in ("m1", "m2")]
+    host = AgentHost(Any, RUN, endpoints)  # type: ignore[arg-type]  # no session needed
+    for node in host.nodes:
+        node.seated.set()
+    boom = RuntimeError("the plugin's bug")
+
+    def control(data: bytes) -> bytes:
+        raise boom
+
+    monkeypatch.setattr(endpoints[1], "control", control)
+    query = FakeQuery(codec.encode(Batch((
+        BatchItem("m1", codec.encode(Shutdown())), BatchItem("m2", codec.encode(Shutdown())),
+    ))))  # fmt: skip
+    assert host.failure is None
+    host._on_batch(query)  # type: ignore[arg-type]
+    ((_, data),) = query.replies
+    m1, m2 = codec.decode(data, BatchReply).items
+    assert not m1.error and m2.error and codec.decode_error(m2.data).code == "internal"
+    assert host.failure == ("m2", boom) and host.nodes[1].stop.is_set()
+
+
 def test_one_agent_is_not_batched() -> None:
     (endpoint,) = endpoints = [AgentEndpoint("m1", Kind.MENTOR, refuser)]
     AgentHost(Any, RUN, endpoints)  # type: ignore[arg-type]

@@ -280,3 +280,19 @@ def test_market_checks(truth: str) -> None:
     assert by_text(cs, "... and ahead of one that pays").holds == (all_ > none)
     assert by_text(cs, "what the payments buy").holds == (all_ + paid > none)
     assert by_text(cs, "the mentor whose expertise").holds == (m1 > m2)
+
+
+def test_the_generated_domains_claim_needs_a_sign_test_not_a_majority() -> None:
+    """11 of 20 is a majority and no evidence of "most" (P(X >= 11) = 431910 / 2^20 for a
+    fair coin); 15 of 20 is (21700 / 2^20). The exact tails by hand, with math.comb."""
+    from math import comb
+
+    from ail.claims import generated_verdict
+
+    def tail(k: int, n: int) -> float:
+        return sum(comb(n, i) for i in range(k, n + 1)) / 2**n
+
+    assert tail(11, 20) == 431910 / 2**20 and tail(15, 20) == 21700 / 2**20
+    for wins, holds in ((11, False), (14, False), (15, True), (20, True), (10, False)):
+        verdict, p = generated_verdict(wins, 20)
+        assert verdict is holds and p == pytest.approx(tail(wins, 20), rel=1e-9)

@@ -329,3 +329,27 @@ def test_a_killed_runs_private_folder_is_removed_by_the_next(
     finally:
         mine.cleanup()
     assert not Path(mine.name).exists()
+
+
+def test_demo_and_tournament_replace_only_their_own_results(tmp_path: Path) -> None:
+    """`ail demo` and `ail tournament` replace their own earlier results by default; a
+    folder of another run (an `ail sim`'s, or one rewritten since) is refused: they wiped
+    a finished fig2b folder (320 rows to 12) without a word."""
+    from ail.config import ConfigError
+    from ail.results import check_own, mark_own
+
+    out = tmp_path / "r"
+    check_own(out, "ail-demo", force=False)  # nothing there yet
+    out.mkdir()
+    (out / "games.csv").write_text("condition\n")
+    (out / "summary.json").write_text('{"status": "complete"}')
+    with pytest.raises(ConfigError, match="did not write"):
+        check_own(out, "ail-demo", force=False)  # a sim's folder
+    check_own(out, "ail-demo", force=True)
+    mark_own(out, "ail-demo")
+    check_own(out, "ail-demo", force=False)  # its own
+    with pytest.raises(ConfigError, match="ail tournament did not write"):
+        check_own(out, "ail-tournament", force=False)
+    (out / "summary.json").write_text('{"status": "complete", "experiment": "other"}')
+    with pytest.raises(ConfigError):  # another run wrote there since
+        check_own(out, "ail-demo", force=False)

@@ -305,7 +305,8 @@ def test_the_sweep_runs_fig2b_conditions_with_default_agents(
 
     rc = sweep.main(["--domains", "1", "--seeds", "1", "--games", "3", "--out", str(tmp_path)])
     out = capsys.readouterr().out
-    assert rc == (0 if "paid beats control on 1/1" in out else 1)  # 1: the claim fails
+    assert rc == 1  # one domain cannot carry "most domains": a sign test's p is >= 0.5
+    assert re.search(r"sign test over the domains: p = (1|0\.5); .*: does not hold", out)
     assert "delta=0.9" in out and "\ngen0 " in out
     assert re.search(r"paid beats control on [01]/1 domains", out)
     assert (tmp_path / "maps" / "gen0.map").read_text() == text_of(0)

@@ -309,3 +309,21 @@ def test_a_world_waiting_for_its_agents_holds_its_folder(
     finally:
         world.proc.send_signal(signal.SIGTERM)
         world.wait(EXIT_TIMEOUT_S)
+
+
+def test_a_resume_keeps_what_the_earlier_invocation_said_of_its_transport(
+    tmp_path: Path,
+) -> None:
+    """`ail sim --resume` on a folder `ail run` played relabelled it in-process and dropped
+    its `wire` block, the only record of a mentor that never answered. The earlier
+    invocation's transport and wire counts stay (counts added to the new ones)."""
+    out = tmp_path / "r"
+    args = ["sim", "fig2b", "--seeds", "1", "--games", "1", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    wire = {"missing_actions": 0, "missing_replies": 3, "by_kind": {"missing_Replies": 3}}
+    summary |= {"transport": "zenoh", "wire": wire}  # as `ail run` left it
+    (out / "summary.json").write_text(json.dumps(summary))
+    assert main([*args, "--resume"]) == 0
+    after = json.loads((out / "summary.json").read_text())
+    assert after["transport"] == "zenoh, in-process" and after["wire"] == wire
