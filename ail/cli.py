@@ -27,9 +27,10 @@ from ail.config import (
 )
 from ail.entry import EXIT_INTERRUPTED
 from ail.lifetime import Terminated, WorkerLostError, raising_on_signals
-from ail.results import Mode, check_own, mark_own
+from ail.results import Mode, check_own, mark_own, out_folder
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
+from protocol.errors import InvalidValueError
 from protocol.zconfig import endpoint_arg
 from world_server.wire import Deadlines
 
@@ -53,9 +54,14 @@ def _seconds(text: str) -> float:
         x = float(text)
     except ValueError:
         x = math.nan
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    if not (math.isfinite(x) and 0 < x <= MAX_SECONDS):
+        raise argparse.ArgumentTypeError(
+            f"expected a number of seconds in (0, {MAX_SECONDS:g}], got {text!r}"
+        )
     return x
+
+
+MAX_SECONDS = 1e6  # a timeout of 11.6 days: a larger one overflowed Zenoh's clock
 
 
 def _add_loss_flag(p: argparse.ArgumentParser) -> None:
@@ -117,7 +123,10 @@ def _add_run_flags(p: argparse.ArgumentParser) -> None:
         help="games per condition and seed; default: the experiment's",
     )
     p.add_argument(
-        "--out", type=Path, default=None, help="results folder (default: results/<experiment>)"
+        "--out",
+        type=out_folder,
+        default=None,
+        help="results folder (default: results/<experiment>)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     g = p.add_mutually_exclusive_group()
@@ -200,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--listen", required=True, metavar="ENDPOINT", help="where the world (router) listens"
     )
-    p.add_argument("--out", type=Path, required=True, help="folder for the files (created)")
+    p.add_argument("--out", type=out_folder, required=True, help="folder for the files (created)")
     p.add_argument(
         "--tls",
         action="store_true",
@@ -291,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
             "several agents, an object of them keyed by name",
         )
     p = sub.add_parser("demo", help="a short fig2b run, then a summary table")
-    p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
+    p.add_argument("--out", type=out_folder, default=Path("results/demo"), help="results folder")
     p.add_argument("--games", type=_positive_int, default=60, help="games per condition")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="replace results there that an "
@@ -651,7 +660,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     try:
         return COMMANDS[args.command](args)
-    except (ConfigError, MapError, UnknownNameError) as err:
+    except (ConfigError, MapError, UnknownNameError, InvalidValueError) as err:
         print(f"ail {args.command}: error: {err}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -325,6 +325,11 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     def ablated(self, name: str) -> ExperimentConfig:
         """This experiment under its ablation ``name``: the ablation's agent settings
         under every condition's own overrides, its map; validated like the file."""
+        if self.ablation:  # EXPERIMENT@A@B: ablations do not stack (a combination is its own)
+            raise ConfigError(
+                "ablation", f"{self.label}@{name}: one ablation at a time; an experiment may "
+                "define a combination as its own [[ablations]] entry (e.g. a+b)",
+            )  # fmt: skip
         try:
             i, ab = next((i, a) for i, a in enumerate(self.ablations) if a.name == name)
         except StopIteration:
@@ -571,9 +576,11 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     :func:`format_seeds` writes any tuple of seeds so that this reads it back exactly."""
     text = text.strip()
     form = "N (seeds 1..N), a,b,c or a-b"
+    if not re.fullmatch(r"[0-9]+(-[0-9]+|(,[0-9]+)+)?", text.replace(" ", "")):
+        raise ConfigError("--seeds", f"expected {form} (digits 0-9), got {text!r}")
     try:
         if "," in text:
-            seeds = tuple(int(x) for x in text.split(",") if x.strip())
+            seeds = tuple(int(x) for x in text.split(","))
         elif "-" in text[1:]:
             lo, hi = (int(x) for x in text.split("-", 1))
             if lo > hi:

@@ -8,6 +8,7 @@ transport ran them.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import fcntl
 import json
@@ -297,6 +298,14 @@ def _add_counts(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
         else:
             out[k] = v
     return out
+
+
+def out_folder(text: str) -> Path:
+    """``--out`` (an argparse type): a folder; an empty path (which meant the current
+    folder) is refused."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder, got an empty path")
+    return Path(text)
 
 
 OWN_MARK = "made_by.txt"

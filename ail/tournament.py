@@ -25,12 +25,14 @@ from pathlib import Path
 from typing import Any
 
 from ail.config import (
+    MAX_GAMES,
     ConditionConfig,
     ConfigError,
     ExperimentConfig,
     load_experiment,
     parse_seeds,
 )
+from ail.results import out_folder
 from mdp.registry import REGISTRY
 
 DEFAULT_AXELROD = ("axelrod:TitForTat", "axelrod:Grudger", "axelrod:GoByMajority")
@@ -172,15 +174,21 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seeds", default="1", help="N, a,b,c or a-b (default 1)")
     p.add_argument("--games", type=int, default=50, help="games per pair and seed (default 50)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
-    p.add_argument("--out", type=Path, default=Path("results/tournament"), help="results folder")
+    p.add_argument(
+        "--out", type=out_folder, default=Path("results/tournament"), help="results folder"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="replace results there that an "
                    "earlier ail tournament did not write (its own it replaces anyway)")  # fmt: skip
 
 
 def _names(text: str | None, kind: str) -> list[str]:
-    if text:
-        return [x.strip() for x in text.split(",") if x.strip()]
+    if text is not None:
+        names = [x.strip() for x in text.split(",")]
+        if not all(names) or len(set(names)) != len(names):
+            raise ConfigError(f"--{kind}", f"expected distinct comma-separated {kind} "
+                              f"strategies (`ail list {kind}`), got {text!r}")  # fmt: skip
+        return names
     names = REGISTRY.names(kind)
     if kind == "trust":
         try:
@@ -197,8 +205,9 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     from ail.results import check_own, mark_own
     from ail.session import in_process_hub, run_experiment
 
-    if args.games < 1 or args.jobs < 1:
-        raise ConfigError("--games/--jobs", "expected integers >= 1")
+    for flag, value, top in (("--games", args.games, MAX_GAMES), ("--jobs", args.jobs, 1024)):
+        if not 1 <= value <= top:
+            raise ConfigError(flag, f"expected an integer in [1, {top}], got {value}")
     trusts, honesties = _names(args.trust, "trust"), _names(args.honesty, "honesty")
     base = load_experiment(args.experiment).with_overrides(
         seeds=parse_seeds(args.seeds), games=args.games

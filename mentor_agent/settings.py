@@ -23,7 +23,7 @@ class MentorSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     #: Alg. 2 by simulated rollouts, or by the exact hitting probability of the same chain
     acceptance: Literal["rollouts", "exact"] = "rollouts"
     #: rollouts N of Alg. 2
-    rollouts: Annotated[int, msgspec.Meta(ge=1)] = 100
+    rollouts: Annotated[int, msgspec.Meta(ge=1, le=1_000_000)] = 100
     #: accept when at least this fraction ε of rollouts reach s (Alg. 2; 0 < ε ≤ 1)
     accept_fraction: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5
     #: the trust strategy (`ail list trust`) that decides whom to deal with

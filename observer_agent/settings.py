@@ -18,10 +18,12 @@ from mdp.registry import UnknownNameError
 from observer_agent.pricing import PricingConfig
 from observer_agent.vod import NormalGamma
 from protocol.errors import InvalidValueError, field_error, param_error
+from protocol.messages import MAX_OFFERS_PER_GAME
 
 Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e300)]
-Count = Annotated[int, msgspec.Meta(ge=1)]
+MAX_SAMPLES = 1_000_000  # Monte Carlo samples: beyond, one VOD would take GiBs (Alg. 1)
+MAX_MODELS = 10_000  # sampled transition models of the regret: each one is an MDP solve
 if TYPE_CHECKING:
     from observer_agent.honesty import HonestyStrategy
 
@@ -45,9 +47,9 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: across-game discount δ of the VOD and the regret (Eqs. 3 and 7), in [0, 1)
     delta: Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)] = 0.9
     #: Monte Carlo samples N of Alg. 1
-    vod_samples: Count = 2000
+    vod_samples: Annotated[int, msgspec.Meta(ge=1, le=MAX_SAMPLES)] = 2000
     #: transition models K sampled from the Dirichlet counts for the policy regret (Eq. 3)
-    regret_models: Count = 20
+    regret_models: Annotated[int, msgspec.Meta(ge=1, le=MAX_MODELS)] = 20
     #: what an offer buys a visit of: "start" = the observer's own state (Alg. 1), "goal"
     #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states),
     #: "relevance" = the state and the mentor of highest relevance (Eq. 15),
@@ -82,7 +84,7 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     mentor_prior: Annotated[float, msgspec.Meta(ge=0.0, le=1e300)] = 0.0
     #: offers the observer may make to one mentor per game (1: one offer; more: probes
     #: that bisect upward after a price_too_low)
-    probes: Count = 1
+    probes: Annotated[int, msgspec.Meta(ge=1, le=MAX_OFFERS_PER_GAME)] = 1
     #: normal-gamma prior mean μ0 of V_m(s) (Eqs. 6, 10): a number (0 as in the paper), or
     #: "observer" (empirical Bayes): until the mentor is seen at s, μ0(s) is the observer's
     #: own E_Dir[V̂_o(s)], so the policy regret (Eq. 3) starts at 0

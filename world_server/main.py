@@ -8,6 +8,7 @@ seed over Zenoh through the one game loop, exactly as ``ail sim`` does in proces
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 from pathlib import Path
@@ -52,16 +53,28 @@ def world_main(
     args: argparse.Namespace, cfg: ExperimentConfig, out: Path, mode: Mode = "new"
 ) -> int:
     """Seat the experiment's agents, then play every condition × seed over Zenoh."""
+    check_out(out, dump_experiment(cfg), mode)  # before READY: a bad --out fails fast
+    peer = args.mode == "peer" or (args.mode is None and not args.config)
+    if not args.listen and not args.connect and peer:  # somewhere agents can reach
+        args.listen = [free_tcp_endpoint()]
+    conf = config_from_args(args)  # a bad --config fails before the folder is made
+    made = not out.exists()
+    reserve(out)  # and nobody else writes it while the agents come
+    try:
+        return _serve(args, cfg, out, mode, conf)
+    finally:
+        if made:  # a world that could not start (a busy port, no agents) leaves no folder
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only if still empty
+
+
+def _serve(
+    args: argparse.Namespace, cfg: ExperimentConfig, out: Path, mode: Mode, conf: zenoh.Config
+) -> int:
     from ail.session import run_experiment
     from world_server.node import WorldNode, ZenohHub
     from world_server.wire import Deadlines, HubStats
 
-    check_out(out, dump_experiment(cfg), mode)  # before READY: a bad --out fails fast
-    reserve(out)  # and nobody else writes it while the agents come
-    peer = args.mode == "peer" or (args.mode is None and not args.config)
-    if not args.listen and not args.connect and peer:  # somewhere agents can reach
-        args.listen = [free_tcp_endpoint()]
-    conf = config_from_args(args)
     raise_on_signals(signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
     stats = HubStats()
     stop_on_loss = getattr(args, "on_agent_lost", "continue") == "stop"
