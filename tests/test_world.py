@@ -241,13 +241,24 @@ def test_cheating_is_settled_as_cheated() -> None:
     assert men.settled[0].settled[0].outcome is State.CHEATED
 
 
-def test_a_payment_beyond_the_payers_balance_is_cheated_and_counted_insolvent() -> None:
-    """An observer that promised 50 holding 10 (less its game's step costs) sends the 50:
-    refused as insufficient_balance, the contract cheated (the mentor was not paid), and
-    the world counts it apart from a plain cheat (§8.8); a cheat that sends nothing is not."""
-    for pay, insolvent in ((50.0, 1), (None, 0)):
-        events: Events = []
-        obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 50.0}, pay=pay)
+def test_a_promise_beyond_the_payers_balance_is_invalid_or_counted_insolvent() -> None:
+    """The observer holds 10. An offer of 50 is more than it can pay: the world answers it
+    invalid and the mentor never sees it (a mentor takes the best offer: an unpayable
+    one took it from honest observers for free). An offer of 9.95 it can cover when it
+    is made, but the game's step costs (10 steps of -0.1, discounted: about -0.65) leave
+    less: the payment it sends is refused, the contract cheated (the mentor was not
+    paid), and counted insolvent, apart from a cheat that sends nothing."""
+    events: Events = []
+    obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 50.0}, pay=50.0)
+    men = Scripted("mentor", [W, E], accept=True)
+    world = make_world(obs, men, events)
+    world.play(0)
+    assert types(events)[0] == "BadMessage" and "Contract" not in types(events)
+    assert "more than observer can pay: its balance 10 less 0 promised" in events[0].reason  # type: ignore[union-attr]
+    assert obs.answers[0].reason is Reason.INVALID and men.offers_seen == []
+    for pay, insolvent in ((9.95, 1), (None, 0)):
+        events = []
+        obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 9.95}, pay=pay)
         men = Scripted("mentor", [W, E], accept=True)
         world = make_world(obs, men, events)
         rec = {r.agent: r for r in world.play(0)}

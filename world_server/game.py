@@ -17,8 +17,10 @@ A game has four phases, each in one fixed order whatever the transport:
    contract only from an acceptance that answers exactly the offer it forwarded (over
    the wire: signed by that mentor, for this run and game), then hands every observer
    the answers to its offers, to which it may reply with further offers (probes of Alg.
-   1). A mentor accepts at most one offer per game (a reference mentor takes the best of
-   a round for itself); if it accepts more, the world keeps the first in this order and
+   1). An offer whose price its observer's balance cannot cover, less what it has
+   promised in the game (its contracts and its offers of the round), is ``invalid``.
+   A mentor accepts at most one offer per game (a reference mentor takes the best of a
+   round for itself); if it accepts more, the world keeps the first in this order and
    answers the others ``busy``, as it does every offer of a later round.
 2. **Steps**, lockstep, until every agent is at a terminal state or ``max_steps``.
 3. **Game end**: histories to everyone; observers pay (or cheat).
@@ -27,6 +29,7 @@ A game has four phases, each in one fixed order whatever the transport:
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -60,7 +63,7 @@ from protocol.messages import (
 )
 from protocol.negotiation import PAY_TOL, Negotiation, State
 from protocol.negotiation import Event as NegotiationEvent
-from world_server.ledger import Ledger, TransferRefusedError
+from world_server.ledger import BALANCE_TOL, Ledger, TransferRefusedError
 from world_server.ports import AgentHub
 
 EventSink = Callable[[int, Event], None]
@@ -214,11 +217,19 @@ class _Round:
     received: dict[str, int] = field(default_factory=dict)  # offers per observer, any
     busy: set[str] = field(default_factory=set)  # mentors that accepted this game
     contracts: list[Contract] = field(default_factory=list)
+    in_round: dict[str, float] = field(default_factory=dict)  # observer -> prices forwarded
 
     def note(self, o: Offer) -> None:
         """A forwarded offer."""
         self.ids.add(o.contract_id)
         self.made[o.observer, o.mentor] = self.made.get((o.observer, o.mentor), 0) + 1
+        self.in_round[o.observer] = self.in_round.get(o.observer, 0.0) + o.price
+
+    def promised(self, observer: str) -> float:
+        """What ``observer`` may owe for this game: its contracts' prices and those of
+        its offers still in this round (any of them may be accepted)."""
+        owed = math.fsum(c.price for c in self.contracts if c.observer == observer)
+        return owed + self.in_round.get(observer, 0.0)
 
 
 @dataclass(slots=True)
@@ -419,6 +430,7 @@ class World:
         book = _Round(game, states)
         pending = {s.name: first.get(s.name, ()) for s in self.seats if s.kind.observes}
         while any(pending.values()):
+            book.in_round.clear()  # last round's refused offers are owed nothing
             # each observer's answers in the order of its offers: one slot per offer,
             # the world's own (invalid) filled now, the forwarded ones from their mentors
             slots: dict[str, list[OfferReply | None]] = {
@@ -516,6 +528,12 @@ class World:
             return f"offer.cell is {o.cell}, expected the cell of s"
         if not (np.isfinite(o.price) and o.price > 0):
             return f"offer.price must be a finite number > 0, got {o.price!r}"
+        # a promise the observer cannot keep would take the mentor from an honest offer
+        # (a mentor takes the best one) and leave it unpaid: the broker checks its credit
+        balance, promised = self.ledger.balance(sender), book.promised(sender)
+        if o.price > balance - promised + BALANCE_TOL:
+            return (f"offer.price {o.price:.6g} is more than {sender} can pay: its balance "
+                    f"{balance:.6g} less {promised:.6g} promised this game")  # fmt: skip
         expected_probe = book.made.get((sender, o.mentor), 0)
         if o.probe != expected_probe:
             return f"offer.probe is {o.probe}, expected {expected_probe} (offers so far)"

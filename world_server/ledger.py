@@ -19,6 +19,8 @@ from pathlib import Path
 
 WORLD = "world"
 
+BALANCE_TOL = 1e-12  # a payment may exceed the balance by this much (float rounding)
+
 
 class TransferRefusedError(ValueError):
     """A transfer the ledger will not make; ``reason`` is a stable code for the wire."""
@@ -111,7 +113,7 @@ class Ledger:
             raise TransferRefusedError("self_transfer", "payer and payee are the same")
         if not (isinstance(amount, float | int) and math.isfinite(amount)) or amount <= 0:
             raise TransferRefusedError("bad_amount", f"amount must be > 0, got {amount!r}")
-        if amount > self._balances[payer] + 1e-12:
+        if amount > self._balances[payer] + BALANCE_TOL:
             raise TransferRefusedError(
                 "insufficient_balance",
                 f"{payer!r} holds {self._balances[payer]:.6g}, cannot pay {amount:.6g}",
