@@ -223,6 +223,13 @@ def access_control(
 
 
 MAX_LINK_MESSAGE_BYTES = 2 * codec.MAX_MESSAGE_BYTES  # the envelope and Zenoh's framing
+#: connections the listener holds open before their login (Zenoh's default: 100), and
+#: how long one may take to log in (default 10 s): 100 silent connections, refreshed as
+#: they were dropped, kept every agent of a plain-tcp secure run from logging in (an
+#: attacker needing no login); now it takes 10x as many, refreshed every 5 s. A link
+#: over TLS (--tls) did not suffer it; the rest is a firewall's job (PROTOCOL §6)
+ACCEPT_PENDING = 1000
+ACCEPT_MS = 5000
 
 
 def _config(
@@ -240,6 +247,8 @@ def _config(
     transport: dict[str, object] = {"auth": {"usrpwd": usrpwd}, "link": link}
     if tls is not None:
         link["tls"] = tls
+    if endpoints_key == "listen":  # before any login: see ACCEPT_PENDING
+        transport["unicast"] = {"accept_pending": ACCEPT_PENDING, "accept_timeout": ACCEPT_MS}
     return {
         "mode": mode,
         endpoints_key: {"endpoints": [endpoint]},

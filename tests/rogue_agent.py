@@ -14,13 +14,15 @@ what it sends is altered as ``MODE`` says, each alteration signed with its own s
   every proposal there, in the victim's name (what an active process can do in peer mode);
 - ``hold``: every control query but its Welcome and the Shutdown is kept open, never
   answered nor finished (the world waits for each until its deadline);
-- ``mute``: joins and answers, but never publishes an action (every step waits for it).
+- ``mute``: joins and answers, but never publishes an action (every step waits for it);
+- ``dawdle``: answers each step, but only after ``DAWDLE_S`` (within the step deadline).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import threading
 
 import msgspec
 import zenoh
@@ -45,7 +47,8 @@ from protocol.messages import (
 )
 from protocol.zconfig import open_session, zenoh_config
 
-MODES = ("price", "replay", "name", "replay_end", "impersonate", "hold", "mute")
+MODES = ("price", "replay", "name", "replay_end", "impersonate", "hold", "mute", "dawdle")
+DAWDLE_S = 0.3
 SENT = (Replies, GameEndReply, Offers, Ack)
 
 
@@ -112,7 +115,12 @@ class RogueNode(AgentNode):
         super()._on_control(query)
 
     def _on_states(self, sample: zenoh.Sample) -> None:
-        if self.mode != "mute":
+        if self.mode == "dawdle":  # the action, published DAWDLE_S later (no backlog)
+            with self.lock:
+                out = self.endpoint.states(sample.payload.to_bytes())
+            if out is not None:
+                threading.Timer(DAWDLE_S, self._act.put, [out]).start()
+        elif self.mode != "mute":
             super()._on_states(sample)
 
 

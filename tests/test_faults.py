@@ -72,8 +72,8 @@ def summary(out: Path) -> dict[str, Any]:
     return result
 
 
-def rogue_mentor(procs: ProcessGroup, world: Any, mode: str) -> Child:
-    cmd = [*ROGUE, "--mode", mode, "--kind", "mentor", "--run", world.run, "--name", "mentor",
+def rogue_mentor(procs: ProcessGroup, world: Any, mode: str, kind: str = "mentor") -> Child:
+    cmd = [*ROGUE, "--mode", mode, "--kind", kind, "--run", world.run, "--name", kind,
            "--connect", world.endpoint]  # fmt: skip
     return procs.start(f"rogue-{mode}", cmd)
 
@@ -422,3 +422,28 @@ def test_a_lost_agent_is_asked_nothing_until_it_is_welcomed_back() -> None:
     assert hub.propose({"m": Proposals("r", 0, (o,))}) == {}
     assert hub.answer({"o": Answers("r", 0, ())}) == {}
     assert hub.asked[2:] == [set(), set()]
+
+
+@pytest.mark.timeout(120)
+def test_an_agent_that_answers_each_step_just_in_time_costs_a_game_its_budget(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """The observer answers every step 0.3 s late, inside the 1 s deadline: 150 steps,
+    45 s a game, nothing counted (the attacker review's attack 2: 0.45 s against 0.5 s
+    stretched a 3 s game to 71 s). Once its answers have taken the game's budget (2 s) it
+    is not waited for again that game: its actions are no-ops from then on."""
+    games, budget = 2, 2.0
+    exp = write_experiment(tmp_path, "dawdle", EXPERIMENT, domain="maze12")
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    world = procs.world(exp, out, "--games", str(games), "--step-timeout", "1.0",
+                        "--game-timeout", str(budget))  # fmt: skip
+    mentor = procs.agent("mentor", world.run, "mentor", world.endpoint)
+    rogue = rogue_mentor(procs, world, "dawdle", kind="observer")
+    assert (world.wait(), mentor.wait(), rogue.wait()) == (0, 0, 0), world.stderr()
+    took = time.monotonic() - t0
+    assert summary(out)["wire"]["by_kind"]["slow_agent"] == games
+    observer = [r for r in read_csv(out / "games.csv") if r["agent"] == "observer"]
+    # 2 s of 0.3 s answers is 7 steps acted; every other step of the 150 a no-op
+    assert all(int(r["noops"]) >= MAX_STEPS - int(budget / 0.3) - 1 for r in observer), observer
+    assert took < games * (2 * budget + 2.0) + 20.0, took  # 2 x 45 s without the budget

@@ -268,6 +268,26 @@ def test_a_promise_beyond_the_payers_balance_is_invalid_or_counted_insolvent() -
         assert rec["observer"].cheated == 1 and world.stats.insolvent == insolvent
 
 
+def test_a_transfer_in_anothers_name_is_refused_under_its_senders_name() -> None:
+    """The observer's reply carries a transfer naming the mentor as its payer: refused
+    (not_payer), and the receipt every agent gets names the observer, who signed it, not
+    the mentor, who said nothing (a trust strategy reading receipts was misled)."""
+
+    class Forger(Scripted):
+        def game_end(self, msg: GameEnd) -> GameEndReply:
+            forged = Transfer("observer:g0", "mentor", "observer", 0.5)
+            return GameEndReply(msg.run_id, msg.game, self.name, (forged,))
+
+    events: Events = []
+    obs = Forger("observer", [N], offer={"mentor": "mentor", "price": 0.5})
+    men = Scripted("mentor", [W, E], accept=True)
+    world = make_world(obs, men, events)
+    world.play(0)
+    (receipt,) = [e for e in events if isinstance(e, TransferReceipt)]
+    assert (receipt.payer, receipt.accepted, receipt.reason) == ("observer", False, "not_payer")
+    assert men.settled[0].receipts == (receipt,)
+
+
 def test_payment_not_due_when_mentor_never_passes() -> None:
     events: Events = []
     obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 0.5}, pay=0.5)

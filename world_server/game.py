@@ -653,7 +653,9 @@ class World:
                     assert c is not None  # _check_transfer refuses an unknown contract
                     self.ledger.transfer(tr.payer, tr.payee, float(tr.amount), game, c.contract_id)
                 except TransferRefusedError as err:
-                    receipt = TransferReceipt(tr.contract_id, tr.payer, False, err.reason)
+                    # named after its sender: a transfer in another's name says nothing
+                    # of that agent (it signed nothing), so no receipt may name it
+                    receipt = TransferReceipt(tr.contract_id, seat.name, False, err.reason)
                     receipts.append(receipt)
                     self.stats.refused_transfers += 1
                     if err.reason == "insufficient_balance":

@@ -170,6 +170,11 @@ class ZenohHub(WireHub):
         self._inflight: list[tuple[zenoh.CancellationToken, frozenset[str]]] = []
         self._watchdog = _Watchdog()
         self._slow: set[str] = set()  # missed a step deadline: not waited for in this game
+        # each agent's time to answer this game's steps, summed: past the game's budget it
+        # is not waited for again this game (an agent answering each step just before its
+        # deadline would otherwise stretch a game to max_steps deadlines)
+        self._took: dict[str, float] = {}
+        self._put_at = 0.0  # when this step's states went out
         self._game_ends: float | None = None  # when this game's control budget is spent
         self._acts = session.declare_subscriber(keys.act_all(run), self._on_action)
 
@@ -191,6 +196,7 @@ class ZenohHub(WireHub):
             if self._current is msg and agent in self._waiting:
                 self._waiting.discard(agent)
                 self._actions[agent] = action
+                self._took[agent] = self._took.get(agent, 0.0) + time.monotonic() - self._put_at
                 if not self._waiting:
                     self._complete.set()
 
@@ -223,6 +229,7 @@ class ZenohHub(WireHub):
             self._complete.clear()
             if not self._waiting:
                 self._complete.set()
+            self._put_at = time.monotonic()
         self._states.put(data)
         self._complete.wait(self.deadlines.step)
         with self._lock:
@@ -230,6 +237,10 @@ class ZenohHub(WireHub):
             if self._waiting:  # an agent this late is not waited for again this game
                 self._slow |= self._waiting
                 self.stats.count("slow_agent", len(self._waiting))
+            spent = {a for a, took in self._took.items() if took > self.deadlines.game}
+            if spent - self._slow:  # its answers took the game's whole budget
+                self.stats.count("slow_agent", len(spent - self._slow))
+                self._slow |= spent
             return dict(self._actions)
 
     # -- control queries -----------------------------------------------------------
@@ -354,7 +365,7 @@ class ZenohHub(WireHub):
     def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
         with self._lock:
             self._game_ends = time.monotonic() + self.deadlines.game
-            self._slow = set()
+            self._slow, self._took = set(), {}
         return super().game_start(msg)
 
     def propose(self, msgs: Mapping[str, Proposals]) -> dict[str, tuple[OfferReply, ...]]:
