@@ -210,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--listen", required=True, metavar="ENDPOINT", help="where the world (router) listens"
     )
     p.add_argument("--out", type=out_folder, required=True, help="folder for the files (created)")
+    p.add_argument("--force", action="store_true", help="replace a deployment already there "
+                   "(new passwords: processes started with the old files can no longer log "
+                   "in)")  # fmt: skip
     p.add_argument(
         "--tls",
         action="store_true",
@@ -584,6 +587,9 @@ def cmd_acl(args: argparse.Namespace) -> int:
     from protocol.errors import InvalidValueError
 
     cfg = load_experiment(args.experiment)
+    if (args.out / "users.txt").exists() and not args.force:  # a live deployment's passwords
+        raise ConfigError("--out", f"{args.out} holds a deployment (users.txt): its "
+                          "passwords would be replaced; another folder, or --force")  # fmt: skip
     try:
         seats = cfg.seats
         plan = processes(cfg, args.agents_per_process)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import json
 import math
 import sys
 import tomllib
@@ -1655,6 +1656,8 @@ def figure_kind(res: Results) -> FigureKind:
     if not rows:
         raise PlotError(f"{res.path / 'games.csv'}: no rows to plot")
     conds = conditions_of(rows)
+    if res.experiment is not None:  # the experiment's conditions, played or not yet
+        conds = [c.name for c in res.experiment.conditions]
     if payoff_agents(rows) is not None:
         return "flags"
     obs = observer_of(rows)
@@ -1709,6 +1712,13 @@ def plot_results(
     if out.exists() and not out.is_dir():
         raise PlotError(f"{out}: --out must be a folder, and this is a file")
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        status = json.loads((res.path / "summary.json").read_text(encoding="utf-8"))["status"]
+    except (OSError, ValueError, KeyError, TypeError):
+        status = "unknown (no readable summary.json)"
+    if status not in ("complete", "degraded"):
+        warnings.warn(PlotWarning(f"{res.path} is {status}: the figures show only the games "
+                                  "played so far"), stacklevel=2)  # fmt: skip
     figures = PLOTTERS[figure_kind(res)](res)
     if res.domain is not None:
         figures["map"] = map_figure(res.domain, learned_routes(res))

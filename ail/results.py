@@ -300,6 +300,18 @@ def _add_counts(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _figures_of(out: Path) -> list[Path]:
+    """The figures ``ail plot`` drew of the results in ``out`` (``<name>_<panel>.png``,
+    the name its ``config.toml`` gives): replaced with them, not left beside new ones."""
+    import tomllib
+
+    try:
+        name = tomllib.loads((out / "config.toml").read_text(encoding="utf-8")).get("name")
+    except (OSError, ValueError):
+        return []
+    return sorted(out.glob(f"{name}_*.png")) if isinstance(name, str) and name else []
+
+
 def out_folder(text: str) -> Path:
     """``--out`` (an argparse type): a folder; an empty path (which meant the current
     folder) is refused."""
@@ -395,6 +407,8 @@ class ResultsWriter:
             if mode == "resume" and present:
                 self._resume()
             else:
+                for figure in _figures_of(out) if present else ():  # they drew what goes
+                    figure.unlink(missing_ok=True)
                 for name in (*RESULT_FILES, JOURNAL):
                     (out / name).unlink(missing_ok=True)
                 (out / "config.toml").write_text(config_toml, encoding="utf-8")

@@ -206,6 +206,12 @@ def test_ail_acl_writes_a_deployment(tmp_path: Path, capsys: pytest.CaptureFixtu
         "mentor.json5", "observer.json5", "users.txt", "watcher.json5", "world.json5",
     ]  # fmt: skip
     assert "--config" in capsys.readouterr().out
+    users = (out / "users.txt").read_text()
+    again = ["acl", "fig2b", "--run", "r1", "--listen", "tcp/10.0.0.5:7447", "--out", str(out)]
+    assert main(again) == 2  # a deployment's passwords are not replaced unasked
+    assert "holds a deployment" in capsys.readouterr().err
+    assert (out / "users.txt").read_text() == users
+    assert main([*again, "--force"]) == 0 and (out / "users.txt").read_text() != users
     assert main(["acl", "fig2b", "--run", "r1", "--listen", "tcp/nowhere", "--out",
                  str(tmp_path / "x")]) == 2  # fmt: skip
     assert "endpoint" in capsys.readouterr().err

@@ -353,3 +353,15 @@ def test_demo_and_tournament_replace_only_their_own_results(tmp_path: Path) -> N
     (out / "summary.json").write_text('{"status": "complete", "experiment": "other"}')
     with pytest.raises(ConfigError):  # another run wrote there since
         check_own(out, "ail-demo", force=False)
+
+
+def test_force_replaces_the_figures_with_the_results(tmp_path: Path) -> None:
+    """`--force` left the old run's figures beside the new results; a file of the user's
+    own stays."""
+    out = tmp_path / "r"
+    args = ["sim", "fig2b", "--seeds", "1", "--games", "1", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    for name in ("fig2b_cumulative.png", "fig2b_map.png", "mine.png"):
+        (out / name).write_bytes(b"png")
+    assert main([*args, "--force"]) == 0
+    assert sorted(p.name for p in out.glob("*.png")) == ["mine.png"]

@@ -698,3 +698,25 @@ def test_no_route_without_a_recorded_action_map(tmp_path: Path) -> None:
     folder = synthetic_folder(tmp_path / "r", "fig3")
     write_csv(folder / "states.csv", STATE_HEADER, maze12_states([0]))
     assert plot.learned_routes(plot.load_results(folder)) == []
+
+
+def test_an_unfinished_run_is_drawn_as_its_experiment_and_said_so(
+    fig2b_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A fig2b folder interrupted before its control condition was drawn as Fig. 2(d)
+    (one condition, a VOD per game), silently: its figures follow its experiment's
+    conditions, and `ail plot` says the run is unfinished."""
+    import json
+    import shutil
+
+    part = tmp_path / "part"
+    shutil.copytree(fig2b_run, part)
+    lines = (part / "games.csv").read_text().splitlines(keepends=True)
+    (part / "games.csv").write_text("".join(x for x in lines if not x.startswith("control,")))
+    summary = json.loads((part / "summary.json").read_text())
+    (part / "summary.json").write_text(json.dumps({**summary, "status": "interrupted"}))
+    assert plot.figure_kind(plot.load_results(part)) == "fig2b"
+    assert plot.cmd_plot(argparse.Namespace(results=part, out=tmp_path / "figs")) == 0
+    assert "is interrupted: the figures show only the games played so far" in (
+        capsys.readouterr().err
+    )

@@ -34,6 +34,7 @@ from protocol.zconfig import (
 )
 
 TIMEOUT = 5.0
+EXIT_TIMEOUT = 20.0  # a loaded machine: its exit closes a Zenoh session (seen > 5 s once)
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -302,7 +303,7 @@ def test_echo_process_exits_cleanly_on_sigterm() -> None:
             proc = bench.start_echo(run, endpoint)
             wait_for_tokens(s, keys.alive(run, "bench", "echo0"), 1, bench.START_TIMEOUT_S)
             proc.send_signal(signal.SIGTERM)
-            assert proc.wait(TIMEOUT) == 0  # not -15: the handler closed the session
+            assert proc.wait(EXIT_TIMEOUT) == 0  # not -15: the handler closed the session
     finally:
         bench.stop(proc)
     assert proc.pid not in children()
