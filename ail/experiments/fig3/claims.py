@@ -58,6 +58,11 @@ def _per_seed(rows: list[StateRow], start: tuple[int, int]) -> dict[str, float]:
     rel = np.sort([r.values["relevance"] for r in rows])[::-1]
     k = max(1, round(0.05 * rel.size))
     out["top5pct_share"] = float(rel[:k].sum() / rel.sum()) if rel.sum() > 0 else 0.0
+    # the share the top k would hold were relevance spread evenly over the states where it
+    # is not 0: how much of the concentration is only that most states have none
+    support = int(np.count_nonzero(rel > 0))
+    out["support"], out["states"] = float(support), float(rel.size)
+    out["even_share"] = min(1.0, k / support) if support else 0.0
     dist = _distances(path, start) if path else {}
     if len(dist) >= 3:
         keys = sorted(dist)
@@ -77,6 +82,7 @@ def claims(res: Results) -> list[Claim]:
     gap = [x["vod_rare"] - x["vod_path"] for x in per]
     p_gap = one_sample_greater([g for g in gap if math.isfinite(g)])
     share = interval([x["top5pct_share"] for x in per])
+    even, support = interval([x["even_share"] for x in per]), interval([x["support"] for x in per])
     rho = interval([x["regret_rho"] for x in per])
     p_rho = one_sample_greater([x["regret_rho"] for x in per if math.isfinite(x["regret_rho"])])
     vp, vr = interval([x["vod_path"] for x in per]), interval([x["vod_rare"] for x in per])
@@ -91,8 +97,11 @@ def claims(res: Results) -> list[Claim]:
               f"{p_gap:.2g}, {len(per)} seeds)",
               rule="per-seed gap > 0, one-sided t-test p < 0.05 over seeds (ours)"),
         Claim("fig3", "relevance is concentrated: the top 5 % of states hold far more than 5 % "
-              "of it", share.mean > 0.15, {"top5pct_share": share.mean},
-              measured=f"the top 5 % of states hold **{share.text('.0%')}** of the relevance",
+              "of it", share.mean > 0.15,
+              {"top5pct_share": share.mean, "even_share": even.mean, "support": support.mean},
+              measured=f"the top 5 % of states hold **{share.text('.1%')}** of the relevance; "
+              f"it is not 0 on {support.mean:.0f} of {per[0]['states']:.0f} states, and spread "
+              f"evenly over those the top 5 % would hold {even.mean:.1%}",
               rule="mean share > 15 %, 3x the uniform 5 % (ours)"),
         Claim("fig3", "policy regret rises along the mentor's path, away from the observer's "
               "start", significant(p_rho) and rho.mean > 0,
