@@ -323,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
         command = sub.choices[action.dest]
         if command.description is None:
             command.description = action.help
+        command.set_defaults(parser=command)  # its own usage for a flag it does not take
     return parser
 
 
@@ -660,7 +661,9 @@ COMMANDS = {
 
 def main(argv: Sequence[str] | None = None) -> int:
     try:  # the parser imports what each command's flags need: a Ctrl-C may come here too
-        args = build_parser().parse_args(argv)
+        args, extra = build_parser().parse_known_args(argv)
+        if extra:  # said by the subcommand ("ail run: error: ..."), with its usage
+            args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except KeyboardInterrupt:
         print("ail: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -144,8 +144,12 @@ def zenoh_config(
         try:
             conf = zenoh.Config.from_file(config_file)
         except zenoh.ZError as err:
+            why = " ".join(str(err).split(" at /")[0].split())  # Zenoh's reason, one line
             raise InvalidValueError(
-                "zenoh config", "config", "a readable Zenoh JSON5 config file", config_file
+                "zenoh config",
+                "config",
+                "a readable Zenoh JSON5 config file",
+                f"{config_file} ({why})",
             ) from err
     if mode is not None:
         _insert(conf, "mode", mode, "mode")

@@ -365,3 +365,16 @@ def test_force_replaces_the_figures_with_the_results(tmp_path: Path) -> None:
         (out / name).write_bytes(b"png")
     assert main([*args, "--force"]) == 0
     assert sorted(p.name for p in out.glob("*.png")) == ["mine.png"]
+
+
+def test_a_flag_a_subcommand_does_not_take_is_said_by_that_subcommand(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """`ail run --step-timeout 5` (a flag of `ail world`) said "ail: error:" with the top
+    level's usage; it names the subcommand, with its own usage."""
+    with pytest.raises(SystemExit) as end:
+        run(["run", "fig2b", "--step-timeout", "5"])
+    assert end.value.code == 2
+    err = capsys.readouterr().err
+    assert "ail run: error: unrecognized arguments: --step-timeout 5" in err
+    assert err.startswith("usage: ail run ")

@@ -307,3 +307,15 @@ def test_echo_process_exits_cleanly_on_sigterm() -> None:
     finally:
         bench.stop(proc)
     assert proc.pid not in children()
+
+
+def test_a_config_file_that_does_not_parse_says_where(tmp_path: Path) -> None:
+    """A malformed JSON5 file said only "expected a readable ... config file": Zenoh's own
+    reason (line and column) is in the error now, in one line."""
+    bad = tmp_path / "bad.json5"
+    bad.write_text('{ mode: "peer",\n listen: {endpoints: [ }\n')
+    with pytest.raises(InvalidValueError) as err:
+        zenoh_config(config_file=str(bad))
+    assert "2:24" in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(InvalidValueError, match="No such file or directory"):
+        zenoh_config(config_file=str(tmp_path / "missing.json5"))
