@@ -537,7 +537,8 @@ def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
-            raise ConfigError(str(p), "no such experiment file")
+            why = "a folder, not an experiment file" if p.is_dir() else "no such experiment file"
+            raise ConfigError(str(p), why)
         try:
             text = p.read_text(encoding="utf-8")
         except UnicodeDecodeError as err:

@@ -278,7 +278,8 @@ def _load_domain(config: Mapping[str, Any]) -> Domain | None:
 def load_results(results_dir: Path) -> Results:
     """Read a results folder; only ``games.csv`` is required."""
     if not results_dir.is_dir():
-        raise PlotError(f"{results_dir}: not a results folder (no such directory)")
+        why = "a file, not a folder" if results_dir.exists() else "no such folder"
+        raise PlotError(f"{results_dir}: not a results folder ({why})")
     games_csv = results_dir / "games.csv"
     if not games_csv.is_file():
         raise PlotError(f"{results_dir}: no games.csv; run `ail sim EXPERIMENT --out DIR` first")

@@ -237,6 +237,8 @@ def test_invalid_toml_and_missing_file(tmp_path: Path) -> None:
         parse_experiment("name = ")
     with pytest.raises(ConfigError, match="no such experiment file"):
         load_experiment(tmp_path / "nope.toml")
+    with pytest.raises(ConfigError, match="a folder, not an experiment file"):
+        load_experiment(tmp_path)
 
 
 def test_seed_flag() -> None:

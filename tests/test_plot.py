@@ -272,8 +272,11 @@ def test_negative_game_is_rejected(tmp_path: Path) -> None:
 def test_not_a_results_folder(tmp_path: Path) -> None:
     with pytest.raises(plot.PlotError, match=r"no games\.csv"):
         plot.plot_results(tmp_path)
-    with pytest.raises(plot.PlotError, match="no such directory"):
+    with pytest.raises(plot.PlotError, match="no such folder"):
         plot.plot_results(tmp_path / "nope")
+    (tmp_path / "file").write_text("")
+    with pytest.raises(plot.PlotError, match="a file, not a folder"):
+        plot.plot_results(tmp_path / "file")
 
 
 # ----------------------------------------------------------------------------------------
