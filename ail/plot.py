@@ -1713,11 +1713,11 @@ def plot_results(
     if out.exists() and not out.is_dir():
         raise PlotError(f"{out}: --out must be a folder, and this is a file")
     out.mkdir(parents=True, exist_ok=True)
-    try:
+    try:  # a folder without a summary (not written by a run: tests, other tools) says none
         status = json.loads((res.path / "summary.json").read_text(encoding="utf-8"))["status"]
     except (OSError, ValueError, KeyError, TypeError):
-        status = "unknown (no readable summary.json)"
-    if status not in ("complete", "degraded"):
+        status = None
+    if status is not None and status not in ("complete", "degraded"):
         warnings.warn(PlotWarning(f"{res.path} is {status}: the figures show only the games "
                                   "played so far"), stacklevel=2)  # fmt: skip
     figures = PLOTTERS[figure_kind(res)](res)

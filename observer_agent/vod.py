@@ -137,7 +137,9 @@ def _mc_abs_dev(
         shape = (hi - lo, n_samples)
         eta = rng.gamma(alpha[lo:hi, None], 1.0 / beta[lo:hi, None], size=shape)
         z = rng.standard_normal(shape)
-        out[lo:hi] = np.mean(np.abs(z) / np.sqrt(lam[lo:hi, None] * eta), axis=1)
+        with np.errstate(divide="ignore"):  # an η that underflows to 0: an infinite VOD,
+            # which the pricing turns into no offer (metric ceiling_overflow)
+            out[lo:hi] = np.mean(np.abs(z) / np.sqrt(lam[lo:hi, None] * eta), axis=1)
     return out
 
 
