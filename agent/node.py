@@ -17,6 +17,7 @@ import logging
 import signal
 import threading
 import time
+from collections.abc import Callable
 from typing import Any, Final
 
 import zenoh
@@ -252,23 +253,17 @@ class AgentNode:
         self.done()
 
     def _on_states(self, sample: zenoh.Sample) -> None:
-        try:
-            with self.lock:
-                out = self.endpoint.states(sample.payload.to_bytes())
-        except ProtocolError as err:
-            log.debug("agent %s: dropped states: %s", self.name, err)
-            return
-        except Exception as err:  # its own brain's bug (not a peer's): it ends the agent
-            self._fail(err)
-            return
-        if out is not None:
-            self._act.put(out)
+        self._act_on(self.endpoint.states, sample.payload.to_bytes())
 
     def on_step(self, msg: StepRequest) -> None:
         """A StepRequest its host decoded: the agent's Action, if it acts, is published."""
+        self._act_on(self.endpoint.step, msg)
+
+    def _act_on(self, answer: Callable[[Any], bytes | None], step: Any) -> None:
+        """The endpoint's answer to one step (its bytes, or decoded), published if any."""
         try:
             with self.lock:
-                out = self.endpoint.step(msg)
+                out = answer(step)
         except ProtocolError as err:
             log.debug("agent %s: dropped states: %s", self.name, err)
             return

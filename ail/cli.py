@@ -49,6 +49,9 @@ def _positive_int(text: str) -> int:
     return n
 
 
+MAX_SECONDS = 1e6  # a timeout of 11.6 days: a larger one overflowed Zenoh's clock
+
+
 def _seconds(text: str) -> float:
     try:
         x = float(text)
@@ -59,9 +62,6 @@ def _seconds(text: str) -> float:
             f"expected a number of seconds in (0, {MAX_SECONDS:g}], got {text!r}"
         )
     return x
-
-
-MAX_SECONDS = 1e6  # a timeout of 11.6 days: a larger one overflowed Zenoh's clock
 
 
 def _add_loss_flag(p: argparse.ArgumentParser) -> None:

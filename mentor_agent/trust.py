@@ -50,7 +50,7 @@ from __future__ import annotations
 import abc
 import math
 from collections.abc import Sequence
-from typing import ClassVar, TypedDict
+from typing import ClassVar, TypedDict, cast
 
 import numpy as np
 
@@ -240,10 +240,7 @@ class ForgetfulGrudger(TrustStrategy):
 
 def make(name: str, **params: object) -> TrustStrategy:
     """``make("forgiving_tit_for_tat", g=0.2)``: a validated trust strategy by name."""
-    strategy = make_strategy(KIND, name, **params)
-    if not isinstance(strategy, TrustStrategy):
-        raise TypeError(f"{KIND} {name!r} built {strategy!r}, not a TrustStrategy")
-    return strategy
+    return cast("TrustStrategy", make_strategy(KIND, name, **params))  # BASES[KIND] checked it
 
 
 class TrustBook:

@@ -40,7 +40,7 @@ from __future__ import annotations
 import abc
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar, TypedDict
+from typing import ClassVar, TypedDict, cast
 
 import numpy as np
 
@@ -227,10 +227,7 @@ class CheatEvery(HonestyStrategy):
 
 def make(name: str, **params: object) -> HonestyStrategy:
     """``make("cheat_with_probability", q=0.2)``: a validated honesty strategy by name."""
-    strategy = make_strategy(KIND, name, **params)
-    if not isinstance(strategy, HonestyStrategy):
-        raise TypeError(f"{KIND} {name!r} built {strategy!r}, not a HonestyStrategy")
-    return strategy
+    return cast("HonestyStrategy", make_strategy(KIND, name, **params))  # BASES[KIND] checked it
 
 
 # ------------------------------------------------------------- axelrod's players
