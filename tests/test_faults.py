@@ -83,9 +83,9 @@ def test_a_mentor_holding_every_query_costs_a_game_its_budget(
     procs: ProcessGroup, tmp_path: Path
 ) -> None:
     """It holds each game's start, proposals, end and settlement: a phase (5 s) each, 20 s
-    a game, before the budget; with the game's budget (5 s) the negotiation ends once it
-    is spent and the end and settlement wait a floor (1 s) each: 7 s a game."""
-    games, budget, phase = 3, 5.0, 5.0
+    a game, before the budget; with the game's budget (3 s) the negotiation ends once it
+    is spent and the end and settlement wait a floor (1 s) each: 5 s a game."""
+    games, budget, phase = 2, 3.0, 5.0
     exp = write_experiment(tmp_path, "hold", EXPERIMENT, domain="maze12")
     out = tmp_path / "out"
     world = procs.world(exp, out, "--games", str(games), "--phase-timeout", str(phase),
@@ -102,9 +102,9 @@ def test_a_mentor_holding_every_query_costs_a_game_its_budget(
     assert [e for e in evs if e["type"] == "Offer"], "the observer made no offer"
     assert by_kind["game_budget_spent"] >= 1, by_kind  # a proposal round it cut
     assert {e["reason"] for e in evs if e["type"] == "Answer"} == {"timeout"}
-    # 3 x 7 s held, a missed step each (0.5 s: it never learns the game), the start-up of
+    # 2 x 5 s held, a missed step each (0.5 s: it never learns the game), the start-up of
     # a mentor process, the games themselves
-    assert took < games * (budget + 2 * 1.0 + 0.5) + 12.0, took  # 3 x 20 s = 60 s without
+    assert took < games * (budget + 2 * 1.0 + 0.5) + 12.0, took  # 2 x 20 s = 40 s without
     assert len(read_csv(out / "games.csv")) == games * 2
 
 
