@@ -146,7 +146,8 @@ def _mode(args: argparse.Namespace) -> Mode:
 def _add_node_flags(p: argparse.ArgumentParser) -> None:
     from protocol.zconfig import add_zenoh_args
 
-    p.add_argument("--run", required=True, help="the run id: isolates this run's keys")
+    p.add_argument("--run", required=True,
+                   help="the run's key name (ail/RUN/..., not a run_id)")  # fmt: skip
     add_zenoh_args(p)
 
 
@@ -205,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
         "acl", help="write one run's passwords and Zenoh configs (router with access control)"
     )
     p.add_argument("experiment", help="a shipped experiment's name or a TOML file")
-    p.add_argument("--run", required=True, help="the run id every process will use")
+    p.add_argument("--run", required=True,
+                   help="the run's key name every process will use (ail/RUN/...)")  # fmt: skip
     p.add_argument(
         "--listen", required=True, metavar="ENDPOINT", help="where the world (router) listens"
     )

@@ -37,6 +37,7 @@ __all__ = [
     "config_from_args",
     "free_tcp_endpoint",
     "open_session",
+    "pick_port",
     "wait_for_tokens",
     "zenoh_config",
 ]
@@ -93,17 +94,32 @@ def check_endpoint(text: object, *, field: str = "endpoint", listen: bool = Fals
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
-    """``tcp/HOST:PORT`` with a port that was free a moment ago (bound to port 0).
+    """``tcp/HOST:PORT`` with a port that was free a moment ago (:func:`pick_port`).
 
     A tiny race remains (another process may take the port before Zenoh binds it); on
     one test machine that is rare, and ``unixsock-stream`` endpoints avoid it entirely.
     """
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as sock:
-        sock.bind((host, 0))
-        port = int(sock.getsockname()[1])
-    shown = f"[{host}]" if family == socket.AF_INET6 else host
-    return f"tcp/{shown}:{port}"
+    return pick_port(f"tcp/[{host}]:0" if ":" in host else f"tcp/{host}:0")
+
+
+def pick_port(endpoint: str) -> str:
+    """``endpoint`` with a port 0 replaced by one free a moment ago on its host (bound
+    to port 0 there); any other endpoint as it is. Zenoh does not say which port a
+    listener on port 0 took, and the world's READY line must name one agents can reach."""
+    proto, _, rest = endpoint.partition("/")
+    address = re.split(r"[?#]", rest, maxsplit=1)[0]
+    host, _, port = address.rpartition(":")
+    if proto not in IP_PROTOCOLS or port != "0" or not host:
+        return endpoint
+    kind = socket.SOCK_DGRAM if proto in ("udp", "quic") else socket.SOCK_STREAM
+    try:
+        family, _, _, _, where = socket.getaddrinfo(host.strip("[]"), 0, type=kind)[0]
+        with socket.socket(family, kind) as sock:
+            sock.bind(where)
+            chosen = int(sock.getsockname()[1])
+    except OSError:  # an unknown host: Zenoh's own error says so when it listens
+        return endpoint
+    return f"{proto}/{host}:{chosen}{rest[len(address) :]}"
 
 
 def _insert(conf: zenoh.Config, key: str, value: object, field: str) -> None:

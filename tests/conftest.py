@@ -264,9 +264,13 @@ class ProcessGroup:
         w = World(c.label, c.proc, c.log, run, endpoint, out)
         self.children[-1] = w
         line = _readline(w.proc.stdout, READY_TIMEOUT_S)
-        assert line == f"READY {run} {endpoint}", (
+        said = line.removeprefix(f"READY {run} ")
+        # the endpoint asked for, or for port 0 the port the world took
+        ephemeral = endpoint.endswith(":0") and said.startswith(endpoint[:-1])
+        assert said == endpoint or (ephemeral and said[len(endpoint) - 1 :].isdigit()), (
             f"world said {line!r} (exit code {w.proc.poll()}); stderr:\n{w.stderr()}"
         )
+        w.endpoint = said
         return w
 
     def agent(self, kind: str, run: str, name: str, endpoint: str, *args: str) -> Child:

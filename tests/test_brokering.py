@@ -532,3 +532,12 @@ def test_the_world_keeps_only_well_formed_reports(
     bad = [e.what for e in events if isinstance(e, BadMessage)]
     want = [w for w, kept in (("metrics", kept_metrics), ("maps", kept_maps)) if not kept]
     assert bad == want and w.stats.bad_reports == len(want)
+
+
+def test_a_report_refused_for_its_name_says_which_name() -> None:
+    """The BadMessage names the offending key, not how many keys there were."""
+    w, events = world([Reporter("observer", {"vod": 1.0, "a b": 2.0}, {}), Mentor("mentor")],
+                      {"observer": OBS, "mentor": MEN})  # fmt: skip
+    w.play(0, record=False)
+    (bad,) = [e.reason for e in events if isinstance(e, BadMessage)]
+    assert "got 'a b'" in bad, bad

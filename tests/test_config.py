@@ -549,3 +549,31 @@ def test_no_conditions_and_the_summarys_own_name_are_refused() -> None:
     with pytest.raises(ConfigError) as err:
         parse_experiment(MINIMAL.replace('name = "mentor"', 'name = "_combined"'))
     assert err.value.path == "experiment.agents[1].name"
+
+
+def test_protocol_md_documents_every_experiment_key_with_its_default() -> None:
+    """§12's table, for someone who writes an experiment file for agents of their own:
+    every key in the Struct's order, a default written as it is where it is a value."""
+    import json
+
+    from ail.config import INTERNAL_KEYS
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "PROTOCOL.md").read_text()
+    table = doc.split("## 12. A world for your own agents", 1)[1]
+    rows = {}
+    for line in table.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 4 and cells[0].startswith("`"):
+            rows[cells[0].strip("`")] = cells[2]
+    fields = [f for f in msgspec.structs.fields(ExperimentConfig) if f.name not in INTERNAL_KEYS]
+    assert list(rows) == [f.name for f in fields]
+    for f in fields:
+        if f.required:
+            assert rows[f.name] == "(required)", f.name
+            continue
+        default = f.default_factory() if f.default is msgspec.NODEFAULT else f.default
+        if default is None or (isinstance(default, tuple) and default and not
+                               all(isinstance(x, int) for x in default)):  # fmt: skip
+            continue  # said in words: the map's own value, the one default condition
+        value = list(default) if isinstance(default, tuple) else default
+        assert rows[f.name] == f"`{json.dumps(value)}`", f.name

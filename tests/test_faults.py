@@ -319,12 +319,15 @@ def test_the_agents_of_a_run_that_never_starts_are_told_so(
 ) -> None:
     """The mentor never comes: the world exits 1 at its join timeout, and the observer that
     did join gets a Shutdown (``interrupted``) and exits 0 then, rather than 3 after
-    waiting for a world that is gone."""
+    waiting for a world that is gone. The world listens on port 0: its READY line names
+    the port it took, which the observer reaches."""
     from protocol import keys
     from protocol.zconfig import open_session, wait_for_tokens, zenoh_config
 
     run = procs.run_id("half")
-    world = procs.world("fig2b", tmp_path / "out", "--join-timeout", "12", run=run)
+    world = procs.world("fig2b", tmp_path / "out", "--join-timeout", "12", run=run,
+                        endpoint="tcp/127.0.0.1:0")  # fmt: skip
+    assert not world.endpoint.endswith(":0"), world.endpoint
     observer = procs.agent("observer", run, "observer", world.endpoint)
     with open_session(zenoh_config(connect=[world.endpoint])) as session:
         wait_for_tokens(session, keys.alive(run, "observer", "observer"), 1, 60.0)

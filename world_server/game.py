@@ -600,10 +600,14 @@ class World:
 
     def _well_named(self, game: int, agent: str, what: str, table: Mapping[str, object]) -> bool:
         """At most :data:`MAX_REPORTS` entries, each a :data:`REPORT_NAME` (else said)."""
-        if len(table) <= MAX_REPORTS and all(map(REPORT_NAME.fullmatch, table)):
+        if len(table) > MAX_REPORTS:
+            self._bad_report(game, agent, what, f"at most {MAX_REPORTS} {what}, got {len(table)}")
+            return False
+        bad = next((k for k in table if not REPORT_NAME.fullmatch(k)), None)
+        if bad is None:
             return True
-        self._bad_report(game, agent, what, f"at most {MAX_REPORTS} names of 1-64 of "
-                         f"{ID_CHARS}, got {len(table)}")  # fmt: skip
+        self._bad_report(game, agent, what, f"{what} names are 1-64 of {ID_CHARS}, "
+                         f"got {bad[:64]!r}")  # fmt: skip
         return False
 
     def _bad_report(self, game: int, agent: str, what: str, problem: str) -> None:

@@ -19,7 +19,7 @@ import zenoh
 from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment
 from ail.lifetime import Terminated, raise_on_signals
 from ail.results import Mode, check_out, describe_departures, reserve
-from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session
+from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session, pick_port
 from world_server.ports import RunStoppedError
 
 if TYPE_CHECKING:
@@ -57,6 +57,7 @@ def world_main(
     peer = args.mode == "peer" or (args.mode is None and not args.config)
     if not args.listen and not args.connect and peer:  # somewhere agents can reach
         args.listen = [free_tcp_endpoint()]
+    args.listen = [pick_port(e) for e in args.listen]  # READY names the port taken
     conf = config_from_args(args)  # a bad --config fails before the folder is made
     made = not out.exists()
     reserve(out)  # and nobody else writes it while the agents come
