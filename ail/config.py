@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 import tomllib
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Final, TypeVar
 
@@ -21,7 +21,7 @@ import msgspec
 from agent.settings import AgentConfig
 from mdp.domain import MAX_STEPS_LIMIT
 from protocol.acl import RESERVED
-from protocol.errors import UNSET, split_validation, value_at
+from protocol.errors import UNSET, field_error, split_validation, value_at
 from protocol.messages import Kind
 
 if TYPE_CHECKING:
@@ -206,6 +206,14 @@ def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
 PARAMS = "_params"  # the suffix of a strategy's parameter table
 
 
+def _distinct(table: str, key: str, values: Sequence[str]) -> None:
+    """Each of ``values`` (``table[i].key``) once: the first repeat is named where it is."""
+    for i, v in enumerate(values):
+        if v in values[:i]:
+            raise field_error(f"{table}[{i}].{key}", f"{v!r} is also {table}"
+                              f"[{values.index(v)}].{key}: expected distinct {key}s")  # fmt: skip
+
+
 class ConditionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """One arm of the comparison: per-agent overrides of the agents' settings."""
 
@@ -275,26 +283,24 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
 
     def __post_init__(self) -> None:
         names = [a.name for a in self.agents]
-        if len(set(names)) != len(names):
-            raise ValueError(f"agent names must be unique, got {names}")
+        _distinct("agents", "name", names)
         if not self.seeds:
-            raise ValueError("at least one seed is required")
+            raise field_error("seeds", "at least one seed is required")
         if len(set(self.seeds)) != len(self.seeds):
-            raise ValueError(f"seeds must be distinct, got {list(self.seeds)}")
-        conds = [c.name for c in self.conditions]
-        if len(set(conds)) != len(conds):
-            raise ValueError(f"condition names must be unique, got {conds}")
-        for c in self.conditions:
-            for agent in c.agents:
-                if agent not in names:
-                    raise ValueError(f"condition {c.name!r} overrides unknown agent {agent!r}")
-        abls = [a.name for a in self.ablations]
-        if len(set(abls)) != len(abls):
-            raise ValueError(f"ablation names must be unique, got {abls}")
-        for ab in self.ablations:
-            for agent in ab.agents:
-                if agent not in names:
-                    raise ValueError(f"ablation {ab.name!r} overrides unknown agent {agent!r}")
+            raise field_error("seeds", f"expected distinct seeds, got {list(self.seeds)}")
+        _distinct("conditions", "name", [c.name for c in self.conditions])
+        _distinct("ablations", "name", [a.name for a in self.ablations])
+        overrides: tuple[tuple[str, Sequence[ConditionConfig | AblationConfig]], ...] = (
+            ("conditions", self.conditions),
+            ("ablations", self.ablations),
+        )
+        for table, entries in overrides:
+            for i, entry in enumerate(entries):
+                for agent in entry.agents:
+                    if agent not in names:
+                        raise field_error(f"{table}[{i}].agents.{agent}",
+                                          f"no agent {agent!r} in the experiment: "
+                                          f"expected one of {names}")  # fmt: skip
 
     @property
     def seats(self) -> dict[str, Kind]:
@@ -376,15 +382,16 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             where = f"experiment.conditions[{ci}].agents.{a.name}"
             out.append(convert(_merge(to_table(a), over), AgentConfig, where))
         mentors = sorted(a.name for a in out if a.kind.mentors)
-        for i, a in enumerate(out):
-            unknown = [m for m in a.observer.ask_only if m not in mentors]
+        for i, a in enumerate(out):  # another agent that mentors: nobody asks itself
+            unknown = [m for m in a.observer.ask_only if m not in mentors or m == a.name]
             if unknown:  # named where the list was written: the condition's, or the agent's
                 over = condition.agents.get(a.name, {}).get("observer", {})
                 where = (f"experiment.conditions[{ci}].agents.{a.name}" if "ask_only" in over
                          else f"experiment.agents[{i}]")  # fmt: skip
                 raise ConfigError(
                     f"{where}.observer.ask_only",
-                    f"expected names of the experiment's mentors {mentors}, got {unknown}",
+                    f"expected names of the experiment's mentors {mentors} (not the agent's "
+                    f"own), got {unknown}",
                 )
         return tuple(out)
 

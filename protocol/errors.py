@@ -199,7 +199,7 @@ def split_validation(err: Exception) -> tuple[str, str]:
     return text, where
 
 
-_FIELD: Final = re.compile(r"\[field ([\w.]+)\] ")
+_FIELD: Final = re.compile(r"\[field ([\w.\[\]+-]+)\] ")
 
 
 def field_error(field: str, message: str) -> ValueError:

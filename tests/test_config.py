@@ -180,8 +180,9 @@ def test_condition_overrides_are_validated_when_the_file_is_read() -> None:
         MINIMAL
         + '\n[[conditions]]\nname = "c"\n[conditions.agents.nobody]\nmentor.responds = false\n'
     )
-    with pytest.raises(ConfigError, match="unknown agent 'nobody'"):
+    with pytest.raises(ConfigError, match="no agent 'nobody' in the experiment") as err:
         parse_experiment(bad)
+    assert err.value.path == "experiment.conditions[0].agents.nobody"
 
 
 def test_condition_overrides_merge_into_their_table() -> None:
@@ -337,12 +338,14 @@ def test_ablations_are_validated_when_the_file_is_read() -> None:
     with pytest.raises(ConfigError) as err:
         parse_experiment(ABLATED.replace("observer.delta = 0.7", "observer.delta = 7"))
     assert err.value.path == "experiment.ablations[0].agents.observer.observer.delta"
-    with pytest.raises(ConfigError, match="unknown agent 'nobody'"):
+    with pytest.raises(ConfigError, match="no agent 'nobody' in the experiment") as err:
         parse_experiment(
             ABLATED.replace("[ablations.agents.observer]", "[ablations.agents.nobody]")
         )
-    with pytest.raises(ConfigError, match="ablation names must be unique"):
+    assert err.value.path == "experiment.ablations[0].agents.nobody"
+    with pytest.raises(ConfigError, match="'impatient' is also ablations") as err:
         parse_experiment(ABLATED + '\n[[ablations]]\nname = "impatient"\ndescription = "x"\n')
+    assert err.value.path == "experiment.ablations[1].name"
     with pytest.raises(ConfigError) as err:
         parse_experiment(ABLATED.replace('description = "δ = 0.7"\n', ""))
     assert err.value.path.startswith("experiment.ablations[0]")
@@ -577,3 +580,24 @@ def test_protocol_md_documents_every_experiment_key_with_its_default() -> None:
             continue  # said in words: the map's own value, the one default condition
         value = list(default) if isinstance(default, tuple) else default
         assert rows[f.name] == f"`{json.dumps(value)}`", f.name
+
+
+def test_many_agent_mistakes_are_named_where_they_are_written() -> None:
+    """A repeated name at the repeat, a condition's unknown agent at its key, and an
+    observer that would ask only itself (it would make no offer, silently)."""
+    twice = MINIMAL + '\n[[agents]]\nname = "mentor"\nkind = "mentor"\n'
+    with pytest.raises(ConfigError, match=r"'mentor' is also agents\[1\]\.name") as err:
+        parse_experiment(twice)
+    assert err.value.path == "experiment.agents[2].name"
+    ghost = (
+        MINIMAL + '\n[[conditions]]\nname = "a"\n[conditions.agents.o5]\nmentor.responds = false\n'
+    )
+    with pytest.raises(ConfigError, match=r"expected one of \['observer', 'mentor'\]") as err:
+        parse_experiment(ghost)
+    assert err.value.path == "experiment.conditions[0].agents.o5"
+    selfish = MINIMAL.replace(
+        'kind = "observer"', 'kind = "both"\nobserver.ask_only = ["observer"]'
+    )
+    with pytest.raises(ConfigError, match="not the agent's own") as err:
+        parse_experiment(selfish)
+    assert err.value.path == "experiment.agents[0].observer.ask_only"
