@@ -19,7 +19,11 @@ The host ends when every hosted agent got its Shutdown (not at the first), when 
 that as a process of its own would, ``agent.node``). Joins are all or nothing: every
 agent asks for its seat at once; if any join fails, every agent is closed again (its
 seat freed) and :class:`JoinFailedError` names each agent that failed, so a launcher that
-restarts the host restarts all of them together.
+restarts the host restarts all of them together. The exception is a name the run has no
+seat for (a typo, a seat of another kind): no restart changes that, and the run may
+already have started with the others, so those agents are closed and named in
+:attr:`AgentHost.refused` while the host serves the rest (``ail mentor`` then exits 1
+at its end).
 """
 
 from __future__ import annotations
@@ -109,6 +113,7 @@ class AgentHost:
         self.nodes = [AgentNode(session, run, e, stop=threading.Event()) for e in endpoints]
         self.shared_states = shared_states
         self._by_name = {n.name: n for n in self.nodes}
+        self.refused: dict[str, JoinRefusedError] = {}  # names the run has no seat for
         self._batch_key = ""
         if batch and len(self.nodes) > 1:  # named in every join: set before any
             lead = self.nodes[0].name
@@ -170,9 +175,18 @@ class AgentHost:
                         failures[futures[f].name] = err
                     elif err is not None:
                         raise err
-        if failures:
+        seatless = {name: err for name, err in failures.items()
+                    if isinstance(err, JoinRefusedError) and err.seatless}  # fmt: skip
+        if failures and (seatless != failures or len(seatless) == len(self.nodes)):
             raise JoinFailedError({n.name: failures[n.name] for n in self.nodes
                                    if n.name in failures})  # fmt: skip
+        for name, err in seatless.items():  # the others are seated: they play
+            log.error("agent host: %s; serving the others", err)
+            node = self._by_name.pop(name)
+            node.stop.set()
+            node.close()
+            self.nodes.remove(node)
+            self.refused[name] = err
 
     def _on_states(self, sample: zenoh.Sample) -> None:
         """One decode for every hosted agent; each counts a bad publication as its own

@@ -78,10 +78,12 @@ def agent_main(args: argparse.Namespace, kind: Kind) -> int:
     if host.world_gone:
         print(f"ail {kind}: the world vanished without a Shutdown", file=sys.stderr)
         return EXIT_WORLD_VANISHED
-    if signals and not all(e.shut_down for e in endpoints):  # stopped before the run's end
+    if signals and not all(e.shut_down for e in endpoints if e.name not in host.refused):
         print(f"ail {kind}: stopped by {signal.Signals(signals[0]).name}", file=sys.stderr)
-        return 128 + signals[0]
-    return 0
+        return 128 + signals[0]  # stopped before the run's end
+    for refusal in host.refused.values():  # the others played: this one never had a seat
+        print(f"ail {kind}: {refusal}", file=sys.stderr)
+    return EXIT_JOIN_FAILED if host.refused else 0
 
 
 @contextlib.contextmanager

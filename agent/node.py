@@ -24,7 +24,7 @@ import zenoh
 
 from agent.endpoint import AgentEndpoint
 from protocol import codec, keys
-from protocol.errors import ProtocolError
+from protocol.errors import SEAT_TAKEN, ProtocolError
 from protocol.messages import StepRequest
 from protocol.zconfig import query_payload
 
@@ -41,11 +41,16 @@ SEAT_GRACE_S: Final = 15.0
 #: how long the world's token may be gone before the agent believes the world is: a
 #: link closed by a lease (this process was paused) comes back at once, a dead world not
 WORLD_GRACE_S: Final = 3.0
-SEAT_TAKEN: Final = "the seat is taken"  # the refusal of a held seat (PROTOCOL §4.4)
 
 
 class JoinRefusedError(RuntimeError):
-    """The world answered the join with a refusal (or another error)."""
+    """The world answered the join with a refusal (or another error); ``seatless``: the
+    run has no seat this process can take for the name (none of that name, or of another
+    kind), which no retry and no restart changes."""
+
+    def __init__(self, message: str, *, seatless: bool = False) -> None:
+        super().__init__(message)
+        self.seatless = seatless
 
 
 class AgentNode:
@@ -193,8 +198,9 @@ class AgentNode:
                     taken_since = taken_since if taken_since is not None else time.monotonic()
                     if time.monotonic() - taken_since < SEAT_GRACE_S:
                         continue
-                raise JoinRefusedError(
-                    f"the world refused agent {self.name!r}: {why.code}: {why.message}"
+                raise JoinRefusedError(  # refused, but not for a held seat: no seat here
+                    f"the world refused agent {self.name!r}: {why.code}: {why.message}",
+                    seatless=why.code == "refused" and why.message != SEAT_TAKEN,
                 )
             if time.monotonic() > deadline:
                 if taken_since is not None:

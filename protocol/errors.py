@@ -24,6 +24,7 @@ import re
 from typing import Final
 
 __all__ = [
+    "SEAT_TAKEN",
     "InvalidValueError",
     "LocalProtocolError",
     "ProtocolError",
@@ -36,6 +37,10 @@ __all__ = [
     "split_validation",
     "value_at",
 ]
+
+SEAT_TAKEN: Final = "the seat is taken"
+"""The world's refusal of a join for a seat someone holds (PROTOCOL §4.4): the one refusal
+an agent retries, for a while (its last holder may not be seen gone yet)."""
 
 MAX_REPR: Final = 200
 """A peer may send megabytes; an error message quotes at most this many characters."""

@@ -99,10 +99,15 @@ def test_packing_rule() -> None:
 # ------------------------------------------------------------------ a host's own end
 
 
-def test_a_host_ends_when_its_last_agent_is_shut_down(procs: ProcessGroup, tmp_path: Path) -> None:
+@pytest.mark.parametrize("count", [2, 3], ids=["its_agents", "and_one_without_a_seat"])
+def test_a_host_ends_when_its_last_agent_is_shut_down(
+    procs: ProcessGroup, tmp_path: Path, count: int
+) -> None:
     """Two mentors in one ``ail mentor --name m --count 2``: the first's Shutdown leaves
     the host serving the second (which still answers), the second's ends it with 0, and
-    ``--stats`` holds each agent's counters by name."""
+    ``--stats`` holds each agent's counters by name. With ``--count 3`` the run has no
+    seat for ``m3``: the host serves the two that have one (which the run may already be
+    playing with) and exits 1 at its end, naming ``m3``."""
     from world_server.node import WorldNode
 
     run, endpoint = procs.run_id("host"), free_tcp_endpoint()
@@ -111,7 +116,7 @@ def test_a_host_ends_when_its_last_agent_is_shut_down(procs: ProcessGroup, tmp_p
     with open_session(zenoh_config(listen=[endpoint])) as session:
         world = WorldNode(session, run, dict.fromkeys(names, Kind.MENTOR))
         try:
-            cmd = [*CLI, "mentor", "--run", run, "--name", "m", "--count", "2",
+            cmd = [*CLI, "mentor", "--run", run, "--name", "m", "--count", str(count),
                    "--connect", endpoint, "--stats", str(stats)]  # fmt: skip
             host = procs.start("host", cmd)
             world.wait_for_agents(EXIT_TIMEOUT_S)
@@ -120,11 +125,13 @@ def test_a_host_ends_when_its_last_agent_is_shut_down(procs: ProcessGroup, tmp_p
                 key, bye = keys.agent_control(run, name), codec.encode(Shutdown())
                 replies = list(session.get(key, payload=bye, timeout=10.0))
                 assert [r.ok is not None for r in replies] == [True], host.stderr()
-            assert host.wait() == 0, host.stderr()
+            assert host.wait() == (0 if count == 2 else 1), host.stderr()
         finally:
             world.close()
+    if count == 3:
+        assert "the world refused agent 'm3': refused: no such seat" in host.stderr()
     got = json.loads(stats.read_text())
-    assert sorted(got) == list(names)
+    assert sorted(got) == [f"m{i}" for i in range(1, count + 1)]
     assert all(got[n]["handled"] == {"Shutdown": 1} for n in names)
 
 

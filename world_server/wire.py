@@ -25,7 +25,7 @@ from typing import Any, Final, Generic, TypeVar
 
 from agent.endpoint import AgentEndpoint
 from protocol import codec, keys
-from protocol.errors import InvalidValueError, ProtocolError, RemoteProtocolError
+from protocol.errors import SEAT_TAKEN, InvalidValueError, ProtocolError, RemoteProtocolError
 from protocol.messages import (
     Ack,
     Action,
@@ -132,7 +132,7 @@ class Seating:
                           expected=f"{kind} (or a process that hosts it)",
                           got=str(req.kind))  # fmt: skip
         if req.agent in self.secrets:
-            raise RefusedError("the seat is taken", field="b.agent",
+            raise RefusedError(SEAT_TAKEN, field="b.agent",
                           expected="a seat nobody holds", got=req.agent)  # fmt: skip
         secret = os.urandom(SECRET_BYTES)
         self.secrets[req.agent] = secret
