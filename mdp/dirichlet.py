@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from mdp.model import FloatArray, IntArray, RowBlock, Transitions, n_actions_of
 
-__all__ = ["SparseDirichlet"]
+__all__ = ["SparseDirichlet", "fill_underflowed"]
 
 
 def _positive(x: float, name: str) -> float:
@@ -292,19 +292,25 @@ class SparseDirichlet:
         return out
 
     def _variates(self, rng: np.random.Generator, alpha: FloatArray) -> FloatArray:
-        """One model's Gamma(α, 1) variates; in a row whose variates all underflowed to 0,
-        one successor (drawn with probability α_i/Σα) set to 1."""
-        g: FloatArray = rng.standard_gamma(alpha)
-        if g.all():  # no zero variate, so no row sums to 0 (the usual case)
-            return g
-        tot = self._row_totals(g)
-        for j in np.flatnonzero(tot == 0.0):
-            if tot[j] == 0.0:  # first entry of a row whose variates all underflowed
-                r = int(self._keys[j] // self._S)
-                lo, hi = int(self._indptr[r]), int(self._indptr[r + 1])
-                g[lo + int(rng.choice(hi - lo, p=alpha[lo:hi] / alpha[lo:hi].sum()))] = 1.0
-                tot[lo:hi] = 1.0
+        """One model's Gamma(α, 1) variates (:func:`fill_underflowed`)."""
+        return fill_underflowed(rng.standard_gamma(alpha), alpha, self._indptr, rng)
+
+
+def fill_underflowed(
+    g: FloatArray, alpha: FloatArray, indptr: npt.NDArray[np.integer[Any]], rng: np.random.Generator
+) -> FloatArray:
+    """Gamma(α, 1) variates ``g`` of Dirichlet rows (CSR layout ``indptr``) ready to be
+    normalised: in a row whose variates all underflowed to 0 (a tiny α), one successor,
+    drawn with probability α_i/Σα, set to 1: the α → 0 limit of Dir(α), where 0/0 would
+    be NaN. Rows in order, one draw each; ``g`` untouched (no draw) in the usual case."""
+    if g.all():  # no zero variate, so no row sums to 0
         return g
+    tot = _segment_totals(g, indptr)
+    for r in np.flatnonzero(np.diff(indptr)):
+        lo, hi = int(indptr[r]), int(indptr[r + 1])
+        if tot[lo] == 0.0:
+            g[lo + int(rng.choice(hi - lo, p=alpha[lo:hi] / alpha[lo:hi].sum()))] = 1.0
+    return g
 
 
 def _check_k(rng: Any, k: Any) -> int:
@@ -315,7 +321,7 @@ def _check_k(rng: Any, k: Any) -> int:
     return int(k)
 
 
-def _segment_totals(x: FloatArray, indptr: IntArray) -> FloatArray:
+def _segment_totals(x: FloatArray, indptr: npt.NDArray[np.integer[Any]]) -> FloatArray:
     """Per-entry total of its row of the CSR layout ``indptr`` (along the last axis of
     ``x``); a row's entries are summed in place, in their order, so the totals of some
     rows gathered into a layout of their own are bit for bit those in the whole."""

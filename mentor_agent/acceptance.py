@@ -108,7 +108,8 @@ def rollout_reach(
 ) -> float:
     """Fraction of n simulated runs of ``policy`` from phase-0 ``s_m`` passing a target.
 
-    All runs advance together (vectorised); each step draws one uniform per live run.
+    All runs advance together (vectorised); each step draws one uniform per live run. A
+    row's missing mass (a substochastic model) ends a run, as it does in the exact mode.
     """
     S2 = tp.n_states
     is_target = np.zeros(S2, dtype=bool)
@@ -127,9 +128,11 @@ def rollout_reach(
             break
         u = rng.random(idx.size)
         c = cum[x[idx]]
-        k = (u[:, None] * c[:, -1:] > c).sum(axis=1)
+        k = (u[:, None] > c).sum(axis=1)
         nxt = succ[x[idx], np.minimum(k, succ.shape[1] - 1)]
-        dead = c[:, -1] <= 0  # an ended (terminal) state: the run stops
+        # an ended (terminal) state, or a draw in a row's missing mass: the run stops
+        # there, as the exact mode's substochastic rows stop it
+        dead = u >= c[:, -1]
         nxt = np.where(dead, x[idx], nxt)
         x[idx] = nxt
         got = is_target[nxt] & ~dead

@@ -130,6 +130,8 @@ def kl_divergences(P_m: Transitions, tau_hat: Transitions) -> FloatArray:
     coo = sp.coo_array(P_m)
     r, c, p = coo.row, coo.col, coo.data
     kl = np.zeros((A, S))
+    if p.size == 0:  # a mentor never seen to move (scipy's fancy index of none is no array)
+        return kl
     entropy = np.zeros(S)
     np.add.at(entropy, r, p * np.log(p))
     for a in range(A):

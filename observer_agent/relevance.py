@@ -26,6 +26,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from mdp.dirichlet import fill_underflowed
 from mdp.model import FloatArray, Transitions
 
 __all__ = ["most_relevant", "own_voi", "sample_chain"]
@@ -43,7 +44,9 @@ def sample_chain(
         raise ValueError(f"counts {counts.shape} and base {base.shape} differ in shape")
     A = sp.csr_array(counts + mass * base)
     A.eliminate_zeros()
-    draws = rng.gamma(A.data)  # Dir(α) row by row: independent Gamma(α_j, 1), normalised
+    # Dir(α) row by row: independent Gamma(α_j, 1), normalised (a row all underflowed: its
+    # α -> 0 limit, one successor)
+    draws = fill_underflowed(rng.gamma(A.data), A.data, A.indptr, rng)
     rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
     tot = np.bincount(rows, weights=draws, minlength=A.shape[0])
     data = draws / tot[rows]

@@ -112,3 +112,17 @@ def test_stochastic_rollouts_agree_with_exact_probability() -> None:
     assert 0.0 < exact.reach < 1.0
     sd = np.sqrt(exact.reach * (1 - exact.reach) / 20000)
     assert abs(mc.reach - exact.reach) < 5 * sd
+
+
+def test_rollouts_stop_in_a_rows_missing_mass_as_the_exact_mode_does() -> None:
+    """A substochastic model (0 -> 1 with probability 0.5, the rest leaks; 1 -> target):
+    the exact reach is 0.5 by hand; rollouts renormalising the row said 1."""
+    T = sp.csr_array(np.array([[0, 0.5, 0], [0, 0, 1.0], [0, 0, 1.0]]))
+    target = np.array([False, False, True])
+    exact = decide(T, np.zeros(3), 0.9, target, 1.0, 0, horizon=10, mode="exact",
+                   fraction=0.75, n_rollouts=1, rng=np.random.default_rng(0))  # fmt: skip
+    mc = decide(T, np.zeros(3), 0.9, target, 1.0, 0, horizon=10, mode="rollouts",
+                fraction=0.75, n_rollouts=4000, rng=np.random.default_rng(0))  # fmt: skip
+    assert exact.reach == pytest.approx(0.5)
+    assert abs(mc.reach - 0.5) < 5 * np.sqrt(0.25 / 4000), mc.reach
+    assert (exact.accept, mc.accept) == (False, False)

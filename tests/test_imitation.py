@@ -14,6 +14,7 @@ from observer_agent.imitation import (
     MentorChain,
     augmented_policy_iteration,
     infer_actions,
+    kl_divergences,
     random_action_chain,
 )
 from world_server.game import _RoleDynamics
@@ -167,3 +168,10 @@ def test_follow_is_never_chosen_where_the_mentor_was_not_seen() -> None:
     pol, V = augmented_policy_iteration(stack(P), Pm, np.zeros(S, dtype=bool), R, g)
     assert list(pol[:2]) == [0, 0]
     assert V[0] == pytest.approx(g**2)
+
+
+def test_kl_of_a_mentor_never_seen_to_move_is_zero() -> None:
+    """No stored transition: every row is one the mentor never left (all zero), not a
+    crash (scipy indexes an empty selection as a sparse array)."""
+    tau = sp.csr_array(np.tile(np.eye(3), (2, 1)))
+    assert (kl_divergences(sp.csr_array((3, 3)), tau) == np.zeros((2, 3))).all()

@@ -81,6 +81,26 @@ def test_the_sampled_chain_has_the_dirichlets_moments() -> None:
         sample_chain(C, Q, 0.0, rng)
 
 
+def test_a_row_whose_draws_all_underflow_is_its_dirichlets_limit_not_nan() -> None:
+    """Dir(α) with α -> 0 puts all its mass on one successor, drawn with probability
+    α_i/Σα (here uniform over 3): 0/0 made such a row NaN. A chain without underflow is
+    the plain normalised Gamma draws, the same draws as before."""
+    base = sp.csr_array(np.full((3, 3), 1 / 3))
+    firsts = []
+    for seed in range(300):
+        P = sample_chain(sp.csr_array((3, 3)), base, 1e-300, np.random.default_rng(seed))
+        dense = P.toarray()
+        assert np.isfinite(dense).all() and np.allclose(dense.sum(axis=1), 1.0)
+        assert ((dense == 0) | (dense == 1)).all()
+        firsts.append(int(np.argmax(dense[0])))
+    counts = np.bincount(firsts, minlength=3)
+    assert (abs(counts - 100) < 5 * np.sqrt(300 * (1 / 3) * (2 / 3))).all(), counts
+    rng, again = np.random.default_rng(7), np.random.default_rng(7)
+    P = sample_chain(sp.csr_array((3, 3)), base, 1.0, rng)
+    g = again.gamma(np.full(9, 1 / 3)).reshape(3, 3)
+    assert np.array_equal(P.toarray(), g / g.sum(axis=1, keepdims=True))
+
+
 def test_own_voi_is_eq7s_statistic_on_the_observers_own_values() -> None:
     values = np.array([[1.0, 2.0, -1.0], [3.0, 2.0, 1.0]])  # K = 2 models, S = 3
     assert own_voi(values, 0.5) == pytest.approx([2.0, 0.0, 2.0])  # mean |dev| / (1 − δ)
