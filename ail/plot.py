@@ -28,6 +28,7 @@ import csv
 import json
 import math
 import sys
+import textwrap
 import tomllib
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -1387,7 +1388,9 @@ def plot_generic(res: Results) -> dict[str, Figure]:
 # ---------------------------------------------------------------------------------------
 
 ROUTE_Z, BOX_Z = 1.5, 1.8  # routes over the partitions and walls (1), under starts and terminals
-ROLE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+ROLE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink",
+               "tab:olive", "tab:gray", "gold", "teal", "lime", "indigo")  # fmt: skip
+"""One per role, none a route's: 12 before a colour repeats (the market maps have 8)."""
 PARTITION_COLORS = ("#fde0c5", "#cfe8f3", "#e0f0d0", "#eadcf2", "#f9d6de", "#fff3b0", "#dddddd")
 MAP_ARROWS_UP_TO = 12  # warps drawn as arrows to their destination up to this many; markers beyond
 MAP_CELL_INCHES = 0.42
@@ -1563,7 +1566,8 @@ def draw_domain(ax: Axes, domain: Domain) -> list[Any]:
     return handles
 
 
-ROUTE_COLORS = ("black", "tab:red", "tab:cyan", "magenta", "olive", "navy")
+ROUTE_COLORS = ("black", "tab:red", "tab:cyan", "magenta", "navy", "darkgreen", "chocolate",
+                "slategray", "crimson", "darkviolet", "darkorange", "deepskyblue")  # fmt: skip
 
 
 def draw_routes(ax: Axes, routes: Sequence[Route]) -> list[Any]:
@@ -1614,8 +1618,11 @@ def map_figure(domain: Domain, routes: Sequence[Route] = ()) -> Figure:
     handles = draw_domain(ax, domain)
     handles += draw_routes(ax, routes)
     fig.legend(handles=handles, loc="outside right upper", fontsize=7, frameon=False)
-    roles = ", ".join(
-        f"{r.name} knows {', '.join(sorted(r.expert)) or 'nothing'}" for r in domain.role_specs
+    roles = textwrap.fill(  # many roles: lines as wide as the figure, not one cut off
+        ", ".join(
+            f"{r.name} knows {', '.join(sorted(r.expert)) or 'nothing'}" for r in domain.role_specs
+        ),
+        width=max(40, int((width - 3.6) * 13)),
     )
     ax.set_title(
         f"{domain.name}: {rows}×{cols}, failure {domain.failure:g}, step reward "
