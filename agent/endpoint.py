@@ -6,11 +6,12 @@ brain, encoding and signing the answers. A transport only moves bytes: the Zenoh
 (``agent.node``) between keys, the world's loopback hub (``world_server.wire``) by
 direct calls in one process, so both run exactly this code.
 
-A message that does not belong to the current run and game, a step that is not the
-next one, a Welcome for another agent, a second GameEnd or Settlement of a game (or an
-offer round after its end): each raises :class:`RemoteProtocolError`, which the
-transport turns into an error reply or a counted drop. The brain never sees it, so a
-replayed message of the world changes nothing.
+A message that does not belong to the current run and game, a Welcome for another
+agent, a second GameEnd or Settlement of a game (or an offer round after its end), a
+state or cell outside the agent's model: each raises :class:`RemoteProtocolError`, which
+the transport turns into an error reply or a counted drop. A step before the next one
+(a replay) is ignored and counted. The brain never sees either, so a replayed or forged
+message of the world changes nothing and crashes nothing.
 """
 
 from __future__ import annotations
@@ -89,6 +90,7 @@ class AgentEndpoint:
         self.shut_down = False
         #: the batch key its process serves it on (an agent host's lead agent, §8.11)
         self.batch = ""
+        self.model_sizes = (0, 0)  # the Welcome's model: its states and cells (none before)
 
     # -- the join ------------------------------------------------------------------
 
@@ -135,6 +137,7 @@ class AgentEndpoint:
             if self.name not in msg.states:
                 raise RemoteProtocolError("no state for this agent", field="b.states",
                                           expected=f"a state for {self.name!r}")  # fmt: skip
+            self._in_model(msg)
             self.game, self.next_t, self.ended, self.settled = msg.game, 0, False, False
             return self._sign(Offers(msg.run_id, msg.game, self.name, brain.game_start(msg)))
         self._this_game(msg.game)
@@ -143,6 +146,7 @@ class AgentEndpoint:
             raise RemoteProtocolError(f"{type(msg).__name__} after the game has {what}",
                                       field="b.game", expected=f"a game after {self.game}",
                                       got=msg.game)  # fmt: skip
+        self._in_model(msg)
         if isinstance(msg, Proposals):
             replies = brain.answer_offers(msg)
             return self._sign(Replies(msg.run_id, msg.game, self.name, replies))
@@ -171,8 +175,42 @@ class AgentEndpoint:
         brain = self.factory(cfg)
         brain.welcome(msg)
         self.brain, self.run_id, self.game, self.next_t = brain, msg.run_id, -1, 0
+        self.model_sizes = (msg.model.n_states, msg.model.n_cells)
         self.ended = self.settled = False
         return codec.encode(Ack(self.name, "welcomed"))
+
+    def _in_model(self, msg: object) -> None:
+        """Every state of this agent's own space and every cell that ``msg`` gives it
+        lies inside its Welcome's model (another agent's state is read through its cell,
+        ``s % C``, which any int >= 0 is): else RemoteProtocolError, before the brain
+        could index out of its arrays."""
+        mine: list[tuple[str, int]] = []
+        cells: list[tuple[str, int]] = []
+        if isinstance(msg, GameStart) and self.name in msg.states:
+            mine.append((f"b.states.{self.name}", msg.states[self.name]))
+        elif isinstance(msg, Proposals):  # offers to this mentor: its state, the cell
+            for i, o in enumerate(msg.offers):
+                mine.append((f"b.offers[{i}].s_m", o.s_m))
+                cells.append((f"b.offers[{i}].cell", o.cell))
+        elif isinstance(msg, Answers):  # this observer's own offers, answered
+            for i, r in enumerate(msg.replies):
+                mine.append((f"b.replies[{i}].offer.s", r.offer.s))
+                cells.append((f"b.replies[{i}].offer.cell", r.offer.cell))
+        elif isinstance(msg, GameEnd):
+            for t, st in enumerate(msg.histories.get(self.name, ())):
+                mine.append((f"b.histories.{self.name}[{t}]", st))
+            for i, c in enumerate(msg.contracts):
+                cells.append((f"b.contracts[{i}].cell", c.cell))
+                if c.mentor == self.name:
+                    mine.append((f"b.contracts[{i}].s_m", c.s_m))
+                if c.observer == self.name:
+                    mine.append((f"b.contracts[{i}].s", c.s))
+        for (where, value), bound, what in [
+            *((m, self.model_sizes[0], "a state outside this agent's model") for m in mine),
+            *((c, self.model_sizes[1], "a cell outside the map") for c in cells),
+        ]:
+            if value >= bound:
+                raise RemoteProtocolError(what, field=where, expected=f"< {bound}", got=value)
 
     def _current(self, run_id: str) -> Brain:
         if self.brain is None:
@@ -216,6 +254,11 @@ class AgentEndpoint:
         if self.name not in msg.active or msg.t < self.next_t or self.name not in msg.states:
             self.stats.ignored_steps += 1
             return None
+        if (s := msg.states[self.name]) >= self.model_sizes[0]:
+            self.stats.bad_states += 1
+            raise RemoteProtocolError("a state outside this agent's model",
+                                      field=f"b.states.{self.name}",
+                                      expected=f"< {self.model_sizes[0]}", got=s)  # fmt: skip
         self.next_t = msg.t + 1
         self.stats.acted += 1
         action = brain.act(msg)

@@ -26,6 +26,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from protocol import keys
+from protocol.errors import field_error
 from protocol.negotiation import State
 
 __all__ = [
@@ -188,6 +189,39 @@ class PublicModel(Message, frozen=True, eq=False):
     shape: tuple[NonNegInt, NonNegInt]
     gamma: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
     max_steps: NonNegInt
+
+    def __post_init__(self) -> None:
+        """The arrays describe one model (S states, A actions, C cells, S = aux·C): a
+        decoded model an agent could index out of range is refused at its field, not
+        met as an IndexError in the brain (PROTOCOL §7: a peer's bytes never crash it)."""
+        S = int(self.R.shape[0]) if self.R.ndim == 1 else 0
+        C = int(self.cells.shape[0]) if self.cells.ndim == 2 else 0
+        if S == 0 or self.terminal.shape != (S,):
+            raise field_error("R", f"R and terminal of one length >= 1, got shapes "
+                              f"{self.R.shape} and {self.terminal.shape}")  # fmt: skip
+        rows, cols = self.support.shape
+        if cols != S or rows == 0 or rows % S:
+            raise field_error("support", f"shape (A*{S}, {S}), got {(rows, cols)}")
+        if self.known.shape != (rows, cols) or self.known_rows.shape != (rows,):
+            raise field_error("known", f"known {(rows, cols)} and known_rows ({rows},), got "
+                              f"{self.known.shape} and {self.known_rows.shape}")  # fmt: skip
+        if C == 0 or self.cells.shape[1] != 2 or S % C or self.cell_bit.shape != (C,):
+            raise field_error("cells", f"cells (C, 2) and cell_bit (C,), C >= 1 dividing "
+                              f"{S}, got {self.cells.shape} and {self.cell_bit.shape}")  # fmt: skip
+        h, w = self.shape
+        if ((self.cells < 0) | (self.cells >= np.array([h, w]))).any():
+            raise field_error("cells", f"(row, col) inside the {h}x{w} grid")
+        if (self.cell_bit < 0).any() or (self.cell_bit >= S // C).any():
+            raise field_error("cell_bit", f"flag bits in [0, {S // C})")
+        n = self.start_states.shape
+        if len(n) != 1 or n[0] == 0 or self.start_probs.shape != n:
+            raise field_error("start_states", f"start_states and start_probs of one length "
+                              f">= 1, got {n} and {self.start_probs.shape}")  # fmt: skip
+        if (self.start_states < 0).any() or (self.start_states >= S).any():
+            raise field_error("start_states", f"states in [0, {S})")
+        p = self.start_probs
+        if not (np.isfinite(p).all() and (p >= 0).all() and abs(p.sum() - 1.0) < 1e-6):
+            raise field_error("start_probs", "finite probabilities >= 0 summing to 1")
 
     @property
     def n_states(self) -> int:

@@ -239,6 +239,7 @@ def world_and_host(*, batch: bool = True) -> Iterator[tuple[ZenohHub, AgentHost]
         endpoints = [AgentEndpoint(n, Kind.MENTOR, refuser) for n in NAMES]
         for e in endpoints:
             e.brain, e.run_id, e.game = Refuser(e.name), "r1", 0
+            e.model_sizes = (16, 16)  # the offers' states and cells (7, S0) are in range
         with open_session(zenoh_config(connect=[endpoint])) as hs:
             host = AgentHost(hs, RUN, endpoints, batch=batch)
             serving = threading.Thread(target=host.serve, kwargs={"join_timeout": 20.0})

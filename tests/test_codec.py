@@ -66,6 +66,42 @@ def _csr() -> st.SearchStrategy[sp.csr_array]:
     return st.composite(build)()
 
 
+def _public_model() -> st.SearchStrategy[PublicModel]:
+    """Models whose arrays agree (PublicModel.__post_init__): S = aux·C states of C cells
+    on a grid, A actions, random contents."""
+
+    def build(draw: st.DrawFn) -> PublicModel:
+        n_cells, aux, n_actions = (
+            draw(st.integers(1, 4)),
+            draw(st.integers(1, 2)),
+            draw(st.integers(1, 3)),
+        )
+        S, rows = aux * n_cells, draw(st.integers(1, 3))
+        cols = -(-n_cells // rows)
+        entries = st.sampled_from([0.0, 0.25, -1.5, 3e9])
+        n = draw(st.integers(1, 3))
+        return PublicModel(
+            domain=draw(st.text(max_size=8)),
+            role=draw(st.text(max_size=8)),
+            R=draw(hnp.arrays(np.float64, S, elements=finite)),
+            terminal=draw(hnp.arrays(np.bool_, S)),
+            support=sp.csr_array(
+                draw(hnp.arrays(np.float64, (n_actions * S, S), elements=entries))
+            ),
+            start_states=draw(hnp.arrays(np.int64, n, elements=st.integers(0, S - 1))),
+            start_probs=np.full(n, 1.0 / n),
+            known=sp.csr_array(draw(hnp.arrays(np.float64, (n_actions * S, S), elements=entries))),
+            known_rows=draw(hnp.arrays(np.bool_, n_actions * S)),
+            cells=np.array([[i // cols, i % cols] for i in range(n_cells)], dtype=np.int64),
+            cell_bit=draw(hnp.arrays(np.int64, n_cells, elements=st.integers(0, aux - 1))),
+            shape=(rows, cols),
+            gamma=draw(st.floats(0.0, 1.0)),
+            max_steps=draw(st.integers(0, 10**6)),
+        )
+
+    return st.composite(build)()
+
+
 def _bounded(lo: Any, hi: Any, gt: Any, lt: Any, base: Any) -> Any:
     return lo if lo is not None else (gt if gt is not None else base), (
         hi if hi is not None else (lt if lt is not None else None)
@@ -120,6 +156,8 @@ def custom_strategy(hint: Any) -> st.SearchStrategy[Any]:
 
 
 def message_strategy(cls: type) -> st.SearchStrategy[Any]:
+    if cls is PublicModel:  # its arrays must agree: drawn together
+        return _public_model()
     info = msgspec.inspect.type_info(cls)
     assert isinstance(info, msgspec.inspect.StructType)
     hints = typing.get_type_hints(cls)
@@ -426,6 +464,10 @@ def _arr(dtype: str, shape: list[int], data: bytes) -> dict[str, Any]:
         ("cells", _arr("float64", [2, 2], b"\x00" * 32), "b.cells", "dtype 'int64'"),
         ("shape", [1, 2, 3], "b.shape", ""),
         ("shape", [1, 2.0], "b.shape[1]", ""),
+        # well-formed arrays that do not describe one model (PublicModel.__post_init__)
+        ("R", _arr("float64", [3], b"\x00" * 24), "b.R", "R and terminal of one length"),
+        ("start_states", _arr("int64", [1], struct.pack("<q", 2)), "b.start_states", "[0, 2)"),
+        ("cells", _arr("int64", [2, 2], struct.pack("<4q", 0, 0, 0, 5)), "b.cells", "1x2 grid"),
     ],
 )
 def test_bad_arrays(field: str, value: Any, error_field: str, text: str) -> None:

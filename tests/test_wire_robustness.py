@@ -322,3 +322,55 @@ def probe_before_welcome(session: zenoh.Session, run: str, cfg: ExperimentConfig
     err = error_reply(session, keys.join(run, "mentor"), taken)
     assert (err.code, err.field, err.message) == ("refused", "b.agent", "the seat is taken")
     return sent + 2
+
+
+def test_states_and_cells_outside_the_agents_model_are_refused_not_a_crash() -> None:
+    """Well-formed messages whose states or cells its model does not have (PROTOCOL §7:
+    a peer's bytes never crash a receiver): each is a RemoteProtocolError naming the
+    field, counted, before the brain indexes its arrays with it (an IndexError there
+    ends the agent as its own bug); a model whose arrays disagree is refused at decode."""
+    from agent.brain import build_agent
+    from agent.endpoint import AgentEndpoint
+    from ail.config import resolve
+    from ail.session import run_id
+    from protocol.errors import RemoteProtocolError
+    from protocol.messages import GameEnd, GameStart, Joined, Offer, Proposals, StepRequest
+
+    cfg = load_experiment("fig2b").with_overrides(seeds=(1,), games=2)
+    agents = cfg.agents_for(cfg.conditions[0])
+    rid = run_id(cfg, cfg.conditions[0].name, 1)
+    w = welcomes(cfg, resolve(cfg), agents, rid, 1)
+    S, C = w["observer"].model.n_states, w["observer"].model.n_cells
+
+    def seated(name: str) -> AgentEndpoint:
+        ep = AgentEndpoint(name, next(a.kind for a in agents if a.name == name), build_agent)
+        ep.joined(codec.encode(Joined(name, b"k" * 32)))
+        ep.control(codec.encode(w[name]))
+        return ep
+
+    def refused(call: Any, data: bytes, field: str) -> None:
+        with pytest.raises(RemoteProtocolError) as err:
+            call(data)
+        assert err.value.field == field, err.value
+
+    obs, men = seated("observer"), seated("mentor")
+    refused(obs.control, codec.encode(GameStart(rid, 0, {"observer": S, "mentor": 0})),
+            "b.states.observer")  # fmt: skip
+    for ep in (obs, men):
+        ep.control(codec.encode(GameStart(rid, 0, {"observer": 0, "mentor": 0})))
+    refused(obs.states, codec.encode(StepRequest(rid, 0, 0, {"observer": S + 10**6,
+                                                             "mentor": 0}, ("observer",))),
+            "b.states.observer")  # fmt: skip
+    assert obs.stats.bad_states == 1
+    offer = Offer("observer:x", 0, "observer", "mentor", 0, C, 0, 1.0)
+    refused(men.control, codec.encode(Proposals(rid, 0, (offer,))), "b.offers[0].cell")
+    end = GameEnd(rid, 0, {"observer": (0, S + 5), "mentor": (0, 3 * S)}, {"observer": 0.0})
+    refused(obs.control, codec.encode(end), "b.histories.observer[1]")
+    # another agent's states are read through their cells: any int >= 0 is one
+    obs.control(codec.encode(GameEnd(rid, 0, {"observer": (0,), "mentor": (0, 3 * S)}, {})))
+    raw = msgpack.unpackb(codec.encode(w["observer"]))
+    r = raw["b"]["model"]["R"]
+    r["shape"], r["data"] = [S - 1], r["data"][:-8]  # one state short of terminal's
+    with pytest.raises(RemoteProtocolError) as err:
+        codec.decode(msgpack.packb(raw), type(w["observer"]))
+    assert err.value.field == "b.model.R", err.value
