@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 import tomllib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Final, TypeVar
 
@@ -187,6 +187,16 @@ def _drop_none(v: Any) -> Any:
     return v
 
 
+def _overridden(agent: AgentConfig, over: Mapping[str, Any], where: str) -> AgentConfig:
+    """``agent`` under a condition's or an ablation's partial table ``over`` (at
+    ``where``), validated like the file; a table cannot rename its agent (a seat, an
+    account and a random stream are the agent's name, the same in every condition)."""
+    if "name" in over:
+        raise ConfigError(f"{where}.name", f"an override cannot rename its agent: expected "
+                          f"no name key, got {over['name']!r}")  # fmt: skip
+    return convert(_merge(to_table(agent), over), AgentConfig, where)
+
+
 def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     """``base`` with ``over`` on top, sub-tables merged key by key; except a strategy's
     parameters (``honesty_params``, ``trust_params``), which belong to the strategy: a
@@ -344,8 +354,7 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
                 "ablation", f"experiment {self.name!r} has no ablation {name!r}; have: {have}"
             ) from None
         agents = tuple(
-            convert(_merge(to_table(a), ab.agents[a.name]), AgentConfig,
-                    f"experiment.ablations[{i}].agents.{a.name}")
+            _overridden(a, ab.agents[a.name], f"experiment.ablations[{i}].agents.{a.name}")
             if a.name in ab.agents else a
             for a in self.agents
         )  # fmt: skip
@@ -357,8 +366,8 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             ablation=name,
             games=ab.games or self.games,
         )
-        for cond in out.conditions:
-            out.agents_for(cond)
+        _check_kinds(out, lambda a: f"experiment.ablations[{i}].agents.{a}"
+                     if "kind" in ab.agents.get(a, {}) else None)  # fmt: skip
         if ab.games:
             _check_records(out, f"experiment.ablations[{i}].games")
         if ab.domain:  # its map is checked with the file, not only when it is run
@@ -379,8 +388,7 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
             if not over:
                 out.append(a)
                 continue
-            where = f"experiment.conditions[{ci}].agents.{a.name}"
-            out.append(convert(_merge(to_table(a), over), AgentConfig, where))
+            out.append(_overridden(a, over, f"experiment.conditions[{ci}].agents.{a.name}"))
         mentors = sorted(a.name for a in out if a.kind.mentors)
         for i, a in enumerate(out):  # another agent that mentors: nobody asks itself
             unknown = [m for m in a.observer.ask_only if m not in mentors or m == a.name]
@@ -419,6 +427,25 @@ def _check_records(cfg: ExperimentConfig, where: str) -> None:
                           f"got {late}")  # fmt: skip
 
 
+def _check_kinds(cfg: ExperimentConfig, set_at: Callable[[str], str | None]) -> None:
+    """Every condition's overrides now, not at their turn; and one pure kind per agent
+    over all conditions (no one process can host an agent as an observer in one and a
+    mentor in another). ``set_at(agent)``: where an ablation set its kind, if it did."""
+    first: dict[str, tuple[Kind, str]] = {}  # agent -> a pure kind it has, and where
+    for ci, cond in enumerate(cfg.conditions):
+        for i, a in enumerate(cfg.agents_for(cond)):
+            if a.kind is Kind.BOTH:
+                continue
+            where = (f"experiment.conditions[{ci}].agents.{a.name}"
+                     if "kind" in cond.agents.get(a.name, {})
+                     else set_at(a.name) or f"experiment.agents[{i}]")  # fmt: skip
+            seen = first.setdefault(a.name, (a.kind, where))
+            if seen[0] is not a.kind:
+                raise ConfigError(f"{where}.kind", f"expected {seen[0]} or both, as at "
+                                  f"{seen[1]}: one process serves an agent in every "
+                                  f"condition, got {a.kind}")  # fmt: skip
+
+
 def parse_experiment(
     text: str, *, source: str = "<string>", base: Path | None = None
 ) -> ExperimentConfig:
@@ -445,22 +472,7 @@ def parse_experiment(
                 f"expected a name other than {[*RESERVED, COMBINED]}, got {a.name!r}",
             )
     _check_records(cfg, "experiment.record_games")
-    first: dict[str, tuple[Kind, str]] = {}  # agent -> a pure kind it has, and where
-    for ci, cond in enumerate(cfg.conditions):
-        for i, a in enumerate(cfg.agents_for(cond)):  # every override now, not at its turn
-            if a.kind is Kind.BOTH:
-                continue
-            over = "kind" in cond.agents.get(a.name, {})
-            where = (
-                f"experiment.conditions[{ci}].agents.{a.name}"
-                if over
-                else f"experiment.agents[{i}]"
-            )
-            seen = first.setdefault(a.name, (a.kind, where))
-            if seen[0] is not a.kind:  # no one process can host it in both
-                raise ConfigError(f"{where}.kind", f"expected {seen[0]} or both, as at "
-                                  f"{seen[1]}: one process serves an agent in every "
-                                  f"condition, got {a.kind}")  # fmt: skip
+    _check_kinds(cfg, lambda a: None)
     for ab in cfg.ablations:
         cfg.ablated(ab.name)
     return cfg

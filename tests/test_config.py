@@ -601,3 +601,29 @@ def test_many_agent_mistakes_are_named_where_they_are_written() -> None:
     with pytest.raises(ConfigError, match="not the agent's own") as err:
         parse_experiment(selfish)
     assert err.value.path == "experiment.agents[0].observer.ask_only"
+
+
+def test_an_override_renames_nothing_and_an_ablation_keeps_one_kind_per_agent() -> None:
+    """A condition or an ablation that renamed an agent passed the file's checks (the
+    reserved names, one seat per name) and failed later, or played another agent; an
+    ablation that made an agent a mentor where a condition makes it an observer gave
+    ``ail run`` an agent no one process can host."""
+    rename = MINIMAL + '\n[[conditions]]\nname = "c"\n[conditions.agents.mentor]\nname = "world"\n'
+    with pytest.raises(ConfigError, match="cannot rename") as err:
+        parse_experiment(rename)
+    assert err.value.path == "experiment.conditions[0].agents.mentor.name"
+    ablate = (MINIMAL + '\n[[ablations]]\nname = "x"\ndescription = "d"\n'
+              '[ablations.agents.mentor]\nname = "m2"\n')  # fmt: skip
+    with pytest.raises(ConfigError, match="cannot rename") as err:
+        parse_experiment(ablate)
+    assert err.value.path == "experiment.ablations[0].agents.mentor.name"
+    flip = (MINIMAL.replace('name = "mentor"\nkind = "mentor"', 'name = "mentor"\nkind = "both"')
+            + '\n[[conditions]]\nname = "a"\n[[conditions]]\nname = "b"\n'
+            '[conditions.agents.mentor]\nkind = "observer"\n'
+            '\n[[ablations]]\nname = "x"\ndescription = "d"\n'
+            '[ablations.agents.mentor]\nkind = "mentor"\n')  # fmt: skip
+    with pytest.raises(
+        ConfigError, match=r"as at experiment\.ablations\[0\]\.agents\.mentor"
+    ) as err:
+        parse_experiment(flip)
+    assert err.value.path == "experiment.conditions[1].agents.mentor.kind"
