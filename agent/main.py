@@ -34,6 +34,7 @@ from agent.brain import build_agent
 from agent.endpoint import AgentEndpoint
 from agent.host import AgentHost, JoinFailedError, hosted_names
 from agent.node import JoinRefusedError
+from mdp.registry import REGISTRY
 from protocol.messages import Kind
 from protocol.zconfig import config_from_args
 
@@ -47,6 +48,7 @@ def agent_main(args: argparse.Namespace, kind: Kind) -> int:
     """One agent process: join the world's run as every agent of ``--name`` (and
     ``--count``) and serve until told to stop. The names were checked by the CLI."""
     names = hosted_names(args.name, getattr(args, "count", None))
+    REGISTRY.allow_only(getattr(args, "plugin", ()))  # the Welcome's settings are the world's
     conf = config_from_args(args)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     endpoints = [AgentEndpoint(name, kind, build_agent) for name in names]

@@ -296,6 +296,16 @@ def build_parser() -> argparse.ArgumentParser:
             help=f"seconds to keep trying to join the world (default {DEADLINES.join:g})",
         )
         p.add_argument(
+            "--plugin",
+            action="append",
+            default=[],
+            metavar="NAME",
+            help="a plugin (module:Name, or file.py:Name, relative to this folder) the world's "
+            "Welcome may name as a brain or strategy; repeatable. No other is loaded: a message "
+            "never makes an agent import a module or run a file (ail run passes its "
+            "experiment's; docs/PROTOCOL.md §4.3)",
+        )
+        p.add_argument(
             "--stats",
             type=Path,
             default=None,

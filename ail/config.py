@@ -403,6 +403,18 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
                 )
         return tuple(out)
 
+    def plugins(self) -> tuple[str, ...]:
+        """Every ``module:Name`` / ``file.py:Name`` its agents name as a brain or strategy,
+        in any condition (``ail run`` allows its agent processes these, and no others)."""
+        named = {
+            name
+            for cond in self.conditions
+            for a in self.agents_for(cond)
+            for name in (a.brain, a.observer.honesty, a.mentor.trust)
+            if ":" in name
+        }
+        return tuple(sorted(named))
+
     def condition(self, name: str) -> ConditionConfig:
         for c in self.conditions:
             if c.name == name:

@@ -220,10 +220,11 @@ def launch(
             print(f"run {run} world {endpoint}", file=sys.stderr, flush=True)
             if files:  # `ail watch ... --config FILE` (the file lives as long as the run)
                 print(f"watcher config {files[WATCHER]}", file=sys.stderr, flush=True)
+            allowed = [w for plugin in cfg.plugins() for w in ("--plugin", plugin)]
             commands = {
                 label: [*py, p.command, "--run", run,
                         *(w for a in p.agents for w in ("--name", a)), "--connect", endpoint,
-                        *(["--config", str(files[label])] if files else [])]
+                        *(["--config", str(files[label])] if files else []), *allowed]
                 for label, p in plan.items()
             }  # fmt: skip
             for label, cmd in commands.items():

@@ -23,7 +23,7 @@ import importlib
 import importlib.metadata
 import importlib.util
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -82,6 +82,7 @@ class Registry:
         self._providers = dict(_PROVIDERS if providers is None else providers)
         self._loaded: set[str] = set()
         self._prefixes: dict[tuple[str, str], Callable[[str], Any]] = {}
+        self._allowed: frozenset[str] | None = None  # None: any plugin (allow_only)
 
     def add(self, kind: str, name: str, obj: Any, description: str = "", **meta: Any) -> Entry:
         """Register ``obj``; a second registration of the same name is a bug and raises."""
@@ -108,6 +109,14 @@ class Registry:
     def prefix(self, kind: str, prefix: str, factory: Callable[[str], Any]) -> None:
         """``"<prefix>:<rest>"`` of ``kind`` is ``factory(rest)`` (e.g. axelrod's players)."""
         self._prefixes[kind, prefix] = factory
+
+    def allow_only(self, plugins: Iterable[str]) -> None:
+        """From now on load no ``module:Name`` or ``file.py:Name`` but ``plugins`` (a file
+        by its absolute path): what an agent process does, whose settings come from the
+        world's Welcome, so that no message makes it import a module or run a file its
+        own operator did not name (``ail run`` names its experiment's). Registered names,
+        installed entry points and prefixes (``axelrod:``) stay allowed."""
+        self._allowed = frozenset(_absolute(p) for p in plugins)
 
     def _load(self, kind: str) -> None:
         if kind in self._loaded:
@@ -136,6 +145,9 @@ class Registry:
             return factory(attr)
         if not where or not attr:
             raise PluginError(kind, name, "expected module:Name or path/to/file.py:Name")
+        if self._allowed is not None and _absolute(name) not in self._allowed:
+            raise PluginError(kind, name, "not a plugin this process was allowed to load "
+                              "(start it with --plugin NAME)")  # fmt: skip
         try:
             if where.endswith(".py"):
                 path = Path(where)
@@ -170,6 +182,13 @@ class Registry:
     def entries(self, kind: str) -> Iterator[Entry]:
         for name in self.names(kind):
             yield self._entries[kind][name]
+
+
+def _absolute(spec: str) -> str:
+    """A file plugin by its absolute path (``x.py:Name`` relative to the working folder),
+    so that the same file is the same plugin however it was named."""
+    where, _, attr = spec.rpartition(":")
+    return f"{Path(where).resolve()}:{attr}" if where.endswith(".py") else spec
 
 
 def _doc_line(obj: object) -> str:

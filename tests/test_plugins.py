@@ -231,3 +231,48 @@ def test_tournament_prints_and_writes_every_pair(
     # always_cheat against grim_trigger: after the first cheat, no contract again
     grim = next(r for r in rows if (r["trust"], r["honesty"]) == ("grim_trigger", "always_cheat"))
     assert int(grim["cheated"]) <= 1
+
+
+def test_an_agent_process_loads_only_the_plugins_its_operator_named(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A Welcome comes from the network: naming a file or module as a brain must not make
+    an agent run it (the file below writes a marker when it is executed). An agent
+    process allows what its ``--plugin`` flags name (``ail run`` passes its experiment's,
+    which the two tests above run): the same Welcome is then played."""
+    import msgspec
+
+    from agent.brain import build_agent
+    from agent.endpoint import AgentEndpoint
+    from ail.config import resolve
+    from ail.session import run_id, welcomes
+    from mdp.registry import REGISTRY
+    from protocol import codec
+    from protocol.errors import ProtocolError
+    from protocol.messages import Joined
+
+    marker = tmp_path / "ran"
+    plugin = tmp_path / "probe.py"
+    plugin.write_text(f"import pathlib\npathlib.Path({str(marker)!r}).write_text('x')\n"
+                      "from agent.brain import Agent as Probe\n")  # fmt: skip
+    cfg = load_experiment("fig2b").with_overrides(seeds=(1,), games=1)
+    agents = cfg.agents_for(cfg.conditions[0])
+    w = welcomes(cfg, resolve(cfg), agents, run_id(cfg, cfg.conditions[0].name, 1), 1)
+    welcome = msgspec.structs.replace(
+        w["observer"], config={**w["observer"].config, "brain": f"{plugin}:Probe"}
+    )
+
+    def endpoint() -> AgentEndpoint:
+        ep = AgentEndpoint("observer", agents[0].kind, build_agent)
+        ep.joined(codec.encode(Joined("observer", b"k" * 32)))
+        return ep
+
+    monkeypatch.setattr(REGISTRY, "_allowed", None)  # restored after the test
+    REGISTRY.allow_only(["axelrod_is_not_this.py:X"])
+    with pytest.raises(ProtocolError, match="not a plugin this process was allowed"):
+        endpoint().control(codec.encode(welcome))
+    assert not marker.exists(), "the agent ran a file a message named"
+    monkeypatch.chdir(tmp_path)
+    REGISTRY.allow_only(["probe.py:Probe"])  # relative to the agent's folder
+    endpoint().control(codec.encode(welcome))
+    assert marker.exists()
