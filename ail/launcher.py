@@ -140,16 +140,22 @@ def run_id_for(cfg: ExperimentConfig) -> str:
 
 
 def _read_ready(proc: subprocess.Popen[str], timeout: float) -> str:
-    """The world's READY line (read on a thread so a silent child cannot block us)."""
+    """The world's READY line (read on a thread so a silent child cannot block us). The
+    thread then reads the rest of its output to its end, passed on to our stderr (where
+    the world's own stderr goes): a pipe nobody reads would stop the world once full."""
     line: list[str] = []
+    first = threading.Event()
 
     def read() -> None:
         assert proc.stdout is not None
         line.append(proc.stdout.readline())
+        first.set()
+        with contextlib.suppress(ValueError, OSError):  # the pipe closed under us: its end
+            for rest in proc.stdout:
+                sys.stderr.write(rest)
 
-    t = threading.Thread(target=read, daemon=True)
-    t.start()
-    t.join(timeout)
+    threading.Thread(target=read, daemon=True, name="ail-world-stdout").start()
+    first.wait(timeout)
     if line and line[0].startswith(READY):
         return line[0].strip()
     if line and line[0]:

@@ -415,6 +415,9 @@ class ResultsWriter:
             self._open()
             self.flush()
         except BaseException:
+            for name in ("_games", "_metrics", "_states", "_events", "_ledger"):  # opened so far
+                if (f := getattr(self, name, None)) is not None:
+                    f.close()
             os.close(self._lock)
             self._lock = -1
             raise

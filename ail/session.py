@@ -11,6 +11,7 @@ for byte.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import multiprocessing
 import shutil
 import sys
@@ -262,9 +263,9 @@ def play_run(
         writer.event(cond.name, seed, game, event)
         hub.monitor(WorldEvent(rid, game, event))
 
-    world = open_run(cfg, domain, cond, seed, hub, on_event=on_event,
-                     on_entry=lambda e: writer.ledger_entry(cond.name, seed, e))  # fmt: skip
-    try:
+    try:  # the hub closed even if the Welcomes fail
+        world = open_run(cfg, domain, cond, seed, hub, on_event=on_event,
+                         on_entry=lambda e: writer.ledger_entry(cond.name, seed, e))  # fmt: skip
         for g in range(cfg.games):
             records = world.play(g, record=cfg.records(g))
             writer.games(cond.name, seed, g, records)
@@ -272,15 +273,8 @@ def play_run(
     finally:
         hub.close()
     writer.end_run(cond.name, seed, rid, departures=[d for d in hub.departures if d.run_id == rid],
-                   world={
-        "noops": world.stats.noops,
-        "bad_offers": world.stats.bad_offers,
-        "bad_replies": world.stats.bad_replies,
-        "bad_reports": world.stats.bad_reports,
-        "refused_transfers": world.stats.refused_transfers,
-        "insolvent": world.stats.insolvent,
-        "ledger_total": world.ledger.total(),
-    })  # fmt: skip
+                   world={**dataclasses.asdict(world.stats),
+                          "ledger_total": world.ledger.total()})  # fmt: skip
 
 
 def run_experiment(

@@ -339,10 +339,11 @@ def write_exact(path: Path, data: bytes, mode: int) -> Path:
 
 def private_folder(directory: Path, field: str = "directory") -> Path:
     """``directory``, made if missing (mode 0700), refused if another user owns it or could
-    write it (so could swap the files written there for their own)."""
+    write it (so could swap the files written there for their own): writable by its group
+    or by anyone, unless sticky (then nobody else can replace a file of ours)."""
     directory.mkdir(mode=0o700, parents=True, exist_ok=True)
     st = directory.stat()
-    if st.st_uid != os.geteuid() or (st.st_mode & 0o002 and not st.st_mode & stat.S_ISVTX):
+    if st.st_uid != os.geteuid() or (st.st_mode & 0o022 and not st.st_mode & stat.S_ISVTX):
         raise InvalidValueError(
             "deployment", field, "a folder this user owns that other users cannot write",
             f"{directory} (owner uid {st.st_uid}, mode {stat.S_IMODE(st.st_mode):o})",

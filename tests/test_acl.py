@@ -64,10 +64,11 @@ def test_files_planted_before_are_replaced_not_written_through(tmp_path: Path) -
     )
 
 
-def test_a_folder_other_users_can_write_is_refused(tmp_path: Path) -> None:
+@pytest.mark.parametrize("mode", [0o777, 0o770], ids=["anyone", "its_group"])
+def test_a_folder_other_users_can_write_is_refused(tmp_path: Path, mode: int) -> None:
     out = tmp_path / "open"
     out.mkdir()
-    out.chmod(0o777)  # no sticky bit: anyone could swap the files after they are written
+    out.chmod(mode)  # no sticky bit: they could swap the files after they are written
     with pytest.raises(InvalidValueError, match="other users cannot write"):
         write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", out)
     assert list(out.iterdir()) == []

@@ -298,6 +298,21 @@ def test_the_launcher_says_why_the_world_never_became_ready() -> None:
         proc.stdout.close()
 
 
+def test_the_worlds_output_after_ready_is_read_to_its_end() -> None:
+    """A pipe nobody reads stops its writer once full (64 KiB): a world that printed more
+    after READY (a plugin's prints, say) would hang its run."""
+    from ail.launcher import _read_ready
+
+    code = "import sys; print('READY r -', flush=True); sys.stdout.write('y' * 300_000)"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert _read_ready(proc, 30.0) == "READY r -"
+        assert proc.wait(20) == 0
+    finally:
+        proc.kill()
+        proc.wait()
+
+
 def test_a_killed_runs_private_folder_is_removed_by_the_next(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -203,7 +203,6 @@ class WorldStats:
     # contracts settled cheated whose payer did send the payment, refused only because its
     # balance could not cover it (an observer that promised more than it had: §8.8)
     insolvent: int = 0
-    counts: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass(slots=True)
@@ -309,8 +308,6 @@ class World:
     def _emit(self, game: int, event: Event) -> None:
         if isinstance(event, BadMessage) and len(event.reason) > MAX_REASON:
             event = BadMessage(event.agent, event.what, event.reason[: MAX_REASON - 3] + "...")
-        kind = type(event).__name__
-        self.stats.counts[kind] = self.stats.counts.get(kind, 0) + 1
         if self.on_event is not None:
             self.on_event(game, event)
 

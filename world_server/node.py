@@ -295,7 +295,8 @@ class ZenohHub(WireHub):
                     consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout,
                     cancellation_token=tok,
                 )))  # fmt: skip
-            except zenoh.ZError:  # cancelled already: its agents went meanwhile
+            except zenoh.ZError as err:  # cancelled already: its agents went meanwhile
+                self._unless_gone(members, deadline, err)
                 handles.append((tok, selector, ()))
         watch = self._watchdog.watch(deadline, [tok for tok, _ in inflight])
         try:
@@ -309,8 +310,8 @@ class ZenohHub(WireHub):
                         if inbox.answered(agents):  # no need to wait for the query's end
                             tok.cancel()  # type: ignore[no-untyped-call]  # stub lacks a hint
                             break
-                except zenoh.ZError:  # cancelled: its agents are gone, or past its deadline
-                    pass
+                except zenoh.ZError as err:  # cancelled: its agents are gone, or past its deadline
+                    self._unless_gone(frozenset(agents), deadline, err)
                 if time.monotonic() >= deadline:  # ended by the watchdog
                     with self._lock:
                         left = [a for a in agents if a not in self._absent]
@@ -319,6 +320,15 @@ class ZenohHub(WireHub):
             self._watchdog.unwatch(watch)
             with self._lock:
                 self._inflight = [q for q in self._inflight if q not in inflight]
+
+    def _unless_gone(self, agents: frozenset[str], deadline: float, err: zenoh.ZError) -> None:
+        """A query's Zenoh error, counted (``zenoh_error``) and logged unless it is the
+        cancellation of a query whose agents are all gone or whose deadline passed."""
+        with self._lock:
+            gone = agents <= self._absent
+        if not gone and time.monotonic() < deadline:
+            self.stats.count("zenoh_error")
+            log.warning("a query to %s failed: %s", ", ".join(sorted(agents)), err)
 
     def _batch_reply(self, r: Any, key: str, agents: tuple[str, ...], inbox: Inbox[Any]) -> None:
         """One reply to a Batch, into ``inbox``: each item as if it had come on its agent's
