@@ -4,9 +4,11 @@ Parse flags, open one Zenoh session (always closed, also on SIGTERM/SIGINT), ser
 agents named (one ``--name``, several, or ``--name P --count K`` for ``P1``..``PK``:
 ``agent.host``) on it. Agents learn their settings from the world's Welcome, so every
 agent process is launched the same way: a run id, its names and where to connect. Exit
-status: 0 once every agent it serves got the world's Shutdown (or on SIGTERM/SIGINT); 1
-if a join failed or was refused (for a host: any one agent's, and then it serves none and
-names each agent that failed), or if an agent's own brain raised (a plugin's bug: the
+status: 0 once every agent it serves got the world's Shutdown; 128 + the signal when
+SIGTERM/SIGINT stopped it before that; 1 if a join failed or was refused (for a host: any
+one agent's, and then it serves none and names each agent that failed; but a name the run
+has no seat for is named and left out, the rest served, and 1 is its exit at the end),
+or if an agent's own brain raised (a plugin's bug: the
 process ends, its traceback logged, and the world counts its agents lost); 3 if the
 world vanished without a Shutdown (its token gone for ``agent.node.WORLD_GRACE_S``: a
 token that comes back, as after this process was paused past the lease, means a rejoin

@@ -1,6 +1,6 @@
 """The paper's claims, checked against a results folder: numbers, not pictures.
 
-Each figure's claim (DESIGN.md §2, "Results the paper reports") becomes one or more
+Each figure's claim (docs/DESIGN.md §2, "Results the paper reports") becomes one or more
 ``Claim`` records computed from ``games.csv`` / ``metrics.csv`` / ``states.csv``: what
 was measured (mean with a 95 % confidence interval over seeds where it applies), the
 decision rule and whose it is (the paper's number, or a threshold of ours), and whether

@@ -1,4 +1,4 @@
-"""The ``ail`` command (DESIGN.md §4).
+"""The ``ail`` command (docs/DESIGN.md §4).
 
 ``ail sim EXPERIMENT`` runs an experiment in this process; ``ail demo`` is the README's
 main job; ``ail list`` shows what the registry holds. Every failure a user can cause

@@ -274,7 +274,7 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     seeds: tuple[Annotated[int, msgspec.Meta(ge=0, le=MAX_SEED)], ...] = (1,)
     #: step limit per game; unset = the map's own ``max_steps:`` (the paper: 150)
     max_steps: Annotated[int, msgspec.Meta(ge=1, le=MAX_STEPS_LIMIT)] | None = None
-    #: within-game discount γ (the paper gives none; DESIGN.md: 0.95)
+    #: within-game discount γ (the paper gives none; docs/DESIGN.md: 0.95)
     gamma: Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)] = 0.95
     #: probability that an action fails to one of the other three directions; unset =
     #: the map's own ``failure:``

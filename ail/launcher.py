@@ -33,8 +33,7 @@ from ail.config import ExperimentConfig, format_seeds
 from ail.lifetime import die_with_parent, owned_tempdir, raising_on_signals
 from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
 from protocol.messages import Kind
-from protocol.zconfig import free_tcp_endpoint
-from world_server.main import READY
+from protocol.zconfig import READY, free_tcp_endpoint
 
 STOP_TIMEOUT_S = 5.0
 READY_TIMEOUT_S = 60.0

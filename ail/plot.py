@@ -1,4 +1,4 @@
-"""``ail plot DIR``: PNG figures from a results folder (DESIGN.md §2 "Results", §4).
+"""``ail plot DIR``: PNG figures from a results folder (docs/DESIGN.md §2 "Results", §4).
 
 Three layers, each testable alone:
 

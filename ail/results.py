@@ -1,4 +1,4 @@
-"""The results folder (DESIGN.md §4): games.csv, events.jsonl, ledger.jsonl, summary.json.
+"""The results folder (docs/DESIGN.md §4): games.csv, events.jsonl, ledger.jsonl, summary.json.
 
 Rows are appended and flushed at the end of every game, so a crashed run keeps every
 finished game and its ledger. Nothing time-dependent goes into ``games.csv`` or

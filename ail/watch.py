@@ -6,7 +6,7 @@ on ``world/states``, one ``WorldEvent`` per negotiation, contract and payment ev
 ``world/events``, and the liveliness tokens under ``alive/``. It never talks to the
 world, so watching cannot change a run, and the world never waits for it.
 
-Pure core, thin shell (STYLE.md §1, h11): :class:`WatchState` is fed decoded messages
+Pure core, thin shell (h11's ``Connection``): :class:`WatchState` is fed decoded messages
 and liveliness changes (no Zenoh, no clock, no terminal) and returns the log lines each
 one produces; :class:`Frame` renders it as a ``rich`` renderable that fits the console
 it is drawn on; :func:`run_lines` and the log lines are the plain mode. :func:`watch` is
@@ -933,7 +933,7 @@ class _Output:
 def watch(args: argparse.Namespace, out: TextIO, stdin: TextIO) -> int:
     """Subscribe, then apply and draw until the world goes, ``q`` or a signal; 1 if no
     world token was seen within ``--wait`` seconds. The session is closed however this
-    ends (ZENOH.md)."""
+    ends (docs/ZENOH.md)."""
     import zenoh
 
     from protocol.zconfig import config_from_args, open_session

@@ -87,7 +87,7 @@ def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
 
 def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> None:
     """Echo queries and publications until SIGTERM / SIGINT or stdin closes (the parent
-    died), then close the session: a session left open hangs the exit (ZENOH.md). With
+    died), then close the session: a session left open hangs the exit (docs/ZENOH.md). With
     ``stamps`` (a file), each publication echoed is timed (``time.monotonic_ns`` as it
     arrives and after its echo is published) and the times are written there at the end
     (``bench_legs``)."""

@@ -1,6 +1,6 @@
 """Gridworlds of any size, built vectorised, for benchmarks.
 
-The dynamics are the paper's (DESIGN.md §2): 4 actions N, S, E, W; an action fails with
+The dynamics are the paper's (docs/DESIGN.md §2): 4 actions N, S, E, W; an action fails with
 probability 0.15 and is then replaced by one of the three other directions uniformly; a
 move off the border stays put. Built directly as the ``(A*S, S)`` CSR ``T`` of
 ``mdp.model`` so that 100,000 states take well under a second.

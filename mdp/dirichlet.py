@@ -1,6 +1,6 @@
 """Sparse Dirichlet counts for the observer's model τ̂(s'|s, a).
 
-The observer (DESIGN.md §2) keeps one Dirichlet per (s, a) over successors. A full
+The observer (docs/DESIGN.md §2) keeps one Dirichlet per (s, a) over successors. A full
 S-dimensional Dirichlet per row would cost A·S² numbers; here only the *candidate*
 successors of each row carry a pseudo-count (about 5 per row in a gridworld), stored in one
 CSR-like structure whose rows are ``a*S + s`` (the ``T`` convention of :mod:`mdp.model`).
@@ -186,7 +186,7 @@ class SparseDirichlet:
     def set_known(self, tau: Transitions, rows: npt.ArrayLike, strength: float) -> None:
         """Give prior knowledge of τ on some rows: there ``base = strength·τ(·|s, a)``.
 
-        An expert of a region "knows τ there" (DESIGN.md, machine shop and flags): with a
+        An expert of a region "knows τ there" (docs/DESIGN.md, machine shop and flags): with a
         large ``strength`` its sampled models are τ on those rows. ``rows`` is a boolean
         mask over states (S,) — all actions of those states — or over rows (A*S,).
         ``tau`` is a full (A*S, S) model; only its masked rows are read. Candidates

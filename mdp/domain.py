@@ -10,7 +10,7 @@ The module has three parts, in this order:
    line and column of the problem.
 2. **The Domain object** — the parsed content (a frozen dataclass with value equality)
    plus the state-space API every role uses: states, starts, partitions, expertise.
-3. **The dynamics builder** — vectorised construction of τ (DESIGN.md §2: an action fails
+3. **The dynamics builder** — vectorised construction of τ (docs/DESIGN.md §2: an action fails
    with probability ``failure`` and is replaced by one of the three other directions
    uniformly; walls and the border stay put; warps send the agent on) and of the public
    support pattern.
@@ -511,7 +511,7 @@ def _successor_states(layout: _Layout, space: _Space) -> tuple[IntArray, BoolArr
 
 
 def _build_mdp(layout: _Layout, space: _Space) -> SparseMDP:
-    """τ per DESIGN.md §2: in partition p, action a intends direction moves[p][a] with
+    """τ per docs/DESIGN.md §2: in partition p, action a intends direction moves[p][a] with
     probability 1 − f_p and each of the three other directions with f_p / 3."""
     dest, terminal, reward = _successor_states(layout, space)
     S = int(dest.shape[1])

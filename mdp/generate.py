@@ -99,7 +99,7 @@ class Criteria:
 
     observer: str = "observer"
     mentor: str = "mentor"
-    #: within-game discount (DESIGN.md §2; the experiments' default)
+    #: within-game discount (docs/DESIGN.md §2; the experiments' default)
     gamma: float = 0.95
     #: most P(an unpaid mentor passes O in one game). Far below "a small threshold such
     #: as 0.05": at 0.05 a 300-game control would be shown O's route ~15 times, and

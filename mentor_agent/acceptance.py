@@ -1,7 +1,7 @@
 """Alg. 2: does a selfish mentor accept payment p to pass the observer's cell?
 
 "Add p to R(s)" must pay once, or the re-planned mentor would loop on s forever, so the
-mentor plans on a two-phase MDP (DESIGN.md §2): phase 0 is "not yet passed the target
+mentor plans on a two-phase MDP (docs/DESIGN.md §2): phase 0 is "not yet passed the target
 cell", phase 1 the original MDP. A phase-0 state on a target cell earns R(s) + p and
 moves on as phase 1 does, so the payment is collected exactly once. The mentor then
 either simulates N rollouts of that policy from its state s_m and accepts if at least a

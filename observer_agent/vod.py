@@ -6,7 +6,7 @@ history that visits s: the discounted return-to-go from its first visit (Eqs. 8�
 DeGroot 1986). Two prices derive from it:
 
 * **Bayesian VOD** (Eq. 7, Alg. 1): the expected gain |μ − μ0| of learning the true mean,
-  summed over an infinite series of games discounted by δ. Read with DESIGN.md §2's two
+  summed over an infinite series of games discounted by δ. Read with docs/DESIGN.md §2's two
   fixes: μ_i ~ N(μ0, 1/(λη_i)) (the printed 1/η would not shrink with more data), and
   Alg. 1 line 5's ``(1−δ)^N`` is ``(1−δ)·N``. It has the closed form
   E|μ−μ0| = sqrt(2β/(πλ))·Γ(α−½)/Γ(α), which :func:`bayesian_vod_exact` computes and the
@@ -278,7 +278,7 @@ def policy_regret(
 
 
 def clamp_price(value: float | FloatArray) -> float | FloatArray:
-    """max(0, value): a regret used as a price cannot be negative (DESIGN.md §2)."""
+    """max(0, value): a regret used as a price cannot be negative (docs/DESIGN.md §2)."""
     if isinstance(value, np.ndarray):
         return np.maximum(value, 0.0)
     return max(0.0, float(value))

@@ -5,11 +5,13 @@ misuse (we tried to send a malformed message, or drove a state machine with an e
 does not allow); a :class:`RemoteProtocolError` is a *peer* that misbehaved (it sent a
 malformed message or an event its state did not allow). The distinction decides the
 reaction: a local error is a bug to fix and may crash; a remote one becomes a
-``query.reply_err(...)`` or a counted drop, never a crash of the receiver (STYLE.md §5).
+``query.reply_err(...)`` or a counted drop, never a crash of the receiver.
 
-The same validation code serves both directions: a message constructor raises
-``LocalProtocolError``; a decoder that built the message from a peer's bytes re-raises it
-with ``raise err.as_remote() from err`` (h11's ``_reraise_as_remote_protocol_error``).
+The same validation serves both directions: our encoder checks its own bytes with the
+decoder a peer uses and raises ``LocalProtocolError``; the decoder raises
+``RemoteProtocolError``; and a local error raised while a peer's message drove our state
+can be re-blamed on the peer with ``raise err.as_remote() from err`` (h11's
+``_reraise_as_remote_protocol_error``).
 
 Both carry the optional ``field`` / ``expected`` / ``got`` triple so that the message
 names the offending field, what was expected and what arrived. :class:`InvalidValueError` is

@@ -10,8 +10,9 @@ the codec's hooks (``protocol.codec``).
 Messages carry only what the receiver may know: states, never actions; the public model,
 never τ to an observer. Everything an agent signs carries the run and the game it belongs
 to (``run_id``, ``game``), so no signed message replays into another run or game.
-Construction in Python does not validate (msgspec validates on decode); the world and the
-agents only build messages from values they computed or already validated.
+Construction in Python does not validate (msgspec validates on decode), except a
+PublicModel's arrays against each other; the world and the agents only build messages
+from values they computed or already validated.
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ MAX_OFFERS_PER_GAME: Final = 64
 no payer has more contracts in a game, and no ``GameEndReply`` carries more transfers."""
 MAX_ID_TAIL: Final = 200
 """A contract id is its observer's name, ``:`` and 1 to this many characters (the world
-checks which, docs/PROTOCOL.md §5.2)."""
+checks which, docs/PROTOCOL.md §8.5)."""
 MAX_CONTRACT_ID: Final = keys.MAX_NAME_LENGTH + 1 + MAX_ID_TAIL
 Name = Annotated[str, msgspec.Meta(max_length=keys.MAX_NAME_LENGTH)]
 """An agent's name where an agent writes one: no longer than a seat's name can be (what
@@ -165,7 +166,7 @@ class Joined(Message, frozen=True):
 
 
 class PublicModel(Message, frozen=True, eq=False):
-    """What an agent is told about the world (DESIGN.md §3), inside its Welcome.
+    """What an agent is told about the world (docs/DESIGN.md §3), inside its Welcome.
 
     States of every role are numbered ``aux * n_cells + cell`` (aux: flag bits held, 0 in
     domains without flags), so any agent's state projects to a cell by ``% n_cells``.

@@ -5,9 +5,10 @@ the states, the events, the transition table :data:`TRANSITIONS`, and the only g
 much was paid decides between PAY and SETTLE_UNPAID, :func:`paid_in_full`). An event the
 table does not list for the current state raises :class:`IllegalTransitionError` (a
 :class:`~protocol.errors.LocalProtocolError`) and leaves the state and the history
-untouched; a receiver that fed a peer's message in re-raises it with ``err.as_remote()``.
+untouched (the world feeds it only answers it checked; one that fed a peer's message in
+would re-raise it with ``err.as_remote()``).
 
-The machine (DESIGN.md §2, "Offer", "Acceptance", "Demonstration", "Honor or cheat")::
+The machine (docs/DESIGN.md §2, "Offer", "Acceptance", "Demonstration", "Honor or cheat")::
 
     DRAFT --OFFER--> OFFERED --ACCEPT--> ACCEPTED --ATTEST--> ATTESTED --PAY----------> HONORED
                         |                   |                     '----SETTLE_UNPAID--> CHEATED

@@ -1,5 +1,5 @@
 """One Zenoh configuration and one set of CLI flags for every process (zenoh-python's
-``examples/common/common.py`` style; STYLE.md §8).
+``examples/common/common.py`` style).
 
 Defaults are for one machine and are safe there: multicast scouting is off (it would
 join whatever else scouts on the LAN), a peer listens on an ephemeral loopback port, a
@@ -7,7 +7,7 @@ router on ``tcp/127.0.0.1:7447``, a client connects to that router. Across hosts
 ``--listen`` / ``--connect`` explicitly or a ``--config`` file; flags override the file.
 
 Sessions must always be closed — a process that declared a callback and never closed
-its session hangs at exit (ZENOH.md) — hence :func:`open_session`. :func:`wait_for_tokens`
+its session hangs at exit (docs/ZENOH.md) — hence :func:`open_session`. :func:`wait_for_tokens`
 waits for liveliness tokens with a deadline: readiness is never a fixed sleep.
 """
 
@@ -31,6 +31,7 @@ __all__ = [
     "DEFAULT_PEER_LISTEN",
     "DEFAULT_ROUTER",
     "IP_PROTOCOLS",
+    "READY",
     "Mode",
     "add_zenoh_args",
     "check_endpoint",
@@ -47,6 +48,9 @@ MODES: Final[tuple[str, ...]] = get_args(Mode)
 DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
 DEFAULT_PEER_LISTEN: Final = "tcp/127.0.0.1:0"
 IP_PROTOCOLS: Final = ("tcp", "udp", "tls", "quic", "ws")
+READY: Final = "READY"
+"""The first stdout line of a world (``READY <run> <endpoint>``, PROTOCOL §8.1) and of a
+router (``READY router <endpoint> <zenoh id>``) once its session is up."""
 UNIX_PROTOCOL: Final = "unixsock-stream"
 MAX_PORT: Final = 65535
 _HOST: Final = re.compile(r"[A-Za-z0-9]([A-Za-z0-9._-]*[A-Za-z0-9])?")  # "_": compose names

@@ -3,7 +3,7 @@
 What ``zenohd`` does for a deployment, without a second binary: it routes, and with
 the config ``ail acl --router`` writes it authenticates every process (user/password,
 optionally TLS certificates) and enforces the run's access policy (``protocol.acl``).
-It prints ``READY router <endpoint>`` once listening, and closes on SIGTERM, SIGINT or
+It prints ``READY router <endpoint> <zenoh id>`` once listening, and closes on SIGTERM, SIGINT or
 SIGHUP (exit 128 + the signal). The same config serves ``eclipse/zenoh`` in
 ``docker-compose.yml``.
 """
@@ -17,9 +17,7 @@ import threading
 
 import zenoh
 
-from protocol.zconfig import DEFAULT_ROUTER, config_from_args
-
-READY = "READY"
+from protocol.zconfig import DEFAULT_ROUTER, READY, config_from_args
 
 
 def router_main(args: argparse.Namespace) -> int:

@@ -641,7 +641,7 @@ def test_error_reply_codes() -> None:
 
 
 def test_zenohs_own_error_payload_is_an_error_reply_too() -> None:
-    """A timed-out query comes back with Zenoh's own text, not an envelope (ZENOH.md)."""
+    """A timed-out query comes back with Zenoh's own text, not an envelope (docs/ZENOH.md)."""
     reply = codec.decode_error(b"Timeout")
     assert (reply.code, reply.message) == ("transport", "Timeout")
     assert codec.decode_error(b"\xff\xfe").code == "transport"

@@ -539,7 +539,7 @@ def test_the_documented_example_parses() -> None:
 
 
 # ---------------------------------------------------------------------------------------
-# Property test: τ against a plain reference implementation of DESIGN.md §2
+# Property test: τ against a plain reference implementation of docs/DESIGN.md §2
 # ---------------------------------------------------------------------------------------
 
 

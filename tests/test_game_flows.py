@@ -2,7 +2,7 @@
 
 Each test runs a short experiment (a TOML written here) through ``ail sim`` and reads
 the event log: what the trust and honesty strategies must produce follows from their
-definitions (DESIGN.md §2), not from this code's output.
+definitions (docs/DESIGN.md §2), not from this code's output.
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ from protocol.negotiation import (
 PRICE = 0.75
 CONTRACT = Contract("c1", "obs", "men", game=4, s=17, s_m=3, price=PRICE, cell=17)
 
-# Written from DESIGN.md §2 and the task, not read off TRANSITIONS.
+# Written from docs/DESIGN.md §2 and the task, not read off TRANSITIONS.
 HAND_LEGAL: Mapping[tuple[State, Event], State] = {
     (State.DRAFT, Event.OFFER): State.OFFERED,
     (State.OFFERED, Event.ACCEPT): State.ACCEPTED,

@@ -69,7 +69,7 @@ def session(path: Path) -> zenoh.Session:
 
 def put_arrives(router: zenoh.Session, client: zenoh.Session, key: str) -> bool:
     """``client`` puts on ``key`` until the router's subscriber has it (deadline WAIT_S):
-    the first put may precede the end of discovery (ZENOH.md)."""
+    the first put may precede the end of discovery (docs/ZENOH.md)."""
     got = threading.Event()
     with router.declare_subscriber(key, lambda _: got.set()):
         deadline = WAIT_S

@@ -19,13 +19,12 @@ import zenoh
 from ail.config import AgentConfig, ConditionConfig, ExperimentConfig, dump_experiment
 from ail.lifetime import Terminated, raise_on_signals
 from ail.results import Mode, check_out, describe_departures, reserve
-from protocol.zconfig import config_from_args, free_tcp_endpoint, open_session, pick_port
+from protocol.zconfig import READY, config_from_args, free_tcp_endpoint, open_session, pick_port
 from world_server.ports import RunStoppedError
 
 if TYPE_CHECKING:
     from world_server.node import WorldNode
 
-READY = "READY"  # the world's first stdout line: "READY <run> <endpoint>"
 EXIT_FAILED = 1  # no run: the agents did not all join in time, or Zenoh would not open
 EXIT_DEGRADED = 3  # every game played, but an agent was lost on the way
 EXIT_STOPPED = 4  # stopped early: an agent was lost and --on-agent-lost is stop
