@@ -78,7 +78,6 @@ class AgentNode:
         #: which arrives on another thread), for at most JOIN_QUERY_S
         self.seated = threading.Event()
         self.lock = threading.Lock()
-        self.rejoins = 0  # times the world came back after its token went (and we rejoined)
         self._world_lost_at: float | None = None  # when its token went, until it returns
         self._world_back = threading.Event()
         self._entities: list[Any] = []
@@ -160,7 +159,6 @@ class AgentNode:
             return
         if self._world_back.is_set():
             self._world_lost_at = None
-            self.rejoins += 1
             log.warning("agent %s: the world is back: joining again", self.name)
             self._join(JOIN_QUERY_S + SEAT_GRACE_S, rejoin=True)
         elif time.monotonic() - lost > WORLD_GRACE_S:

@@ -26,8 +26,8 @@ import msgspec
 from mdp.learner import LearnerSettings
 from mentor_agent.settings import MentorSettings
 from observer_agent.settings import ObserverSettings
-from protocol.errors import RemoteProtocolError, field_error, split_validation
-from protocol.keys import MAX_NAME_LENGTH, NAME_PATTERN
+from protocol.errors import InvalidValueError, RemoteProtocolError, field_error, split_validation
+from protocol.keys import check_name
 from protocol.messages import Kind
 
 __all__ = ["AgentConfig", "agent_config"]
@@ -58,11 +58,10 @@ class AgentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_on
     brain: str = "agent"
 
     def __post_init__(self) -> None:
-        if len(self.name) > MAX_NAME_LENGTH or not NAME_PATTERN.fullmatch(self.name):
-            raise field_error("name", f"expected 1 to {MAX_NAME_LENGTH} characters of "
-                              f"[A-Za-z0-9_.-], got {self.name!r}")  # fmt: skip
-        if set(self.name) == {"."}:
-            raise field_error("name", f"expected a name that is not only dots, got {self.name!r}")
+        try:  # a key chunk: the rule of every name on the wire (protocol.keys)
+            check_name("name", self.name)
+        except InvalidValueError as err:
+            raise field_error("name", f"expected {err.expected}, got {self.name!r}") from None
         from agent.brain import brain_class  # (agent.brain imports this module)
 
         try:  # an unknown or broken plugin fails here, before any game

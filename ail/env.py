@@ -134,15 +134,7 @@ class ParallelWorldEnv(ParallelEnv[str, int, int]):  # type: ignore[misc]  # unt
         request = self._request()
         return int(self._brains[agent].act(request))
 
-    def step(
-        self, actions: Mapping[str, int]
-    ) -> tuple[
-        dict[str, int],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: Mapping[str, int]) -> StepResult:
         request = self._request()
         others = tuple(a for a in request.active if a not in self.possible_agents)
         moves = dict(self.world.hub.step(StepRequest(

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from ail.config import AgentConfig, ConfigError, ExperimentConfig, parse_experiment
-from ail.results import STATE_COLUMNS, GameRow
+from ail.results import METRIC_COLUMNS, STATE_COLUMNS, GameRow
 from ail.results import read_games as read_game_rows
 from mdp.domain import ACTIONS, DELTAS, Domain, MapError, load_domain
 from mdp.model import FloatArray
@@ -162,7 +162,6 @@ class Results:
     domain: Domain | None = field(default=None, compare=False)
 
 
-_METRIC_COLUMNS = ("condition", "seed", "game", "agent", "metric", "value")
 _STATE_KEYS = STATE_COLUMNS
 
 
@@ -232,7 +231,7 @@ def read_games(path: Path) -> tuple[GameRow, ...]:
 
 
 def read_metrics(path: Path) -> tuple[MetricRow, ...]:
-    r = _Reader(path, _METRIC_COLUMNS)
+    r = _Reader(path, METRIC_COLUMNS)
     return tuple(
         MetricRow(
             r.text(row, "condition"),

@@ -14,7 +14,7 @@ planning on an augmented model instead.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Annotated, Literal
+from typing import Annotated, Final, Literal
 
 import msgspec
 import numpy as np
@@ -49,6 +49,9 @@ class LearnerSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     known_strength: _Positive = 1000.0
 
 
+_DEFAULT: Final = LearnerSettings()  # the defaults below are the settings', written once
+
+
 class ModelLearner:
     """Dirichlet counts → τ̂ → policy iteration, with ε-greedy action selection."""
 
@@ -59,13 +62,13 @@ class ModelLearner:
         R: FloatArray,
         terminal: BoolArray,
         gamma: float,
-        prior: float = 0.1,
+        prior: float = _DEFAULT.prior,
         known: Transitions | None = None,
         known_rows: BoolArray | None = None,
-        known_strength: float = 1000.0,
-        epsilon: float = 0.05,
+        known_strength: float = _DEFAULT.known_strength,
+        epsilon: float = _DEFAULT.epsilon,
         tie_rank: FloatArray | None = None,
-        prior_stay: float = 0.0,
+        prior_stay: float = _DEFAULT.prior_stay,
     ) -> None:
         if not 0.0 <= epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")

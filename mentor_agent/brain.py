@@ -48,7 +48,6 @@ class MentorRole:
         self.game = -1
         self.state = -1
         self.plan: _Plan | None = None
-        self.last_reach = math.nan
 
     def game_start(self, game: int, state: int) -> None:
         self.game, self.state, self.plan = game, state, None
@@ -134,7 +133,6 @@ class MentorRole:
             rng=rng,
             policy0=self.learner.policy,
         )
-        self.last_reach = decision.reach
         return decision
 
     def action(self, s: int) -> int | None:

@@ -8,11 +8,10 @@ import msgspec
 
 from mdp.registry import UnknownNameError
 from protocol.errors import InvalidValueError, field_error, param_error
+from protocol.negotiation import Scalar
 
 if TYPE_CHECKING:
     from mentor_agent.trust import TrustStrategy
-
-Scalar = str | int | float | bool
 
 
 class MentorSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):

@@ -43,6 +43,7 @@ from observer_agent.vod import (
     bayesian_vod,
     bayesian_vod_exact,
     policy_regret,
+    regret_price,
     relevance,
     select_mentor,
 )
@@ -117,7 +118,6 @@ class ObserverRole:
         self.unsold = dict.fromkeys(mentors, 0)
         self.metrics: dict[str, float] = {}
         self.game = -1
-        self.state = -1
         self._last_ceiling = 0.0
 
     # -- pricing (Alg. 1, Eqs. 3, 7, 14) -------------------------------------------
@@ -133,7 +133,7 @@ class ObserverRole:
         post = self.posteriors[mentor].posterior(s)
         d = self.settings.delta
         if self.settings.pricing == "regret":
-            return max(0.0, float(policy_regret(post, values[:, s], d)))
+            return float(regret_price(post, values[:, s], d))  # Eq. 3, clamped at 0
         return bayesian_vod(post, d, self.settings.vod_samples, rng)
 
     def p_sell(self, mentor: str) -> float:
@@ -158,7 +158,6 @@ class ObserverRole:
     ) -> tuple[Offer, ...]:
         self.game = game
         s = states[self.name]
-        self.state = s
         only = self.settings.ask_only
         present = [m for m in self.mentors if m in states and (not only or m in only)]
         if not present:

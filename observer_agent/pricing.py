@@ -16,7 +16,7 @@ rejected price (none yet: 0), hi the lowest accepted one (none yet: unknown).
 
 A second offer after a rejection therefore always moves strictly upward (lo rose to the
 rejected price and the next offer lies in (lo, top]), so several probes per game
-(``PricingConfig.probes_per_game``, driven by the caller) climb toward the ceiling.
+(``observer.probes``, driven by the brain) climb toward the ceiling.
 
 θ can drift: the observer learns, the mentor's plan and trust change. Evidence that
 contradicts the bracket — a rejection at or above the lowest accepted price, or an
@@ -31,26 +31,17 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Literal
 
 from observer_agent.vod import _count, _real
 
-__all__ = ["OfferBook", "OfferHistory", "PricingConfig", "PricingKind"]
-
-PricingKind = Literal["bayes", "regret"]
-_PRICING_KINDS: tuple[str, ...] = ("bayes", "regret")
+__all__ = ["OfferBook", "OfferHistory", "PricingConfig"]
 
 
 @dataclass(frozen=True, slots=True)
 class PricingConfig:
-    """How the observer prices and offers demonstrations."""
-
-    pricing: PricingKind = "bayes"
-    """Ceiling of an offer: "bayes" = Bayesian VOD (Eq. 7, Alg. 1), "regret" = policy
-    regret clamped at 0 (Eq. 3; Fig. 2(c))."""
-
-    n_samples: int = 1000
-    """N, the Monte Carlo samples of Alg. 1 per Bayesian VOD estimate."""
+    """How the observer's :class:`OfferBook` bisects toward a mentor's price (the ceiling
+    it is given, and how many offers a game makes, are the brain's: ``observer.pricing``,
+    ``observer.probes``)."""
 
     rel_tol: float = 0.02
     """Stop bisecting once hi − lo ≤ max(abs_tol, rel_tol · top)."""
@@ -63,15 +54,7 @@ class PricingConfig:
     min_offer: float = 1e-6
     """Smallest payment ever offered; below it the observer offers nothing (None)."""
 
-    probes_per_game: int = 1
-    """Offers the observer may make in one game (1 = one offer per game; more lets it
-    climb after a rejection within the same game)."""
-
     def __post_init__(self) -> None:
-        if self.pricing not in _PRICING_KINDS:
-            raise ValueError(f"pricing must be one of {_PRICING_KINDS}, got {self.pricing!r}")
-        _count("n_samples", self.n_samples, 1)
-        _count("probes_per_game", self.probes_per_game, 1)
         for name in ("rel_tol", "abs_tol", "min_offer"):
             x = _real(name, getattr(self, name))
             if x < 0.0 or (x == 0.0 and name != "rel_tol"):

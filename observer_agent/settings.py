@@ -19,15 +19,14 @@ from observer_agent.pricing import PricingConfig
 from observer_agent.vod import NormalGamma
 from protocol.errors import InvalidValueError, field_error, param_error
 from protocol.messages import MAX_OFFERS_PER_GAME
+from protocol.negotiation import Scalar
 
-Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e300)]
 MAX_SAMPLES = 1_000_000  # Monte Carlo samples: beyond, one VOD would take GiBs (Alg. 1)
 MAX_MODELS = 10_000  # sampled transition models of the regret: each one is an MDP solve
 if TYPE_CHECKING:
     from observer_agent.honesty import HonestyStrategy
 
-Scalar = str | int | float | bool
 TargetKind = Literal["start", "goal", "relevance"]
 PricingKind = Literal["bayes", "regret"]
 ScaleKind = Literal["fixed", "domain"]
@@ -149,9 +148,7 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
 
     @property
     def pricing_config(self) -> PricingConfig:
-        return PricingConfig(
-            pricing=self.pricing, n_samples=self.vod_samples, probes_per_game=self.probes
-        )
+        return PricingConfig()
 
     def pricing_config_for(self, R: npt.ArrayLike) -> PricingConfig:
         """:attr:`pricing_config` with its absolute tolerances (``abs_tol``, ``min_offer``,

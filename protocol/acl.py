@@ -68,7 +68,7 @@ __all__ = [
     "write_deployment",
 ]
 
-WORLD: Final = "world"
+WORLD: Final = keys.WORLD
 WATCHER: Final = "watcher"
 ROUTER: Final = "router"  # the router's config (and certificate) when it runs on its own
 RESERVED: Final = (WORLD, WATCHER, ROUTER)

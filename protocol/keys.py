@@ -33,6 +33,7 @@ __all__ = [
     "NAME_PATTERN",
     "PREFIX",
     "ROLES",
+    "WORLD",
     "KeyInfo",
     "act",
     "act_all",
@@ -66,7 +67,9 @@ NAME_PATTERN: Final = re.compile(r"[A-Za-z0-9_.-]+")
 """Run ids and agent names: one key chunk, never a wildcard or a Zenoh special character
 (``*``, ``$``, ``/``, ``#``, ``?``), never a chunk of only dots (``.``, ``..``)."""
 
-ROLES: Final = ("world", "observer", "mentor", "both", "bench")
+WORLD: Final = "world"
+"""The world's name: its token's role and name, its login, its ledger account (no agent's)."""
+ROLES: Final = (WORLD, "observer", "mentor", "both", "bench")
 """Roles that declare liveliness tokens (``both``: an agent with both parts; ``bench``:
 diagnostics)."""
 

@@ -21,7 +21,7 @@ state         event            next state   meaning
 DRAFT         OFFER            OFFERED      the observer sends price p for a visit of s (Alg. 1)
 OFFERED       ACCEPT           ACCEPTED     the mentor's two-phase plan reaches s (Alg. 2)
 OFFERED       REJECT           REJECTED     Alg. 2 says no, or the trust strategy declines
-                                            outright (``reason=DISTRUST``)
+                                            outright (``reason=distrust``)
 OFFERED       TIMEOUT          TIMED_OUT    no answer by the deadline: a rejection by timeout
                                             (e.g. a mentor that died mid-negotiation)
 ACCEPTED      ATTEST           ATTESTED     the world attests the mentor passed s: payment due
@@ -62,7 +62,6 @@ if TYPE_CHECKING:  # messages import State from here; a contract is only read he
 
 __all__ = [
     "ACCEPTED_STATES",
-    "DISTRUST",
     "PAY_TOL",
     "SETTLED_STATES",
     "TERMINAL_STATES",
@@ -71,6 +70,7 @@ __all__ = [
     "HistoryEntry",
     "IllegalTransitionError",
     "Negotiation",
+    "Scalar",
     "State",
     "Strategy",
     "make_strategy",
@@ -147,8 +147,8 @@ def _reachable(start: State) -> frozenset[State]:
 ACCEPTED_STATES: Final = _reachable(State.ACCEPTED)
 """States in which the mentor has accepted (ACCEPTED and everything after it)."""
 
-DISTRUST: Final = "distrust"
-"""The ``reason`` of a REJECT when the mentor's trust strategy declines outright."""
+Scalar = str | int | float | bool
+"""A strategy parameter's value (``trust_params``, ``honesty_params``: a TOML scalar)."""
 
 PAY_TOL: Final = 1e-9
 """Slack for float sums in the ledger: paying ``price − 1e-10`` is paying in full."""

@@ -176,14 +176,10 @@ def test_varying_ceiling_never_exceeded(theta: float, ceilings: list[float]) -> 
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [
-        ({"pricing": "vod"}, "pricing"),
-        ({"n_samples": 0}, "n_samples"),
-        ({"n_samples": True}, "n_samples"),
         ({"rel_tol": -0.1}, "rel_tol"),
         ({"abs_tol": 0.0}, "abs_tol"),
         ({"min_offer": 0.0}, "min_offer"),
         ({"min_offer": math.inf}, "min_offer"),
-        ({"probes_per_game": 0}, "probes_per_game"),
     ],
 )
 def test_config_validation(kwargs: dict[str, object], field: str) -> None:

@@ -346,6 +346,7 @@ def test_same_seed_same_game() -> None:
             run_id="run",
             gamma=GAMMA,
             ledger=Ledger(["observer", "mentor"]),
+            endowment=0.0,
         )
         for g in range(3):
             world.play(g)

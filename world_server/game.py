@@ -273,7 +273,7 @@ class World:
         gamma: float,
         max_steps: int | None = None,
         ledger: Ledger,
-        endowment: float = 0.0,
+        endowment: float,  # the experiment's (ExperimentConfig.endowment): no default here
         on_event: EventSink | None = None,
     ) -> None:
         if not 0.0 <= gamma <= 1.0:

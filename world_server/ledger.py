@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-WORLD = "world"
+from protocol.keys import WORLD  # the world's account is the world's reserved name
 
 BALANCE_TOL = 1e-12  # a payment may exceed the balance by this much (float rounding)
 

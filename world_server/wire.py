@@ -107,7 +107,6 @@ class Seating:
         self.secrets: dict[str, bytes] = {}
         self.batch: dict[str, str] = {}  # agent -> the agent whose batch key serves it
         self.roles: dict[str, str] = {}  # agent -> its holder's token role (its JoinRequest.kind)
-        self.refused = 0
 
     def join(self, key_agent: str, data: bytes) -> bytes:
         """The reply (a Joined) to a join query arriving on ``key_agent``'s join key;
