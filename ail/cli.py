@@ -39,7 +39,7 @@ EXIT_FAILED = 1
 DEADLINES = Deadlines()
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
@@ -80,7 +80,7 @@ def _add_packing_flag(p: argparse.ArgumentParser) -> None:
 
     p.add_argument(
         "--agents-per-process",
-        type=_positive_int,
+        type=positive_int,
         default=None,
         metavar="K",
         help="host up to K agents of the same process kind in one process (ail mentor|observer "
@@ -90,14 +90,14 @@ def _add_packing_flag(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _games(text: str) -> int:
-    n = _positive_int(text)
+def games_arg(text: str) -> int:
+    n = positive_int(text)
     if n > MAX_GAMES:
         raise argparse.ArgumentTypeError(f"expected at most {MAX_GAMES} games, got {n}")
     return n
 
 
-def _seeds(text: str) -> tuple[int, ...]:
+def seeds_arg(text: str) -> tuple[int, ...]:
     try:
         return parse_seeds(text)
     except ConfigError as err:
@@ -112,13 +112,13 @@ def _add_run_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--seeds",
-        type=_seeds,
+        type=seeds_arg,
         default=None,
         help="N (seeds 1..N), a,b,c or a-b; default: the experiment's seeds",
     )
     p.add_argument(
         "--games",
-        type=_games,
+        type=games_arg,
         default=None,
         help="games per condition and seed; default: the experiment's",
     )
@@ -161,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_flags(p)
     p.add_argument(
         "--jobs",
-        type=_positive_int,
+        type=positive_int,
         default=os.cpu_count() or 1,
         help="play the (condition, seed) runs in this many worker processes, with results "
         "byte-identical to --jobs 1 (default: the machine's cores, %(default)s)",
@@ -282,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
         )
         p.add_argument(
             "--count",
-            type=_positive_int,
+            type=positive_int,
             default=None,
             metavar="K",
             help="with one --name P: host the K agents P1 .. PK (experiments number their "
@@ -316,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
         )
     p = sub.add_parser("demo", help="a short fig2b run, then a summary table")
     p.add_argument("--out", type=out_folder, default=Path("results/demo"), help="results folder")
-    p.add_argument("--games", type=_positive_int, default=60, help="games per condition")
+    p.add_argument("--games", type=positive_int, default=60, help="games per condition")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="replace results there that an "
                    "earlier ail demo did not write (its own it replaces anyway)")  # fmt: skip

@@ -25,12 +25,10 @@ from pathlib import Path
 from typing import Any
 
 from ail.config import (
-    MAX_GAMES,
     ConditionConfig,
     ConfigError,
     ExperimentConfig,
     load_experiment,
-    parse_seeds,
 )
 from ail.results import out_folder
 from mdp.registry import REGISTRY
@@ -159,6 +157,9 @@ def heatmap(path: Path, results: Sequence[Match], trusts: Sequence[str],
 
 
 def add_parser(sub: Any) -> None:
+    """The ``ail tournament`` flags, checked by the very types ``ail sim`` uses."""
+    from ail.cli import games_arg, positive_int, seeds_arg  # (ail.cli calls this)
+
     p = sub.add_parser(
         "tournament",
         help="every trust strategy against every honesty strategy: a table and a heatmap",
@@ -171,9 +172,11 @@ def add_parser(sub: Any) -> None:
                    f"{', '.join(DEFAULT_AXELROD)} if axelrod is installed)")  # fmt: skip
     p.add_argument("--honesty", default=None, help="comma-separated honesty strategies "
                    "(default: every registered one)")  # fmt: skip
-    p.add_argument("--seeds", default="1", help="N, a,b,c or a-b (default 1)")
-    p.add_argument("--games", type=int, default=50, help="games per pair and seed (default 50)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    p.add_argument("--seeds", type=seeds_arg, default=(1,), help="N, a,b,c or a-b (default 1)")
+    p.add_argument("--games", type=games_arg, default=50,
+                   help="games per pair and seed (default 50)")  # fmt: skip
+    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                   help="worker processes")  # fmt: skip
     p.add_argument(
         "--out", type=out_folder, default=Path("results/tournament"), help="results folder"
     )
@@ -205,13 +208,8 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     from ail.results import check_own, mark_own
     from ail.session import in_process_hub, run_experiment
 
-    for flag, value, top in (("--games", args.games, MAX_GAMES), ("--jobs", args.jobs, 1024)):
-        if not 1 <= value <= top:
-            raise ConfigError(flag, f"expected an integer in [1, {top}], got {value}")
     trusts, honesties = _names(args.trust, "trust"), _names(args.honesty, "honesty")
-    base = load_experiment(args.experiment).with_overrides(
-        seeds=parse_seeds(args.seeds), games=args.games
-    )
+    base = load_experiment(args.experiment).with_overrides(seeds=args.seeds, games=args.games)
     cfg = tournament_experiment(base, args.condition, trusts, honesties)
     check_own(args.out, "ail-tournament", force=args.force)
     info = run_experiment(cfg, args.out, hub_factory=in_process_hub, show_progress=not args.quiet,

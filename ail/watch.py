@@ -1039,12 +1039,6 @@ class _NothingAnswers(Exception):  # noqa: N818 (a way out of the loop, not an e
     """No world token within ``--wait``: the message to print."""
 
 
-def _positive_int(text: str) -> int:
-    if not text.isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return int(text)
-
-
 def _number(low: float, high: float, what: str, *, zero: bool = False) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
@@ -1071,6 +1065,7 @@ def _run_arg(text: str) -> str:
 
 def add_watch_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``ail watch --run RUN --connect ENDPOINT [...]`` to the ``ail`` subcommands."""
+    from ail.cli import positive_int  # (ail.cli calls this)
     from protocol.zconfig import add_zenoh_args
 
     p: argparse.ArgumentParser = subparsers.add_parser(
@@ -1104,7 +1099,7 @@ def add_watch_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--every",
-        type=_positive_int,
+        type=positive_int,
         default=None,
         metavar="N",
         help="plain mode: also a line of every agent's cell and running sum every N steps",
