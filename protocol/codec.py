@@ -441,6 +441,8 @@ def decode(
         env = _ENVELOPE.decode(data)
     except msgspec.MsgspecError as err:
         raise _remote(err, "", "malformed envelope") from None
+    except RecursionError:  # msgspec recurses per level: a peer's bytes never crash us
+        raise RemoteProtocolError("malformed envelope: nested too deeply") from None
     if env.v != PROTOCOL_VERSION:
         raise RemoteProtocolError("unsupported protocol version", field="v",
                                   expected=str(PROTOCOL_VERSION), got=env.v)  # fmt: skip
@@ -457,6 +459,8 @@ def decode(
         raise bad from None
     except (ProtocolError, InvalidValueError) as err:  # a hook's own complaint
         raise RemoteProtocolError(f"bad message: {err}"[:MAX_ERROR_TEXT], field="b") from None
+    except RecursionError:
+        raise RemoteProtocolError("bad message: nested too deeply", field="b") from None
     if len(types) > 1 and len(data) > (limit := limit_of(type(msg))):  # one type: its cap
         raise RemoteProtocolError(f"{type(msg).__name__} too large",
                                   expected=f"at most {limit} bytes", got=len(data))  # fmt: skip

@@ -744,3 +744,24 @@ def test_protocol_md_examples_hold() -> None:
 def test_contract_of_an_offer_keeps_its_terms() -> None:
     o = Offer("c", 4, "o", "m", 17, 17, 3, 0.75, 2)
     assert Contract.of(o) == Contract("c", "o", "m", 4, 17, 3, 0.75, 17)
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"\x83\xa1v\x02\xa1b" + b"\x91" * 60_000 + b"\xc0" + b"\xa4auth\xc4\x20" + b"\0" * 32,
+        b"\x82\xa1v\x02\xa1b" + b"\x81\xa1k" * 20_000 + b"\xc0",
+        b"\x91" * 100_000 + b"\xc0",
+    ],
+    ids=["array_in_b", "map_in_b", "array"],
+)
+def test_bytes_nested_too_deeply_are_a_remote_error_not_a_crash(data: bytes) -> None:
+    """msgspec recurses once per level: a few kB nested thousands deep raised
+    RecursionError through decode, which ended the world (an agent's own login could send
+    it as a reply). They are a peer's malformed bytes like any other."""
+    from protocol.messages import JoinRequest, Replies
+
+    for expected in (Action, Replies, JoinRequest):
+        with pytest.raises(RemoteProtocolError):  # too deep, or too large for the type
+            codec.decode(data, expected, secret=b"k" * 32 if expected is not JoinRequest else None)
+    assert codec.decode_error(data).code == "transport"
