@@ -184,7 +184,7 @@ class DepartureRow(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     agent: str
     run_id: str
     game: int
-    what: Literal["lost", "rejoined"]
+    what: Literal["lost", "rejoined", "silent"]
 
 
 def _lines(path: Path) -> list[str]:
@@ -715,9 +715,9 @@ class ResultsWriter:
     @property
     def run_status(self) -> str:
         """``running``; ``complete``; ``degraded`` (complete, but an agent was lost on the
-        way: see ``departures``); ``stopped`` (ended early by the lost-agent policy);
-        ``interrupted`` (a crash or a signal: ``--resume`` finishes it)."""
-        lost = any(d.what == "lost" for d in self.departures)
+        way or fell silent: see ``departures``); ``stopped`` (ended early by the lost-agent
+        policy); ``interrupted`` (a crash or a signal: ``--resume`` finishes it)."""
+        lost = any(d.what in ("lost", "silent") for d in self.departures)
         return "degraded" if self.status == "complete" and lost else self.status
 
     def write_summary(self) -> dict[str, Any]:

@@ -93,7 +93,8 @@ def test_a_mentor_holding_every_query_costs_a_game_its_budget(
     observer = procs.agent("observer", world.run, "observer", world.endpoint)
     t0 = time.monotonic()
     rogue = rogue_mentor(procs, world, "hold")
-    assert (world.wait(), observer.wait(), rogue.wait()) == (0, 0, 0), world.stderr()
+    assert (world.wait(), observer.wait(), rogue.wait()) == (3, 0, 0), world.stderr()
+    assert "mentor silent in paid seed 1 at game 0" in world.stderr()  # not plain success
     took = time.monotonic() - t0
     by_kind = summary(out)["wire"]["by_kind"]
     # each held query ends in Zenoh's own Timeout reply: game start, end and settlement
@@ -149,7 +150,8 @@ def test_a_mentor_that_never_acts_costs_one_step_deadline_per_game(
     world = procs.world(exp, out, "--games", str(games), "--step-timeout", str(step))
     observer = procs.agent("observer", world.run, "observer", world.endpoint)
     rogue = rogue_mentor(procs, world, "mute")
-    assert (world.wait(), observer.wait(), rogue.wait()) == (0, 0, 0), world.stderr()
+    assert (world.wait(), observer.wait(), rogue.wait()) == (3, 0, 0), world.stderr()
+    assert [(d["agent"], d["what"]) for d in summary(out)["departures"]] == [("mentor", "silent")]
     took = time.monotonic() - t0
     info = summary(out)
     assert info["wire"]["by_kind"]["slow_agent"] == games  # once per game, at its first step
@@ -443,7 +445,8 @@ def test_an_agent_that_answers_each_step_just_in_time_costs_a_game_its_budget(
                         "--game-timeout", str(budget))  # fmt: skip
     mentor = procs.agent("mentor", world.run, "mentor", world.endpoint)
     rogue = rogue_mentor(procs, world, "dawdle", kind="observer")
-    assert (world.wait(), mentor.wait(), rogue.wait()) == (0, 0, 0), world.stderr()
+    assert (world.wait(), mentor.wait(), rogue.wait()) == (3, 0, 0), world.stderr()
+    assert [(d["agent"], d["what"]) for d in summary(out)["departures"]] == [("observer", "silent")]
     took = time.monotonic() - t0
     assert summary(out)["wire"]["by_kind"]["slow_agent"] == games
     observer = [r for r in read_csv(out / "games.csv") if r["agent"] == "observer"]

@@ -50,8 +50,13 @@ def play(
            "--connect", world.endpoint, "--victim", victim]  # fmt: skip
     bad = procs.start(f"rogue-{mode}", cmd)
     codes = (world.wait(), other.wait(), bad.wait())
-    assert codes == (0, 0, 0), f"exit codes {codes}; world stderr:\n{world.stderr()}"
     summary = json.loads((out / "summary.json").read_text())
+    # a rogue whose answers the world refused outright has left its requests unanswered:
+    # the run says so (degraded, exit 3: the rogue silent), and blames nobody else
+    said = {(d["agent"], d["what"]) for d in summary["departures"]}
+    assert said <= {(rogue, "silent")}, summary["departures"]
+    want = (3 if said else 0, 0, 0)
+    assert codes == want, f"exit codes {codes}; world stderr:\n{world.stderr()}"
     return read_events(out), summary, read_csv(out / "games.csv")
 
 

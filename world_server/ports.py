@@ -37,7 +37,10 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, slots=True)
 class Departure:
-    """An agent's process lost during a run (its liveliness token went), or seated again.
+    """An agent's process lost during a run (its liveliness token went), seated again, or
+    ``silent``: in the run (its token held) but leaving a request or a step of the game
+    without a valid answer (said once per run: a process that died while another held its
+    token, or one that stopped answering, loses the run's data as surely as a lost one).
 
     ``game`` is the game being played (or, for a return, the first game it plays again);
     -1: before the run's first game.
@@ -46,7 +49,7 @@ class Departure:
     agent: str
     run_id: str
     game: int
-    what: Literal["lost", "rejoined"]
+    what: Literal["lost", "rejoined", "silent"]
 
 
 class RunStoppedError(RuntimeError):

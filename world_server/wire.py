@@ -230,6 +230,7 @@ class WireHub:
         self.run_id, self.game = "", -1
         self._welcomes: dict[str, Welcome] = {}  # this (condition, seed)'s, for returns
         self._unwelcomed: set[str] = set()  # not (yet) welcomed to this run: not waited for
+        self._quiet: dict[str, int] = {}  # agent -> first game of this run it left unanswered
         self._seat_lock = threading.Lock()  # departures come on a transport's thread
 
     # -- agents that come and go -----------------------------------------------------
@@ -243,7 +244,7 @@ class WireHub:
 
     @property
     def degraded(self) -> bool:
-        """An agent was lost during the run (whether or not it came back)."""
+        """An agent was lost during the run (whether or not it came back) or fell silent."""
         return bool(self.departures)
 
     def _absentees(self) -> set[str]:
@@ -292,7 +293,31 @@ class WireHub:
         not yet welcomed back is asked nothing (PROTOCOL §8.10), and its answer is none."""
         away = self._absentees()
         asked = {a: m for a, m in msgs.items() if a not in away}
-        return self._ask_for(asked, expected, signed=signed)
+        got = self._ask_for(asked, expected, signed=signed)
+        self._silent([a for a, m in got.items() if m is None])
+        return got
+
+    def _silent(self, agents: Sequence[str]) -> None:
+        """Agents in the run that left a request of this game (or a step) without a valid
+        answer: noted with the game, said by :meth:`_say_silent`."""
+        if not agents:
+            return
+        away = self._absentees()
+        with self._seat_lock:
+            for agent in set(agents) - away:
+                self._quiet.setdefault(agent, self.game)
+
+    def _say_silent(self) -> None:
+        """Before the next game and at the run's end: a ``silent`` departure for each agent
+        noted, unless it was lost in this run meanwhile (a process killed mid-game misses a
+        step before its token is seen gone: that is its loss, said once)."""
+        with self._seat_lock:
+            lost = {d.agent for d in self.departures if d.run_id == self.run_id
+                    and d.what in ("lost", "silent")}  # fmt: skip
+            for agent, game in sorted(self._quiet.items(), key=lambda kv: (kv[1], kv[0])):
+                if agent not in lost:
+                    self.departures.append(Departure(agent, self.run_id, game, "silent"))
+            self._quiet.clear()
 
     def _ask_all(self, msg: Message, expected: type[M], *, signed: bool) -> dict[str, M | None]:
         """The same request to every agent in the run; their answers."""
@@ -381,8 +406,9 @@ class WireHub:
                     self.departures.append(Departure(agent, run.run_id, 0, "rejoined"))
 
     def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
-        if self.stop_on_loss and self.degraded:
-            lost = self.departures[0]
+        self._say_silent()
+        lost = next((d for d in self.departures if d.what == "lost"), None)
+        if self.stop_on_loss and lost is not None:  # a silent agent is no loss to stop at
             raise RunStoppedError(
                 f"agent {lost.agent!r} was lost in {lost.run_id} at game {lost.game}, and "
                 "the policy is to stop (--on-agent-lost stop)"
@@ -402,8 +428,9 @@ class WireHub:
 
     def step(self, msg: StepRequest) -> dict[str, int]:
         actions = self._step(codec.encode(msg), msg)
-        missing = len(set(msg.active) - set(actions))
-        self.stats.missing_actions += missing
+        missing = set(msg.active) - set(actions)
+        self.stats.missing_actions += len(missing)
+        self._silent(sorted(missing))
         return actions
 
     def game_end(self, msg: GameEnd) -> dict[str, GameEndReply]:
@@ -420,6 +447,7 @@ class WireHub:
     def close(self) -> None:
         """The agents stay seated for the next (condition, seed); a loss from now on is
         the next run's."""
+        self._say_silent()
         with self._seat_lock:
             self.run_id, self.game = "", -1
 
