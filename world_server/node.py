@@ -4,7 +4,8 @@
 queries to ``agent/<name>/control`` (one per agent, concurrently: a query names exactly
 the agent it is for, so that access control can pass it to that agent alone), every
 step's StepRequest published on ``world/states`` (reliable, blocking congestion
-control: a state is never dropped), actions collected from
+control: an agent that keeps up gets every one; a monitor that cannot keep up may miss
+some, the world never waits for it), actions collected from
 ``agent/*/act`` by a subscriber until every active agent has answered or the step's
 deadline passes. An agent host's agents (those whose joins named one batch key, §8.11)
 get one query for all of them on that key instead of one each: the same bytes, the same
