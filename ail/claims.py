@@ -65,6 +65,41 @@ def claims_of(res: Results) -> list[Claim]:
     return claims(res)
 
 
+def from_paper(experiment: str) -> bool:
+    """Whether ``experiment``'s claims are the paper's: its ``claims.py`` says otherwise with
+    ``FROM_PAPER = False`` (``market``: issue 10's claims on a market the paper only
+    proposes), so that a tally of "the paper's claims" counts the paper's alone."""
+    try:
+        module = importlib.import_module(f"ail.experiments.{experiment}.claims")
+    except ModuleNotFoundError:
+        return False
+    return bool(getattr(module, "FROM_PAPER", True))
+
+
+def claim_p(numbers: dict[str, Number]) -> float | None:
+    """The p-value a claim's verdict rests on: its ``p``; for a claim of several tested
+    conjuncts (``p_...``, all of which must hold: an intersection-union test) the largest;
+    None for a claim decided without a test (a share, a count, a ratio's interval)."""
+    if "p" in numbers:
+        return float(numbers["p"])
+    parts = [float(v) for k, v in numbers.items() if k.startswith("p_")]
+    return max(parts) if parts else None
+
+
+def holm(ps: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values, in the order given: the k-th smallest of m is
+    multiplied by m - k + 1 and the sequence made non-decreasing (capped at 1), so that
+    rejecting where an adjusted p < α keeps the family-wise error at α. A NaN stays NaN
+    and is not counted in m."""
+    finite = sorted((p, i) for i, p in enumerate(ps) if math.isfinite(p))
+    out = [math.nan] * len(ps)
+    m, running = len(finite), 0.0
+    for k, (p, i) in enumerate(finite):
+        running = max(running, min(1.0, (m - k) * p))
+        out[i] = running
+    return out
+
+
 def report(claims: Sequence[Claim]) -> str:
     return "\n".join(c.line() for c in claims)
 

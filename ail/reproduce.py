@@ -25,7 +25,16 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from ail.claims import GENERATED_RULE, Claim, check, generated_verdict
+from ail.claims import (
+    ALPHA,
+    GENERATED_RULE,
+    Claim,
+    check,
+    claim_p,
+    from_paper,
+    generated_verdict,
+    holm,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "docs" / "results" / "claims.json"
@@ -121,24 +130,74 @@ def render_results(record: dict[str, Any]) -> str:
     held = sum(c["holds"] for r in runs for c in r["claims"])
     total = sum(len(r["claims"]) for r in record["runs"])
     head = [r for r in record["runs"] if not r["ablation"]]
-    held_h = sum(c["holds"] for r in head for c in r["claims"])
-    total_h = sum(len(r["claims"]) for r in head)
+
+    def tally(rs: list[dict[str, Any]]) -> str:
+        return f"{sum(c['holds'] for r in rs for c in r['claims'])} of " + str(
+            sum(len(r["claims"]) for r in rs)
+        )
+
+    paper = [r for r in head if from_paper(r["experiment"])]
+    ours = [r for r in head if not from_paper(r["experiment"])]
     lines += [
         "",
-        f"Under the paper's method **{held_h} of {total_h}** claims hold; over every run, "
-        f"ablations included, {held} of {total}. Runs: "
+        f"Under the paper's method **{tally(paper)}** of the paper's claims hold ("
+        + ", ".join(sorted({r["experiment"] for r in paper}))
+        + (
+            f"), and {tally(ours)} of this project's own ("
+            + ", ".join(sorted({r["experiment"] for r in ours}))
+            + ": claims the paper does not make, on an experiment it only proposes)"
+            if ours
+            else ")"
+        )
+        + f"; over every run, ablations included, {held} of {total}. Runs: "
         + ", ".join(
             f"{r['label']} ({r['seeds']} seeds × {r['games']} games)" for r in record["runs"]
         )
         + f". Recorded on {record['machine']}, "
         + ", ".join(sorted({r["date"] for r in record["runs"]}))
         + ".",
+        "",
+        *render_holm(record),
     ]
     return "\n".join(lines)
 
 
-def render_readme(record: dict[str, Any]) -> str:
-    """The README's table: the paper's method only, one row per claim."""
+def holm_of(run: dict[str, Any]) -> list[tuple[Claim, float, float]]:
+    """The claims of one run that rest on a test, each with its p and its Holm-adjusted p
+    over that run's tested claims (one family per run)."""
+    tested = [(c, p) for c in claims_of(run) if (p := claim_p(c.numbers)) is not None]
+    return [(c, p, adj) for (c, p), adj in zip(tested, holm([p for _, p in tested]), strict=True)]
+
+
+def render_holm(record: dict[str, Any]) -> list[str]:
+    """What Holm's correction within each run would change: the claims that hold at
+    p < α alone but not once the run's other tests are counted."""
+    lost = [
+        (run["label"], c, p, adj)
+        for run in record["runs"]
+        for c, p, adj in holm_of(run)
+        if c.holds and not adj < ALPHA
+    ]
+    head = (
+        f"Each claim is tested on its own at p < {ALPHA}. Corrected for the other tests of "
+        "its run (Holm's step-down method, one family per run: the claims that rest on a "
+        "p-value, a claim of several tested conjuncts by its largest)"
+    )
+    if not lost:
+        return [head + ", every claim that holds still holds."]
+    return [
+        head + f", {len(lost)} that hold would not:",
+        "",
+        *(
+            f"- `{label}`: {_cell(c.text)} (p = {p:.2g}, Holm-adjusted {adj:.2g})"
+            for label, c, p, adj in lost
+        ),
+    ]
+
+
+def render_readme(record: dict[str, Any], gen: dict[str, Any] | None = None) -> str:
+    """The README's table: the paper's method only, one row per claim, and the generated
+    domains' claim (``gen``, scripts/generated_sweep.py) last."""
     lines = ["| figure | claim | measured (the paper's method) | holds |", "|---|---|---|---|"]
     for run in record["runs"]:
         if run["ablation"]:
@@ -148,7 +207,37 @@ def render_readme(record: dict[str, Any]) -> str:
                 f"| {c.figure} | {_cell(c.text)} | {_cell(c.measured)} | "
                 f"{'yes' if c.holds else '**no**'} |"
             )
+    if gen is not None:
+        holds, p = generated_verdict(gen["wins"], gen["domains"])
+        better, worse = domain_split(gen)
+        lines.append(
+            f"| generated | {_cell(gen['claim'])} (fig2b's conditions on {gen['domains']} "
+            f"domains nobody tuned) | paid ahead on **{gen['wins']} of {gen['domains']}** "
+            f"(sign test p = {p:.2g}); per domain ({gen['seeds']} seeds, two-sided Welch p < "
+            f"{ALPHA}): paid significantly better on {better}, worse on {worse} | "
+            f"{'yes' if holds else '**no**'} |"
+        )
     return "\n".join(lines)
+
+
+def domain_split(gen: dict[str, Any]) -> tuple[int, int]:
+    """On how many generated domains paid is significantly better, and worse, than the
+    control (two-sided Welch's t-test at α from each arm's recorded mean and 95 % CI
+    half-width over ``seeds``: the standard deviation is the half-width · √n / t)."""
+    from scipy import stats
+
+    n = int(gen["seeds"])
+    t = float(stats.t.ppf(0.975, n - 1))
+    better = worse = 0
+    for r in gen["results"]:
+        (mp, hp), (mc, hc) = r["paid"], r["control"]
+        res = stats.ttest_ind_from_stats(
+            mp, hp * n**0.5 / t, n, mc, hc * n**0.5 / t, n, equal_var=False
+        )
+        if res.pvalue < ALPHA:
+            better += mp > mc
+            worse += mp < mc
+    return better, worse
 
 
 def render_generated(gen: dict[str, Any] | None) -> str:
@@ -197,7 +286,7 @@ def write_tables(record: dict[str, Any]) -> None:
     for path, name, table in (
         (RESULTS_MD, "results", render_results(record)),
         (RESULTS_MD, "generated", render_generated(load_generated())),
-        (README, "readme", render_readme(record)),
+        (README, "readme", render_readme(record, load_generated())),
     ):
         path.write_text(splice(path.read_text(encoding="utf-8"), name, table), encoding="utf-8")
 

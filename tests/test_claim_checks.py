@@ -98,12 +98,17 @@ def _terminals(d: Domain) -> dict[str, int]:
     return out
 
 
-@pytest.mark.parametrize("truth", ["true", "paid_no_better", "ends_swapped"])
+# truth -> (the paid observer's end, the control's end)
+ENDS = {"ends_swapped": ("low", "high"), "paid_ends_low": ("low", "low"),
+        "control_ends_high": ("high", "high")}  # fmt: skip
+
+
+@pytest.mark.parametrize("truth", ["true", "paid_no_better", *ENDS])
 def test_fig2b_checks(truth: str) -> None:
     d = load_domain("maze12")
     t = _terminals(d)
     paid_gain = 0.0 if truth == "paid_no_better" else 0.3
-    paid_end, ctrl_end = (t["low"], t["high"]) if truth == "ends_swapped" else (t["high"], t["low"])
+    paid_end, ctrl_end = (t[k] for k in ENDS.get(truth, ("high", "low")))
     games = series("side_payments", "observer", lambda s, g: -0.02 + paid_gain + noise(s, g), 100,
                    end_state=lambda s, g: paid_end)  # fmt: skip
     games += series("control", "observer", lambda s, g: -0.02 + noise(s + 50, g), 100,
@@ -111,25 +116,38 @@ def test_fig2b_checks(truth: str) -> None:
     cs = claims_of(results("fig2b", games, domain=d))
     beats, ends = by_text(cs, "with side payments"), by_text(cs, "in the last 50 games")
     assert beats.holds == (truth != "paid_no_better"), beats.line()
-    assert ends.holds == (truth != "ends_swapped"), ends.line()
+    assert ends.holds == (truth not in ENDS), ends.line()
 
 
 # -- fig2c ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("truth", ["true", "low_delta_buys", "high_delta_pays_off"])
+# truth -> per condition (price paid per game, reward it buys per game); the middle δ of
+# four is 0.9 (the check takes conds[len // 2])
+FIG2C = {
+    "true": {"delta_0.9": (0.1, 0.0), "delta_0.99": (2.0, 0.0)},
+    "low_delta_buys": {"delta_0.1": (0.1, 0.0), "delta_0.9": (0.1, 0.0),
+                       "delta_0.99": (2.0, 0.0)},
+    "high_delta_pays_off": {"delta_0.9": (0.1, 0.0)},  # 0.99 buys nothing: both conjuncts fail
+    # it gains more than it pays (above buying nothing) though below the middle δ's net
+    "high_delta_gains_more": {"delta_0.9": (0.1, 1.0), "delta_0.99": (2.0, 2.5)},
+    # it pays more than it gains, but the middle δ pays more still: not below the middle's
+    "middle_pays_more": {"delta_0.9": (3.0, 0.0), "delta_0.99": (2.0, 0.0)},
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("truth", list(FIG2C))
 def test_fig2c_checks(truth: str) -> None:
     games: list[GameRow] = []
-    for cond, price in (("delta_0.1", 0.0), ("delta_0.5", 0.0), ("delta_0.9", 0.1),
-                        ("delta_0.99", 2.0)):  # fmt: skip
-        # "pays off": the highest δ buys as the others do, no overpaying, no lower net
-        pay = 0.0 if truth == "high_delta_pays_off" and cond == "delta_0.99" else price
-        bought = 1 if pay > 0 or (truth == "low_delta_buys" and cond == "delta_0.1") else 0
-        games += series(cond, "observer", lambda s, g, p=pay: -0.05 - p + noise(s, g), 50,
+    for cond in ("delta_0.1", "delta_0.5", "delta_0.9", "delta_0.99"):
+        pay, gain = FIG2C[truth].get(cond, (0.0, 0.0))
+        bought = 1 if pay > 0 else 0
+        games += series(cond, "observer",
+                        lambda s, g, p=pay, r=gain: -0.05 - p + r + noise(s, g), 50,
                         accepted=lambda s, g, b=bought: b, paid=lambda s, g, p=pay: p)  # fmt: skip
     cs = claims_of(results("fig2c", games))
     assert by_text(cs, "at the lowest").holds == (truth != "low_delta_buys")
-    assert by_text(cs, "at the highest").holds == (truth != "high_delta_pays_off")
+    assert by_text(cs, "at the highest").holds == (truth in ("true", "low_delta_buys"))
 
 
 # -- fig2d ---------------------------------------------------------------------------
@@ -146,7 +164,9 @@ def _fig2d_metrics(vod: Callable[[int], float], regret: Callable[[int], float]) 
     return out
 
 
-@pytest.mark.parametrize("truth", ["true", "vod_slow", "regret_only_falls", "regret_starts_high"])
+@pytest.mark.parametrize(
+    "truth", ["true", "vod_slow", "regret_only_falls", "regret_starts_high", "regret_flat"]
+)
 def test_fig2d_checks(truth: str) -> None:
     def vod(n: int) -> float:
         return 10 / (1 + 0.02 * n) if truth == "vod_slow" else 10 / (1 + n) ** 2
@@ -154,22 +174,29 @@ def test_fig2d_checks(truth: str) -> None:
     def regret(n: int) -> float:
         if truth == "regret_only_falls":
             return 10 * np.exp(-n / 5)
+        if truth == "regret_flat":  # no trend at all: the wobble's own peak must not pass
+            return 5.0
         base = 8.0 if truth == "regret_starts_high" else 0.0
         return base + 10 * n / 4 if n <= 4 else base + 10 * np.exp(-(n - 4) / 6)
 
     games = series("demonstrations", "observer", lambda s, g: 0.0, 30)
     cs = claims_of(results("fig2d", games, metrics=_fig2d_metrics(vod, regret)))
     assert by_text(cs, "Bayesian VOD after 20").holds == (truth != "vod_slow")
-    assert by_text(cs, "policy regret rises").holds == (truth != "regret_only_falls")
+    assert by_text(cs, "policy regret rises").holds == (
+        truth not in ("regret_only_falls", "regret_flat")
+    )
     assert by_text(cs, "policy regret starts near 0").holds == (
-        truth not in ("regret_starts_high", "regret_only_falls")
+        truth not in ("regret_starts_high", "regret_only_falls", "regret_flat")
     )
 
 
 # -- fig3 ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("truth", ["true", "no_frontier_effect", "relevance_flat", "regret_falls"])
+@pytest.mark.parametrize(
+    "truth", ["true", "no_frontier_effect", "relevance_flat", "relevance_flat_on_support",
+              "regret_falls"]
+)  # fmt: skip
 def test_fig3_checks(truth: str) -> None:
     d = load_domain("maze16")
     start_state = int(d.starts("observer")[0][0])
@@ -193,13 +220,18 @@ def test_fig3_checks(truth: str) -> None:
                 relevance = (
                     (100.0 if on_path and dist < 3 else 0.1) if truth != "relevance_flat" else 1.0
                 )
+                if truth == "relevance_flat_on_support":  # 1 on the path and the row above,
+                    relevance = 1.0 if on_path or rare else 0.0  # 0 elsewhere: top 5 % > 15 %
                 states.append(StateRow("demonstrations", s, 19, "observer", r, c, 0,
                                        {"demos": demos, "vod": vod, "regret": regret,
                                         "relevance": relevance}))  # fmt: skip
     games = series("demonstrations", "observer", lambda s, g: 0.0, 20)
     cs = claims_of(results("fig3", games, states=states, domain=d))
     assert by_text(cs, "after 20 demonstrations").holds == (truth != "no_frontier_effect")
-    assert by_text(cs, "relevance is concentrated").holds == (truth != "relevance_flat")
+    concentrated = by_text(cs, "relevance is concentrated")
+    assert concentrated.holds == (truth not in ("relevance_flat", "relevance_flat_on_support"))
+    if truth == "relevance_flat_on_support":  # what the old rule (share > 15 %) let pass
+        assert concentrated.numbers["top5pct_share"] > 0.15
     assert by_text(cs, "policy regret rises along").holds == (truth != "regret_falls")
 
 
@@ -223,9 +255,16 @@ def test_fig4_checks(ratio: float) -> None:
 PD = {"T": 0.25, "R": 0.2, "S": -0.05}
 
 
-@pytest.mark.parametrize("truth", ["true", "S_is_zero", "honest_behind"])
+# each payoff matrix breaks exactly one of the four inequalities (P = 0 throughout):
+# T = R, R = P, S = P, and 2R < T + S with T > R > P > S kept
+BROKEN = {"T_equals_R": dict(PD, T=0.2), "R_is_zero": dict(PD, R=0.0),
+          "S_is_zero": dict(PD, S=0.0),
+          "2R_below_T_plus_S": {"T": 0.35, "R": 0.1, "S": -0.1}}  # fmt: skip
+
+
+@pytest.mark.parametrize("truth", ["true", *BROKEN, "honest_behind"])
 def test_flags_checks(truth: str) -> None:
-    pay = dict(PD, S=0.0) if truth == "S_is_zero" else PD
+    pay = BROKEN.get(truth, PD)
     base = -0.3
     net = {  # (condition) -> (black's, white's) mean net per game
         "both_watch": (base, base),
@@ -240,7 +279,7 @@ def test_flags_checks(truth: str) -> None:
         games += series(cond, "black", lambda s, g, m=b: m + noise(s, g), 60, kind=Kind.BOTH)
         games += series(cond, "white", lambda s, g, m=w: m + noise(s + 9, g), 60, kind=Kind.BOTH)
     cs = claims_of(results("flags", games))
-    assert by_text(cs, "the one-shot payoffs").holds == (truth != "S_is_zero")
+    assert by_text(cs, "the one-shot payoffs").holds == (truth not in BROKEN)
     assert by_text(cs, "iterated").holds == (truth != "honest_behind")
 
 

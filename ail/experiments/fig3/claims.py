@@ -83,6 +83,10 @@ def claims(res: Results) -> list[Claim]:
     p_gap = one_sample_greater([g for g in gap if math.isfinite(g)])
     share = interval([x["top5pct_share"] for x in per])
     even, support = interval([x["even_share"] for x in per]), interval([x["support"] for x in per])
+    # concentrated beyond the states where relevance is 0: relevance spread evenly over
+    # its support would give the top 5 % a large share too (a flat map on 20 of 95 states)
+    excess = [x["top5pct_share"] - x["even_share"] for x in per]
+    p_excess = one_sample_greater(excess)
     rho = interval([x["regret_rho"] for x in per])
     p_rho = one_sample_greater([x["regret_rho"] for x in per if math.isfinite(x["regret_rho"])])
     vp, vr = interval([x["vod_path"] for x in per]), interval([x["vod_rare"] for x in per])
@@ -97,12 +101,16 @@ def claims(res: Results) -> list[Claim]:
               f"{p_gap:.2g}, {len(per)} seeds)",
               rule="per-seed gap > 0, one-sided t-test p < 0.05 over seeds (ours)"),
         Claim("fig3", "relevance is concentrated: the top 5 % of states hold far more than 5 % "
-              "of it", share.mean > 0.15,
-              {"top5pct_share": share.mean, "even_share": even.mean, "support": support.mean},
+              "of it", share.mean > 0.15 and significant(p_excess),
+              {"top5pct_share": share.mean, "even_share": even.mean, "support": support.mean,
+               "p": p_excess},
               measured=f"the top 5 % of states hold **{share.text('.1%')}** of the relevance; "
               f"it is not 0 on {support.mean:.0f} of {per[0]['states']:.0f} states, and spread "
-              f"evenly over those the top 5 % would hold {even.mean:.1%}",
-              rule="mean share > 15 %, 3x the uniform 5 % (ours)"),
+              f"evenly over those the top 5 % would hold {even.mean:.1%} (per-seed excess "
+              f"over that p = {p_excess:.2g})",
+              rule="mean share > 15 %, 3x the uniform 5 %, and above the share of relevance "
+              "spread evenly over the states where it is not 0: per-seed excess > 0, "
+              "one-sided t-test p < 0.05 over seeds (ours)"),
         Claim("fig3", "policy regret rises along the mentor's path, away from the observer's "
               "start", significant(p_rho) and rho.mean > 0,
               {"regret_rho": rho.mean, "p": p_rho},

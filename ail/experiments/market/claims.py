@@ -18,6 +18,7 @@ from ail.claims import WELCH, Claim, interval, one_sample_greater, significant, 
 from ail.plot import Results, settings_of
 
 ALL, BEST, NONE = "ask_all", "ask_best", "pay_none"
+FROM_PAPER = False  # issue 10's claims: the paper proposes a market only as future work
 
 
 def _of_kind(res: Results, kind: str) -> list[str]:
