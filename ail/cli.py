@@ -25,7 +25,7 @@ from ail.config import (
     load_experiment,
     parse_seeds,
 )
-from ail.entry import EXIT_INTERRUPTED
+from ail.entry import EXIT_INTERRUPTED, EXIT_USAGE
 from ail.lifetime import Terminated, WorkerLostError, raising_on_signals
 from ail.results import Mode, check_own, mark_own, out_folder
 from mdp.domain import MapError
@@ -34,7 +34,6 @@ from protocol.errors import InvalidValueError
 from protocol.zconfig import endpoint_arg
 from world_server.wire import Deadlines
 
-EXIT_USAGE = 2
 EXIT_FAILED = 1
 DEADLINES = Deadlines()
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a Ctrl-C
+EXIT_USAGE = 2  # argparse's exit for a refused command line (every ail command's)
 
 
 def main() -> int:

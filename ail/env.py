@@ -47,13 +47,15 @@ from world_server.ports import InProcessHub
 __all__ = ["ParallelWorldEnv"]
 
 Infos = dict[str, dict[str, Any]]
-StepResult = tuple[dict[str, int], dict[str, float], dict[str, bool], dict[str, bool], Infos]
+Obs = np.int64  # a state index in its Discrete space's own dtype (PettingZoo's api_test checks)
+StepResult = tuple[dict[str, Obs], dict[str, float], dict[str, bool], dict[str, bool], Infos]
 
 
-class ParallelWorldEnv(ParallelEnv[str, int, int]):  # type: ignore[misc]  # untyped base
+class ParallelWorldEnv(ParallelEnv[str, Obs, int]):  # type: ignore[misc]  # untyped base
     """One (condition, seed) of an experiment as a PettingZoo parallel environment."""
 
     metadata: ClassVar[dict[str, Any]] = {"name": "active_imitation_v0", "render_modes": []}
+    render_mode: str | None = None  # none: `ail watch` draws a running world, `ail plot` a run
 
     def __init__(
         self,
@@ -107,9 +109,16 @@ class ParallelWorldEnv(ParallelEnv[str, int, int]):  # type: ignore[misc]  # unt
 
     def reset(
         self, seed: int | None = None, options: Mapping[str, Any] | None = None
-    ) -> tuple[dict[str, int], Infos]:
+    ) -> tuple[dict[str, Obs], Infos]:
         """The next game of the run; with ``seed``, the first game of a fresh run (new
-        world generator, new brains) from that master seed."""
+        world generator, new brains) from that master seed. After the run's last game
+        (the experiment's ``games``) the run starts again from its first game, fresh, from
+        the same seed: a game past the horizon is one its agents were not told of (their
+        ``PaymentContext.total_games``, a trust strategy's last round)."""
+        if seed is None and self._world is not None and self.game + 1 >= self.cfg.games:
+            if self.world._game is not None:  # the last game is finished (and settled)
+                self._finish()
+            self._world = None
         if seed is not None or self._world is None:
             self.seed = self.seed if seed is None else int(seed)
             self._brains = {n: build_agent(a) for n, a in self.agent_cfgs.items()}
@@ -127,7 +136,7 @@ class ParallelWorldEnv(ParallelEnv[str, int, int]):  # type: ignore[misc]  # unt
                  for a in self.possible_agents}  # fmt: skip
         if not active:
             self._finish()
-        return {a: states[a] for a in self.possible_agents}, infos
+        return {a: np.int64(states[a]) for a in self.possible_agents}, infos
 
     def suggest(self, agent: str) -> int:
         """The action ``agent``'s own brain takes now (and records as taken)."""
@@ -152,7 +161,7 @@ class ParallelWorldEnv(ParallelEnv[str, int, int]):  # type: ignore[misc]  # unt
         out = self.world.step(moves)
         live = self.agents
         mine = self._contracts(out.attested)
-        obs = {a: out.states[a] for a in live}
+        obs = {a: np.int64(out.states[a]) for a in live}
         rewards = {a: out.rewards.get(a, 0.0) for a in live}
         terminated = {a: out.terminated.get(a, False) for a in live}
         truncated = {a: out.truncated.get(a, False) for a in live}

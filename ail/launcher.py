@@ -30,8 +30,10 @@ from pathlib import Path
 from typing import Final
 
 from ail.config import ExperimentConfig, format_seeds
+from ail.entry import EXIT_USAGE
 from ail.lifetime import die_with_parent, owned_tempdir, raising_on_signals
 from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
+from protocol.keys import MAX_NAME_LENGTH
 from protocol.messages import Kind
 from protocol.zconfig import READY, free_tcp_endpoint
 
@@ -135,7 +137,8 @@ def processes(cfg: ExperimentConfig, per_process: int | None = None) -> dict[str
 def run_id_for(cfg: ExperimentConfig) -> str:
     """A run id unique on this machine: the experiment's name and this process's PID."""
     base = re.sub(r"[^A-Za-z0-9_.-]", "_", cfg.name)
-    return f"{base}-{os.getpid()}-{time.monotonic_ns() % 10**6}"
+    tail = f"-{os.getpid()}-{time.monotonic_ns() % 10**6}"
+    return base[: MAX_NAME_LENGTH - len(tail)] + tail  # one key chunk: at most 64 characters
 
 
 def _read_ready(proc: subprocess.Popen[str], timeout: float) -> str:
@@ -225,13 +228,10 @@ def launch(
             print(f"run {run} world {endpoint}", file=sys.stderr, flush=True)
             if files:  # `ail watch ... --config FILE` (the file lives as long as the run)
                 print(f"watcher config {files[WATCHER]}", file=sys.stderr, flush=True)
-            allowed = [w for plugin in cfg.plugins() for w in ("--plugin", plugin)]
             commands = {
-                label: [*py, p.command, "--run", run,
-                        *(w for a in p.agents for w in ("--name", a)), "--connect", endpoint,
-                        *(["--config", str(files[label])] if files else []), *allowed]
+                label: [*py, *agent_args(p, run, endpoint, files.get(label), cfg.plugins())]
                 for label, p in plan.items()
-            }  # fmt: skip
+            }
             for label, cmd in commands.items():
                 procs.agents[label] = _spawn(cmd, stdout=subprocess.DEVNULL)
             said = {label: p.describe(label) for label, p in plan.items()}
@@ -245,6 +245,16 @@ def launch(
             procs.stop()
             if secrets is not None:
                 secrets.cleanup()  # after the processes that read it have stopped
+
+
+def agent_args(
+    p: AgentProcess, run: str, endpoint: str, config: Path | None, plugins: Sequence[str]
+) -> list[str]:
+    """The ``ail`` arguments of one agent process: ``--name=NAME`` in one word, since a name
+    may begin with ``-`` (``[A-Za-z0-9_.-]``), which argparse would take for an option."""
+    return [p.command, "--run", run, *(f"--name={a}" for a in p.agents), "--connect", endpoint,
+            *(["--config", str(config)] if config is not None else []),
+            *(w for plugin in plugins for w in ("--plugin", plugin))]  # fmt: skip
 
 
 def _supervise(
@@ -261,6 +271,10 @@ def _supervise(
             c = p.poll()
             if c in (None, 0):
                 continue
+            if c == EXIT_USAGE:  # its command line is wrong: started again, it fails again
+                print(f"ail run: {said[name]} exited with code {c}, a usage error (its "
+                      "message is above): the run stops", file=sys.stderr, flush=True)  # fmt: skip
+                return EXIT_USAGE
             if restart and restarts[name] < MAX_RESTARTS:
                 restarts[name] += 1
                 say = f"ail run: {said[name]} exited with code {c}; started again"

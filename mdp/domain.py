@@ -83,6 +83,7 @@ _KEYS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
 }
 _HEADER_KEYS = ("name", "description", "failure", "max_steps", "step_reward")
 _SECTIONS = ("roles", "legend", "partitions", "grid", "regions")
+_GRID_SECTIONS = ("grid", "regions")  # blocks of rows of cells, where '#' is a wall
 _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*\Z")
 _DOMAIN_NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*\Z")
 
@@ -637,12 +638,26 @@ class _Reader:
             vcol = m.start(2) + 1 + (len(value_text) - len(value_text.lstrip()))
             value = _Tok(value_text.strip(), lineno, vcol)
             block: list[_Tok] = []
-            while i < len(self.lines) and (not self.lines[i].strip() or self.lines[i][0].isspace()):
+            comments: list[int] = []  # column-1 comments among the block's lines
+            while i < len(self.lines) and (
+                not self.lines[i].strip() or self.lines[i][0].isspace() or self.lines[i][0] == "#"
+            ):
                 line = self.lines[i]
                 i += 1
-                if line.strip():
+                if line.startswith("#"):
+                    comments.append(i)
+                elif line.strip():
                     stripped = line.lstrip()
                     block.append(_Tok(stripped.rstrip(), i, len(line) - len(stripped) + 1))
+            inside = [n for n in comments if block and n < block[-1].line]
+            if inside and key.text in _GRID_SECTIONS:  # a row flush left would vanish silently
+                raise self.error(
+                    f"a line beginning with '#' at column 1 inside '{key.text}:' is a comment, "
+                    "and a grid has none: indent it if it is a row (a row may begin with '#', "
+                    "the wall), or move the comment out of the grid",
+                    inside[0],
+                    1,
+                )
             self._take(key, value, block)
         return self.raw
 
@@ -660,7 +675,7 @@ class _Reader:
             if value.text:
                 raise self.at(value, f"section '{name}:' takes its entries on indented lines")
             self.raw.sections[name] = key
-            if name in ("grid", "regions"):
+            if name in _GRID_SECTIONS:
                 self.raw.rows[name] = block
             else:
                 self.raw.entries[name] = [self._entry(name, t) for t in block]
@@ -836,8 +851,12 @@ class _Builder:
             raise self.r.at(self.raw.sections["roles"], "section 'roles:' needs at least one role")
         role_names: list[str] = []
         for e in role_entries:
-            if not _NAME_RE.match(e.head.text):
-                raise self.r.at(e.head, f"bad role name {e.head.text!r}: expected an identifier")
+            if not _NAME_RE.match(e.head.text) or e.head.text in ("all", "none"):
+                raise self.r.at(
+                    e.head,
+                    f"bad role name {e.head.text!r}: expected an identifier "
+                    "other than all/none (roles=all means every role)",
+                )
             if e.head.text in role_names:
                 raise self.r.at(e.head, f"duplicate role {e.head.text!r}")
             role_names.append(e.head.text)

@@ -11,6 +11,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import msgspec
 import pytest
 from conftest import read_events
 
@@ -393,3 +394,44 @@ def test_a_flag_a_subcommand_does_not_take_is_said_by_that_subcommand(
     err = capsys.readouterr().err
     assert "ail run: error: unrecognized arguments: --step-timeout 5" in err
     assert err.startswith("usage: ail run ")
+
+
+def test_an_agent_named_with_a_leading_dash_gets_its_name_and_a_long_run_id_fits_a_key() -> None:
+    """Names are [A-Za-z0-9_.-]{1,64}: ``--name -m`` is argparse's option ``-m``, so the
+    launcher writes ``--name=-m``; a run id from a 70-character experiment name is cut to
+    one key chunk (64 characters), unique by its PID and clock tail (from a review on
+    unseen experiments: both made ``ail run`` fail where ``ail sim`` ran)."""
+    from ail.cli import build_parser
+    from ail.config import load_experiment
+    from ail.launcher import AgentProcess, agent_args, run_id_for
+    from protocol.keys import check_name
+
+    args = agent_args(AgentProcess("mentor", ("-m", "m.2")), "r1", "tcp/127.0.0.1:1", None, ())
+    parsed = build_parser().parse_args(args)
+    assert parsed.name == ["-m", "m.2"] and parsed.run == "r1"
+    cfg = msgspec.structs.replace(load_experiment("fig2b"), name="e" * 70)
+    rid = run_id_for(cfg)
+    assert len(rid) == 64 and check_name("run", rid) == rid and rid.startswith("e" * 40)
+    assert rid.split("-")[1] == str(os.getpid())
+
+
+def test_an_agent_process_refusing_its_command_line_stops_the_run_at_once() -> None:
+    """An agent that exits 2 (argparse refused its arguments) would fail the same way at
+    every restart, and its world would wait out its join timeout: the launcher says so
+    and returns 2 at once, its world stopped by the caller (``Launch.stop``)."""
+    import time
+
+    from ail.launcher import Launch, _supervise
+
+    procs = Launch()
+    procs.world = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                                   text=True)  # fmt: skip
+    bad = [sys.executable, "-c", "import sys; sys.exit(2)"]
+    procs.agents["m"] = subprocess.Popen(bad, text=True)
+    try:
+        t0 = time.monotonic()
+        assert _supervise(procs, {"m": bad}, {"m": "agent 'm'"}, restart=True) == 2
+        assert time.monotonic() - t0 < 20.0  # not the world's 120 s join timeout
+    finally:
+        procs.stop()
+    assert procs.world.poll() is not None

@@ -403,6 +403,10 @@ ERRORS = [
     ("missing name", edit(1, "# no name"), 1, 1, "missing key 'name'"),
     ("multi-char symbol", edit(8, "    ..  floor"), 8, 5, "one-character symbol"),
     ("section value", edit(6, "legend: yes"), 6, 9, "indented lines"),
+    ("role named all", edit(5, "    all    expert=all"), 5, 5, "other than all/none"),
+    ("role named none", edit(4, "    none"), 4, 5, "other than all/none"),
+    # a row flush left is a comment, which a grid cannot have: refused, not dropped
+    ("grid row flush left", edit(15, "#.*.."), 15, 1, "inside 'grid:' is a comment"),
 ]
 
 
@@ -424,6 +428,21 @@ def test_map_errors_point_at_the_problem(text: str, line: int, column: int, frag
 def test_base_map_is_valid() -> None:
     d = parse_map(BASE)
     assert d.roles == ("observer", "mentor") and d.n_cells == 10
+
+
+def test_comments_at_column_1_inside_entry_blocks_and_after_a_grid_are_comments() -> None:
+    """MAPS.md: a line beginning with '#' at column 1 is a comment, between the lines of
+    roles, legend and partitions too, and after a grid's last row (from a review on
+    unseen maps: one inside legend ended the block, "indented line outside a block")."""
+    lines = BASE.splitlines()
+    lines.insert(4, "# the mentor knows every partition")  # between the two roles
+    lines.insert(9, "#   the terminal:")  # inside the legend
+    text = "\n".join(lines) + "\n# the end\n"
+    assert text != BASE
+    a, b = parse_map(text), parse_map(BASE)
+    assert (a.roles, a.grid, a.legend) == (b.roles, b.grid, b.legend)
+    for role in a.roles:
+        assert np.array_equal(a.known_rows(role), b.known_rows(role))
 
 
 PARTITION_ERRORS = [

@@ -49,6 +49,16 @@ def test_pettingzoo_parallel_api_test_passes_on_every_shipped_domain(domain: str
     parallel_api_test(env, num_cycles=200)
 
 
+@pytest.mark.parametrize("domain", ["maze12", "flags"])
+def test_pettingzoo_aec_api_test_passes_through_parallel_to_aec(domain: str) -> None:
+    """PettingZoo's AEC api_test checks each observation's dtype against its space's
+    (int64): a plain int failed it (from a review on unseen domains)."""
+    from pettingzoo.test import api_test
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    api_test(parallel_to_aec(ParallelWorldEnv(experiment_on(domain))), num_cycles=100)
+
+
 def test_pettingzoo_parallel_api_test_passes_on_a_generated_domain(tmp_path: Path) -> None:
     from mdp.generate import generate
 
