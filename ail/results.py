@@ -9,8 +9,10 @@ transport ran them.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import fcntl
+import hashlib
 import json
 import math
 import os
@@ -213,9 +215,22 @@ class JournalEntry(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     world: dict[str, Any]
     sizes: dict[str, int]  # every data file's size in bytes once the run was written
     departures: list[DepartureRow] = []
+    #: SHA-256 (hex) of each data file's first ``sizes[name]`` bytes: ``--resume`` keeps
+    #: only bytes that are what was journaled (absent in a folder of an older version)
+    digests: dict[str, str] = {}
+    #: the entry's place in the journal (0, 1, ...): a deleted line is told from a run
+    #: never finished (-1 in a folder of an older version)
+    index: int = -1
 
 
 _JOURNAL = msgspec.json.Decoder(JournalEntry)
+
+
+def _hash_into(h: Any, f: IO[bytes], n: int, chunk: int = 1 << 20) -> None:
+    """Feed the next ``n`` bytes of ``f`` to the hash ``h`` (fewer if the file ends)."""
+    while n > 0 and (data := f.read(min(chunk, n))):
+        h.update(data)
+        n -= len(data)
 
 
 DATA_FILES = ("games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "states.csv")
@@ -400,6 +415,10 @@ class ResultsWriter:
         self.done: set[tuple[str, int]] = set()  # (condition, seed) runs already complete
         self.notes: list[str] = []  # what resuming found and did, for the user
         self._earlier: dict[str, Any] = {}  # a resumed folder's transport and wire counts
+        # each data file's SHA-256 so far and how many of its bytes it has read (journal)
+        self._digests: dict[str, Any] = {}
+        self._hashed: dict[str, int] = {}
+        self._entries = 0  # journal entries written (or kept by --resume)
         present = check_out(out, config_toml, mode)
         out.mkdir(parents=True, exist_ok=True)
         self._lock = _lock(out)  # held until close(): nobody else writes the folder
@@ -423,7 +442,10 @@ class ResultsWriter:
             raise
 
     def _resume(self) -> None:
-        """Truncate the folder to its last complete run; remember what is done."""
+        """Truncate the folder to its last complete run; remember what is done. Every check
+        comes before the first byte is cut: a folder edited since it was written (a data
+        file deleted or changed, a journal line deleted) is refused, naming what, and
+        left as it was."""
         entries: list[JournalEntry] = []
         journal = self.out / JOURNAL
         lines = journal.read_text(encoding="utf-8").split("\n") if journal.is_file() else []
@@ -437,12 +459,11 @@ class ResultsWriter:
                     raise ConfigError("--resume", f"{journal}: line {i + 1}: {err}") from None
                 self.notes.append(f"{journal}: a torn last line was dropped (its run is replayed)")
         sizes = entries[-1].sizes if entries else {}
+        self._check_journal(journal, entries)
         for name in DATA_FILES:
             path = self.out / name
             if path.exists():
                 cut = sizes.get(name, 0)
-                if path.stat().st_size < cut:
-                    raise ConfigError("--resume", f"{path} is shorter than the journal says")
                 if path.stat().st_size > cut:
                     self.notes.append(f"{name}: {path.stat().st_size - cut} bytes of an "
                                       "unfinished run removed")  # fmt: skip
@@ -456,18 +477,62 @@ class ResultsWriter:
             self._earlier = {k: before[k] for k in ("transport", "wire") if k in before}
         with journal.open("w", encoding="utf-8") as f:  # without a torn line
             f.writelines(msgspec.json.encode(e).decode() + "\n" for e in entries)
+        self._entries = len(entries)
         for e in entries:
             self.done.add((e.condition, e.seed))
             self.extra.setdefault("world", {})[e.run_id] = e.world
             self.departures.extend(e.departures)
         games = self.out / "games.csv"
         if games.exists() and games.stat().st_size > 0:
-            for row in read_games(games):
+            try:
+                rows = read_games(games)
+            except ValueError as err:  # a folder of an older version, journaled without digests
+                raise ConfigError("--resume", str(err)) from None
+            played = {(r.condition, r.seed) for r in rows}
+            if played - self.done:  # rows of a run the journal does not list as finished
+                extra = ", ".join(f"{c} seed {s}" for c, s in sorted(played - self.done))
+                raise ConfigError("--resume", f"{games}: rows of {extra}, which {journal} "
+                                  "does not list as finished (a line deleted?)")  # fmt: skip
+            for row in rows:
                 self._count(row)
         self._count_events(self.out / "events.jsonl")
         if self.done:
             kept = ", ".join(f"{c} seed {s}" for c, s in sorted(self.done))
             self.notes.append(f"{len(self.done)} finished run(s) kept: {kept}")
+
+    def _check_journal(self, journal: Path, entries: Sequence[JournalEntry]) -> None:
+        """Each journal entry against the data files, changing nothing: the entries in
+        order (``index``), sizes that never shrink, every file the journal has bytes of
+        present and at least that long, and its bytes up to each entry's size hashing to
+        that entry's digest. Leaves each file's running digest at the last entry's size,
+        for the entries this writer appends."""
+        for k, e in enumerate(entries):
+            if e.index not in (-1, k):
+                raise ConfigError("--resume", f"{journal}: line {k + 1} is entry {e.index}, "
+                                  f"expected {k} (a line deleted or moved?)")  # fmt: skip
+        for name in DATA_FILES:
+            path, done = self.out / name, 0
+            marks = [(k, e.sizes.get(name, 0), e.digests.get(name)) for k, e in enumerate(entries)]
+            if marks and marks[-1][1] > 0 and not path.is_file():
+                raise ConfigError("--resume", f"{path} is missing: {journal} says its first "
+                                  f"{marks[-1][1]} bytes hold finished runs")  # fmt: skip
+            if marks and path.is_file() and path.stat().st_size < marks[-1][1]:
+                raise ConfigError("--resume", f"{path} is shorter ({path.stat().st_size} bytes) "
+                                  f"than {journal} says ({marks[-1][1]})")  # fmt: skip
+            h = hashlib.sha256()
+            with path.open("rb") if path.is_file() else contextlib.nullcontext() as f:
+                for k, size, digest in marks:
+                    if size < done:
+                        raise ConfigError("--resume", f"{journal}: line {k + 1}: {name} "
+                                          f"shrinks to {size} bytes from {done}")  # fmt: skip
+                    if f is not None:
+                        _hash_into(h, f, size - done)
+                    done = size
+                    if digest is not None and h.hexdigest() != digest:
+                        raise ConfigError("--resume", f"{path}: its first {size} bytes are not "
+                                          f"what {journal} line {k + 1} recorded (the file "
+                                          "was changed since it was written)")  # fmt: skip
+            self._digests[name], self._hashed[name] = h, done
 
     def _open(self) -> None:
         """The data files, appended to (their headers written if they are new)."""
@@ -504,7 +569,16 @@ class ResultsWriter:
         self.departures.extend(lost)
         self.flush()
         sizes = {n: (self.out / n).stat().st_size for n in DATA_FILES if (self.out / n).exists()}
-        entry = JournalEntry(condition, seed, run_id, _jsonable(dict(world)), sizes, lost)
+        for name, size in sizes.items():  # each digest grows by the bytes since the last entry
+            h = self._digests.setdefault(name, hashlib.sha256())
+            with (self.out / name).open("rb") as f:
+                f.seek(self._hashed.get(name, 0))
+                _hash_into(h, f, size - self._hashed.get(name, 0))
+            self._hashed[name] = size
+        digests = {name: self._digests[name].hexdigest() for name in sizes}
+        entry = JournalEntry(condition, seed, run_id, _jsonable(dict(world)), sizes, lost,
+                             digests, self._entries)  # fmt: skip
+        self._entries += 1
         with (self.out / JOURNAL).open("a", encoding="utf-8") as f:
             f.write(msgspec.json.encode(entry).decode() + "\n")
             f.flush()
@@ -723,8 +797,12 @@ class ResultsWriter:
     def write_summary(self) -> dict[str, Any]:
         summary = _jsonable(self.summary())
         tmp = self.out / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-        tmp.replace(self.out / "summary.json")
+        try:  # the old summary stays whole until the new one is (a full disk: no torn file)
+            tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+            tmp.replace(self.out / "summary.json")
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
         return dict(summary)
 
     def close(self) -> None:

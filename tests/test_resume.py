@@ -194,6 +194,56 @@ def test_a_torn_last_line_is_dropped_and_reported(
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
+def _delete_first_journal_line(out: Path) -> None:
+    lines = (out / "progress.jsonl").read_text().splitlines(keepends=True)
+    (out / "progress.jsonl").write_text("".join(lines[1:]))
+
+
+def _swap_two_rows(out: Path) -> None:  # rows 1 and 2 of the first run: same size, new order
+    lines = (out / "games.csv").read_text().splitlines(keepends=True)
+    lines[1], lines[2] = lines[2], lines[1]
+    (out / "games.csv").write_text("".join(lines))
+
+
+def _change_one_byte(out: Path) -> None:
+    data = bytearray((out / "ledger.jsonl").read_bytes())
+    i = data.index(b'"amount":') + len(b'"amount":')
+    data[i] = ord("9") if data[i] != ord("9") else ord("8")
+    (out / "ledger.jsonl").write_bytes(bytes(data))
+
+
+EDITS = {  # an edit of a finished folder -> what the refusal says
+    "games.csv deleted": (lambda out: (out / "games.csv").unlink(), "games.csv is missing"),
+    "events.jsonl deleted": (lambda out: (out / "events.jsonl").unlink(), "events.jsonl is "),
+    "ledger in CRLF": (lambda out: (out / "ledger.jsonl").write_bytes(
+        (out / "ledger.jsonl").read_bytes().replace(b"\n", b"\r\n")), "ledger.jsonl: its first"),
+    "a byte of the ledger": (_change_one_byte, "was changed since it was written"),
+    "two rows swapped": (_swap_two_rows, "games.csv: its first"),
+    "first journal line deleted": (_delete_first_journal_line, "line 1 is entry 1"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("edit", list(EDITS))
+def test_resume_refuses_a_folder_edited_since_it_was_written_and_changes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], edit: str
+) -> None:
+    """Resume keeps only what the journal recorded: each data file present, at least as
+    long, and its bytes hashing to each entry's SHA-256 digest, the entries in order.
+    Before, a deleted games.csv was written afresh with the other condition's rows alone,
+    a deleted journal line replayed its run into the file again, a changed byte was kept,
+    and the run ended complete, exit 0 (a reliability review)."""
+    flags = ("--seeds", "1,2", "--games", "2", "--quiet")
+    out = tmp_path / "out"
+    assert main(["sim", "fig2b", "--out", str(out), *flags]) == 0
+    change, said = EDITS[edit]
+    change(out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *flags]) == 2
+    assert said in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_parallel_runs_merge_per_state_maps_in_order(tmp_path: Path) -> None:
     """fig3 writes states.csv (per-state maps): two workers' parts merge to the bytes of
     one job, and every other file too."""
