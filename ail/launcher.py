@@ -31,7 +31,13 @@ from typing import Final
 
 from ail.config import ExperimentConfig, format_seeds
 from ail.entry import EXIT_USAGE
-from ail.lifetime import die_with_parent, owned_tempdir, raising_on_signals
+from ail.lifetime import (
+    die_with_parent,
+    owned_tempdir,
+    raising_on_signals,
+    ready_to_die_with_parent,
+)
+from ail.results import mark_interrupted
 from protocol.acl import RESERVED, WATCHER, tls_endpoint, write_deployment
 from protocol.keys import MAX_NAME_LENGTH
 from protocol.messages import Kind
@@ -45,9 +51,17 @@ AUTO_PER_PROCESS = 16  # agents per host when packing by default
 
 
 def _spawn(cmd: Sequence[str], *, stdout: int) -> subprocess.Popen[str]:
-    """A child process of the run, stopped with the launcher."""
-    # the launcher runs no threads of its own when it spawns (no Zenoh session either)
-    return subprocess.Popen(cmd, stdout=stdout, text=True, preexec_fn=die_with_parent)  # noqa: PLW1509
+    """A child process of the run, stopped with the launcher. Each in a process group of
+    its own: a terminal's Ctrl-C reaches the launcher alone, which stops each child once
+    (a second signal from the group hit the world while it wrote its summary, which then
+    said ``running``); and a child stopped (SIGSTOP) when the launcher dies is in an
+    orphaned group, which the kernel sends SIGHUP and SIGCONT (in the launcher's group it
+    stayed stopped, its folder locked, forever)."""
+    # the launcher has one thread of its own (the world's output reader, no Zenoh): the
+    # child's preexec_fn only calls prctl, libc loaded here, before the fork
+    ready_to_die_with_parent()
+    return subprocess.Popen(cmd, stdout=stdout, text=True, process_group=0,
+                            preexec_fn=die_with_parent)  # fmt: skip  # noqa: PLW1509
 
 
 class LaunchError(RuntimeError):
@@ -240,6 +254,11 @@ def launch(
             for p in procs.agents.values():
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     p.wait(STOP_TIMEOUT_S)
+            if code < 0:  # the world was killed by a signal: its summary still says running
+                procs.stop()
+                if mark_interrupted(out):
+                    print(f"ail run: the world was killed (signal {-code}); {out}/summary.json "
+                          "now says interrupted", file=sys.stderr, flush=True)  # fmt: skip
             return code
         finally:  # a signal (Terminated) goes on to the caller once every child is stopped
             procs.stop()

@@ -11,6 +11,7 @@ import atexit
 import contextlib
 import ctypes
 import ctypes.util
+import functools
 import os
 import shutil
 import signal
@@ -24,12 +25,25 @@ from pathlib import Path
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
+@functools.cache
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+
+
 def die_with_parent() -> None:
-    """Ask the kernel for SIGTERM when this process's parent exits (Linux only)."""
+    """Ask the kernel for SIGTERM when this process's parent exits (Linux only). Call
+    :func:`ready_to_die_with_parent` in the parent first when this is a ``preexec_fn``:
+    finding libc may start ``ldconfig``, which a forked child of a threaded parent must
+    not do; then the child only calls ``prctl``."""
     if not sys.platform.startswith("linux"):
         return
-    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    _libc().prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def ready_to_die_with_parent() -> None:
+    """Load libc in this (parent) process, for the ``preexec_fn`` of its children."""
+    if sys.platform.startswith("linux"):
+        _libc()
 
 
 def worker_of_parent(root: str | None = None) -> None:
@@ -138,6 +152,28 @@ def raising_on_signals(*signals: signal.Signals, once: bool = False) -> Iterator
     finally:
         for sig, handler in before.items():
             signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def signals_deferred(*signals: signal.Signals) -> Iterator[None]:
+    """A block no signal of ``signals`` cuts short (the final summary a first signal left
+    to write): one that comes is noted and, once the block is done, handled as the
+    handler before it would have (``Terminated`` under :func:`raise_on_signals`). Only
+    the main thread sets handlers: elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    before = {sig: signal.getsignal(sig) for sig in signals}
+    for sig in signals:
+        signal.signal(sig, lambda signum, frame: came.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+        if came and callable(handler := before[signal.Signals(came[0])]):
+            handler(came[0], None)
 
 
 class WorkerLostError(RuntimeError):

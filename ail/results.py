@@ -269,6 +269,30 @@ def _lock(out: Path) -> int:
     return fd
 
 
+def mark_interrupted(out: Path) -> bool:
+    """A folder whose writer died without a word (SIGKILL) says ``running`` for ever: set
+    its ``summary.json`` status to ``interrupted``, under the folder's lock (nothing if
+    another process holds it, or the summary says anything else). Whether it did."""
+    summary = out / "summary.json"
+    try:
+        fd = _lock(out)
+    except (ConfigError, OSError):
+        return False
+    try:
+        data = json.loads(summary.read_text(encoding="utf-8"))
+        if not isinstance(data, dict) or data.get("status") != "running":
+            return False
+        data["status"] = "interrupted"
+        tmp = out / "summary.json.tmp"
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        tmp.replace(summary)
+        return True
+    except (OSError, ValueError):
+        return False
+    finally:
+        os.close(fd)
+
+
 def check_out(out: Path, config_toml: str, mode: Mode) -> bool:
     """Whether ``out`` already holds results; ConfigError if ``mode`` does not allow
     writing there, or another process is writing it (checked before any process starts

@@ -14,6 +14,7 @@ import concurrent.futures
 import dataclasses
 import multiprocessing
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -35,7 +36,7 @@ from ail.config import (
     resolve,
     to_table,
 )
-from ail.lifetime import WorkerLostError, scratch, worker_of_parent
+from ail.lifetime import WorkerLostError, scratch, signals_deferred, worker_of_parent
 from ail.progress import Progress
 from ail.results import Mode, ResultsWriter
 from mdp.domain import Domain
@@ -343,10 +344,11 @@ def run_experiment(
         if writer.status == "running":  # a crash or a signal: the folder says so
             writer.status = "interrupted"
         raise
-    finally:
-        progress.close()
-        if extra is not None:
-            writer.extra.update(extra())
-        summary = writer.write_summary()
-        writer.close()
+    finally:  # a second signal waits until the summary says what the first one did
+        with signals_deferred(signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            progress.close()
+            if extra is not None:
+                writer.extra.update(extra())
+            summary = writer.write_summary()
+            writer.close()
     return RunInfo(out, summary, time.perf_counter() - t0)

@@ -133,9 +133,32 @@ def test_ail_run_with_its_world_sigkilled_resumes_byte_identical(
     launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
     kill_when(launcher, out, KILL_AT[point], pid=world_of(launcher))
     assert "the world exited with code -9" in launcher.stderr()
+    assert status(out) == "interrupted"  # said by the launcher: the world could not
     assert main(["run", "fig2b", "--out", str(out), "--resume", *FLAGS]) == 0
     assert status(out) == "complete"
     assert_same_results(out, reference)  # the data; summary.json says transport zenoh
+
+
+@pytest.mark.timeout(120)
+def test_a_world_stopped_when_its_launcher_is_killed_does_not_stay_stopped(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """A world SIGSTOPped when ``ail run`` is SIGKILLed: its death signal waits while it
+    is stopped, and in the launcher's process group it stayed stopped for ever, holding
+    its folder's lock (a reliability review). Each child has a group of its own, which
+    the launcher's death orphans: the kernel sends it SIGHUP and SIGCONT, and the world
+    ends, its folder saying interrupted."""
+    out = tmp_path / "out"
+    procs.markers.append(str(out))
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
+    world = world_of(launcher)
+    assert os.getpgid(world) == world != os.getpgid(launcher.pid)
+    wait_until(lambda: games_done(out) >= 2, EXIT_TIMEOUT_S * 2, "two finished games")
+    os.kill(world, signal.SIGSTOP)
+    os.kill(launcher.pid, signal.SIGKILL)
+    assert launcher.wait() == -signal.SIGKILL
+    wait_until(lambda: not alive(world), EXIT_TIMEOUT_S * 2, "the stopped world to end")
+    assert status(out) == "interrupted"
 
 
 def test_results_are_never_replaced_silently(tmp_path: Path) -> None:
