@@ -15,7 +15,9 @@ what it sends is altered as ``MODE`` says, each alteration signed with its own s
 - ``hold``: every control query but its Welcome and the Shutdown is kept open, never
   answered nor finished (the world waits for each until its deadline);
 - ``mute``: joins and answers, but never publishes an action (every step waits for it);
-- ``dawdle``: answers each step, but only after ``DAWDLE_S`` (within the step deadline).
+- ``dawdle``: answers each step, but only after ``DAWDLE_S`` (within the step deadline);
+- ``flood``: every control query but its Welcome and the Shutdown gets ``FLOOD`` garbage
+  replies on its own key before its real answer (an agent's own login can do this).
 """
 
 from __future__ import annotations
@@ -47,8 +49,10 @@ from protocol.messages import (
 )
 from protocol.zconfig import open_session, zenoh_config
 
-MODES = ("price", "replay", "name", "replay_end", "impersonate", "hold", "mute", "dawdle")
+MODES = ("price", "replay", "name", "replay_end", "impersonate", "hold", "mute", "dawdle",
+         "flood")  # fmt: skip
 DAWDLE_S = 0.3
+FLOOD = 5000
 SENT = (Replies, GameEndReply, Offers, Ack)
 
 
@@ -103,12 +107,18 @@ class RogueNode(AgentNode):
         self.held: list[zenoh.Query] = []  # never finished: the world sees no end
 
     def _on_control(self, query: zenoh.Query) -> None:
-        if self.mode == "hold":
+        if self.mode in ("hold", "flood"):
             try:
                 codec.decode(
                     query.payload.to_bytes() if query.payload else b"", (Welcome, Shutdown)
                 )
             except ProtocolError:
+                if self.mode == "flood":
+                    for _ in range(FLOOD):
+                        query.reply(self._control_key, b"\x93garbage")
+                    print("rogue: flooded a query", file=sys.stderr, flush=True)
+                    super()._on_control(query)  # then its real answer
+                    return
                 self.held.append(query)
                 print(f"rogue: holding query {len(self.held)}", file=sys.stderr, flush=True)
                 return

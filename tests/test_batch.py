@@ -353,14 +353,10 @@ def test_a_batch_reply_item_for_a_stranger_is_dropped_and_counted() -> None:
     hub = SimpleNamespace(run=RUN, stats=stats)
     good = codec.encode(BatchReply((BatchItem("m2", b"m2-reply"), BatchItem("m1", b"x"))))
 
-    def reply(key: str, data: bytes) -> Any:
-        return SimpleNamespace(ok=SimpleNamespace(key_expr=key, payload=SimpleNamespace(
-            to_bytes=lambda: data)), err=None)  # fmt: skip
-
-    timeout = SimpleNamespace(ok=None, err=SimpleNamespace(payload=SimpleNamespace(
-        to_bytes=lambda: b"Timeout")))  # fmt: skip
-    replies = [reply(keys.batch(RUN, "m1"), good), reply(keys.batch(RUN, "m9"), good),
-               reply(keys.batch(RUN, "m1"), b"junk"), timeout]  # fmt: skip
+    # each reply as the world's reply collector hands it on: (ok, key, payload)
+    timeout = (False, "", b"Timeout")
+    replies = [(True, keys.batch(RUN, "m1"), good), (True, keys.batch(RUN, "m9"), good),
+               (True, keys.batch(RUN, "m1"), b"junk"), timeout]  # fmt: skip
     got: dict[str, list[Any]] = {}
     inbox = SimpleNamespace(add=lambda agent, payload: got.setdefault(agent, []).append(payload))
     for r in replies:  # each as it arrives, into the phase's inbox
@@ -370,6 +366,32 @@ def test_a_batch_reply_item_for_a_stranger_is_dropped_and_counted() -> None:
     assert [r.code for r in got["m3"]] == ["transport"]  # type: ignore[union-attr]
     assert stats.by_kind == {"foreign_batch_item": 1, "foreign_reply_key": 1, "bad_BatchReply": 1}
     assert stats.bad_replies == 1
+
+
+def test_a_querys_replies_are_kept_up_to_a_cap_and_never_block_the_deliverer() -> None:
+    """_Replies takes each reply on Zenoh's thread and returns at once: the first ``cap``
+    kept (reduced to ok, key, payload), the rest dropped and counted; iterating yields
+    the kept ones until the query ends (its drop), or stops at the deadline when Zenoh
+    never ends it."""
+    from world_server.node import _Replies
+
+    def reply(i: int) -> Any:
+        return SimpleNamespace(ok=SimpleNamespace(key_expr=f"k/{i}", payload=SimpleNamespace(
+            to_bytes=lambda: bytes([i]))), err=None)  # fmt: skip
+
+    r = _Replies(3, time.monotonic() + 30.0)
+    t0 = time.monotonic()
+    for i in range(1000):  # a flood: none of it waits
+        r._put(reply(i % 256))
+    r._put(SimpleNamespace(ok=None, err=SimpleNamespace(payload=SimpleNamespace(
+        to_bytes=lambda: b"Timeout"))))  # fmt: skip
+    assert time.monotonic() - t0 < 5.0
+    r._end()
+    assert list(r) == [(True, "k/0", b"\x00"), (True, "k/1", b"\x01"), (True, "k/2", b"\x02")]
+    assert r.dropped == 998
+    never = _Replies(3, time.monotonic() + 0.2)  # Zenoh never ends it: the deadline does
+    t0 = time.monotonic()
+    assert list(never) == [] and 0.15 < time.monotonic() - t0 < 5.0
 
 
 # --------------------------------------------------------------- the world's watchdog

@@ -109,6 +109,32 @@ def test_a_mentor_holding_every_query_costs_a_game_its_budget(
     assert len(read_csv(out / "games.csv")) == games * 2
 
 
+@pytest.mark.timeout(150)
+def test_an_agent_flooding_replies_to_its_own_queries_stalls_nothing(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """The mentor (the later seat) answers each of its queries with 1,000 garbage replies
+    first: into a bounded channel they filled it while the world read the observer's,
+    the Zenoh thread delivering them blocked, and with it every reply, the observer's
+    too; the world hung for ever (attacker review, session 13; with 300 replies the
+    innocent observer was named lost and silent). Now the world keeps a few replies per
+    query, drops the rest (counted) and plays on: degraded, the mentor alone named."""
+    games = 2
+    exp = write_experiment(tmp_path, "flood", EXPERIMENT, domain="maze12")
+    out = tmp_path / "out"
+    world = procs.world(exp, out, "--games", str(games), "--phase-timeout", "5",
+                        "--game-timeout", "10", "--step-timeout", "0.5")  # fmt: skip
+    observer = procs.agent("observer", world.run, "observer", world.endpoint)
+    rogue = rogue_mentor(procs, world, "flood")
+    assert (world.wait(90), observer.wait(), rogue.wait()) == (3, 0, 0), world.stderr()
+    said = world.stderr()
+    assert "mentor silent" in said and "observer silent" not in said, said
+    assert "observer lost" not in said, said
+    assert "rogue: flooded a query" in rogue.stderr()
+    assert summary(out)["wire"]["by_kind"]["replies_dropped"] >= 900, summary(out)["wire"]
+    assert len(read_csv(out / "games.csv")) == games * 2
+
+
 @pytest.mark.timeout(120)
 def test_a_query_in_flight_to_a_process_that_dies_ends_when_its_token_goes(
     procs: ProcessGroup, tmp_path: Path

@@ -21,7 +21,8 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections import deque
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import zenoh
@@ -81,6 +82,69 @@ def plan_queries(
             names = tuple(agents[i] for i in run)
             out.append((lead, names) if len(names) > 1 else ("", names))
     return out
+
+
+MAX_REPLIES_PER_AGENT = 8  # kept of one query's replies, per agent it is for (and 8 more)
+
+
+class _Replies:
+    """One control query's replies, taken on Zenoh's thread without ever blocking it.
+
+    A bounded channel blocks the thread that delivers into it once full, and that
+    thread delivers every other query's replies too: one agent answering its own query
+    a thousand times, while the world read an earlier query's channel, stalled the
+    world for ever (attacker review, session 13). Here at most ``cap`` replies are kept
+    (a host's batch may come in several), each reduced at once to what the world reads
+    (ok or error, key, payload); the rest are dropped and counted (``replies_dropped``).
+    Iterating yields the kept ones as they come, until Zenoh ends the query (its drop)
+    or ``deadline`` passes, whichever is first.
+    """
+
+    def __init__(self, cap: int, deadline: float) -> None:
+        self._cv = threading.Condition()
+        self._items: deque[tuple[bool, str, bytes]] = deque()
+        self._cap, self._deadline = cap, deadline
+        self._kept = 0
+        self.dropped = 0
+        self.ended = False
+
+    def handler(self) -> zenoh.handlers.Callback[zenoh.Reply]:
+        return zenoh.handlers.Callback(self._put, self._end, indirect=False)
+
+    def _put(self, r: zenoh.Reply) -> None:  # Zenoh's thread: a few µs, never a wait
+        with self._cv:
+            if self._kept >= self._cap:
+                self.dropped += 1
+                return
+            self._kept += 1
+        ok = r.ok  # each access builds a new wrapper: read it once
+        if ok is not None:
+            item = (True, str(ok.key_expr), ok.payload.to_bytes())
+        elif (err := r.err) is not None:
+            item = (False, "", err.payload.to_bytes())
+        else:
+            return
+        with self._cv:
+            self._items.append(item)
+            self._cv.notify()
+
+    def _end(self) -> None:
+        with self._cv:
+            self.ended = True
+            self._cv.notify()
+
+    def __iter__(self) -> Iterator[tuple[bool, str, bytes]]:
+        while True:
+            with self._cv:
+                while not self._items and not self.ended:
+                    left = self._deadline - time.monotonic()
+                    if left <= 0:
+                        return
+                    self._cv.wait(left)
+                if not self._items:
+                    return
+                item = self._items.popleft()
+            yield item
 
 
 class _Watchdog:
@@ -246,34 +310,36 @@ class ZenohHub(WireHub):
 
     # -- control queries -----------------------------------------------------------
 
-    def _control_reply(self, r: Any, agent: str, inbox: Inbox[Any]) -> None:
-        """One reply to a query to ``agent`` alone, into ``inbox``: its refusal, or a
-        payload that came on its control key (one on another key is dropped, counted)."""
-        ok = r.ok  # each access builds a new wrapper: read it once
-        if ok is None:
-            if (err := r.err) is not None:
-                inbox.add(agent, codec.decode_error(err.payload.to_bytes()))
+    def _control_reply(self, r: tuple[bool, str, bytes], agent: str, inbox: Inbox[Any]) -> None:
+        """One reply (ok, key, payload) to a query to ``agent`` alone, into ``inbox``: its
+        refusal, or a payload that came on its control key (one on another key is dropped,
+        counted)."""
+        ok, where, payload = r
+        if not ok:
+            inbox.add(agent, codec.decode_error(payload))
             return
-        if self._control_of.get(str(ok.key_expr)) != agent:
+        if self._control_of.get(where) != agent:
             self.stats.count("foreign_reply_key")
             return
-        inbox.add(agent, ok.payload.to_bytes())
+        inbox.add(agent, payload)
 
     def _ask(self, requests: Mapping[str, bytes], inbox: Inbox[Any]) -> None:
         # every query is under way before the first answer is awaited; ALL: were another
         # process serving the key too (peer mode), the agent's own answer still comes.
-        # Each query's replies come through a FIFO channel (a callback costs ~70-100 µs a
-        # query more, docs/BENCHMARKS.md), each checked as it comes; the wait for a query
-        # ends once every agent it is for has its authentic answer (then it is cancelled:
-        # in peer mode another process on the key may never finish it), when Zenoh ends
-        # it, when every agent it is for is gone (presence cancels it), or, whatever
-        # Zenoh does, QUERY_MARGIN_S past its timeout (the watchdog cancels it)
+        # Each query's replies are taken by a callback that never blocks Zenoh's thread
+        # (_Replies: a bounded channel, ~70-100 µs a query faster, let one agent's reply
+        # flood stall every link), each checked as it comes; the wait for a query ends
+        # once every agent it is for has its authentic answer (then it is cancelled: in
+        # peer mode another process on the key may never finish it), when Zenoh ends it,
+        # when every agent it is for is gone (presence cancels it), or, whatever Zenoh
+        # does, QUERY_MARGIN_S past its timeout (the watchdog cancels it, and the wait
+        # for its replies ends there too)
         queries = plan_queries(requests, dict(self.seating.batch))  # a copy: joins change it
         timeout = self._timeout()
         deadline = time.monotonic() + timeout + QUERY_MARGIN_S
         inflight: list[tuple[zenoh.CancellationToken, frozenset[str]]] = []
         # per query: its token, its key, its replies
-        handles: list[tuple[zenoh.CancellationToken, str, Any]] = []
+        handles: list[tuple[zenoh.CancellationToken, str, _Replies | tuple[()]]] = []
         for lead, agents in queries:
             tok, members = zenoh.CancellationToken(), frozenset(agents)
             with self._lock:
@@ -290,12 +356,14 @@ class ZenohHub(WireHub):
                 selector, data = keys.batch(self.run, lead), codec.encode(Batch(items))
             else:
                 selector, data = self._control_keys[agents[0]], requests[agents[0]]
+            replies = _Replies(MAX_REPLIES_PER_AGENT * (len(agents) + 1), deadline)
             try:
-                handles.append((tok, selector, self.session.get(
-                    selector, payload=data, target=zenoh.QueryTarget.ALL,
+                self.session.get(
+                    selector, replies.handler(), payload=data, target=zenoh.QueryTarget.ALL,
                     consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout,
                     cancellation_token=tok,
-                )))  # fmt: skip
+                )  # fmt: skip
+                handles.append((tok, selector, replies))
             except zenoh.ZError as err:  # cancelled already: its agents went meanwhile
                 self._unless_gone(members, deadline, err)
                 handles.append((tok, selector, ()))
@@ -313,6 +381,8 @@ class ZenohHub(WireHub):
                             break
                 except zenoh.ZError as err:  # cancelled: its agents are gone, or past its deadline
                     self._unless_gone(frozenset(agents), deadline, err)
+                if isinstance(handle, _Replies) and handle.dropped:
+                    self.stats.count("replies_dropped", handle.dropped)
                 if time.monotonic() >= deadline:  # ended by the watchdog
                     with self._lock:
                         left = [a for a in agents if a not in self._absent]
@@ -331,22 +401,24 @@ class ZenohHub(WireHub):
             self.stats.count("zenoh_error")
             log.warning("a query to %s failed: %s", ", ".join(sorted(agents)), err)
 
-    def _batch_reply(self, r: Any, key: str, agents: tuple[str, ...], inbox: Inbox[Any]) -> None:
-        """One reply to a Batch, into ``inbox``: each item as if it had come on its agent's
-        own control key (an error reply of the whole query, as for each of them); an item
-        for an agent not asked, or a reply on another key, is dropped and counted."""
-        ok = r.ok
-        if ok is None:
-            if (err := r.err) is not None:
-                why = codec.decode_error(err.payload.to_bytes())
-                for agent in agents:
-                    inbox.add(agent, why)
+    def _batch_reply(
+        self, r: tuple[bool, str, bytes], key: str, agents: tuple[str, ...], inbox: Inbox[Any]
+    ) -> None:
+        """One reply to a Batch (ok, key, payload), into ``inbox``: each item as if it had
+        come on its agent's own control key (an error reply of the whole query, as for each
+        of them); an item for an agent not asked, or a reply on another key, is dropped
+        and counted."""
+        ok, where, payload = r
+        if not ok:
+            why = codec.decode_error(payload)
+            for agent in agents:
+                inbox.add(agent, why)
             return
-        if str(ok.key_expr) != key:
+        if where != key:
             self.stats.count("foreign_reply_key")
             return
         try:
-            msg = codec.decode(ok.payload.to_bytes(), BatchReply)
+            msg = codec.decode(payload, BatchReply)
         except ProtocolError:
             self.stats.bad_replies += 1
             self.stats.count("bad_BatchReply")
