@@ -19,9 +19,10 @@ The host ends when every hosted agent got its Shutdown (not at the first), when 
 that as a process of its own would, ``agent.node``). Joins are all or nothing: every
 agent asks for its seat at once; if any join fails, every agent is closed again (its
 seat freed) and :class:`JoinFailedError` names each agent that failed, so a launcher that
-restarts the host restarts all of them together. The exception is a name the run has no
-seat for (a typo, a seat of another kind): no restart changes that, and the run may
-already have started with the others, so those agents are closed and named in
+restarts the host restarts all of them together. The exceptions are a name the run has
+no seat for (a typo, a seat of another kind) and one whose seat another process held for
+all of ``SEAT_GRACE_S``: the run may already have started with the others (the world
+starts once every seat is taken), so those agents are closed and named in
 :attr:`AgentHost.refused` while the host serves the rest (``ail mentor`` then exits 1
 at its end).
 """
@@ -175,8 +176,10 @@ class AgentHost:
                         failures[futures[f].name] = err
                     elif err is not None:
                         raise err
-        seatless = {name: err for name, err in failures.items()
-                    if isinstance(err, JoinRefusedError) and err.seatless}  # fmt: skip
+        # no seat for the name, or one another process held throughout: the others may
+        # be playing already (the world starts once every seat is taken), so they stay
+        seatless = {name: err for name, err in failures.items() if isinstance(err, JoinRefusedError)
+                    and (err.seatless or err.held)}  # fmt: skip
         if failures and (seatless != failures or len(seatless) == len(self.nodes)):
             raise JoinFailedError({n.name: failures[n.name] for n in self.nodes
                                    if n.name in failures})  # fmt: skip

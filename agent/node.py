@@ -46,11 +46,12 @@ WORLD_GRACE_S: Final = 3.0
 class JoinRefusedError(RuntimeError):
     """The world answered the join with a refusal (or another error); ``seatless``: the
     run has no seat this process can take for the name (none of that name, or of another
-    kind), which no retry and no restart changes."""
+    kind), which no retry and no restart changes; ``held``: another process held the
+    seat for all of ``SEAT_GRACE_S``."""
 
-    def __init__(self, message: str, *, seatless: bool = False) -> None:
+    def __init__(self, message: str, *, seatless: bool = False, held: bool = False) -> None:
         super().__init__(message)
-        self.seatless = seatless
+        self.seatless, self.held = seatless, held
 
 
 class AgentNode:
@@ -81,6 +82,7 @@ class AgentNode:
         self._world_lost_at: float | None = None  # when its token went, until it returns
         self._world_back = threading.Event()
         self._entities: list[Any] = []
+        self._presence: list[Any] = []  # the control queryable and the token, once declared
         self._control_key = keys.agent_control(self.run, self.name)
 
     # -- lifecycle -----------------------------------------------------------------
@@ -106,18 +108,38 @@ class AgentNode:
             congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE,
         )
-        self._entities = [s.declare_queryable(self._control_key, self._on_control), self._act]
+        self._entities = [self._act]
         if states:
             self._entities.append(s.declare_subscriber(keys.states(self.run), self._on_states))
-        # the token after the queryable and subscriber: seeing it means they are routable
-        self._entities.append(
-            s.liveliness().declare_token(keys.alive(self.run, str(self.endpoint.kind), self.name))
-        )
         self._entities.append(  # history: a token declared before us is seen too
             s.liveliness().declare_subscriber(
                 keys.alive_role(self.run, "world"), self._on_world, history=True
             )
         )
+        self._present()
+
+    def _present(self) -> None:
+        """Declare the control queryable, then the token (seeing it means the queryable is
+        routable): what a join needs up before it is asked (docs/PROTOCOL.md §2)."""
+        s = self.session
+        self._presence = [
+            s.declare_queryable(self._control_key, self._on_control),
+            s.liveliness().declare_token(keys.alive(self.run, str(self.endpoint.kind), self.name)),
+        ]
+        self._entities += self._presence
+
+    def _withdraw(self) -> None:
+        """Undeclare the token and the control queryable while our seat is held by another
+        process: Zenoh merges the tokens of one key, so ours would hide that holder's end
+        (its seat would never be freed: a restarted agent found it taken for good), and
+        the world's requests to the holder would reach our queryable too."""
+        for e in reversed(self._presence):
+            self._entities.remove(e)
+            try:
+                e.undeclare()
+            except RuntimeError as err:  # its callback is running: it goes with the session
+                log.debug("agent %s: left to the session's close: %s", self.name, err)
+        self._presence = []
 
     def join(self, timeout: float) -> None:
         """Take the agent's seat (see :meth:`_join`); returns at once once stopped."""
@@ -177,6 +199,8 @@ class AgentNode:
         deadline = time.monotonic() + timeout
         taken_since: float | None = None
         while not self.stop.is_set():
+            if not self._presence:  # withdrawn while the seat was taken: up again to ask
+                self._present()
             for reply in self.session.get(key, payload=payload, timeout=JOIN_QUERY_S):
                 ok = reply.ok
                 if ok is not None:
@@ -194,16 +218,19 @@ class AgentNode:
                         self.seated.set()
                         return  # the world never saw us go: we still hold the seat
                     taken_since = taken_since if taken_since is not None else time.monotonic()
+                    self._withdraw()  # until the next try: the holder's end must show
                     if time.monotonic() - taken_since < SEAT_GRACE_S:
                         continue
                 raise JoinRefusedError(  # refused, but not for a held seat: no seat here
                     f"the world refused agent {self.name!r}: {why.code}: {why.message}",
                     seatless=why.code == "refused" and why.message != SEAT_TAKEN,
+                    held=why.code == "refused" and why.message == SEAT_TAKEN,
                 )
             if time.monotonic() > deadline:
                 if taken_since is not None:
                     raise JoinRefusedError(f"the world refused agent {self.name!r}: the seat "
-                                           "stayed taken (another process holds it)")  # fmt: skip
+                                           "stayed taken (another process holds it)",
+                                           held=True)  # fmt: skip
                 raise TimeoutError(
                     f"no world answered the join of {self.name!r} on run {self.run!r}"
                 )

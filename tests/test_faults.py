@@ -392,6 +392,38 @@ class _Token:
         self.key_expr, self.kind = key, kind
 
 
+@pytest.mark.timeout(150)
+def test_a_duplicate_waiting_for_a_held_seat_does_not_hide_its_holders_death(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """A second ``ail mentor`` with the mentor's own login waits (refused: the seat is
+    taken) and the holder is SIGKILLed meanwhile: the world must see the holder go, free
+    the seat, and the seat must be played again from a later game. Zenoh merges the
+    tokens of one key where they meet, so a waiting process's token can hide the end of
+    the holder's: a clean-room review saw a restarted agent refused for all 15 s after
+    such a kill (session 13). The reference agent now withdraws its token and control
+    queryable between tries; this scenario held before that change too (the merge did
+    not reproduce here), so it guards the behaviour, not the cause."""
+    run = procs.run_id("secure-dup")
+    _, acl = secure_deployment(tmp_path, run)
+    out = tmp_path / "out"
+    world = secure_world(procs, run, acl, out, "--games", "60", "--step-timeout", "0.5")
+    observer, holder = secure_agents(procs, run, acl)
+    wait_until(lambda: games_done(out) >= 1, EXIT_TIMEOUT_S * 2, "a first game")
+    duplicate = procs.start("duplicate", [*CLI, "mentor", "--run", run, "--name", "mentor",
+                                          "--config", str(acl / "mentor.json5")])  # fmt: skip
+    # two more games: the duplicate (it tries every 0.1 s, for 15 s) has asked and waits
+    wait_until(lambda: games_done(out) >= 6, EXIT_TIMEOUT_S * 2, "more games")
+    assert duplicate.proc.poll() is None, duplicate.stderr()
+    os.kill(holder.pid, signal.SIGKILL)
+    holder.wait()
+    assert (world.wait(120), observer.wait(), duplicate.wait(30)) == (3, 0, 0), world.stderr()
+    said = world.stderr()
+    assert "mentor lost" in said and "mentor rejoined" in said, said
+    rows = [r for r in read_csv(out / "games.csv") if r["agent"] == "mentor"]
+    assert int(rows[-1]["noops"]) == 0, rows[-1]  # the last game was played by a mentor
+
+
 def test_only_the_seat_holders_token_says_it_left() -> None:
     """A second process for a held seat declares its token under its own role (PROTOCOL
     §2), is refused and exits: its token's end is not the holder's, whose seat stays
