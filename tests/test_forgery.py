@@ -68,7 +68,10 @@ def types(events: list[dict[str, Any]], name: str) -> list[dict[str, Any]]:
 def test_an_acceptance_at_a_changed_price_makes_no_contract(
     procs: ProcessGroup, tmp_path: Path
 ) -> None:
-    events, _, rows = play(procs, tmp_path, "mentor", "price")
+    events, summary, rows = play(procs, tmp_path, "mentor", "price")
+    # every answer it gave was refused for what it said: it answered nothing (clean-room
+    # review, session 13: such a mentor left the run complete, exit 0)
+    assert [(d["agent"], d["what"]) for d in summary["departures"]] == [("mentor", "silent")]
     accepted_offers = types(events, "Offer")
     assert accepted_offers, "the observer made no offer: nothing was forged"
     assert types(events, "Contract") == []

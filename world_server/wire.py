@@ -30,6 +30,7 @@ from protocol.messages import (
     Ack,
     Action,
     Answers,
+    BadMessage,
     GameEnd,
     GameEndReply,
     GameStart,
@@ -442,6 +443,10 @@ class WireHub:
         self._ask_all(msg, Ack, signed=False)
 
     def monitor(self, msg: WorldEvent) -> None:
+        # a mentor's Replies refused for what they say (terms changed, an acceptance from
+        # a control mentor, a count that does not match): its answer was no answer
+        if isinstance(msg.event, BadMessage) and msg.event.what == "replies":
+            self._silent([msg.event.agent])
         self._announce(msg)
 
     def close(self) -> None:
