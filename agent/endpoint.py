@@ -88,6 +88,10 @@ class AgentEndpoint:
         self.ended = False  # the current game's GameEnd was answered
         self.settled = False  # the current game's Settlement was answered
         self.shut_down = False
+        #: the (run, game) of a StepRequest that shows the world past this agent: a game
+        #: (or a run) it was never started on, so the world may have freed its seat while
+        #: its link was down (a pause past the lease); its node then asks for the seat again
+        self.behind: tuple[str, int] | None = None
         #: the batch key its process serves it on (an agent host's lead agent, §8.11)
         self.batch = ""
         self.model_sizes = (0, 0)  # the Welcome's model: its states and cells (none before)
@@ -250,6 +254,12 @@ class AgentEndpoint:
                                           got=msg.game)  # fmt: skip
         except RemoteProtocolError:
             self.stats.bad_states += 1
+            if (
+                self.brain is not None
+                and self.name in msg.states
+                and (msg.run_id != self.run_id or msg.game > self.game)
+            ):  # steps of a run or game we were never started on, with us in it
+                self.behind = (msg.run_id, msg.game)
             raise
         if self.name not in msg.active or msg.t < self.next_t or self.name not in msg.states:
             self.stats.ignored_steps += 1

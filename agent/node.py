@@ -83,6 +83,7 @@ class AgentNode:
         self._world_back = threading.Event()
         self._entities: list[Any] = []
         self._presence: list[Any] = []  # the control queryable and the token, once declared
+        self._asked_behind: tuple[str, int] | None = None  # the last (run, game) rejoined at
         self._control_key = keys.agent_control(self.run, self.name)
 
     # -- lifecycle -----------------------------------------------------------------
@@ -146,8 +147,18 @@ class AgentNode:
         self._join(timeout)
 
     def poll(self) -> None:
-        """One look at the world's presence: rejoin it, or end as ``world_gone``."""
+        """One look at the world's presence: rejoin it, or end as ``world_gone``; and at
+        the world's steps: ones of a game we were never started on mean the world may
+        have freed our seat without our seeing its token go (a pause of 15 s: the link
+        came back before the token's end reached us), so the seat is asked for again
+        (once per such game: a seat still ours stays ours)."""
         self._watch_world()
+        behind = self.endpoint.behind
+        if behind is not None and behind != self._asked_behind and self.seated.is_set():
+            self._asked_behind = behind
+            log.warning("agent %s: the world plays %s game %d without us: joining again",
+                        self.name, *behind)  # fmt: skip
+            self._join(JOIN_QUERY_S + SEAT_GRACE_S, rejoin=True)
 
     def close(self) -> None:
         """Undeclare everything, the world's watch and the token first. An entity whose

@@ -541,3 +541,21 @@ def test_a_report_refused_for_its_name_says_which_name() -> None:
     w.play(0, record=False)
     (bad,) = [e.reason for e in events if isinstance(e, BadMessage)]
     assert "got 'a b'" in bad, bad
+
+
+def test_a_pure_mentors_offers_are_refused_and_said_not_dropped_silently() -> None:
+    """A mentor written elsewhere answers GameStart with offers of its own: a pure mentor
+    makes none, so they are never forwarded, and the world says so (a BadMessage, counted
+    in ``bad_offers``), as it does for an observer's offers against its settings; they
+    vanished without a trace before (clean-room review, session 13)."""
+
+    class Offering(Mentor):
+        def game_start(self, msg: GameStart) -> tuple[Offer, ...]:
+            return (offer(msg, "obs_a", "mentor", contract_id="mentor:x"),)
+
+    a, men = Prober("obs_a", lambda m: ()), Offering("mentor")
+    w, events = world([a, men], {"obs_a": OBS, "mentor": MEN})
+    w.play(0)
+    (bad,) = [e for e in events if isinstance(e, BadMessage)]
+    assert (bad.agent, bad.what) == ("mentor", "offer") and "pure mentor" in bad.reason
+    assert w.stats.bad_offers == 1 and men.proposals == [] and contracts(events) == []

@@ -374,3 +374,41 @@ def test_states_and_cells_outside_the_agents_model_are_refused_not_a_crash() -> 
     with pytest.raises(RemoteProtocolError) as err:
         codec.decode(msgpack.packb(raw), type(w["observer"]))
     assert err.value.field == "b.model.R", err.value
+
+
+def test_steps_of_a_game_it_was_never_started_on_mark_an_agent_behind() -> None:
+    """An agent paused past the lease may never see the world's token go (its link is
+    back before the token's end reaches it): the world freed its seat and plays on. The
+    world's steps then name it in a game (or a run) it got no GameStart (Welcome) for:
+    the endpoint notes that (``behind``), and its node asks for the seat again. A step of
+    an earlier game, or one without it, or before any Welcome, marks nothing."""
+    from agent.brain import build_agent
+    from agent.endpoint import AgentEndpoint
+    from ail.config import resolve
+    from ail.session import run_id
+    from protocol.errors import RemoteProtocolError
+    from protocol.messages import GameStart, Joined, StepRequest
+
+    cfg = load_experiment("fig2b").with_overrides(seeds=(1,), games=3)
+    agents = cfg.agents_for(cfg.conditions[0])
+    rid = run_id(cfg, cfg.conditions[0].name, 1)
+    w = welcomes(cfg, resolve(cfg), agents, rid, 1)
+    ep = AgentEndpoint("mentor", Kind.MENTOR, build_agent)
+    ep.joined(codec.encode(Joined("mentor", b"k" * 32)))
+    both = {"observer": 0, "mentor": 0}
+
+    def step(run: str, game: int, states: dict[str, int] = both) -> None:
+        with pytest.raises(RemoteProtocolError):
+            ep.states(codec.encode(StepRequest(run, game, 0, states, ("mentor",))))
+
+    step(rid, 1)  # before its Welcome: it knows no run yet
+    assert ep.behind is None
+    ep.control(codec.encode(w["mentor"]))
+    ep.control(codec.encode(GameStart(rid, 1, both)))
+    step(rid, 0)  # an earlier game: late, not behind
+    step(rid, 2, {"observer": 0})  # a later game without it
+    assert ep.behind is None
+    step(rid, 2)
+    assert ep.behind == (rid, 2)
+    step("fig2b__control__seed1", 0)  # a run it was not welcomed to
+    assert ep.behind == ("fig2b__control__seed1", 0)

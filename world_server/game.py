@@ -426,6 +426,11 @@ class World:
         first = self.hub.game_start(GameStart(self.run_id, game, dict(states)))
         book = _Round(game, states)
         pending = {s.name: first.get(s.name, ()) for s in self.seats if s.kind.observes}
+        for s in self.seats:  # a pure mentor's offers: refused, said, never forwarded
+            if not s.kind.observes and first.get(s.name):
+                self.stats.bad_offers += 1
+                self._emit(game, BadMessage(s.name, "offer", f"{len(first[s.name])} offer(s) "
+                                            "from a pure mentor, which makes none"))  # fmt: skip
         while any(pending.values()):
             book.in_round.clear()  # last round's refused offers are owed nothing
             # each observer's answers in the order of its offers: one slot per offer,
