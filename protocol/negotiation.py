@@ -74,6 +74,7 @@ __all__ = [
     "State",
     "Strategy",
     "make_strategy",
+    "overpays",
     "paid_in_full",
     "settlement_event",
     "strategy_parameters",
@@ -151,12 +152,20 @@ Scalar = str | int | float | bool
 """A strategy parameter's value (``trust_params``, ``honesty_params``: a TOML scalar)."""
 
 PAY_TOL: Final = 1e-9
-"""Slack for float sums in the ledger: paying ``price − 1e-10`` is paying in full."""
+"""Relative slack for float sums in the ledger: paying ``price·(1 − 1e-10)`` is paying in
+full. Relative, so that a contract of any price needs a payment: with an absolute 1e-9,
+a price of 1e-10 (or a subnormal one) was settled as honoured with nothing paid, and an
+observer collected a mentor's trust for free (attacker review, session 13)."""
 
 
 def paid_in_full(paid: float, price: float, tol: float = PAY_TOL) -> bool:
-    """Whether ``paid`` settles a contract of ``price``: ``paid ≥ price − tol``."""
-    return paid >= price - tol
+    """Whether ``paid`` settles a contract of ``price`` (> 0): ``paid ≥ price·(1 − tol)``."""
+    return paid >= price * (1.0 - tol)
+
+
+def overpays(paid: float, price: float, tol: float = PAY_TOL) -> bool:
+    """Whether ``paid`` is more than a contract of ``price`` is owed: ``> price·(1 + tol)``."""
+    return paid > price * (1.0 + tol)
 
 
 def settlement_event(paid: float, price: float) -> Event:

@@ -19,6 +19,7 @@ import ipaddress
 import json
 import re
 import socket
+import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Final, Literal, get_args
@@ -261,9 +262,19 @@ def config_from_args(args: argparse.Namespace) -> zenoh.Config:
 @contextlib.contextmanager
 def open_session(conf: zenoh.Config) -> Iterator[zenoh.Session]:
     """A Zenoh session that is closed however the block ends (``zenoh.ZError`` if it
-    cannot open, e.g. a client with no reachable router)."""
-    with zenoh.open(conf) as session:  # Session.__exit__ closes it
+    cannot open, e.g. a client with no reachable router). A close that fails once the
+    block is done is said on stderr, not raised: what the session was for is over (a
+    peer that froze, a watcher's stopped process, made the world's close time out, and
+    a complete run exit 1)."""
+    session = zenoh.open(conf)
+    try:
         yield session
+    finally:
+        try:
+            session.close()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
+        except zenoh.ZError as err:
+            print(f"Zenoh: the session did not close cleanly: {err}", file=sys.stderr,
+                  flush=True)  # fmt: skip
 
 
 def wait_for_tokens(

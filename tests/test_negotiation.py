@@ -39,6 +39,7 @@ from protocol.negotiation import (
     State,
     Strategy,
     make_strategy,
+    overpays,
     paid_in_full,
     settlement_event,
     strategy_parameters,
@@ -256,6 +257,12 @@ def test_paid_in_full_boundary() -> None:
     assert paid_in_full(2.0, 0.75)
     assert not paid_in_full(0.0, 0.75)
     assert paid_in_full(0.0, 0.0)
+    # relative: a tiny or subnormal price is not paid by nothing (attacker review: an
+    # absolute 1e-9 settled them as honoured with nothing paid)
+    for price in (1e-9, 1e-10, 5e-324):
+        assert not paid_in_full(0.0, price) and paid_in_full(price, price)
+    assert not overpays(0.75 + 1e-10, 0.75) and overpays(0.75 + 1e-8, 0.75)
+    assert overpays(2e-10, 1e-10) and not overpays(1e-10, 1e-10)
     assert settlement_event(0.75, 0.75) is Event.PAY
     assert settlement_event(0.5, 0.75) is Event.SETTLE_UNPAID
 

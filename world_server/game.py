@@ -61,8 +61,8 @@ from protocol.messages import (
     Transfer,
     TransferReceipt,
 )
-from protocol.negotiation import PAY_TOL, Negotiation, State
 from protocol.negotiation import Event as NegotiationEvent
+from protocol.negotiation import Negotiation, State, overpays
 from world_server.ledger import BALANCE_TOL, Ledger, TransferRefusedError
 from world_server.ports import AgentHub
 
@@ -710,5 +710,5 @@ class World:
             raise TransferRefusedError("wrong_parties", "payer/payee differ from the contract")
         if c.contract_id not in attested:
             raise TransferRefusedError("not_due", "the mentor never passed the cell")
-        if paid[c.contract_id] + tr.amount > c.price + PAY_TOL:
+        if overpays(paid[c.contract_id] + tr.amount, c.price):
             raise TransferRefusedError("overpayment", f"price is {c.price:.6g}")
