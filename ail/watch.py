@@ -330,6 +330,7 @@ class WatchState:
     every: int = 0
     max_log: int = MAX_LOG
     world: str = "unseen"  # unseen | up | gone
+    _said_farewell: bool = False  # the "world gone" line is out (farewell)
     start: RunStart | None = None
     domain: Domain | None = None
     map_error: str = ""
@@ -388,17 +389,24 @@ class WatchState:
                 self.world = "up"
                 return self._note([f"world up: run {self.run}"])
             if not alive and self.world == "up":
-                self.world = "gone"
-                gone = (
-                    f"world gone: the world of run {self.run} left (the run is over or it stopped)"
-                )
-                return self._note([gone])
+                self.world = "gone"  # its line comes from farewell(), after what was sent
             return []
         self.present[name] = alive
         agent = self.agents.get(name)
         if agent is not None:
             agent.alive = alive
         return []
+
+    def farewell(self) -> list[str]:
+        """The line that says the world is gone, once it is: said after the messages it
+        sent before its token went, which may arrive after the token's end (another
+        subscriber: a run's last settlement came after "world gone" under load)."""
+        if self.world != "gone" or self._said_farewell:
+            return []
+        self._said_farewell = True
+        return self._note(
+            [f"world gone: the world of run {self.run} left (the run is over or it stopped)"]
+        )
 
     def note_bad(self, key: str, err: ProtocolError) -> list[str]:
         """A sample that did not decode: counted and dropped; the first few are logged
@@ -1014,6 +1022,7 @@ def watch(args: argparse.Namespace, out: TextIO, stdin: TextIO) -> int:
                     with contextlib.suppress(queue.Empty):
                         while True:
                             take(q.get(timeout=0.1), output)
+                    output.lines(state.farewell())
                     output.draw(state, paused=False)
                     return 0
                 if state.world == "unseen" and args.wait and time.monotonic() - t0 > args.wait:

@@ -24,6 +24,7 @@ from conftest import (
     EXIT_TIMEOUT_S,
     Child,
     ProcessGroup,
+    _stat,
     alive,
     assert_same_results,
     children_of,
@@ -155,6 +156,9 @@ def test_a_world_stopped_when_its_launcher_is_killed_does_not_stay_stopped(
     assert os.getpgid(world) == world != os.getpgid(launcher.pid)
     wait_until(lambda: games_done(out) >= 2, EXIT_TIMEOUT_S * 2, "two finished games")
     os.kill(world, signal.SIGSTOP)
+    # stopped before the launcher dies: the kernel looks for stopped members of the
+    # group it orphans at that moment (a SIGSTOP is delivered when the target next runs)
+    wait_until(lambda: (_stat(world) or ("",))[0] == "T", EXIT_TIMEOUT_S, "the world stopped")
     os.kill(launcher.pid, signal.SIGKILL)
     assert launcher.wait() == -signal.SIGKILL
     wait_until(lambda: not alive(world), EXIT_TIMEOUT_S * 2, "the stopped world to end")

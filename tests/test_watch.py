@@ -314,9 +314,11 @@ def test_world_token_up_and_gone() -> None:
     s.apply(run_start())
     s.apply_liveliness("mentor", "mo", False)
     assert s.agents["mo"].alive is False
-    assert s.apply_liveliness("world", "world", False) == [
-        "world gone: the world of run R left (the run is over or it stopped)"
-    ]
+    # said once what the world sent before its token went is in (farewell), not at once:
+    # its last messages may come after the token's end
+    assert s.apply_liveliness("world", "world", False) == []
+    assert s.farewell() == ["world gone: the world of run R left (the run is over or it stopped)"]
+    assert s.farewell() == []
     assert s.ended and "· world gone" in frame_text(s)[1]
     assert next(x for x in frame_text(s) if x.startswith("m  mo")).endswith("gone")
 

@@ -75,7 +75,11 @@ def _serve(
     from world_server.node import WorldNode, ZenohHub
     from world_server.wire import Deadlines, HubStats
 
-    raise_on_signals(signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+    # once: the first signal ends the run (its summary says interrupted); those after it
+    # are ignored, since two at once (a launcher's death: SIGTERM, and its orphaned
+    # group's SIGHUP) cut the cleanup the first began, and the world hung; a world that
+    # hangs anyway is SIGKILLed by whoever started it
+    raise_on_signals(signal.SIGTERM, signal.SIGINT, signal.SIGHUP, once=True)
     stats = HubStats()
     stop_on_loss = getattr(args, "on_agent_lost", "continue") == "stop"
     try:

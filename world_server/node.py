@@ -53,6 +53,7 @@ DEADLINES = Deadlines()
 FLOOR_S = 1.0  # a control query's shortest deadline, once the game's budget is spent
 QUERY_MARGIN_S = 5.0  # past a query's own timeout, how long Zenoh is given to end it
 WATCHDOG_POLL_S = 1.0  # how often the queries past that are looked for (and cancelled)
+LATE_GRACE_S = 0.05  # past a step's deadline, how long actions already sent are awaited
 
 
 def plan_queries(
@@ -134,12 +135,16 @@ class _Replies:
             self._cv.notify()
 
     def __iter__(self) -> Iterator[tuple[bool, str, bytes]]:
+        deadline = self._deadline
         while True:
             with self._cv:
                 while not self._items and not self.ended:
-                    left = self._deadline - time.monotonic()
+                    left = deadline - time.monotonic()
                     if left <= 0:
-                        return
+                        if deadline > self._deadline:
+                            return
+                        deadline = time.monotonic() + LATE_GRACE_S  # once: replies on their way
+                        continue
                     self._cv.wait(left)
                 if not self._items:
                     return
@@ -296,7 +301,12 @@ class ZenohHub(WireHub):
                 self._complete.set()
             self._put_at = time.monotonic()
         self._states.put(data)
-        self._complete.wait(self.deadlines.step)
+        if not self._complete.wait(self.deadlines.step):
+            # the deadline passed: once more, briefly, for actions already on their way
+            # (a world stopped and continued — SIGSTOP, a VM paused — wakes past every
+            # deadline while the callbacks that deliver them wake too: the agents it
+            # would rule slow did nothing wrong; reliability review, session 13)
+            self._complete.wait(LATE_GRACE_S)
         with self._lock:
             self._current = None
             if self._waiting:  # an agent this late is not waited for again this game
