@@ -237,6 +237,15 @@ class AgentNode:
                     seatless=why.code == "refused" and why.message != SEAT_TAKEN,
                     held=why.code == "refused" and why.message == SEAT_TAKEN,
                 )
+            lost = self._world_lost_at
+            if (
+                taken_since is not None
+                and lost is not None
+                and not self._world_back.is_set()
+                and time.monotonic() - lost > WORLD_GRACE_S
+            ):  # the world that said the seat is taken went away: nothing to wait for
+                raise JoinRefusedError(f"the world refused agent {self.name!r} (the seat "
+                                       "was taken) and then went away", held=True)  # fmt: skip
             if time.monotonic() > deadline:
                 if taken_since is not None:
                     raise JoinRefusedError(f"the world refused agent {self.name!r}: the seat "

@@ -488,6 +488,64 @@ def test_a_lost_agent_is_asked_nothing_until_it_is_welcomed_back() -> None:
 
 
 @pytest.mark.timeout(120)
+def test_an_agent_refused_a_held_seat_ends_soon_after_its_world(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """A second ``ail mentor`` for a held seat waits (the seat is taken) when the run ends:
+    it saw the world go, yet retried to its --join-timeout (2 minutes) and outlived its
+    run (clean-room review, session 13). It now gives up once the world that refused it
+    has been gone WORLD_GRACE_S: exit 1, saying so."""
+    from agent.node import WORLD_GRACE_S
+
+    exp = write_experiment(tmp_path, "late", EXPERIMENT, domain="maze12")
+    out = tmp_path / "out"
+    world = procs.world(exp, out, "--games", "12", "--step-timeout", "0.5")
+    agents = [procs.agent(k, world.run, k, world.endpoint) for k in ("observer", "mentor")]
+    wait_until(lambda: games_done(out) >= 1, EXIT_TIMEOUT_S * 2, "a first game")
+    duplicate = procs.agent("mentor", world.run, "mentor", world.endpoint)
+    seen = games_done(out)  # two more games: it has asked (every 0.1 s) and waits
+    wait_until(lambda: games_done(out) >= seen + 2 or world.proc.poll() is not None,
+               EXIT_TIMEOUT_S * 2, "two more games")  # fmt: skip
+    assert duplicate.proc.poll() is None and world.proc.poll() is None, "nothing was tested"
+    assert world.wait() == 0 and [a.wait() for a in agents] == [0, 0], world.stderr()
+    t0 = time.monotonic()
+    assert duplicate.wait(WORLD_GRACE_S + 15) == 1
+    assert time.monotonic() - t0 < WORLD_GRACE_S + 10
+    assert "went away" in duplicate.stderr(), duplicate.stderr()
+
+
+def test_an_agent_killed_while_its_welcome_is_in_flight_is_lost_once() -> None:
+    """Its Ack never comes and its token goes during the Welcome: one loss, said once
+    (it was two identical ``lost`` entries at game -1: clean-room review, session 13); a
+    later loss after it came back is a loss of its own."""
+    from ail.config import load_experiment, resolve
+    from ail.session import run_id, run_start, welcomes
+    from protocol import codec
+    from protocol.messages import JoinRequest, Kind
+    from world_server.wire import Inbox, Seating, WireHub
+
+    class Dying(WireHub):
+        def __init__(self) -> None:
+            seats = {"observer": Kind.OBSERVER, "mentor": Kind.MENTOR}
+            super().__init__(list(seats), Seating(seats))
+
+        def _ask(self, requests: Any, inbox: Inbox[Any]) -> None:
+            self.agent_left("mentor")  # its token went meanwhile; nobody answers
+
+    cfg = load_experiment("fig2b").with_overrides(seeds=(1,), games=2)
+    cond, domain = cfg.conditions[0], resolve(cfg)
+    rid = run_id(cfg, cond.name, 1)
+    hub = Dying()
+    for name, kind in (("observer", Kind.OBSERVER), ("mentor", Kind.MENTOR)):
+        hub.seating.join(name, codec.encode(JoinRequest(name, kind)))
+    hub.welcome(
+        run_start(cfg, domain, cond, 1), welcomes(cfg, domain, cfg.agents_for(cond), rid, 1)
+    )
+    said = [(d.agent, d.what) for d in hub.departures]
+    assert said.count(("mentor", "lost")) == 1 and said.count(("observer", "lost")) == 1, said
+
+
+@pytest.mark.timeout(120)
 def test_an_agent_that_answers_each_step_just_in_time_costs_a_game_its_budget(
     procs: ProcessGroup, tmp_path: Path
 ) -> None:

@@ -241,7 +241,16 @@ class WireHub:
         with self._seat_lock:
             self.seating.leave(agent)
             self._unwelcomed.add(agent)
-            self.departures.append(Departure(agent, self.run_id, self.game, "lost"))
+            self._note_lost(agent, self.run_id, self.game)
+
+    def _note_lost(self, agent: str, run_id: str, game: int) -> None:
+        """A ``lost`` departure, unless the agent's last one in this run already is (a
+        process killed while its Welcome was in flight: the missing Ack and its token's
+        end are one loss, said twice before). The caller holds ``_seat_lock``."""
+        last = next((d for d in reversed(self.departures)
+                     if d.agent == agent and d.run_id == run_id), None)  # fmt: skip
+        if last is None or last.what != "lost":
+            self.departures.append(Departure(agent, run_id, game, "lost"))
 
     @property
     def degraded(self) -> bool:
@@ -402,7 +411,7 @@ class WireHub:
             with self._seat_lock:
                 if not ok:  # seated, but not playing: as good as lost
                     self._unwelcomed.add(agent)
-                    self.departures.append(Departure(agent, run.run_id, -1, "lost"))
+                    self._note_lost(agent, run.run_id, -1)
                 elif agent in returning:
                     self.departures.append(Departure(agent, run.run_id, 0, "rejoined"))
 
