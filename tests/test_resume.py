@@ -250,18 +250,31 @@ EDITS = {  # an edit of a finished folder -> what the refusal says
 }  # fmt: skip
 
 
+EDITED_FLAGS = ("--seeds", "1,2", "--games", "2", "--quiet")
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """fig2b played to its end once, for each edit to start from a copy."""
+    out = tmp_path_factory.mktemp("finished") / "out"
+    assert main(["sim", "fig2b", "--out", str(out), *EDITED_FLAGS]) == 0
+    return out
+
+
 @pytest.mark.parametrize("edit", list(EDITS))
 def test_resume_refuses_a_folder_edited_since_it_was_written_and_changes_nothing(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], edit: str
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], edit: str, finished: Path
 ) -> None:
     """Resume keeps only what the journal recorded: each data file present, at least as
     long, and its bytes hashing to each entry's SHA-256 digest, the entries in order.
     Before, a deleted games.csv was written afresh with the other condition's rows alone,
     a deleted journal line replayed its run into the file again, a changed byte was kept,
     and the run ended complete, exit 0 (a reliability review)."""
-    flags = ("--seeds", "1,2", "--games", "2", "--quiet")
+    import shutil
+
+    flags = EDITED_FLAGS
     out = tmp_path / "out"
-    assert main(["sim", "fig2b", "--out", str(out), *flags]) == 0
+    shutil.copytree(finished, out)
     change, said = EDITS[edit]
     change(out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
