@@ -315,7 +315,9 @@ def test_a_sigkilled_mentor_leaves_a_degraded_run(procs: ProcessGroup, tmp_path:
     assert total_noops >= (KILL_GAMES - done_after - 1) * MAX_STEPS
     assert info["status"] == "degraded"
     [(agent, what, game)] = lost_at(info)
-    assert (agent, what) == ("mentor", "lost") and done_before <= game <= done_after, game
+    # the game in progress at the kill; or the next, when the kill lands after a game was
+    # played and before its rows were written (seen once in CI: lost at game 4, 3 written)
+    assert (agent, what) == ("mentor", "lost") and done_before <= game <= done_after + 1, game
     assert f"run degraded: mentor lost in ignored seed 1 at game {game}" in run.world.stderr()
     replies = negotiations(events(out))
     assert {r for g, _, r in replies if g < done_before} == {"ignores_offers"}

@@ -231,6 +231,8 @@ class WireHub:
         self.run_id, self.game = "", -1
         self._welcomes: dict[str, Welcome] = {}  # this (condition, seed)'s, for returns
         self._unwelcomed: set[str] = set()  # not (yet) welcomed to this run: not waited for
+        # lost for a Welcome they did not acknowledge: their token's end is the same loss
+        self._welcome_lost: set[str] = set()
         self._quiet: dict[str, int] = {}  # agent -> first game of this run it left unanswered
         self._seat_lock = threading.Lock()  # departures come on a transport's thread
 
@@ -241,16 +243,10 @@ class WireHub:
         with self._seat_lock:
             self.seating.leave(agent)
             self._unwelcomed.add(agent)
-            self._note_lost(agent, self.run_id, self.game)
-
-    def _note_lost(self, agent: str, run_id: str, game: int) -> None:
-        """A ``lost`` departure, unless the agent's last one in this run already is (a
-        process killed while its Welcome was in flight: the missing Ack and its token's
-        end are one loss, said twice before). The caller holds ``_seat_lock``."""
-        last = next((d for d in reversed(self.departures)
-                     if d.agent == agent and d.run_id == run_id), None)  # fmt: skip
-        if last is None or last.what != "lost":
-            self.departures.append(Departure(agent, run_id, game, "lost"))
+            if agent in self._welcome_lost:  # the Welcome it never acknowledged: said
+                self._welcome_lost.discard(agent)
+            else:
+                self.departures.append(Departure(agent, self.run_id, self.game, "lost"))
 
     @property
     def degraded(self) -> bool:
@@ -405,13 +401,19 @@ class WireHub:
                     self.departures.append(Departure(agent, run.run_id, -1, "lost"))
             self._unwelcomed = missing
         self._announce(run)
+        with self._seat_lock:
+            before, self._welcome_lost = len(self.departures), set()
         acks = self._ask_for({a: msgs[a] for a in seated}, Ack, signed=False)
         for agent, ack in acks.items():
             ok = ack is not None
             with self._seat_lock:
-                if not ok:  # seated, but not playing: as good as lost
+                if not ok:  # seated, but not playing: as good as lost (once: a process
+                    # killed while its Welcome was in flight also loses its token)
                     self._unwelcomed.add(agent)
-                    self._note_lost(agent, run.run_id, -1)
+                    if not any(d.agent == agent and d.run_id == run.run_id
+                               for d in self.departures[before:]):  # fmt: skip
+                        self.departures.append(Departure(agent, run.run_id, -1, "lost"))
+                        self._welcome_lost.add(agent)
                 elif agent in returning:
                     self.departures.append(Departure(agent, run.run_id, 0, "rejoined"))
 
