@@ -131,9 +131,10 @@ class AgentNode:
 
     def _withdraw(self) -> None:
         """Undeclare the token and the control queryable while our seat is held by another
-        process: Zenoh merges the tokens of one key, so ours would hide that holder's end
-        (its seat would never be freed: a restarted agent found it taken for good), and
-        the world's requests to the holder would reach our queryable too."""
+        process: Zenoh merges the tokens of one key where they meet, so ours could hide
+        that holder's end (a review saw a restarted agent refused for all SEAT_GRACE_S
+        after its holder was killed while a duplicate waited), and the world's requests
+        to the holder would reach our queryable too."""
         for e in reversed(self._presence):
             self._entities.remove(e)
             try:
