@@ -113,11 +113,11 @@ class _Replies:
         return zenoh.handlers.Callback(self._put, self._end, indirect=False)
 
     def _put(self, r: zenoh.Reply) -> None:  # Zenoh's thread: a few µs, never a wait
-        with self._cv:
-            if self._kept >= self._cap:
-                self.dropped += 1
-                return
-            self._kept += 1
+        if self._kept >= self._cap:  # no lock: a flood costs none; two delivering threads
+            # (replies over two links) may miscount by one, and the cap is only a bound
+            self.dropped += 1
+            return
+        self._kept += 1
         ok = r.ok  # each access builds a new wrapper: read it once
         if ok is not None:
             item = (True, str(ok.key_expr), ok.payload.to_bytes())
