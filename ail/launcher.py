@@ -254,11 +254,11 @@ def launch(
             for p in procs.agents.values():
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     p.wait(STOP_TIMEOUT_S)
-            if code < 0:  # the world was killed by a signal: its summary still says running
-                procs.stop()
-                if mark_interrupted(out):
-                    print(f"ail run: the world was killed (signal {-code}); {out}/summary.json "
-                          "now says interrupted", file=sys.stderr, flush=True)  # fmt: skip
+            # the world was killed by a signal: its summary still says running (its lock
+            # went with it)
+            if code < 0 and mark_interrupted(out):
+                print(f"ail run: the world was killed (signal {-code}); {out}/summary.json "
+                      "now says interrupted", file=sys.stderr, flush=True)  # fmt: skip
             return code
         finally:  # a signal (Terminated) goes on to the caller once every child is stopped
             procs.stop()

@@ -269,6 +269,18 @@ def _lock(out: Path) -> int:
     return fd
 
 
+def _write_summary(out: Path, summary: Mapping[str, Any]) -> None:
+    """``out/summary.json``, replaced whole or not at all (a full disk leaves the old one
+    and no temporary file)."""
+    tmp = out / "summary.json.tmp"
+    try:
+        tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        tmp.replace(out / "summary.json")
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def mark_interrupted(out: Path) -> bool:
     """A folder whose writer died without a word (SIGKILL) says ``running`` for ever: set
     its ``summary.json`` status to ``interrupted``, under the folder's lock (nothing if
@@ -283,9 +295,7 @@ def mark_interrupted(out: Path) -> bool:
         if not isinstance(data, dict) or data.get("status") != "running":
             return False
         data["status"] = "interrupted"
-        tmp = out / "summary.json.tmp"
-        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-        tmp.replace(summary)
+        _write_summary(out, data)
         return True
     except (OSError, ValueError):
         return False
@@ -820,13 +830,7 @@ class ResultsWriter:
 
     def write_summary(self) -> dict[str, Any]:
         summary = _jsonable(self.summary())
-        tmp = self.out / "summary.json.tmp"
-        try:  # the old summary stays whole until the new one is (a full disk: no torn file)
-            tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-            tmp.replace(self.out / "summary.json")
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        _write_summary(self.out, summary)
         return dict(summary)
 
     def close(self) -> None:
