@@ -229,7 +229,10 @@ class AgentNode:
                     if rejoin:
                         self.seated.set()
                         return  # the world never saw us go: we still hold the seat
-                    taken_since = taken_since if taken_since is not None else time.monotonic()
+                    if taken_since is None:
+                        taken_since = time.monotonic()
+                        log.warning("agent %s: the seat is taken; asking again for up to "
+                                    "%g s", self.name, SEAT_GRACE_S)  # fmt: skip
                     self._withdraw()  # until the next try: the holder's end must show
                     if time.monotonic() - taken_since < SEAT_GRACE_S:
                         continue

@@ -412,9 +412,9 @@ def test_a_duplicate_waiting_for_a_held_seat_does_not_hide_its_holders_death(
     wait_until(lambda: games_done(out) >= 1, EXIT_TIMEOUT_S * 2, "a first game")
     duplicate = procs.start("duplicate", [*CLI, "mentor", "--run", run, "--name", "mentor",
                                           "--config", str(acl / "mentor.json5")])  # fmt: skip
-    # two more games: the duplicate (it tries every 0.1 s, for 15 s) has asked and waits
-    wait_until(lambda: games_done(out) >= 6, EXIT_TIMEOUT_S * 2, "more games")
-    assert duplicate.proc.poll() is None, duplicate.stderr()
+    wait_until(lambda: "the seat is taken" in duplicate.stderr(), EXIT_TIMEOUT_S * 2,
+               "the duplicate refused")  # fmt: skip
+    assert duplicate.proc.poll() is None and world.proc.poll() is None, duplicate.stderr()
     os.kill(holder.pid, signal.SIGKILL)
     holder.wait()
     assert (world.wait(120), observer.wait(), duplicate.wait(30)) == (3, 0, 0), world.stderr()
@@ -499,19 +499,20 @@ def test_an_agent_refused_a_held_seat_ends_soon_after_its_world(
 
     exp = write_experiment(tmp_path, "late", EXPERIMENT, domain="maze12")
     out = tmp_path / "out"
-    world = procs.world(exp, out, "--games", "12", "--step-timeout", "0.5")
+    world = procs.world(exp, out, "--games", "400", "--step-timeout", "0.5")
     agents = [procs.agent(k, world.run, k, world.endpoint) for k in ("observer", "mentor")]
     wait_until(lambda: games_done(out) >= 1, EXIT_TIMEOUT_S * 2, "a first game")
     duplicate = procs.agent("mentor", world.run, "mentor", world.endpoint)
-    seen = games_done(out)  # two more games: it has asked (every 0.1 s) and waits
-    wait_until(lambda: games_done(out) >= seen + 2 or world.proc.poll() is not None,
-               EXIT_TIMEOUT_S * 2, "two more games")  # fmt: skip
-    assert duplicate.proc.poll() is None and world.proc.poll() is None, "nothing was tested"
-    assert world.wait() == 0 and [a.wait() for a in agents] == [0, 0], world.stderr()
+    wait_until(lambda: "the seat is taken" in duplicate.stderr(), EXIT_TIMEOUT_S * 2,
+               "the duplicate refused")  # fmt: skip
+    world.proc.send_signal(signal.SIGTERM)  # the run ends: its token goes
+    assert world.wait() == 128 + signal.SIGTERM, world.stderr()
     t0 = time.monotonic()
     assert duplicate.wait(WORLD_GRACE_S + 15) == 1
     assert time.monotonic() - t0 < WORLD_GRACE_S + 10
     assert "went away" in duplicate.stderr(), duplicate.stderr()
+    for a in agents:  # told (Shutdown interrupted): they end too
+        a.wait()
 
 
 def test_an_agent_killed_while_its_welcome_is_in_flight_is_lost_once() -> None:
