@@ -654,10 +654,14 @@ def cmd_list(args: argparse.Namespace) -> int:
                 size = "x".join(str(n) for n in d.shape)
                 table.add_row(e.name, size, ", ".join(d.roles), e.description)
         else:
+            entries = list(REGISTRY.entries(kind))
+            params = [e.parameters() for e in entries]
             table.add_column("name")
+            if any(params):  # a strategy's *_params keys, their types and defaults
+                table.add_column("parameters", overflow="fold")
             table.add_column("description", overflow="fold")
-            for e in REGISTRY.entries(kind):
-                table.add_row(e.name, e.description)
+            for e, p in zip(entries, params, strict=True):
+                table.add_row(e.name, *([p] if any(params) else []), e.description)
         console.print(table)
     return 0
 

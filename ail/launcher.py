@@ -250,8 +250,10 @@ def launch(
                 procs.agents[label] = _spawn(cmd, stdout=subprocess.DEVNULL)
             said = {label: p.describe(label) for label, p in plan.items()}
             code = _supervise(procs, commands, said, restart=on_agent_lost == "continue")
-            # the world sent Shutdown: give the agents a moment to close their sessions
-            for p in procs.agents.values():
+            # the world sent Shutdown: give the agents a moment to close their sessions; a
+            # world killed by a signal sent none, and its agents are stopped at once (below)
+            # rather than left to wait out the world's absence
+            for p in procs.agents.values() if code >= 0 else ():
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     p.wait(STOP_TIMEOUT_S)
             # the world was killed by a signal: its summary still says running (its lock

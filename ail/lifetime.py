@@ -13,6 +13,7 @@ import ctypes
 import ctypes.util
 import functools
 import os
+import select
 import shutil
 import signal
 import stat
@@ -46,18 +47,51 @@ def ready_to_die_with_parent() -> None:
         _libc()
 
 
-def worker_of_parent(root: str | None = None) -> None:
-    """A pool worker's start: it dies with its parent and leaves a terminal's Ctrl-C
-    (sent to the whole process group) to the parent, which stops the pool; so one
-    Ctrl-C prints one line, not a traceback per worker. Its SIGTERM (the pool's
-    ``terminate``, or its parent's death) removes its :func:`scratch` folder and ends
-    it: an abandoned worker leaves nothing in the system's temporary directory. With
-    ``root`` (the pool's folder, which its parent removes), the scratch folder is made
-    there: one SIGKILLed is removed with it."""
+def worker_of_parent(
+    root: str | None = None, owner: int | None = None, owner_tmp: str | None = None
+) -> None:
+    """A pool worker's start: it dies with its parent, and with ``owner`` (the process
+    it works for, when a fork server is its parent: :func:`die_with`, which then also
+    removes ``owner_tmp``, the owner's multiprocessing folder, where the fork server's
+    socket is), and leaves a
+    terminal's Ctrl-C (sent to the whole process group) to the parent, which stops the
+    pool; so one Ctrl-C prints one line, not a traceback per worker. Its SIGTERM (the
+    pool's ``terminate``, or its parent's death) removes its :func:`scratch` folder and
+    ends it: an abandoned worker leaves nothing in the system's temporary directory.
+    With ``root`` (the pool's folder, which its parent removes), the scratch folder is
+    made there: one SIGKILLed is removed with it."""
     die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _end_on_term)
     _root[:] = [Path(root)] if root is not None else []
+    if owner is not None and owner != os.getppid():
+        die_with(owner, Path(owner_tmp) if owner_tmp is not None else None)
+
+
+def die_with(pid: int, leftover: Path | None = None) -> None:
+    """End this process as its SIGTERM would when process ``pid`` ends, removing
+    ``leftover`` first (Linux's pidfd; elsewhere nothing): for a worker forked by a fork
+    server, whose parent, the server, outlives a SIGKILLed owner for as long as any of
+    its workers runs (each holds the server's "alive" pipe open)."""
+    if not hasattr(os, "pidfd_open"):
+        return
+
+    def end() -> None:
+        if leftover is not None:
+            shutil.rmtree(leftover, ignore_errors=True)
+        _end_on_term(signal.SIGTERM, None)
+
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:  # gone before this worker started
+        end()
+        return
+
+    def watch() -> None:
+        select.select([fd], [], [])  # readable once the process has ended
+        end()
+
+    threading.Thread(target=watch, name=f"die-with-{pid}", daemon=True).start()
 
 
 _scratch: list[Path] = []  # this process's scratch folder, once made

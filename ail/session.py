@@ -13,6 +13,8 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import multiprocessing
+import multiprocessing.util
+import os
 import shutil
 import signal
 import sys
@@ -132,16 +134,17 @@ def _play_parallel(
 
 
 def local_pool(jobs: int) -> OrderedMap:
-    """``jobs`` spawned worker processes on this machine (no fork: a parent may hold
-    threads), which die with their parent. A worker that dies (killed, out of memory)
+    """``jobs`` worker processes on this machine (:func:`pool_context`), which die with
+    their parent. A worker that dies (killed, out of memory)
     breaks the pool: the run ends with an error at once (``BrokenProcessPool``) rather
     than waiting for a result that will never come."""
 
     def ordered_map(fn: Callable[[Task], Part], tasks: list[Task]) -> Iterator[Part]:
         root = tempfile.mkdtemp(prefix="ail-pool-")  # the workers' folders, even a killed one's
         pool = concurrent.futures.ProcessPoolExecutor(
-            min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn"),
-            initializer=worker_of_parent, initargs=(root,),
+            min(jobs, len(tasks)), mp_context=pool_context(),
+            initializer=worker_of_parent,
+            initargs=(root, os.getpid(), multiprocessing.util.get_temp_dir()),
         )  # fmt: skip
         finished = False
         try:
@@ -167,6 +170,27 @@ def local_pool(jobs: int) -> OrderedMap:
             shutil.rmtree(root, ignore_errors=True)
 
     return ordered_map
+
+
+def pool_context(tempdir: str | None = None) -> multiprocessing.context.BaseContext:
+    """Workers forked from a fork server that imported this module once: a pool's
+    start costs no import (a spawned worker imports numpy, scipy and the project again,
+    ~1.3 s of CPU each), and no worker inherits a thread of its parent, which a plain
+    fork would (Python 3.14's default for the same reason). The server is started on the
+    first pool and lives as long as this process; it ends at its end, and its workers
+    with it (:func:`ail.lifetime.worker_of_parent`). Its socket is a file in
+    multiprocessing's folder (``tempdir``: this process's, under ``TMPDIR``): where that
+    path is too long for a Unix socket, the workers are spawned instead."""
+    tempdir = multiprocessing.util.get_temp_dir() if tempdir is None else tempdir
+    if len(os.fsencode(tempdir)) + len(SOCKET_NAME) > UNIX_PATH_MAX:
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload([__name__])
+    return ctx
+
+
+UNIX_PATH_MAX = 103  # a socket's path, in bytes, without its NUL (macOS's sun_path: 104)
+SOCKET_NAME = b"/listener-12345678"  # multiprocessing's name for the fork server's socket
 
 
 STOP_WORKER_S = 10.0  # a worker abandoned with SIGTERM has this long to end

@@ -22,6 +22,7 @@ import hashlib
 import importlib
 import importlib.metadata
 import importlib.util
+import inspect
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -72,6 +73,21 @@ class Entry:
     obj: Any
     description: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
+
+    def parameters(self) -> str:
+        """A class's keyword-only constructor parameters, ``k: int = 3, ...``: what its
+        ``*_params`` table may set (one definition: the constructor's signature)."""
+        if not isinstance(self.obj, type):
+            return ""
+        try:
+            sig = inspect.signature(self.obj)
+        except (TypeError, ValueError):
+            return ""
+        return ", ".join(
+            f"{p.name}: {p.annotation}" + ("" if p.default is p.empty else f" = {p.default!r}")
+            for p in sig.parameters.values()
+            if p.kind is p.KEYWORD_ONLY
+        )
 
 
 class Registry:

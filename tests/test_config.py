@@ -308,6 +308,24 @@ def test_protocol_md_documents_every_agent_setting_with_its_default() -> None:
     assert rows == expected
 
 
+def test_protocol_md_lists_every_strategys_parameters_as_the_code_defines_them() -> None:
+    """§4.2's strategy table against the registry: every honesty and trust strategy, each
+    with its constructor's keyword parameters (what its ``*_params`` may set)."""
+    from mdp.registry import REGISTRY
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "PROTOCOL.md").read_text()
+    table = doc.split("| setting | strategy | parameters |", 1)[1].split("\n\n", 1)[0]
+    rows = {}
+    for line in table.splitlines()[2:]:
+        setting, name, params = (c.strip().strip("`") for c in line.strip().strip("|").split("|"))
+        rows[(setting, name)] = "" if params == "—" else params
+    expected = {(setting, e.name): e.parameters()
+                for kind, setting in (("honesty", "observer.honesty"), ("trust", "mentor.trust"))
+                for e in REGISTRY.entries(kind)}  # fmt: skip
+    assert rows == expected
+    assert expected[("observer.honesty", "cheat_every")] == "k: int = 3"  # read, not pasted
+
+
 ABLATED = (
     MINIMAL.replace('kind = "observer"', 'kind = "observer"\n[agents.observer]\ndelta = 0.9')
     + '\n[[conditions]]\nname = "paid"\n'

@@ -385,6 +385,41 @@ def test_a_token_lost_twice_before_it_returns_is_one_departure() -> None:
             hub.undeclare()
 
 
+def test_a_world_whose_every_agent_is_gone_waits_for_them_once_before_a_game() -> None:
+    """Nobody seated, nothing paces the world: it played the rest of its run in a second,
+    before the agents ``ail run`` restarted were up. It waits for every seat before the
+    next game (as at its start); once that timed out it plays on; the stop policy stops."""
+    from protocol.messages import GameStart, Kind
+    from protocol.zconfig import open_session, zenoh_config
+    from world_server.node import ZenohHub
+    from world_server.ports import RunStoppedError
+    from world_server.wire import Deadlines, Seating
+
+    waits: list[float] = []
+
+    def nobody_comes(timeout: float) -> None:
+        waits.append(timeout)
+        raise TimeoutError("agents ['m1'] did not join")
+
+    seats = {"m1": Kind.MENTOR}
+    with open_session(zenoh_config()) as session:
+        hub = ZenohHub(session, "run1", ["m1"], Seating(seats), deadlines=Deadlines(join=7.0),
+                       rejoin=nobody_comes)  # fmt: skip
+        stop = ZenohHub(session, "run2", ["m1"], Seating(seats), stop_on_loss=True,
+                        rejoin=nobody_comes)  # fmt: skip
+        try:
+            hub.game_start(GameStart("r", 0, {"m1": 0}))
+            hub.game_start(GameStart("r", 1, {"m1": 0}))
+            assert waits == [7.0]
+            stop.agent_left("m1")
+            with pytest.raises(RunStoppedError):
+                stop.game_start(GameStart("r", 0, {"m1": 0}))
+            assert waits == [7.0]
+        finally:
+            hub.undeclare()
+            stop.undeclare()
+
+
 class _Token:
     """What the world's liveliness callback reads of a sample: its key and its kind."""
 

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -43,6 +45,11 @@ EVERY_FILE = ("games.csv", "events.jsonl", "ledger.jsonl", "metrics.csv", "confi
               "progress.jsonl", "summary.json")  # fmt: skip
 
 
+# ail run plays over Zenoh, several times slower: a shorter fig2b, killed in its second run
+RUN_GAMES = 12
+RUN_FLAGS = ("--seeds", "1,2", "--games", str(RUN_GAMES), "--quiet")
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """fig2b undisturbed, in process."""
@@ -51,17 +58,28 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def run_reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shorter fig2b undisturbed, in process."""
+    out = tmp_path_factory.mktemp("run_reference") / "out"
+    assert main(["sim", "fig2b", "--out", str(out), *RUN_FLAGS]) == 0
+    return out
+
+
 def status(out: Path) -> str:
     return str(json.loads((out / "summary.json").read_text())["status"])
 
 
-def kill_when(child: Child, out: Path, games: int, pid: int | None = None) -> None:
-    """SIGKILL ``pid`` (default: the child) once ``games`` games are in ``out``."""
+def kill_when(
+    child: Child, out: Path, games: int, pid: int | None = None, total: int = 4 * GAMES
+) -> None:
+    """SIGKILL ``pid`` (default: the child) once ``games`` of the run's ``total`` games
+    are in ``out``."""
     wait_until(lambda: games_done(out) >= games or child.proc.poll() is not None,
                EXIT_TIMEOUT_S * 2, f"{games} finished games")  # fmt: skip
     os.kill(pid or child.pid, signal.SIGKILL)
     assert child.wait() != 0
-    assert games_done(out) < 4 * GAMES, "the run finished before the kill: nothing tested"
+    assert games_done(out) < total, "the run finished before the kill: nothing tested"
 
 
 @pytest.mark.timeout(180)
@@ -82,30 +100,51 @@ def test_a_sigkilled_sim_resumes_byte_identical(
 
 @pytest.mark.timeout(180)
 def test_parallel_sim_equals_one_job_and_resumes_after_a_sigkill(
-    procs: ProcessGroup, tmp_path: Path, reference: Path
+    procs: ProcessGroup, tmp_path: Path, reference: Path, request: pytest.FixtureRequest
 ) -> None:
     """``--jobs 2``: the same bytes as one job (the reference); SIGKILLed after its first
-    run was absorbed, its workers die with it and ``--resume --jobs 2`` finishes the
-    folder byte-identically; the workers' folders are gone, their temporary ones too."""
+    run was absorbed, its workers (and the fork server they came from) die with it and
+    ``--resume --jobs 2`` finishes the folder byte-identically; the workers' folders are
+    gone, their temporary ones too, and the fork server's socket folder."""
     both = tmp_path / "both"
     assert main(["sim", "fig2b", "--out", str(both), *FLAGS, "--jobs", "2"]) == 0
     assert_same_results(both, reference, EVERY_FILE)
     out = tmp_path / "out"
     procs.markers.append(str(out))
-    tmp = tmp_path / "tmp"  # the workers' temporary directory
-    tmp.mkdir()
+    # the workers' temporary directory: short, or the fork server's socket in it would not
+    # fit a Unix socket's path and the pool would spawn its workers (test_a_pool_spawns...)
+    tmp = Path(tempfile.mkdtemp(prefix="ail-test-"))
+    request.addfinalizer(lambda: shutil.rmtree(tmp, ignore_errors=True))
     sim = procs.start("sim", [*CLI, "sim", "fig2b", "--out", str(out), *FLAGS, "--jobs", "2"],
                       env={"TMPDIR": str(tmp)})  # fmt: skip
-    wait_until(lambda: games_done(out) >= GAMES or sim.proc.poll() is not None,
-               EXIT_TIMEOUT_S * 2, "the first run absorbed")  # fmt: skip
-    workers = children_of(sim.pid)
-    assert len(workers) >= 2, workers  # the pool (and multiprocessing's resource tracker)
-    kill_when(sim, out, GAMES)
+    workers: list[int] = []  # the fork server, its two workers, the resource tracker
+
+    def pool_up() -> bool:
+        kids = children_of(sim.pid)
+        workers[:] = [*kids, *(w for k in kids for w in children_of(k))]
+        return len(workers) >= 4 or sim.proc.poll() is not None
+
+    wait_until(pool_up, EXIT_TIMEOUT_S * 2, "the pool's processes")
+    assert len(workers) >= 4, (workers, sim.proc.poll(), sim.stderr())
+    kill_when(sim, out, GAMES)  # once the first run is absorbed
     wait_until(lambda: not any(alive(p) for p in workers), 10.0, "the workers to die")
     assert not list(tmp.iterdir()), "a worker left its folder behind"
     assert main(["sim", "fig2b", "--out", str(out), "--resume", *FLAGS, "--jobs", "2"]) == 0
     assert_same_results(out, reference, EVERY_FILE)
     assert not (out / ".parts").exists()
+
+
+def test_a_pool_forks_its_workers_from_a_server_unless_its_socket_path_is_too_long() -> None:
+    """The fork server's socket is a file under ``TMPDIR``; a Unix socket's path holds at
+    most 103 bytes here (and on macOS), so a longer folder gets spawned workers: before,
+    a run under a long ``TMPDIR`` failed at its pool's start (seen in this suite)."""
+    from ail.session import pool_context
+
+    assert pool_context("/tmp/pymp-abcdefgh").get_start_method() == "forkserver"
+    fits = "/" + "d" * (103 - len("/listener-12345678") - 1)  # 103 bytes with the socket
+    assert pool_context(fits).get_start_method() == "forkserver"
+    assert pool_context(fits + "d").get_start_method() == "spawn"
+    assert pool_context("/tmp/" + "é" * 45).get_start_method() == "spawn"  # bytes, not chars
 
 
 def world_of(launcher: Child) -> int:
@@ -121,9 +160,8 @@ def world_of(launcher: Child) -> int:
 
 
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize("point", ["second"])
 def test_ail_run_with_its_world_sigkilled_resumes_byte_identical(
-    procs: ProcessGroup, tmp_path: Path, reference: Path, point: str
+    procs: ProcessGroup, tmp_path: Path, run_reference: Path
 ) -> None:
     """The world dies; its agents see its token go and exit 3; ``ail run`` says the world
     failed (exit 1) and stops. ``ail run --resume`` finishes the folder. One kill point,
@@ -131,13 +169,14 @@ def test_ail_run_with_its_world_sigkilled_resumes_byte_identical(
     point of KILL_AT above; here what ``ail run`` adds: a world process that dies)."""
     out = tmp_path / "out"
     procs.markers.append(str(out))
-    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
-    kill_when(launcher, out, KILL_AT[point], pid=world_of(launcher))
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *RUN_FLAGS])
+    kill_when(launcher, out, RUN_GAMES + RUN_GAMES // 2, pid=world_of(launcher),
+              total=4 * RUN_GAMES)  # fmt: skip
     assert "the world exited with code -9" in launcher.stderr()
     assert status(out) == "interrupted"  # said by the launcher: the world could not
-    assert main(["run", "fig2b", "--out", str(out), "--resume", *FLAGS]) == 0
+    assert main(["run", "fig2b", "--out", str(out), "--resume", *RUN_FLAGS]) == 0
     assert status(out) == "complete"
-    assert_same_results(out, reference)  # the data; summary.json says transport zenoh
+    assert_same_results(out, run_reference)  # the data; summary.json says transport zenoh
 
 
 @pytest.mark.timeout(120)

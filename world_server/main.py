@@ -94,12 +94,11 @@ def _serve(
                 except TimeoutError:  # no run: the agents that came are told (exit 0)
                     _release(session, args.run, node)
                     raise
-                deadlines = Deadlines(
-                    step=args.step_timeout, phase=args.phase_timeout, game=args.game_timeout
-                )
+                deadlines = Deadlines(step=args.step_timeout, phase=args.phase_timeout,
+                                      game=args.game_timeout, join=args.join_timeout)  # fmt: skip
                 hub = ZenohHub(session, args.run, [a.name for a in cfg.agents], node.seating,
-                               deadlines=deadlines, stats=stats,
-                               stop_on_loss=stop_on_loss)  # fmt: skip
+                               deadlines=deadlines, stats=stats, stop_on_loss=stop_on_loss,
+                               rejoin=node.wait_for_agents)  # fmt: skip
                 node.attach(hub)
                 live = hub
 

@@ -22,7 +22,7 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import zenoh
@@ -213,11 +213,14 @@ class ZenohHub(WireHub):
         deadlines: Deadlines = DEADLINES,
         stats: HubStats | None = None,
         stop_on_loss: bool = False,
+        rejoin: Callable[[float], None] | None = None,
     ) -> None:
         super().__init__(agents, seating, stats, stop_on_loss=stop_on_loss)
         self.session = session
         self.run = run
         self.deadlines = deadlines
+        #: waits until every seat is taken, or raises TimeoutError (``WorldNode.wait_for_agents``)
+        self._rejoin = rejoin
         self._control_keys = {a: keys.agent_control(run, a) for a in self.agents}
         self._control_of = {k: a for a, k in self._control_keys.items()}
         self._act_of = {keys.act(run, a): a for a in self.agents}
@@ -455,7 +458,25 @@ class ZenohHub(WireHub):
         self.stats.count("game_budget_spent")
         return True
 
+    def _await_return(self) -> None:
+        """Before a game whose every seat is free: wait, as at the run's start (at most
+        ``deadlines.join``), for every seat to be taken again. With nobody to wait for a
+        game costs nothing: the world played the rest of its run in a second, before the
+        agents ``ail run`` restarted after a 20 s SIGSTOP of the world were up
+        (reliability review, session 13). A run not taken back in time plays on, and
+        does not wait again."""
+        if self._rejoin is None or self.stop_on_loss or self.seating.secrets:
+            return
+        log.warning("world: every agent is gone: waiting up to %g s for them to join again",
+                    self.deadlines.join)  # fmt: skip
+        try:
+            self._rejoin(self.deadlines.join)
+        except TimeoutError as err:
+            log.warning("world: %s: the run plays on without them", err)
+            self._rejoin = None
+
     def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
+        self._await_return()
         with self._lock:
             self._game_ends = time.monotonic() + self.deadlines.game
             self._slow, self._took = set(), {}
