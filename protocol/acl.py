@@ -157,7 +157,9 @@ def _world_grants(run: str) -> list[Grant]:
         ("egress", ("reply",), (keys.control_all(run), keys.batch_all(run))),
         ("egress", ("query",), (keys.join_all(run),)),
         ("egress", ("declare_queryable",), (keys.control_all(run), keys.batch_all(run))),
-        ("egress", ("declare_subscriber",), (keys.states(run),)),
+        # the subscribers to what it publishes (the agents' to the states, a watcher's to
+        # all three): a publisher that knows of none sends nothing through the router
+        ("egress", ("declare_subscriber",), published),
         ("egress", ("liveliness_token",), (f"{root}/alive/*/*",)),
     ]
 

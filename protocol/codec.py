@@ -88,6 +88,13 @@ SecretLookup = Callable[[Any], bytes | None]
 ``lambda m: secrets[m.agent]``; ``None`` or a ``KeyError`` means an unknown signer."""
 
 
+ERROR_CODES: Final = frozenset(
+    {"bad_message", "unauthenticated", "refused", "invalid_value", "internal", "transport"}
+)
+"""The codes of :class:`ErrorReply` (``transport``: :func:`decode_error`'s, for an error
+reply that is not an ``Error``); a counter names one of these, never a peer's own text."""
+
+
 class ErrorReply(Message, frozen=True, tag="Error"):
     """The body of every ``query.reply_err(...)`` of this protocol: why a request was refused.
 

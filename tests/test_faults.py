@@ -237,7 +237,14 @@ def test_a_run_through_ail_router_with_passwords_and_access_control(
     procs: ProcessGroup, tmp_path: Path
 ) -> None:
     """``ail acl --router``: a router process of its own holds the passwords and the
-    policy, the world is a client like its agents; the run equals ``ail sim``."""
+    policy, the world is a client like its agents; the run equals ``ail sim``, and the
+    listen-only watcher gets every key the world publishes (before, only the states: the
+    world's login did not learn of subscribers to the others, so it sent them nowhere)."""
+    import zenoh
+
+    from protocol import keys
+    from protocol.zconfig import open_session, zenoh_config
+
     run = procs.run_id("router-apart")
     _, acl = secure_deployment(tmp_path, run, "--router")
     router = procs.start("router", [*CLI, "router", "--config", str(acl / "router.json5")],
@@ -245,9 +252,21 @@ def test_a_run_through_ail_router_with_passwords_and_access_control(
     line = _readline(router.proc.stdout, READY_TIMEOUT_S)
     assert line.startswith("READY router "), f"router said {line!r}; {router.stderr()}"
     out = tmp_path / "out"
-    world = secure_world(procs, run, acl, out, "--games", "4")
-    agents = secure_agents(procs, run, acl)
-    assert (world.wait(), *[a.wait() for a in agents]) == (0, 0, 0), world.stderr()
+    seen = {name: 0 for name in ("game", "states", "events")}
+
+    def count(name: str) -> Any:
+        def on(_: zenoh.Sample) -> None:
+            seen[name] += 1
+
+        return on
+
+    with open_session(zenoh_config(config_file=str(acl / "watcher.json5"))) as watcher:
+        for name in seen:
+            watcher.declare_subscriber(getattr(keys, name)(run), count(name))
+        world = secure_world(procs, run, acl, out, "--games", "4")
+        agents = secure_agents(procs, run, acl)
+        assert (world.wait(), *[a.wait() for a in agents]) == (0, 0, 0), world.stderr()
+    assert all(n > 0 for n in seen.values()), seen
     router.proc.send_signal(signal.SIGTERM)
     assert router.wait() == 128 + signal.SIGTERM
     sim = tmp_path / "sim"

@@ -412,3 +412,19 @@ def test_steps_of_a_game_it_was_never_started_on_mark_an_agent_behind() -> None:
     assert ep.behind == (rid, 2)
     step("fig2b__control__seed1", 0)  # a run it was not welcomed to
     assert ep.behind == ("fig2b__control__seed1", 0)
+
+
+def test_an_error_replys_code_names_a_counter_only_if_it_is_a_protocol_code() -> None:
+    """An agent's error reply is counted by its code; a code that is none of §7's (here
+    60 kB with a newline and ANSI escapes, a new one each time) is ``error_other``: one
+    agent grew summary.json to 5 MB with a counter per made-up code (attacker review)."""
+    from protocol.messages import GameStart, Kind, Offers
+    from world_server.wire import Inbox, Seating, WireHub
+
+    hub = WireHub(["m"], Seating({"m": Kind.MENTOR}))
+    about = {"m": GameStart("r", 0, {"m": 0})}
+    codes = ["refused", "invalid_value", *(f"evil{i}\n\x1b[2J" + "x" * 60_000 for i in range(3))]
+    for code in codes:
+        Inbox(hub, Offers, about, signed=True).add("m", ErrorReply(code, None, None, None, ""))
+    assert hub.stats.by_kind == {"error_refused": 1, "error_invalid_value": 1, "error_other": 3}
+    assert hub.stats.bad_replies == 5

@@ -288,6 +288,27 @@ def test_a_transfer_in_anothers_name_is_refused_under_its_senders_name() -> None
     assert men.settled[0].receipts == (receipt,)
 
 
+def test_a_refused_transfers_id_reaches_the_events_as_printable_ascii() -> None:
+    """A transfer's id is its sender's text; refused (no such contract), its receipt goes
+    into every agent's Settlement and events.jsonl, whose JSON escapes only C0: a C1
+    control (U+009B, a terminal's CSI), a bidi override or a newline is escaped there, a
+    well-formed id is kept as it came."""
+    bad = "observer:\x9b2J\u202eevil\n"
+
+    class Prankster(Scripted):
+        def game_end(self, msg: GameEnd) -> GameEndReply:
+            made_up = (Transfer(bad, "observer", "mentor", 0.5),
+                       Transfer("observer:nope", "observer", "mentor", 0.5))  # fmt: skip
+            return GameEndReply(msg.run_id, msg.game, self.name, made_up)
+
+    events: Events = []
+    world = make_world(Prankster("observer", [N]), Scripted("mentor", [W, E]), events)
+    world.play(0)
+    ids = [e.contract_id for e in events if isinstance(e, TransferReceipt)]
+    assert ids == ["observer:\\x9b2J\\u202eevil\\n", "observer:nope"]
+    assert all(i.isascii() and i.isprintable() for i in ids)
+
+
 def test_payment_not_due_when_mentor_never_passes() -> None:
     events: Events = []
     obs = Scripted("observer", [N], offer={"mentor": "mentor", "price": 0.5}, pay=0.5)

@@ -39,6 +39,7 @@ import numpy as np
 
 from mdp.model import BoolArray, FloatArray, IntArray, SparseMDP
 from protocol.messages import (
+    MAX_CONTRACT_ID,
     MAX_ID_TAIL,
     MAX_OFFERS_PER_GAME,
     Answer,
@@ -72,6 +73,17 @@ EventSink = Callable[[int, Event], None]
 ID_CHARS = "A-Z a-z 0-9 _ . : -"  # of a contract id after its observer's name and colon
 _ID_CHAR = "[A-Za-z0-9_.:-]"  # ID_CHARS, as a regex class
 _ID_TAIL = re.compile(rf"{_ID_CHAR}{{1,{MAX_ID_TAIL}}}")
+_ID = re.compile(rf"[A-Za-z0-9_.-]+:{_ID_CHAR}{{1,{MAX_ID_TAIL}}}")  # any observer's id
+
+
+def _loggable_id(cid: str) -> str:
+    """A contract id as it may be written into events: as sent if it has an id's form
+    (§8.5), else escaped to printable ASCII (a refused transfer's id is the sender's
+    text: C1 controls or a bidi override would reach a terminal through events.jsonl,
+    whose JSON escapes only C0), within the id's bound."""
+    return cid if _ID.fullmatch(cid) else ascii(cid)[1:-1][:MAX_CONTRACT_ID]
+
+
 MAX_REPORTS = 64
 """Metrics, and maps, one GameEndReply may report (the reference observer: 16 and 7)."""
 REPORT_NAME = re.compile(rf"{_ID_CHAR}{{1,64}}")
@@ -661,7 +673,9 @@ class World:
                 except TransferRefusedError as err:
                     # named after its sender: a transfer in another's name says nothing
                     # of that agent (it signed nothing), so no receipt may name it
-                    receipt = TransferReceipt(tr.contract_id, seat.name, False, err.reason)
+                    receipt = TransferReceipt(
+                        _loggable_id(tr.contract_id), seat.name, False, err.reason
+                    )
                     receipts.append(receipt)
                     self.stats.refused_transfers += 1
                     if err.reason == "insufficient_balance":

@@ -184,7 +184,10 @@ class Inbox(Generic[M]):
         stats = self._hub.stats
         if isinstance(reply, codec.ErrorReply):
             stats.bad_replies += 1
-            stats.count(f"error_{reply.code}")
+            # the code is the peer's text: a counter of its own per made-up code would let
+            # one agent fill summary.json (each key up to the message's 64 KiB)
+            known = reply.code in codec.ERROR_CODES
+            stats.count(f"error_{reply.code}" if known else "error_other")
             return
         msg = self._hub._check(agent, reply, self._expected, signed=self._signed, about=about)
         if msg is not None:
