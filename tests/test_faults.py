@@ -183,6 +183,11 @@ def test_a_mentor_that_never_acts_costs_one_step_deadline_per_game(
     assert info["wire"]["by_kind"]["slow_agent"] == games  # once per game, at its first step
     mentor = [r for r in read_csv(out / "games.csv") if r["agent"] == "mentor"]
     assert [r["noops"] for r in mentor] == [str(MAX_STEPS)] * games
+    # and whose they are: every count is the mentor's, the observer has none
+    mine = info["wire"]["by_agent"]
+    assert set(mine) == {"mentor"}, mine
+    assert mine["mentor"]["slow_agent"] == games
+    assert mine["mentor"]["missing_actions"] == info["wire"]["missing_actions"] == games * MAX_STEPS
     assert took < games * step + 40.0, took
 
 

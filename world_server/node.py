@@ -260,7 +260,7 @@ class ZenohHub(WireHub):
             return
         msg = self._current  # read once: the step this action should belong to
         if msg is None or agent not in self._waiting:
-            self.stats.count("late_Action")
+            self.stats.count("late_Action", agent=agent)
             return
         action = self.action_of(agent, sample.payload.to_bytes(), msg)
         if action is None:
@@ -312,13 +312,12 @@ class ZenohHub(WireHub):
             self._complete.wait(LATE_GRACE_S)
         with self._lock:
             self._current = None
-            if self._waiting:  # an agent this late is not waited for again this game
-                self._slow |= self._waiting
-                self.stats.count("slow_agent", len(self._waiting))
             spent = {a for a, took in self._took.items() if took > self.deadlines.game}
-            if spent - self._slow:  # its answers took the game's whole budget
-                self.stats.count("slow_agent", len(spent - self._slow))
-                self._slow |= spent
+            # an agent this late is not waited for again this game, nor one whose
+            # answers took the game's whole budget
+            for agent in sorted(self._waiting | (spent - self._slow)):
+                self.stats.count("slow_agent", agent=agent)
+            self._slow |= self._waiting | spent
             return dict(self._actions)
 
     # -- control queries -----------------------------------------------------------

@@ -65,16 +65,28 @@ class HubStats:
     bad_replies: int = 0
     missing_replies: int = 0
     by_kind: dict[str, int] = field(default_factory=dict)
+    #: the counts that came on a seat's own key, by that seat: who a count is about
+    by_agent: dict[str, dict[str, int]] = field(default_factory=dict)
 
-    def count(self, kind: str, n: int = 1) -> None:
+    def count(self, kind: str, n: int = 1, agent: str | None = None) -> None:
+        """One more of ``kind``; with ``agent``, a seat (the name of the key it came on,
+        never a name a message claims), also in that agent's counts."""
         self.by_kind[kind] = self.by_kind.get(kind, 0) + n
+        if agent is not None:
+            self.blame(agent, kind, n)
+
+    def blame(self, agent: str, kind: str, n: int = 1) -> None:
+        mine = self.by_agent.setdefault(agent, {})
+        mine[kind] = mine.get(kind, 0) + n
 
     def summary(self, bad_joins: int) -> dict[str, object]:
         """The ``wire`` block of a Zenoh run's ``summary.json`` (with the node's refused
         joins): what the results say went wrong on the wire."""
+        by_agent = {a: dict(sorted(k.items())) for a, k in sorted(self.by_agent.items())}
         return {"missing_actions": self.missing_actions, "bad_replies": self.bad_replies,
                 "missing_replies": self.missing_replies,
-                "by_kind": dict(sorted(self.by_kind.items())), "bad_joins": bad_joins}  # fmt: skip
+                "by_kind": dict(sorted(self.by_kind.items())), "bad_joins": bad_joins,
+                "by_agent": by_agent}  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,7 +199,7 @@ class Inbox(Generic[M]):
             # the code is the peer's text: a counter of its own per made-up code would let
             # one agent fill summary.json (each key up to the message's 64 KiB)
             known = reply.code in codec.ERROR_CODES
-            stats.count(f"error_{reply.code}" if known else "error_other")
+            stats.count(f"error_{reply.code}" if known else "error_other", agent=agent)
             return
         msg = self._hub._check(agent, reply, self._expected, signed=self._signed, about=about)
         if msg is not None:
@@ -203,7 +215,7 @@ class Inbox(Generic[M]):
         for agent, about in self._about.items():
             if agent not in self._heard:
                 stats.missing_replies += 1
-                stats.count(f"missing_{type(about).__name__}")
+                stats.count(f"missing_{type(about).__name__}", agent=agent)
         return {agent: self._got.get(agent) for agent in self._about}
 
 
@@ -363,7 +375,7 @@ class WireHub:
                                               expected=str(want), got=got)  # fmt: skip
         except ProtocolError:
             self.stats.bad_replies += 1
-            self.stats.count(f"bad_{expected.__name__}")
+            self.stats.count(f"bad_{expected.__name__}", agent=agent)
             return None
         return msg
 
@@ -371,16 +383,16 @@ class WireHub:
         """The action in ``agent``'s published ``data`` for step ``msg``, or None."""
         secret = self.seating.secrets.get(agent)
         if secret is None:
-            self.stats.count("unseated_Action")
+            self.stats.count("unseated_Action", agent=agent)
             return None
         try:  # signed with the secret of the agent whose key it came on
             a = codec.decode(data, Action, secret=secret)
         except ProtocolError:
             self.stats.bad_replies += 1
-            self.stats.count("bad_Action")
+            self.stats.count("bad_Action", agent=agent)
             return None
         if (a.agent, a.run_id, a.game, a.t) != (agent, msg.run_id, msg.game, msg.t):
-            self.stats.count("stale_Action")
+            self.stats.count("stale_Action", agent=agent)
             return None
         return a.action
 
@@ -445,6 +457,8 @@ class WireHub:
         actions = self._step(codec.encode(msg), msg)
         missing = set(msg.active) - set(actions)
         self.stats.missing_actions += len(missing)
+        for agent in missing:
+            self.stats.blame(agent, "missing_actions")
         self._silent(sorted(missing))
         return actions
 
