@@ -37,6 +37,19 @@ CLI = (sys.executable, "-m", "ail.cli")
 _ids = itertools.count()
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Once per session (not in each xdist worker): the project's bytecode, written. Where
+    ``PYTHONDONTWRITEBYTECODE`` is set (this machine, some CI images) every process the
+    suite starts would compile the project's sources again: ~0.25 s of CPU each."""
+    if hasattr(config, "workerinput"):
+        return
+    import compileall
+
+    root = Path(__file__).resolve().parent.parent
+    for package in sorted(p.parent for p in root.glob("*/__init__.py")):
+        compileall.compile_dir(package, quiet=1)
+
+
 def unique_run(label: str) -> str:
     """A run id no other test (or test session) on this machine uses."""
     return f"t{os.getpid()}-{next(_ids)}-{label}"
