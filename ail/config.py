@@ -10,6 +10,7 @@ file gets one error naming the key path, what was expected and what was found.
 
 from __future__ import annotations
 
+import codecs
 import re
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -91,7 +92,13 @@ def convert(data: object, cls: type[T], path: str) -> T:
             what = f" ({_kind_name(t)})" if t is not None else ""
             what = f" (one of {', '.join(choices)})" if choices else what
             raise ConfigError(f"{where_dotted}.{name}", f"missing required key{what}") from None
-        message = (text[0].lower() + text[1:] if text else "invalid value").replace("`", "")
+        # msgspec's own sentences start capitalized; a strategy's or plugin's message may
+        # start with a name (RefuseEveryOther: ...), kept as written
+        lower = text.split(" ", 1)[0] in ("Expected", "Invalid", "Object")
+        message = (text[0].lower() + text[1:] if lower else text or "invalid value").replace(
+            "`", ""
+        )
+        message = message.replace(" | null", " (or the key left out)")  # TOML has no null
         message = message.replace("expected object", "expected a table")
         message = message.replace("expected array", "expected a list")
         if message.startswith("expected") and got is not UNSET:  # the value, not its type
@@ -398,8 +405,8 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
                          else f"experiment.agents[{i}]")  # fmt: skip
                 raise ConfigError(
                     f"{where}.observer.ask_only",
-                    f"expected names of the experiment's mentors {mentors} (not the agent's "
-                    f"own), got {unknown}",
+                    f"expected names of the mentors of condition {condition.name!r} "
+                    f"{mentors} (not the agent's own), got {unknown}",
                 )
         return tuple(out)
 
@@ -571,7 +578,8 @@ def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
             why = "a folder, not an experiment file" if p.is_dir() else "no such experiment file"
             raise ConfigError(str(p), why)
         try:
-            text = p.read_text(encoding="utf-8")
+            # a byte-order mark at its start ignored (Windows editors write one)
+            text = p.read_bytes().removeprefix(codecs.BOM_UTF8).decode("utf-8")
         except UnicodeDecodeError as err:
             raise ConfigError(str(p), f"not UTF-8 text (byte {err.start})") from None
         return parse_experiment(text, source=str(p), base=p.resolve().parent)

@@ -23,6 +23,7 @@ and are received on *entering* a state, also when a blocked move re-enters the s
 
 from __future__ import annotations
 
+import codecs
 import math
 import re
 from collections.abc import Iterable, Sequence
@@ -68,6 +69,11 @@ DEFAULT_MAX_STEPS = 150  # the paper: "each one maximum 150 steps long"
 DEFAULT_STEP_REWARD = -0.04  # the paper: "white squares have small negative reward"
 IMPLICIT_PARTITION = "main"  # the one partition of a map that declares none
 MAX_FLAGS = 8  # flags per role; the state space grows as 2**flags
+MAX_STATES = 100_000  # cells, and cells × 2**flags of each role: a bound on memory and time
+"""A map's largest state space: the size the solvers are measured at (docs/BENCHMARKS.md:
+policy iteration under 1 s); an agent's models at this size hold gigabytes (a 500×500 grid
+took 7.3 GB and 84 s a game), and a map file of a few megabytes could ask for more memory
+than a machine has."""
 MAX_STEPS_LIMIT = 1_000_000  # a game's longest horizon (a step's number travels as int64)
 MAX_ABS_REWARD = 1e9  # |R| of any cell: discounted sums, VODs and prices stay far from overflow
 
@@ -863,6 +869,12 @@ class _Builder:
         legend = self.legend(role_names)
         roles = tuple(self.role(e, part_names) for e in role_entries)
         grid = self.grid("grid", {s.symbol for s in legend})
+        if (cells := len(grid) * len(grid[0])) > MAX_STATES:
+            raise self.r.at(
+                self.raw.sections["grid"],
+                f"the grid has {len(grid)}×{len(grid[0])} = {cells:,} cells, more than the "
+                f"{MAX_STATES:,} states a map may have",
+            )
         regions = None
         if "regions" in self.raw.sections:
             if not partitions:
@@ -1069,6 +1081,12 @@ class _Builder:
                 if s.kind == "flag" and s.roles == (role.name,)
                 for row in d.grid
             )
+            if (states := len(d.grid) * len(d.grid[0]) << flags) > MAX_STATES:
+                raise self.r.at(
+                    e.head,
+                    f"role {role.name!r} has {states:,} states (cells × 2^{flags} flags), more "
+                    f"than the {MAX_STATES:,} a map may have",
+                )
             if flags and role.goal is None:
                 raise self.r.at(
                     e.head,
@@ -1190,9 +1208,11 @@ def _load_resource(name: str, failure: float | None) -> Domain:
 
 
 def read_map(path: Path) -> str:
-    """A map file's text: UTF-8 (a file that is not is a :class:`MapError` at its first bad
-    byte, not a traceback)."""
+    """A map file's text: UTF-8, a byte-order mark at its start ignored (Windows editors
+    write one); a file that is not UTF-8 is a :class:`MapError` at its first bad byte, not
+    a traceback."""
     data = path.read_bytes()
+    data = data.removeprefix(codecs.BOM_UTF8)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:

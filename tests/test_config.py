@@ -111,6 +111,44 @@ def test_bad_agent_key_names_its_index() -> None:
     assert "expected float, got str 'high'" in str(err.value)
 
 
+def test_an_optional_keys_wrong_type_is_said_in_toml_words_and_a_bom_is_ignored(
+    tmp_path: Path,
+) -> None:
+    """msgspec says ``int | null``; TOML has no null: the key may be left out. A file that
+    starts with a byte-order mark (Windows editors) is read as without it (before: "not
+    valid TOML: Invalid statement (at line 1, column 1)")."""
+    with pytest.raises(ConfigError) as err:
+        parse_experiment(MINIMAL.replace("games = 3", "games = 3\nmax_steps = 1.5"))
+    assert (err.value.path, err.value.message) == (
+        "experiment.max_steps",
+        "expected int (or the key left out), got float 1.5",
+    )
+    marked = tmp_path / "bom.toml"
+    marked.write_bytes(b"\xef\xbb\xbf" + MINIMAL.encode())
+    assert load_experiment(str(marked)) == parse_experiment(MINIMAL, base=tmp_path)
+
+
+def test_a_strategys_own_message_keeps_its_first_letter() -> None:
+    """Only msgspec's sentences are lowercased (Expected ... -> expected ...): a message
+    that starts with a class's name (a plugin's, ``RefuseEveryOther: ...``) read
+    ``refuseEveryOther``."""
+    from ail.config import convert
+
+    class Strict(msgspec.Struct):
+        x: int = 0
+
+        def __post_init__(self) -> None:
+            if self.x:
+                raise ValueError("RefuseEveryOther: parameter 'params' must be keyword-only")
+
+    with pytest.raises(ConfigError) as err:
+        convert({"x": 1}, Strict, "t")
+    assert err.value.message == "RefuseEveryOther: parameter 'params' must be keyword-only"
+    with pytest.raises(ConfigError) as err:
+        convert({"x": "1"}, Strict, "t")
+    assert err.value.message == "expected int, got str '1'"
+
+
 def test_a_flat_key_of_a_part_is_an_unknown_key() -> None:
     """Each part owns its keys: epsilon belongs to [agents.learner], not to the agent."""
     with pytest.raises(ConfigError) as err:

@@ -659,3 +659,29 @@ def test_a_map_file_that_is_not_utf8_is_a_map_error(tmp_path: Path) -> None:
         load_domain(path)
     assert (info.value.line, info.value.column) == (2, 1)
     assert "not UTF-8" in info.value.message and str(path) in str(info.value)
+
+
+def test_a_map_file_with_a_byte_order_mark_reads_as_without_it(tmp_path: Path) -> None:
+    """Windows editors start a UTF-8 file with U+FEFF; it was the map's first 'key'."""
+    plain, marked = tmp_path / "plain.map", tmp_path / "marked.map"
+    plain.write_text(BASE, encoding="utf-8")
+    marked.write_bytes(b"\xef\xbb\xbf" + BASE.encode())
+    assert load_domain(marked) == load_domain(plain)
+
+
+def test_a_map_beyond_the_state_bound_is_refused_before_it_is_built() -> None:
+    """A 2,000×2,000 grid (a 4 MB file) took 12.5 s and 4.7 GB to load, then 16 GB and no
+    game in 5 minutes (a new user's review): a grid of more cells than MAX_STATES, or a
+    role whose cells × 2^flags are more, is a MapError at its line."""
+    from mdp.domain import MAX_STATES
+
+    wide = FLAGGED.replace("    f.S.fT\n", "    S" + "." * (MAX_STATES - 1) + "T\n")
+    with pytest.raises(MapError, match=r"the grid has 1×100001 = 100,001 cells, more than "
+                       r"the 100,000 states") as info:  # fmt: skip
+        parse_map(wide.replace("f  flag      role=r\n", "").replace("r  goal=2.0", "r"))
+    assert (info.value.line, info.value.column) == (10, 1)  # the grid: section
+    # 6 cells × 2^flags: 8 flags of r on a 2,000-cell row is 512,000 states
+    row = "S" + "f" * 8 + "." * (2_000 - 10) + "T"
+    with pytest.raises(MapError, match=r"role 'r' has 512,000 states \(cells × 2\^8 flags\)"):
+        parse_map(FLAGGED.replace("    f.S.fT\n", f"    {row}\n"))
+    assert parse_map(FLAGGED.replace("    f.S.fT\n", f"    {row[:300]}T\n")).n_states("r") > 0

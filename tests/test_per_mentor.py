@@ -275,8 +275,8 @@ def test_ask_only_names_must_be_mentors(tmp_path: Path) -> None:
         'observer.ask_only = ["observer", "zed"]\n'
     )
     with pytest.raises(ConfigError, match=r"conditions\[2\]\.agents\.observer\.observer\.ask_only: "
-                       r"expected names of the experiment's mentors \['amy', 'bob'\] \(not the "
-                       r"agent's own\), got "
+                       r"expected names of the mentors of condition 'bad' \['amy', 'bob'\] "
+                       r"\(not the agent's own\), got "
                        r"\['observer', 'zed'\]"):  # fmt: skip
         parse_experiment(text)
 
