@@ -63,6 +63,8 @@ def worker_of_parent(
     die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _end_on_term)
+    # a stopped worker whose owner died is orphaned with its group: SIGHUP, then SIGCONT
+    signal.signal(signal.SIGHUP, _end_on_term)
     _root[:] = [Path(root)] if root is not None else []
     if owner is not None and owner != os.getppid():
         die_with(owner, Path(owner_tmp) if owner_tmp is not None else None)
@@ -208,6 +210,24 @@ def signals_deferred(*signals: signal.Signals) -> Iterator[None]:
             signal.signal(sig, handler)
         if came and callable(handler := before[signal.Signals(came[0])]):
             handler(came[0], None)
+
+
+@contextlib.contextmanager
+def signals_ignored(*signals: signal.Signals) -> Iterator[None]:
+    """A block in which ``signals`` are ignored: a process started in it inherits that
+    across its exec, and Python then installs no handler of its own for SIGINT, so a
+    terminal's Ctrl-C cannot cut its start short with a traceback (the fork server's
+    import of the project). One that comes in the block itself is lost: keep it short.
+    Only the main thread sets handlers: elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = {sig: signal.signal(sig, signal.SIG_IGN) for sig in signals}
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
 
 
 class WorkerLostError(RuntimeError):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import multiprocessing
+import multiprocessing.forkserver
 import multiprocessing.util
 import os
 import shutil
@@ -38,7 +39,13 @@ from ail.config import (
     resolve,
     to_table,
 )
-from ail.lifetime import WorkerLostError, scratch, signals_deferred, worker_of_parent
+from ail.lifetime import (
+    WorkerLostError,
+    scratch,
+    signals_deferred,
+    signals_ignored,
+    worker_of_parent,
+)
 from ail.progress import Progress
 from ail.results import Mode, ResultsWriter
 from mdp.domain import Domain
@@ -141,22 +148,27 @@ def local_pool(jobs: int) -> OrderedMap:
 
     def ordered_map(fn: Callable[[Task], Part], tasks: list[Task]) -> Iterator[Part]:
         root = tempfile.mkdtemp(prefix="ail-pool-")  # the workers' folders, even a killed one's
+        ctx = pool_context()
+        server = ctx.get_start_method() == "forkserver"
+        if server:  # started ignoring SIGINT: a Ctrl-C in its import is no traceback
+            with signals_ignored(signal.SIGINT):
+                multiprocessing.forkserver.ensure_running()
         pool = concurrent.futures.ProcessPoolExecutor(
-            min(jobs, len(tasks)), mp_context=pool_context(),
-            initializer=worker_of_parent,
-            initargs=(root, os.getpid(), multiprocessing.util.get_temp_dir()),
+            min(jobs, len(tasks)), mp_context=ctx, initializer=worker_of_parent,
+            initargs=(root, os.getpid(), multiprocessing.util.get_temp_dir() if server else None),
         )  # fmt: skip
         finished = False
         try:
-            futures = [pool.submit(fn, t) for t in tasks]
-            for f in futures:
-                try:
+            try:
+                futures = [pool.submit(fn, t) for t in tasks]
+                for f in futures:
                     yield f.result()
-                except concurrent.futures.process.BrokenProcessPool:
-                    raise WorkerLostError(
-                        "a worker process of --jobs died (killed, or out of memory): the "
-                        "run stopped; --resume finishes it"
-                    ) from None
+            except (concurrent.futures.process.BrokenProcessPool, EOFError, ConnectionError):
+                # a worker, or the fork server while it starts them, died
+                raise WorkerLostError(
+                    "a worker process of --jobs died (killed, or out of memory): the "
+                    "run stopped; --resume finishes it"
+                ) from None
             finished = True
         finally:
             if not finished:  # abandon the work: its workers are stopped, not waited for
@@ -166,6 +178,9 @@ def local_pool(jobs: int) -> OrderedMap:
                     w.terminate()  # SIGTERM: each removes its scratch folder (worker_of_parent)
                 for w in workers:
                     w.join(STOP_WORKER_S)
+                    if w.is_alive():  # stopped (SIGSTOP), or stuck: a stopped one ignores
+                        w.kill()  # SIGTERM until continued, and its join never returned
+                        w.join(STOP_WORKER_S)
             pool.shutdown(wait=True)
             shutil.rmtree(root, ignore_errors=True)
 
@@ -179,9 +194,10 @@ def pool_context(tempdir: str | None = None) -> multiprocessing.context.BaseCont
     fork would (Python 3.14's default for the same reason). The server is started on the
     first pool and lives as long as this process; it ends at its end, and its workers
     with it (:func:`ail.lifetime.worker_of_parent`). Its socket is a file in
-    multiprocessing's folder (``tempdir``: this process's, under ``TMPDIR``): where that
-    path is too long for a Unix socket, the workers are spawned instead."""
-    tempdir = multiprocessing.util.get_temp_dir() if tempdir is None else tempdir
+    multiprocessing's folder (``tempdir``: this process's, ``pymp-*`` under ``TMPDIR``, its
+    length known before it is made): where that path is too long for a Unix socket, the
+    workers are spawned instead."""
+    tempdir = os.path.join(tempfile.gettempdir(), "pymp-12345678") if tempdir is None else tempdir
     if len(os.fsencode(tempdir)) + len(SOCKET_NAME) > UNIX_PATH_MAX:
         return multiprocessing.get_context("spawn")
     ctx = multiprocessing.get_context("forkserver")
@@ -347,6 +363,8 @@ def run_experiment(
         cfg.games * len(cfg.seeds) * len(cfg.conditions), cfg.name, enabled=show_progress
     )
     todo = [(c, s) for c in cfg.conditions for s in cfg.seeds if (c.name, s) not in writer.done]
+    # a --jobs run killed while it absorbed a run left its part: whichever way this one plays
+    shutil.rmtree(writer.out / PARTS, ignore_errors=True)
     if writer.done:
         progress.advance(cfg.games * len(writer.done), status="finished runs kept")
     try:

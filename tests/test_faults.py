@@ -411,37 +411,56 @@ def test_a_token_lost_twice_before_it_returns_is_one_departure() -> None:
 
 def test_a_world_whose_every_agent_is_gone_waits_for_them_once_before_a_game() -> None:
     """Nobody seated, nothing paces the world: it played the rest of its run in a second,
-    before the agents ``ail run`` restarted were up. It waits for every seat before the
-    next game (as at its start); once that timed out it plays on; the stop policy stops."""
+    before the agents ``ail run`` restarted were up. It waits for a first seat before the
+    next game (up to the join timeout, as at its start), then the grace for the rest (one
+    whose restarts ran out never comes: it waited the whole join timeout for it); once
+    nobody came in time it plays on and never waits again; the stop policy stops."""
     from protocol.messages import GameStart, Kind
     from protocol.zconfig import open_session, zenoh_config
-    from world_server.node import ZenohHub
+    from world_server.node import REJOIN_GRACE_S, ZenohHub
     from world_server.ports import RunStoppedError
     from world_server.wire import Deadlines, Seating
 
-    waits: list[float] = []
+    waits: list[tuple[float, int | None]] = []
 
-    def nobody_comes(timeout: float) -> None:
-        waits.append(timeout)
+    def nobody_comes(timeout: float, at_least: int | None) -> None:
+        waits.append((timeout, at_least))
         raise TimeoutError("agents ['m1'] did not join")
+
+    two = Seating({"m1": Kind.MENTOR, "m2": Kind.MENTOR})
+
+    def one_comes(timeout: float, at_least: int | None) -> None:
+        waits.append((timeout, at_least))
+        if at_least != 1:
+            raise TimeoutError("agents ['m2'] did not join")
+        two.secrets["m1"] = b"k" * 32
 
     seats = {"m1": Kind.MENTOR}
     with open_session(zenoh_config()) as session:
-        hub = ZenohHub(session, "run1", ["m1"], Seating(seats), deadlines=Deadlines(join=7.0),
+        hub = ZenohHub(session, "run1", ["m1"], Seating(seats), deadlines=Deadlines(join=70.0),
                        rejoin=nobody_comes)  # fmt: skip
         stop = ZenohHub(session, "run2", ["m1"], Seating(seats), stop_on_loss=True,
                         rejoin=nobody_comes)  # fmt: skip
+        back = ZenohHub(session, "run3", ["m1", "m2"], two, deadlines=Deadlines(join=70.0),
+                        rejoin=one_comes)  # fmt: skip
         try:
             hub.game_start(GameStart("r", 0, {"m1": 0}))
             hub.game_start(GameStart("r", 1, {"m1": 0}))
-            assert waits == [7.0]
+            assert waits == [(70.0, 1)]
             stop.agent_left("m1")
             with pytest.raises(RunStoppedError):
                 stop.game_start(GameStart("r", 0, {"m1": 0}))
-            assert waits == [7.0]
+            assert waits == [(70.0, 1)]
+            waits.clear()
+            back.game_start(GameStart("r", 0, {"m1": 0, "m2": 0}))
+            assert waits == [(70.0, 1), (REJOIN_GRACE_S, None)] and REJOIN_GRACE_S < 70.0
+            del two.secrets["m1"]  # gone again: someone came back last time, so it waits
+            back.game_start(GameStart("r", 1, {"m1": 0, "m2": 0}))
+            assert len(waits) == 4
         finally:
             hub.undeclare()
             stop.undeclare()
+            back.undeclare()
 
 
 class _Token:

@@ -456,3 +456,19 @@ def test_a_resume_keeps_what_the_earlier_invocation_said_of_its_transport(
     assert main([*args, "--resume"]) == 0
     after = json.loads((out / "summary.json").read_text())
     assert after["transport"] == "zenoh, in-process" and after["wire"] == wire
+
+
+def test_a_resume_removes_a_part_left_by_a_killed_parallel_run(tmp_path: Path) -> None:
+    """A ``--jobs`` run SIGKILLed while it absorbed its last run leaves ``.parts/<run>/``;
+    a resume with one run (or none) left plays in process and left the part there (a
+    reliability review). Any resume removes it and changes nothing else."""
+    out = tmp_path / "out"
+    flags = ("--seeds", "1", "--games", "2", "--quiet", "--jobs", "1")
+    assert main(["sim", "fig2b", "--out", str(out), *flags]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    part = out / ".parts" / "control__seed1"
+    part.mkdir(parents=True)
+    (part / "games.csv").write_bytes((out / "games.csv").read_bytes())
+    assert main(["sim", "fig2b", "--out", str(out), "--resume", *flags]) == 0
+    assert not (out / ".parts").exists()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before

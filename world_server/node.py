@@ -54,6 +54,7 @@ FLOOR_S = 1.0  # a control query's shortest deadline, once the game's budget is 
 QUERY_MARGIN_S = 5.0  # past a query's own timeout, how long Zenoh is given to end it
 WATCHDOG_POLL_S = 1.0  # how often the queries past that are looked for (and cancelled)
 LATE_GRACE_S = 0.05  # past a step's deadline, how long actions already sent are awaited
+REJOIN_GRACE_S = 15.0  # once one agent is back, how long the world waits for the rest
 
 
 def plan_queries(
@@ -213,7 +214,7 @@ class ZenohHub(WireHub):
         deadlines: Deadlines = DEADLINES,
         stats: HubStats | None = None,
         stop_on_loss: bool = False,
-        rejoin: Callable[[float], None] | None = None,
+        rejoin: Callable[[float, int | None], None] | None = None,
     ) -> None:
         super().__init__(agents, seating, stats, stop_on_loss=stop_on_loss)
         self.session = session
@@ -462,17 +463,21 @@ class ZenohHub(WireHub):
         ``deadlines.join``), for every seat to be taken again. With nobody to wait for a
         game costs nothing: the world played the rest of its run in a second, before the
         agents ``ail run`` restarted after a 20 s SIGSTOP of the world were up
-        (reliability review, session 13). A run not taken back in time plays on, and
+        (reliability review, session 13). Once the first is back the others have
+        :data:`REJOIN_GRACE_S` more (processes restarted together start together; one
+        whose restarts ran out never comes). A run not taken back in time plays on, and
         does not wait again."""
         if self._rejoin is None or self.stop_on_loss or self.seating.secrets:
             return
         log.warning("world: every agent is gone: waiting up to %g s for them to join again",
                     self.deadlines.join)  # fmt: skip
         try:
-            self._rejoin(self.deadlines.join)
+            self._rejoin(self.deadlines.join, 1)
+            self._rejoin(min(REJOIN_GRACE_S, self.deadlines.join), None)
         except TimeoutError as err:
             log.warning("world: %s: the run plays on without them", err)
-            self._rejoin = None
+            if not self.seating.secrets:  # nobody came back: never wait again
+                self._rejoin = None
 
     def game_start(self, msg: GameStart) -> dict[str, tuple[Offer, ...]]:
         self._await_return()
@@ -572,11 +577,14 @@ class WorldNode:
         with self._cv:
             self.hub = hub
 
-    def wait_for_agents(self, timeout: float) -> None:
-        """Block until every seat is taken (a ready signal, not a sleep)."""
+    def wait_for_agents(self, timeout: float, at_least: int | None = None) -> None:
+        """Block until every seat is taken, or ``at_least`` of them (a ready signal, not a
+        sleep); TimeoutError naming the seats still free."""
         deadline = time.monotonic() + timeout
         with self._cv:
-            while not self.seating.full:
+            while not (
+                self.seating.full if at_least is None else len(self.seating.secrets) >= at_least
+            ):
                 left = deadline - time.monotonic()
                 if left <= 0:
                     missing = sorted(set(self.seating.seats) - set(self.seating.secrets))
