@@ -20,6 +20,7 @@ import stat
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -72,11 +73,12 @@ def worker_of_parent(
 
 def die_with(pid: int, leftover: Path | None = None) -> None:
     """End this process as its SIGTERM would when process ``pid`` ends, removing
-    ``leftover`` first (Linux's pidfd; elsewhere nothing): for a worker forked by a fork
-    server, whose parent, the server, outlives a SIGKILLed owner for as long as any of
-    its workers runs (each holds the server's "alive" pipe open)."""
-    if not hasattr(os, "pidfd_open"):
-        return
+    ``leftover`` first: for a worker forked by a fork server, whose parent, the server,
+    outlives a SIGKILLed owner for as long as any of its workers runs (each holds the
+    server's "alive" pipe open). A thread waits on the process's pidfd (Linux 5.3+);
+    where there is none (an older kernel, a seccomp profile that refuses the call,
+    another system) it looks once a second."""
+    pidfd_open = getattr(os, "pidfd_open", None)
 
     def end() -> None:
         if leftover is not None:
@@ -84,16 +86,25 @@ def die_with(pid: int, leftover: Path | None = None) -> None:
         _end_on_term(signal.SIGTERM, None)
 
     try:
-        fd = os.pidfd_open(pid)
+        fd = pidfd_open(pid) if pidfd_open is not None else None
     except ProcessLookupError:  # gone before this worker started
         end()
         return
+    except OSError:  # ENOSYS, EPERM: no pidfd here
+        fd = None
 
     def watch() -> None:
-        select.select([fd], [], [])  # readable once the process has ended
+        if fd is not None:
+            select.select([fd], [], [])  # readable once the process has ended
+        else:
+            while _alive(pid):
+                time.sleep(DIE_WITH_POLL_S)
         end()
 
     threading.Thread(target=watch, name=f"die-with-{pid}", daemon=True).start()
+
+
+DIE_WITH_POLL_S = 1.0  # without a pidfd, how often a worker looks for the process it serves
 
 
 _scratch: list[Path] = []  # this process's scratch folder, once made

@@ -158,17 +158,20 @@ def local_pool(jobs: int) -> OrderedMap:
             initargs=(root, os.getpid(), multiprocessing.util.get_temp_dir() if server else None),
         )  # fmt: skip
         finished = False
+        lost = WorkerLostError(
+            "a worker process of --jobs died (killed, or out of memory): the run stopped; "
+            "--resume finishes it"
+        )
         try:
-            try:
+            try:  # the fork server lost while it starts the workers: EOF on its socket
                 futures = [pool.submit(fn, t) for t in tasks]
-                for f in futures:
-                    yield f.result()
             except (concurrent.futures.process.BrokenProcessPool, EOFError, ConnectionError):
-                # a worker, or the fork server while it starts them, died
-                raise WorkerLostError(
-                    "a worker process of --jobs died (killed, or out of memory): the "
-                    "run stopped; --resume finishes it"
-                ) from None
+                raise lost from None
+            for f in futures:
+                try:  # a task's own error is raised as it is
+                    yield f.result()
+                except concurrent.futures.process.BrokenProcessPool:
+                    raise lost from None
             finished = True
         finally:
             if not finished:  # abandon the work: its workers are stopped, not waited for

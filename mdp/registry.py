@@ -84,7 +84,9 @@ class Entry:
         except (TypeError, ValueError):
             return ""
         return ", ".join(
-            f"{p.name}: {p.annotation}" + ("" if p.default is p.empty else f" = {p.default!r}")
+            p.name
+            + ("" if p.annotation is p.empty else f": {_annotation(p.annotation)}")
+            + ("" if p.default is p.empty else f" = {p.default!r}")
             for p in sig.parameters.values()
             if p.kind is p.KEYWORD_ONLY
         )
@@ -205,6 +207,12 @@ def _absolute(spec: str) -> str:
     so that the same file is the same plugin however it was named."""
     where, _, attr = spec.rpartition(":")
     return f"{Path(where).resolve()}:{attr}" if where.endswith(".py") else spec
+
+
+def _annotation(a: object) -> str:
+    """A parameter's annotation as written: a string (postponed annotations) as it is, a
+    class or typing form as its name."""
+    return a if isinstance(a, str) else inspect.formatannotation(a)
 
 
 def _doc_line(obj: object) -> str:

@@ -683,3 +683,16 @@ def test_an_override_renames_nothing_and_an_ablation_keeps_one_kind_per_agent() 
     ) as err:
         parse_experiment(flip)
     assert err.value.path == "experiment.conditions[1].agents.mentor.kind"
+
+
+def test_a_plugins_parameters_read_well_without_postponed_annotations() -> None:
+    """A plugin module without ``from __future__ import annotations`` holds classes, not
+    strings: ``k: <class 'int'> = 3`` was printed, and ``<class 'inspect._empty'>`` for a
+    parameter with no annotation (a code review)."""
+    from mdp.registry import Entry
+
+    source = "class C:\n    def __init__(self, *, k: int = 3, m=2, q: float) -> None: pass"
+    for inherit in (False, True):  # evaluated annotations, then postponed ones (strings)
+        ns: dict[str, object] = {}
+        exec(compile(source, "<plugin>", "exec", dont_inherit=not inherit), ns)
+        assert Entry("trust", "c", ns["C"]).parameters() == "k: int = 3, m = 2, q: float"

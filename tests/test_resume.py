@@ -17,6 +17,8 @@ import json
 import os
 import shutil
 import signal
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -472,3 +474,47 @@ def test_a_resume_removes_a_part_left_by_a_killed_parallel_run(tmp_path: Path) -
     assert main(["sim", "fig2b", "--out", str(out), "--resume", *flags]) == 0
     assert not (out / ".parts").exists()
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.timeout(60)
+def test_a_worker_without_a_pidfd_still_ends_with_the_process_it_works_for(
+    tmp_path: Path,
+) -> None:
+    """``os.pidfd_open`` refused (a kernel before 5.3, a seccomp profile: ENOSYS, EPERM)
+    raised out of the pool's initializer, and every ``--jobs`` run failed as a lost
+    worker (a code review). Without a pidfd the worker looks for its owner once a second
+    and ends as its SIGTERM would (exit 143), its leftover folder removed."""
+    leftover = tmp_path / "left"
+    leftover.mkdir()
+    script = f"""
+import errno, os, subprocess, sys, time
+def refused(pid):
+    raise OSError(errno.ENOSYS, "pidfd_open")
+os.pidfd_open = refused
+from pathlib import Path
+from ail.lifetime import die_with
+owner = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"],
+                         stdin=subprocess.PIPE)
+die_with(owner.pid, Path({str(leftover)!r}))
+owner.stdin.close(); owner.wait()
+time.sleep(30)  # die_with ends this process first
+sys.exit(0)
+"""
+    root = Path(__file__).parent.parent
+    done = subprocess.run([sys.executable, "-c", script], check=False, timeout=40, cwd=root)
+    assert done.returncode == 128 + signal.SIGTERM
+    assert not leftover.exists()
+
+
+def _a_task_that_loses_its_connection(task: object) -> dict[str, bytes]:
+    raise ConnectionResetError("a plugin's remote service went away")
+
+
+def test_a_tasks_own_connection_error_is_raised_as_it_is_not_as_a_lost_worker() -> None:
+    """Only the pool's start (a fork server lost) and a broken pool are a lost worker: a
+    task's ConnectionResetError or EOFError said "killed, or out of memory" (a code
+    review)."""
+    from ail.session import local_pool
+
+    with pytest.raises(ConnectionResetError, match="remote service went away"):
+        list(local_pool(2)(_a_task_that_loses_its_connection, [object(), object()]))  # type: ignore[list-item]
