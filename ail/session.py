@@ -121,9 +121,8 @@ def _play_parallel(
     ordered_map: OrderedMap,
 ) -> None:
     """Every run of ``todo`` played by ``ordered_map``'s workers, each absorbed into
-    ``writer`` in ``todo``'s order."""
+    ``writer`` in ``todo``'s order (``run_experiment`` removed any earlier part)."""
     parts = writer.out / PARTS
-    shutil.rmtree(parts, ignore_errors=True)
     hub = PARALLEL_HUBS[hub_factory]
     tasks: list[Task] = [(cfg, c.name, s, hub) for c, s in todo]
     try:

@@ -460,7 +460,7 @@ class ZenohHub(WireHub):
 
     def _await_return(self) -> None:
         """Before a game whose every seat is free: wait, as at the run's start (at most
-        ``deadlines.join``), for every seat to be taken again. With nobody to wait for a
+        ``deadlines.join``), for a first seat to be taken again. With nobody to wait for a
         game costs nothing: the world played the rest of its run in a second, before the
         agents ``ail run`` restarted after a 20 s SIGSTOP of the world were up
         (reliability review, session 13). Once the first is back the others have
