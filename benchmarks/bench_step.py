@@ -6,6 +6,10 @@ Measured in one invocation, on loopback, between separate processes, in interlea
 
 - ``raw_pubsub``: publish → subscribe → publish back (``bench_zenoh_rtt``): the floor;
 - ``raw_get``: a get/queryable round trip, beside it for comparison with protocol v1;
+- ``codec_pubsub``: ``raw_pubsub`` with each end doing a step's codec work and nothing else
+  (encode the states; decode them, encode and sign an Action; decode and verify it): what
+  the wire format alone costs in the pattern, the floor of any step of this protocol, so
+  ``step_trivial / codec_pubsub`` is what the world's and the agent's own logic add;
 - ``step_trivial``: ``ZenohHub.step`` to a real agent node (``agent.node.AgentNode``)
   whose brain always answers action 0: the protocol's own cost (encode the states,
   decode them, check run/game/step, encode and sign the Action, decode and verify it);
@@ -55,6 +59,7 @@ from benchmarks.bench_zenoh_rtt import (
     report,
     stop,
     summarize,
+    time_codec_pubsub,
     time_get,
     time_pubsub,
 )
@@ -250,6 +255,7 @@ def measure_floors(n: int, warmup: int = 200) -> dict[str, dict[str, float]]:
     with echoes(1) as (session, run):
         return {
             "raw_pubsub": time_pubsub(session, run, n, warmup),
+            "codec_pubsub": time_codec_pubsub(session, run, n, warmup),
             "raw_get": time_get(session, run, n, warmup),
         }
 
@@ -316,7 +322,11 @@ def round_ratios(runs: Sequence[Mapping[str, Mapping[str, float]]]) -> dict[str,
     return {
         f"{s}/raw_pubsub": [r[s]["median_us"] / r["raw_pubsub"]["median_us"] for r in runs]
         for s in TARGETS
-    } | {"raw_get/raw_pubsub": [r["raw_get"]["median_us"] / r["raw_pubsub"]["median_us"]
+    } | {"codec_pubsub/raw_pubsub": [r["codec_pubsub"]["median_us"]
+                                     / r["raw_pubsub"]["median_us"] for r in runs],
+         "step_trivial/codec_pubsub": [r["step_trivial"]["median_us"]
+                                       / r["codec_pubsub"]["median_us"] for r in runs],
+         "raw_get/raw_pubsub": [r["raw_get"]["median_us"] / r["raw_pubsub"]["median_us"]
                                 for r in runs],
          "propose_trivial/raw_get": [r["propose_trivial"]["median_us"]
                                      / r["raw_get"]["median_us"] for r in runs]}  # fmt: skip
@@ -366,7 +376,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"ratios: the median over {args.rounds} round(s) of each round's step / raw_pubsub")
     for name, ratio in ratios.items():
         spread = ", ".join(f"{r:.2f}" for r in per_round[name])
-        target = TARGETS.get(name.split("/")[0])
+        step, _, floor = name.partition("/")
+        target = TARGETS.get(step) if floor == "raw_pubsub" else None
         verdict = "" if target is None else (
             f"within the {target:g}x target" if ratio <= target else f"ABOVE the {target:g}x target"
         )  # fmt: skip

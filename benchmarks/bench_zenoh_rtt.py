@@ -6,7 +6,12 @@ An echo process (this file, ``--serve``) answers both patterns the protocol uses
   ``bench/<k>/pong`` (reliable, blocking congestion control), the pattern of a lockstep
   step (the world publishes the states, each agent publishes its action);
 - ``raw_get``: a queryable that replies with the query's payload (QueryTarget.ALL,
-  ConsolidationMode.NONE), the pattern of the control exchanges (and of v1's step).
+  ConsolidationMode.NONE), the pattern of the control exchanges (and of v1's step);
+- ``codec_pubsub``: ``raw_pubsub`` with each end doing a step's codec work and nothing
+  else (the echo decodes the StepRequest and publishes a signed Action, the measuring side
+  encodes the StepRequest and decodes and verifies the Action): what the wire format
+  itself costs in the same pattern, the floor of any step that signs its actions with
+  this codec (``bench_step``).
 
 This process waits for the echo's liveliness token (no sleep as readiness), then times
 ``n`` round trips with a ~120-byte payload (an encoded StepRequest) after a warm-up. The
@@ -19,6 +24,7 @@ Run: ``.venv/bin/python benchmarks/bench_zenoh_rtt.py [--n 2000] [--json]``.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import signal
@@ -35,7 +41,7 @@ import numpy as np
 import zenoh
 
 from protocol import codec, keys
-from protocol.messages import StepRequest
+from protocol.messages import Action, StepRequest
 from protocol.zconfig import free_tcp_endpoint, open_session, wait_for_tokens, zenoh_config
 
 ECHO: Final = "echo"
@@ -47,11 +53,22 @@ ROUND_TRIP_TIMEOUT_S: Final = 5.0
 Measurement = Callable[[int], dict[str, float]]
 
 
-def bench_payload() -> bytes:
+def bench_step_request() -> StepRequest:
     """A realistic small message: one step request of a three-agent run (~120 bytes)."""
     agents = ("observer", "mentor", "mentor2")
     states = {"observer": 1017, "mentor": 9101, "mentor2": 44}
-    return codec.encode(StepRequest("fig2b__side_payments__seed1", 12, 37, states, agents))
+    return StepRequest("fig2b__side_payments__seed1", 12, 37, states, agents)
+
+
+def bench_payload() -> bytes:
+    """:func:`bench_step_request`, encoded."""
+    return codec.encode(bench_step_request())
+
+
+def bench_secret(run: str) -> bytes:
+    """The echo's signing key for ``codec_pubsub``: both processes derive it from the run's
+    name (a benchmark's, not a secret)."""
+    return hashlib.sha256(run.encode()).digest()
 
 
 def summarize(samples_ns: Sequence[int]) -> dict[str, float]:
@@ -74,6 +91,14 @@ def ping(run: str, k: int) -> str:
 
 def pong(run: str, k: int) -> str:
     return keys.bench(run, f"pong{k}")
+
+
+def codec_ping(run: str, k: int) -> str:
+    return keys.bench(run, f"cping{k}")
+
+
+def codec_pong(run: str, k: int) -> str:
+    return keys.bench(run, f"cpong{k}")
 
 
 def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
@@ -106,6 +131,8 @@ def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> No
     key = keys.bench(run, f"{ECHO}{k}")
     with open_session(conf) as session:
         back = reliable(session, pong(run, k))
+        signed_back = reliable(session, codec_pong(run, k))
+        secret = bench_secret(run)
 
         def on_query(query: zenoh.Query) -> None:
             with query:  # finish the query, or the caller waits for its timeout
@@ -113,6 +140,11 @@ def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> No
 
         def on_ping(sample: zenoh.Sample) -> None:
             back.put(sample.payload)
+
+        def on_codec_ping(sample: zenoh.Sample) -> None:  # a step's codec work, no more
+            msg = codec.decode(sample.payload.to_bytes(), StepRequest)
+            signed_back.put(codec.encode(Action(msg.run_id, msg.game, msg.t, ECHO, 0),
+                                         secret=secret))  # fmt: skip
 
         times: list[tuple[int, int]] = []
 
@@ -126,6 +158,7 @@ def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> No
         with (
             session.declare_queryable(key, on_query),
             session.declare_subscriber(ping(run, k), on_ping if stamps is None else on_ping_timed),
+            session.declare_subscriber(codec_ping(run, k), on_codec_ping),
             session.liveliness().declare_token(keys.alive(run, "bench", f"{ECHO}{k}")),
         ):
             # Poll: the OS may deliver SIGTERM to one of Zenoh's threads, and Python runs
@@ -133,6 +166,7 @@ def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> No
             while not stop.wait(SIGNAL_POLL_S):
                 pass
         back.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
+        signed_back.undeclare()  # type: ignore[no-untyped-call]
     if stamps is not None:
         Path(stamps).write_text(json.dumps(times))
 
@@ -273,6 +307,40 @@ def time_pubsub(
     return summarize(samples)
 
 
+def time_codec_pubsub(session: zenoh.Session, run: str, n: int, warmup: int) -> dict[str, float]:
+    """``n`` round trips of ``codec_pubsub``: this thread encodes a StepRequest and
+    publishes it, echo 0 answers with a signed Action, this process's subscriber callback
+    decodes and verifies it and wakes this thread, as :func:`time_pubsub` does."""
+    req, secret, samples = bench_step_request(), bench_secret(run), []
+    lock, done = threading.Lock(), threading.Event()
+    want = [-1]
+
+    def on_action(sample: zenoh.Sample) -> None:
+        a = codec.decode(sample.payload.to_bytes(), Action, secret=secret)
+        with lock:
+            if a.t == want[0]:
+                done.set()
+
+    sub = session.declare_subscriber(codec_pong(run, 0), on_action)
+    pub = reliable(session, codec_ping(run, 0))
+    try:
+        for i in range(warmup + n):
+            msg = StepRequest(req.run_id, req.game, i, req.states, req.active)
+            with lock:
+                want[0] = i
+                done.clear()
+            t0 = time.perf_counter_ns()
+            pub.put(codec.encode(msg))
+            if not done.wait(ROUND_TRIP_TIMEOUT_S):
+                raise RuntimeError(f"step {i}: the echo's Action did not come back")
+            if i >= warmup:
+                samples.append(time.perf_counter_ns() - t0)
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
+        pub.undeclare()  # type: ignore[no-untyped-call]
+    return summarize(samples)
+
+
 def measure_raw_rtt(
     n: int = 2000,
     *,
@@ -299,8 +367,22 @@ def measure_raw_pubsub(
         return time_pubsub(session, run, n, warmup)
 
 
+def measure_codec_pubsub(
+    n: int = 2000,
+    *,
+    warmup: int = 200,
+    on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
+) -> dict[str, float]:
+    """Time ``n`` round trips of ``codec_pubsub`` (:func:`time_codec_pubsub`)."""
+    if n < 1 or warmup < 0:
+        raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
+    with echoes(1, on_start) as (session, run):
+        return time_codec_pubsub(session, run, n, warmup)
+
+
 MEASUREMENTS: dict[str, Measurement] = {
     "raw_pubsub": measure_raw_pubsub,
+    "codec_pubsub": measure_codec_pubsub,
     "raw_get": measure_raw_rtt,
 }
 """Name → measurement of ``n`` round trips; the first is the baseline of the ratios."""

@@ -285,8 +285,10 @@ def section_transport(short: bool) -> tuple[list[Row], Any]:
     n, rounds, warmup = (200, 3, 50) if short else (2000, 3, 200)
     data = bench_step.measure(n, rounds, warmup)
     mid = data["rounds"][len(data["rounds"]) // 2]
-    floors = {"raw_pubsub": "raw pub-sub round trip", "raw_get": "raw get round trip"}
+    floors = {"raw_pubsub": "raw pub-sub round trip", "raw_get": "raw get round trip",
+              "codec_pubsub": "the codec's round trip"}  # fmt: skip
     what = {
+        "codec_pubsub": "the codec's round trip (a step's encode, decode and HMACs, nothing else)",
         "step_trivial": "step to a trivial agent (protocol + transport)",
         "step_mentor": "step to a real `ail mentor`",
         "raw_get": "raw get round trip",
@@ -303,7 +305,7 @@ def section_transport(short: bool) -> tuple[list[Row], Any]:
                 baseline=mid[floor]["median_us"] * 1e-6,
                 baseline_what=floors[floor],
                 ratio=ratio,
-                target=bench_step.TARGETS.get(measured),
+                target=bench_step.TARGETS.get(measured) if floor == "raw_pubsub" else None,
                 better="lower",
                 note=f"ratio: the median of {rounds} rounds' ratios ({n} each); "
                 f"times: round {len(data['rounds']) // 2 + 1}'s",

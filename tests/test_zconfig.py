@@ -283,7 +283,9 @@ def _bench() -> ModuleType:
     return module
 
 
-@pytest.mark.parametrize("measure", ["measure_raw_rtt", "measure_raw_pubsub"])
+@pytest.mark.parametrize(
+    "measure", ["measure_raw_rtt", "measure_raw_pubsub", "measure_codec_pubsub"]
+)
 def test_rtt_across_two_processes_stops_its_child(measure: str) -> None:
     started: list[subprocess.Popen[bytes]] = []
     result = getattr(_bench(), measure)(30, warmup=5, on_start=started.append)
