@@ -341,6 +341,22 @@ def time_codec_pubsub(session: zenoh.Session, run: str, n: int, warmup: int) -> 
     return summarize(samples)
 
 
+Timer = Callable[[zenoh.Session, str, int, int], dict[str, float]]
+
+
+def _measure(
+    timer: Timer,
+    n: int,
+    warmup: int,
+    on_start: Callable[[subprocess.Popen[bytes]], None] | None,
+) -> dict[str, float]:
+    """``timer``'s ``n`` round trips (after ``warmup``) to one echo process, stopped after."""
+    if n < 1 or warmup < 0:
+        raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
+    with echoes(1, on_start) as (session, run):
+        return timer(session, run, n, warmup)
+
+
 def measure_raw_rtt(
     n: int = 2000,
     *,
@@ -348,10 +364,7 @@ def measure_raw_rtt(
     on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
 ) -> dict[str, float]:
     """Time ``n`` gets to an echo queryable in another process (after ``warmup`` gets)."""
-    if n < 1 or warmup < 0:
-        raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
-    with echoes(1, on_start) as (session, run):
-        return time_get(session, run, n, warmup)
+    return _measure(time_get, n, warmup, on_start)
 
 
 def measure_raw_pubsub(
@@ -361,10 +374,7 @@ def measure_raw_pubsub(
     on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
 ) -> dict[str, float]:
     """Time ``n`` publish → subscribe → publish round trips to another process."""
-    if n < 1 or warmup < 0:
-        raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
-    with echoes(1, on_start) as (session, run):
-        return time_pubsub(session, run, n, warmup)
+    return _measure(time_pubsub, n, warmup, on_start)
 
 
 def measure_codec_pubsub(
@@ -374,10 +384,7 @@ def measure_codec_pubsub(
     on_start: Callable[[subprocess.Popen[bytes]], None] | None = None,
 ) -> dict[str, float]:
     """Time ``n`` round trips of ``codec_pubsub`` (:func:`time_codec_pubsub`)."""
-    if n < 1 or warmup < 0:
-        raise ValueError(f"need n >= 1 and warmup >= 0, got n={n}, warmup={warmup}")
-    with echoes(1, on_start) as (session, run):
-        return time_codec_pubsub(session, run, n, warmup)
+    return _measure(time_codec_pubsub, n, warmup, on_start)
 
 
 MEASUREMENTS: dict[str, Measurement] = {
