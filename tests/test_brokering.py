@@ -186,6 +186,7 @@ def test_two_observers_one_mentor_in_seat_order_and_one_sale_per_game() -> None:
     assert contracts(events) == ["obs_b:mentor-g0"]
     assert [(r.accepted, r.reason) for r in a.answers] == [(False, Reason.BUSY)]
     assert [(r.accepted, r.reason) for r in b.answers] == [(True, Reason.ACCEPTED)]
+    assert w.stats.overaccepted == 1  # the world's busy, not the mentor's
 
 
 def test_a_mentor_that_accepted_in_an_earlier_round_is_busy_for_the_rest_of_the_game() -> None:
@@ -221,6 +222,7 @@ def test_a_mentor_that_accepted_in_an_earlier_round_is_busy_for_the_rest_of_the_
         ("obs_b:b2", False, Reason.BUSY),  # the mentor's own yes, overruled: one visit per game
     ]
     assert contracts(events) == ["obs_a:mentor-g0"]
+    assert w.stats.overaccepted == 1
 
 
 def test_each_mentor_gets_only_its_own_offers() -> None:

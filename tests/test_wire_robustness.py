@@ -428,3 +428,33 @@ def test_an_error_replys_code_names_a_counter_only_if_it_is_a_protocol_code() ->
         Inbox(hub, Offers, about, signed=True).add("m", ErrorReply(code, None, None, None, ""))
     assert hub.stats.by_kind == {"error_refused": 1, "error_invalid_value": 1, "error_other": 3}
     assert hub.stats.bad_replies == 5
+
+
+def test_an_action_is_bad_if_it_names_another_agent_and_stale_if_for_another_step() -> None:
+    """docs/PROTOCOL.md §10: ``bad_Action`` is an Action that does not decode, is not
+    signed by the agent whose key it came on, or names another agent (a clean-room
+    review saw one signed by o2 on its own key in o1's name counted ``stale_Action``);
+    ``stale_Action`` is a verified Action in its own name for another step, game or run."""
+    from protocol.messages import Action, Kind, StepRequest
+    from world_server.wire import Seating, WireHub
+
+    seating = Seating({"o1": Kind.OBSERVER, "o2": Kind.OBSERVER})
+    seating.secrets |= {"o1": b"1" * 32, "o2": b"2" * 32}
+    hub = WireHub(["o1", "o2"], seating)
+    step = StepRequest("r", 3, 7, {"o1": 0, "o2": 0}, ("o1", "o2"))
+
+    def sent(agent: str, signer: str, **changes: object) -> int | None:
+        fields = {"run_id": "r", "game": 3, "t": 7, "agent": agent, "action": 2} | changes
+        data = codec.encode(Action(**fields), secret=seating.secrets[signer])  # type: ignore[arg-type]
+        return hub.action_of(signer, data, step)
+
+    assert sent("o2", "o2") == 2
+    assert sent("o1", "o2") is None  # o2's own key and secret, o1's name
+    assert hub.stats.by_agent == {"o2": {"bad_Action": 1}} and hub.stats.bad_replies == 1
+    assert sent("o2", "o2", t=8) is None and sent("o2", "o2", game=2) is None
+    assert sent("o2", "o2", run_id="q") is None
+    assert hub.stats.by_agent == {"o2": {"bad_Action": 1, "stale_Action": 3}}
+    assert hub.stats.bad_replies == 1
+    data = codec.encode(Action("r", 3, 7, "o2", 1), secret=seating.secrets["o2"])
+    assert hub.action_of("o1", data, step) is None  # o2's Action on o1's key: not o1's secret
+    assert hub.stats.by_agent["o1"] == {"bad_Action": 1}

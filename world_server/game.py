@@ -215,6 +215,8 @@ class WorldStats:
     # contracts settled cheated whose payer did send the payment, refused only because its
     # balance could not cover it (an observer that promised more than it had: §8.8)
     insolvent: int = 0
+    # acceptances beyond a mentor's one visit a game, answered busy by the world (§8.5)
+    overaccepted: int = 0
 
 
 @dataclass(slots=True)
@@ -587,6 +589,7 @@ class World:
                 r = OfferReply(o, False, Reason.TIMEOUT)
             elif r.accepted and (mentor in book.busy or any(x.accepted for x in out)):
                 r = OfferReply(o, False, Reason.BUSY)
+                self.stats.overaccepted += 1
             out.append(r)
         return out
 

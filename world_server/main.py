@@ -119,7 +119,12 @@ def _serve(
                     err = sys.exc_info()[1]  # why the run ends, if early: the agents are told
                     stopped = isinstance(err, RunStoppedError)
                     why = "done" if err is None else "stopped" if stopped else "interrupted"
-                    hub.shutdown(why)  # every agent acknowledges before the token goes
+                    acks = hub.shutdown(why)  # every agent acknowledges before the token goes
+                    if unacked := sorted(a for a, ok in acks.items() if not ok):
+                        # the results are written and whole: said, not a failure of the run
+                        print(f"ail world: no Shutdown acknowledgement from {', '.join(unacked)}"
+                              f" (not waited for past {args.phase_timeout:g} s)",
+                              file=sys.stderr)  # fmt: skip
                     hub.undeclare()
                 node.close()
     except Terminated as sig:

@@ -385,13 +385,15 @@ class WireHub:
         if secret is None:
             self.stats.count("unseated_Action", agent=agent)
             return None
-        try:  # signed with the secret of the agent whose key it came on
+        try:  # signed with the secret of the agent whose key it came on, in its name
             a = codec.decode(data, Action, secret=secret)
+            if a.agent != agent:
+                raise RemoteProtocolError("an Action in another agent's name", field="b.agent")
         except ProtocolError:
             self.stats.bad_replies += 1
             self.stats.count("bad_Action", agent=agent)
             return None
-        if (a.agent, a.run_id, a.game, a.t) != (agent, msg.run_id, msg.game, msg.t):
+        if (a.run_id, a.game, a.t) != (msg.run_id, msg.game, msg.t):
             self.stats.count("stale_Action", agent=agent)
             return None
         return a.action
