@@ -51,7 +51,7 @@ from typing import TYPE_CHECKING, Final
 from protocol import codec, keys
 from protocol.errors import InvalidValueError
 from protocol.messages import Kind
-from protocol.zconfig import check_endpoint
+from protocol.zconfig import changeable_by_others, check_endpoint
 
 if TYPE_CHECKING:
     from protocol.tls import KeyType
@@ -342,13 +342,21 @@ def write_exact(path: Path, data: bytes, mode: int) -> Path:
 def private_folder(directory: Path, field: str = "directory") -> Path:
     """``directory``, made if missing (mode 0700), refused if another user owns it or could
     write it (so could swap the files written there for their own): writable by its group
-    or by anyone, unless sticky (then nobody else can replace a file of ours)."""
-    directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+    or by anyone, unless sticky (then nobody else can replace a file of ours); and refused
+    if another user could replace it: a folder above it that is another's (root's aside)
+    or that others may write, unless sticky (``changeable_by_others``)."""
+    for missing in reversed([p for p in (directory, *directory.parents) if not p.exists()]):
+        missing.mkdir(mode=0o700, exist_ok=True)  # parents too: none group-writable by umask
     st = directory.stat()
     if st.st_uid != os.geteuid() or (st.st_mode & 0o022 and not st.st_mode & stat.S_ISVTX):
         raise InvalidValueError(
             "deployment", field, "a folder this user owns that other users cannot write",
             f"{directory} (owner uid {st.st_uid}, mode {stat.S_IMODE(st.st_mode):o})",
+        )  # fmt: skip
+    if (why := changeable_by_others(directory)) is not None:
+        raise InvalidValueError(
+            "deployment", field, "a folder no other user can replace: every folder above "
+            "it this user's or root's, and writable by no one else unless sticky", why,
         )  # fmt: skip
     return directory
 

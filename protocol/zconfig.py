@@ -17,11 +17,14 @@ import argparse
 import contextlib
 import ipaddress
 import json
+import os
 import re
 import socket
+import stat
 import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Final, Literal, get_args
 
 import zenoh
@@ -247,8 +250,38 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def changeable_by_others(path: Path) -> str | None:
+    """Why another user could replace or change ``path`` (a file or folder), or None: it,
+    or a folder above it (as given and with its links resolved), belongs to a user other
+    than this one and root, or may be written by its group or by anyone (a folder so
+    writable is safe only with its sticky bit, which keeps others from renaming what is
+    not theirs). An attacker who owns a parent folder can swap a whole folder of secrets
+    or configs for their own, however private the folder itself (attacker review)."""
+    me = os.geteuid()
+    given = Path(os.path.abspath(path))
+    for chain in dict.fromkeys((given, given.resolve())):
+        for p in (chain, *chain.parents):
+            try:
+                st = p.stat()
+            except OSError as err:
+                return f"{p} cannot be read ({err.strerror})"
+            mode = stat.S_IMODE(st.st_mode)
+            if st.st_uid not in (me, 0):
+                return f"{p} belongs to uid {st.st_uid}"
+            if mode & 0o022 and ((p == chain and not p.is_dir()) or not mode & stat.S_ISVTX):
+                return f"{p} may be written by other users (mode {mode:o})"
+    return None
+
+
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    """:func:`zenoh_config` from the flags of :func:`add_zenoh_args`."""
+    """:func:`zenoh_config` from the flags of :func:`add_zenoh_args`; a ``--config`` that
+    another user could change is warned of on stderr (its logins and access control would
+    be theirs to set), not refused: a container's mounted files may belong to its host's
+    user."""
+    if args.config is not None and (why := changeable_by_others(Path(args.config))):
+        print(f"warning: --config {args.config}: {why}: another user could change this "
+              "process's Zenoh config (its logins, its access control)",
+              file=sys.stderr, flush=True)  # fmt: skip
     return zenoh_config(
         mode=args.mode,
         listen=args.listen,

@@ -9,6 +9,7 @@ password does not even open a session.
 
 from __future__ import annotations
 
+import argparse
 import json
 import stat
 from pathlib import Path
@@ -72,6 +73,44 @@ def test_a_folder_other_users_can_write_is_refused(tmp_path: Path, mode: int) ->
     with pytest.raises(InvalidValueError, match="other users cannot write"):
         write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", out)
     assert list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("mode", [0o777, 0o770], ids=["anyone", "its_group"])
+def test_a_folder_under_one_other_users_can_write_is_refused(tmp_path: Path, mode: int) -> None:
+    """Another user who may write a folder above the secrets' can rename the secrets'
+    folder away and put their own in its place, configs without logins or access control
+    included (attacker review: a parent owned by ``nobody`` was accepted); with the
+    sticky bit (as /tmp has) they cannot, and a missing parent is made private."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(mode)
+    with pytest.raises(InvalidValueError, match="no other user can replace") as err:
+        write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", shared / "secrets")
+    assert str(shared) in str(err.value) and f"mode {mode:o}" in str(err.value)
+    shared.chmod(mode | stat.S_ISVTX)
+    write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", shared / "new" / "secrets")
+    assert stat.S_IMODE((shared / "new").stat().st_mode) == 0o700
+
+
+def test_a_config_another_user_could_change_is_warned_of(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from protocol.zconfig import add_zenoh_args, config_from_args
+
+    ap = argparse.ArgumentParser()
+    add_zenoh_args(ap)
+    conf = tmp_path / "world.json5"
+    conf.write_text('{"mode": "peer"}')
+    config_from_args(ap.parse_args(["--config", str(conf)]))
+    assert capsys.readouterr().err == ""
+    conf.chmod(0o666)
+    config_from_args(ap.parse_args(["--config", str(conf)]))
+    assert f"{conf} may be written by other users (mode 666)" in capsys.readouterr().err
+    conf.chmod(0o600)
+    tmp_path.chmod(0o777)
+    config_from_args(ap.parse_args(["--config", str(conf)]))
+    assert f"{tmp_path} may be written by other users" in capsys.readouterr().err
+    tmp_path.chmod(0o700)
 
 
 @pytest.mark.parametrize(
