@@ -192,7 +192,7 @@ class ObserverRole:
             "demos_at_start": float(self.posteriors[mentor].counts[s]),
             **relevant,
         }
-        if relevant and self.metrics["vod_exact"] <= relevant["own_voi"]:
+        if relevant and relevant["relevance"] <= relevant["own_voi"]:
             return ()  # it expects to learn as much alone (the paper's §"Relevance")
         rule = self.settings.free_visits
         if rule != "pay":  # the paper's rule computes no h (and records none)
@@ -215,7 +215,12 @@ class ObserverRole:
         (observer_agent.relevance); with ``ask = "learned"`` each mentor's relevance is
         weighted by ``p_sell``. Ties: names ascending. Its metrics: the relevance, the
         sampled probability of reaching the state, and what the observer expects to learn
-        there alone (``own_voi``; no offer unless the VOD exceeds it)."""
+        there alone (``own_voi``; no offer unless the relevance exceeds it: the paper asks
+        "if ... the relevance is higher than the VOI of exploring its own actions"; under
+        ``ask = "learned"`` the relevance weighted by ``p_sell``, what asking is expected to
+        bring). Footnote 2 read as one chain drawn per mentor and decision (Thompson
+        sampling: a mentor's unseen states are tried as often as they may be worth it), not
+        an average over draws."""
         m = self.model
         eligible = ~m.terminal & ~m.known_rows.reshape(m.n_actions, m.n_states).all(axis=0)
         base = random_action_chain(self.learner.mean_model())

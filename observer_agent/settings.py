@@ -53,8 +53,8 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     #: = its best-reward cell in territory it does not know (observer_agent.brain.goal_states),
     #: "relevance" = the state and the mentor of highest relevance (Eq. 15),
     #: P(s | π_m from s_o)·VOD(s), each mentor's chain drawn from its Dirichlet (footnote 2;
-    #: observer_agent.relevance), offered only where the VOD exceeds what the observer
-    #: expects to learn there alone (the paper's §"Relevance")
+    #: observer_agent.relevance), offered only where that relevance exceeds what the
+    #: observer expects to learn there alone (the paper's §"Relevance")
     target: TargetKind = "start"
     #: Dirichlet mass c of the random-action chain Q in each row of a sampled mentor
     #: chain (target = "relevance"): Dir(counts(s, ·) + c·Q(·|s))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -146,3 +147,38 @@ def test_offers_go_where_relevance_points_and_not_where_alone_is_as_good(
     run_experiment(msgspec.structs.replace(cfg, agents=narrow), tmp_path / "narrow",
                    show_progress=False)  # fmt: skip
     assert _offers(tmp_path / "narrow") == []
+
+
+def test_the_relevance_not_the_vod_is_what_must_exceed_learning_alone(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The paper asks "if ... the relevance is higher than the VOI of exploring its own
+    actions": with every reach made tiny (relevance 1e-9 of the VOD) and what the observer
+    expects alone set between that relevance and the VOD, no offer is made (the gate once
+    compared the VOD, and offered)."""
+    from observer_agent import brain
+
+    real = brain.most_relevant
+
+    def far(*args: Any, **kwargs: Any) -> tuple[int, float, float]:
+        target, rel, reach = real(*args, **kwargs)
+        return target, rel * 1e-9, reach * 1e-9
+
+    cfg = load_experiment("market").with_overrides(games=2, seeds=(1,))
+    agents = tuple(
+        msgspec.structs.replace(a, observer=msgspec.structs.replace(a.observer,
+                                                                    target="relevance"))
+        if a.kind is Kind.OBSERVER else a
+        for a in cfg.agents
+    )  # fmt: skip
+    cfg = msgspec.structs.replace(cfg, conditions=cfg.conditions[:1], agents=agents)
+    monkeypatch.setattr(brain, "most_relevant", far)
+    monkeypatch.setattr(brain, "own_voi", lambda values, delta: np.full(values.shape[1], 1e-6))
+    run_experiment(cfg, tmp_path / "far", show_progress=False)
+    with (tmp_path / "far" / "metrics.csv").open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    vods = [float(r["value"]) for r in rows if r["metric"] == "vod_exact"]
+    rels = [float(r["value"]) for r in rows if r["metric"] == "relevance"]
+    assert vods and min(vods) > 1e-3  # a gate on the VOD would have asked
+    assert rels and max(rels) < 1e-6
+    assert _offers(tmp_path / "far") == []
