@@ -96,6 +96,21 @@ def policy_matrix(T: Transitions, policy: npt.ArrayLike) -> Transitions:
     return sp.csr_array(T[rows_of(policy, S)])
 
 
+def reachable(T: Transitions, starts: npt.ArrayLike) -> BoolArray:
+    """The states some policy can reach from ``starts`` through the nonzeros of the
+    stacked ``T`` (rows ``a*S + s``; a support, or τ itself): a breadth-first search."""
+    S = int(T.shape[1])
+    coo = sp.coo_array(T)
+    adj = sp.csr_array((np.ones(coo.nnz, dtype=np.int8), (coo.row % S, coo.col)), shape=(S, S))
+    seen = np.zeros(S, dtype=bool)
+    frontier = np.unique(np.asarray(starts, dtype=np.int64))
+    while frontier.size:
+        seen[frontier] = True
+        nxt = adj[frontier].indices
+        frontier = np.unique(nxt[~seen[nxt]])
+    return seen
+
+
 def check_rows(T: Transitions, terminal: BoolArray | None = None) -> None:
     """Raise unless every row sums to 1 (or to 0 for rows of terminal states)."""
     S = T.shape[1]

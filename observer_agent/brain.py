@@ -24,7 +24,7 @@ import numpy as np
 
 from mdp.chain import hitting_probability
 from mdp.learner import ModelLearner, tied_actions
-from mdp.model import FloatArray, IntArray
+from mdp.model import FloatArray, IntArray, reachable
 from mdp.solve import evaluate_rows, q_values
 from observer_agent.honesty import HonestyStrategy, PaymentContext
 from observer_agent.imitation import (
@@ -105,8 +105,10 @@ class ObserverRole:
         self.mentors = tuple(mentors)
         self.n_games = n_games
         self.chains = {m: MentorChain(model) for m in mentors}
-        # the prior and the bisection's tolerances in the domain's reward units (ng_scale)
-        prior, pricing = settings.prior_for(model.R), settings.pricing_config_for(model.R)
+        # the prior and the bisection's tolerances in the domain's reward units (ng_scale),
+        # over the states the observer can reach: a walled-in cell's reward values nothing
+        R_live = model.R[reachable(model.support, model.start_states)]
+        prior, pricing = settings.prior_for(R_live), settings.pricing_config_for(R_live)
         self.posteriors = {m: StateValuePosteriors(model.n_states, prior) for m in mentors}
         self.books = {m: OfferBook(pricing) for m in mentors}
         self.paid_history: dict[str, list[bool]] = {m: [] for m in mentors}

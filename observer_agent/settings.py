@@ -129,7 +129,8 @@ class ObserverSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
         return NormalGamma(mu0, self.ng_lambda, self.ng_alpha, self.ng_beta)
 
     def reward_scale(self, R: npt.ArrayLike) -> float:
-        """u: 1 under ``ng_scale = "fixed"``; else max R − min R over the states (1 if 0)."""
+        """u: 1 under ``ng_scale = "fixed"``; else max R − min R over the states of ``R``
+        (1 if 0): the brain passes the rewards of the states it can reach only."""
         if self.ng_scale == "fixed":
             return 1.0
         r = np.asarray(R, dtype=np.float64)

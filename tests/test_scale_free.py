@@ -239,3 +239,44 @@ def test_fixed_prior_is_not_scale_free(tmp_path: Path) -> None:
     assert accepted(big_out) != accepted(base_out)  # ×10 does not reproduce its decisions
     # the first offer is the prior's VOD, in absolute units: the same at every scale
     assert first_price(big_out) == pytest.approx(first_price(base_out), rel=1e-9)
+
+
+WALLED_IN = """
+name: walled{tag}
+failure: 0.15
+max_steps: 40
+step_reward: -0.05
+roles:
+    observer expert=none
+    mentor   expert=all
+legend:
+    #  wall
+    .  floor
+    G  terminal  reward=5.0
+    O  start     roles=observer
+    A  start     roles=mentor
+    u  floor     reward={u}
+grid:
+    O..#..G
+    .#.#.##
+    ...A.#u
+"""
+
+
+def test_a_cell_nobody_can_reach_changes_no_price(tmp_path: Path) -> None:
+    """u is the reward range over the states the observer can reach: a walled-in cell
+    worth 100 (here beside the goal, behind walls) leaves every game, price and payment
+    as they are with that cell plain floor (a review saw every price ×19.8)."""
+    outs = []
+    for tag, u in (("plain", -0.05), ("rich", 100.0)):
+        map_path = tmp_path / f"walled_{tag}.map"
+        map_path.write_text(WALLED_IN.format(tag=tag, u=u), encoding="utf-8")
+        cfg = parse_experiment(EXPERIMENT.format(map=map_path, games=4, seeds=[1],
+                                                 endowment=1000.0, last=3,
+                                                 ng_scale="domain", extra=""))  # fmt: skip
+        run_experiment(cfg, tmp_path / tag, show_progress=False)
+        outs.append(tmp_path / tag)
+    plain, rich = outs
+    assert [e for e in events(plain) if e["event"]["type"] == "Offer"]  # prices were made
+    assert rows(rich / "games.csv") == rows(plain / "games.csv")
+    assert [e["event"] for e in events(rich)] == [e["event"] for e in events(plain)]
