@@ -40,6 +40,7 @@ import zenoh
 from agent.endpoint import AgentEndpoint
 from agent.node import POLL_S, AgentNode, JoinRefusedError
 from protocol import codec, keys
+from protocol.acl import NOT_AGENT_NAMES
 from protocol.errors import InvalidValueError, RemoteProtocolError
 from protocol.messages import Batch, BatchItem, BatchReply, StepRequest
 from protocol.zconfig import query_payload
@@ -80,6 +81,9 @@ def hosted_names(names: Sequence[str], count: int | None = None) -> tuple[str, .
     out = tuple(keys.check_name("--name", n) for n in names)
     seen: set[str] = set()
     for n in out:
+        if n in NOT_AGENT_NAMES:  # no run has such a seat: said now, not after the join timeout
+            others = ", ".join(NOT_AGENT_NAMES)
+            raise InvalidValueError(owner, "--name", f"a name other than {others}", n)
         if n in seen:
             raise InvalidValueError(owner, "--name", "distinct agent names", n)
         seen.add(n)

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from ail.config import (
-    COMBINED,
     MAX_GAMES,
     ConfigError,
     ExperimentConfig,
@@ -30,6 +29,7 @@ from ail.lifetime import Terminated, WorkerLostError, raising_on_signals
 from ail.results import Mode, check_own, mark_own, out_folder
 from mdp.domain import MapError
 from mdp.registry import REGISTRY, UnknownNameError
+from protocol.acl import COMBINED
 from protocol.errors import InvalidValueError
 from protocol.zconfig import endpoint_arg
 from world_server.wire import Deadlines
@@ -479,7 +479,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     if summary is not None:
         took = time.perf_counter() - t0
-        print(f"\n{cfg.name}: {took:.1f} s over Zenoh; results in {out} ({summary['status']})")
+        print(f"\n{cfg.label}: {took:.1f} s over Zenoh; results in {out} ({summary['status']})")
     return code
 
 

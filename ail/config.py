@@ -21,7 +21,7 @@ import msgspec
 
 from agent.settings import AgentConfig
 from mdp.domain import MAX_STEPS_LIMIT
-from protocol.acl import RESERVED
+from protocol.acl import NOT_AGENT_NAMES
 from protocol.errors import UNSET, field_error, split_validation, value_at
 from protocol.messages import Kind
 
@@ -31,8 +31,9 @@ if TYPE_CHECKING:
 T = TypeVar("T")
 
 INTERNAL_KEYS: Final = frozenset({"ablation"})  # set by the loader, not written in a file
-COMBINED: Final = "_combined"  # summary.json's key for a condition's agents together
 NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$"  # an experiment's or ablation's: a folder name
+MAX_NAME_LENGTH = 100  # a folder name, and run ids <name>__<condition>__seed<k> within 255 bytes
+ConfigName = Annotated[str, msgspec.Meta(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH)]
 MAX_GAMES = 1_000_000  # games per (condition, seed)
 MAX_SEEDS = 1_000_000  # seeds one --seeds may name
 MAX_SEED = 2**63 - 1  # a master seed (an int64 on the wire)
@@ -235,7 +236,7 @@ class ConditionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     """One arm of the comparison: per-agent overrides of the agents' settings."""
 
     #: the condition's name in games.csv (e.g. side_payments, control)
-    name: Annotated[str, msgspec.Meta(pattern=NAME_PATTERN)]
+    name: ConfigName
     #: what this condition tests
     description: str = ""
     #: agent name -> a partial agent table, e.g. {mentor = {responds = false}}
@@ -248,7 +249,7 @@ class AblationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     horizon."""
 
     #: its name (``ail sim EXPERIMENT@NAME``; results/<experiment>@<name>; RESULTS.md rows)
-    name: Annotated[str, msgspec.Meta(pattern=NAME_PATTERN)]
+    name: ConfigName
     #: what it changes against the paper's method, and why (required: a row says so)
     description: Annotated[str, msgspec.Meta(min_length=1)]
     #: another map (a registered domain or a .map file relative to the experiment file)
@@ -264,7 +265,7 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
     """An experiment: a domain, agents, conditions, seeds and game counts."""
 
     #: the experiment's name (its default results folder ``results/<name>``, the summary)
-    name: Annotated[str, msgspec.Meta(pattern=NAME_PATTERN)]
+    name: ConfigName
     #: a registered domain name, or a .map file (relative to the experiment file)
     domain: str
     #: games per (condition, seed)
@@ -380,10 +381,11 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
         if ab.domain:  # its map is checked with the file, not only when it is run
             try:
                 resolve(out)
-            except ConfigError as err:
-                if err.path != "experiment.domain":
-                    raise
-                raise ConfigError(f"experiment.ablations[{i}].domain", err.message) from None
+            except ConfigError as err:  # the ablation's map is the cause, whatever it breaks
+                message = err.message if err.path == "experiment.domain" else (
+                    f"{ab.domain!r} does not fit the experiment: {err.path}: {err.message}"
+                )  # fmt: skip
+                raise ConfigError(f"experiment.ablations[{i}].domain", message) from None
         return out
 
     def agents_for(self, condition: ConditionConfig) -> tuple[AgentConfig, ...]:
@@ -473,7 +475,9 @@ def parse_experiment(
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(source, f"not valid TOML: {err}") from err
+        hint = (" (a map file: name it as an experiment's `domain`, or draw it with "
+                "`ail plot --map`)" if source.endswith(".map") else "")  # fmt: skip
+        raise ConfigError(source, f"not valid TOML{hint}: {err}") from err
     if base is not None:
         tables = [data, *(a for a in data.get("ablations", ()) if isinstance(a, dict))]
         for table in tables:
@@ -485,10 +489,10 @@ def parse_experiment(
         _anchor_plugins(data, base)
     cfg = convert(data, ExperimentConfig, "experiment")
     for i, a in enumerate(cfg.agents):
-        if a.name in (*RESERVED, COMBINED):  # the ledger's, router's, listener's, summary's
+        if a.name in NOT_AGENT_NAMES:
             raise ConfigError(
                 f"experiment.agents[{i}].name",
-                f"expected a name other than {[*RESERVED, COMBINED]}, got {a.name!r}",
+                f"expected a name other than {list(NOT_AGENT_NAMES)}, got {a.name!r}",
             )
     _check_records(cfg, "experiment.record_games")
     _check_kinds(cfg, lambda a: None)

@@ -24,7 +24,8 @@ from typing import IO, Any, Literal
 
 import msgspec
 
-from ail.config import COMBINED, ConfigError
+from ail.config import ConfigError
+from protocol.acl import COMBINED
 from protocol.errors import split_validation
 from protocol.messages import Answer, Event, Kind, Offer, Settled
 from protocol.negotiation import State

@@ -350,6 +350,7 @@ def run_experiment(
     domain = resolve(cfg)  # everything validated before the results folder is touched
     meta = {
         "experiment": cfg.name,
+        "ablation": cfg.ablation,  # "" for the paper's method
         "domain": domain.name,
         "transport": transport,
         "games": cfg.games,

@@ -72,6 +72,9 @@ WORLD: Final = keys.WORLD
 WATCHER: Final = "watcher"
 ROUTER: Final = "router"  # the router's config (and certificate) when it runs on its own
 RESERVED: Final = (WORLD, WATCHER, ROUTER)
+COMBINED: Final = "_combined"  # summary.json's key for a condition's agents together
+NOT_AGENT_NAMES: Final = (*RESERVED, COMBINED)
+"""Names no agent may take: the ledger's, the watcher's, the router's, the summary's."""
 Grant = tuple[str, tuple[str, ...], tuple[str, ...]]
 """(flow, messages, key expressions): what one rule allows."""
 

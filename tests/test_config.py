@@ -576,11 +576,24 @@ class NotOne:
             "conditions[0].name",
             "expected str matching regex",
         ),
+        # a name is a folder and a part of every run id: at most 100 characters
+        (
+            'kind = "mentor"\n[[conditions]]\nname = "' + "c" * 101 + '"',
+            "conditions[0].name",
+            "expected str of length <= 100",
+        ),
         (
             'kind = "mentor"\n[[ablations]]\nname = "other"\ndescription = "d"\n'
             'domain = "missing.map"',
             "ablations[0].domain",
             "no map file at ",
+        ),
+        # an ablation's map that lacks the agents' roles is the ablation's error
+        (
+            'kind = "mentor"\n[[ablations]]\nname = "other"\ndescription = "d"\n'
+            'domain = "machine_shop"',
+            "ablations[0].domain",
+            "'machine_shop' does not fit the experiment: experiment.agents[0].role: no role",
         ),
     ],
 )
