@@ -19,6 +19,7 @@ liveliness token and the record of who joined and who left.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -270,7 +271,8 @@ class ZenohHub(WireHub):
             if self._current is msg and agent in self._waiting:
                 self._waiting.discard(agent)
                 self._actions[agent] = action
-                self._took[agent] = self._took.get(agent, 0.0) + time.monotonic() - self._put_at
+                took = max(0.0, time.monotonic() - self._put_at)  # 0 while the put lasts
+                self._took[agent] = self._took.get(agent, 0.0) + took
                 if not self._waiting:
                     self._complete.set()
 
@@ -303,8 +305,10 @@ class ZenohHub(WireHub):
             self._complete.clear()
             if not self._waiting:
                 self._complete.set()
-            self._put_at = time.monotonic()
+            self._put_at = math.inf  # until the put returns: a put blocked by a frozen
+            # subscriber (congestion control BLOCK) is not the agents' time (attacker review)
         self._states.put(data)
+        self._put_at = time.monotonic()  # one store: the callback reads inf or this
         if not self._complete.wait(self.deadlines.step):
             # the deadline passed: once more, briefly, for actions already on their way
             # (a world stopped and continued — SIGSTOP, a VM paused — wakes past every
