@@ -52,6 +52,7 @@ from benchmarks.bench_zenoh_rtt import (
     start_echo,
     stop,
     summarize,
+    time_codec_round_samples,
     time_get_samples,
 )
 from mdp.domain import load_domain
@@ -159,7 +160,9 @@ def measure_size(
                         raise RuntimeError(f"round {t}: {len(replies)} of {count} replied")
                     return dt
 
-                out.update(interleaved(session, endpoint, one_round, rounds, warmup))
+                floor = count if shared else None  # the codec's floor, once per size
+                out.update(interleaved(session, endpoint, one_round, rounds, warmup,
+                                       codec_mentors=floor))  # fmt: skip
             msgs = [StepRequest(rid, 0, t, states, tuple(names)) for t in range(warmup + steps)]
             for msg in msgs[:warmup]:
                 hub.step(msg)
@@ -188,12 +191,15 @@ def interleaved(
     rounds: int,
     warmup: int,
     blocks: int = BLOCKS,
+    codec_mentors: int | None = None,
 ) -> dict[str, Any]:
     """Rounds against raw gets in alternating blocks, in the same minute: this machine's
     speed drifts by tens of percent between minutes, so a get timed before every size
     would flatter or sink a ratio at random. An echo process joins the world's session
     (its own key space); each block times ``rounds // blocks`` gets and as many rounds;
-    the ratio is the median of the blocks' ratios (as ``bench_step``'s)."""
+    the ratio is the median of the blocks' ratios (as ``bench_step``'s). With
+    ``codec_mentors``, each block also times as many rounds' codec work alone for that
+    many mentors (``time_codec_round_samples``): the floor of a round with this codec."""
     echo_run = f"bench-echo-{os.getpid()}-{time.monotonic_ns()}"
     echo = start_echo(echo_run, endpoint)
     try:
@@ -207,9 +213,15 @@ def interleaved(
         gets: list[int] = []
         samples: list[int] = []
         ratios: list[float] = []
+        codec_samples: list[int] = []
+        codec_ratios: list[float] = []
         t = warmup
         for _ in range(blocks):
             got = time_get_samples(session, echo_run, per, warmup=20)
+            if codec_mentors is not None:
+                floor = time_codec_round_samples(session, echo_run, codec_mentors, per, 20)
+                codec_ratios.append(float(np.median(floor)) / float(np.median(got)))
+                codec_samples += floor
             mine = []
             for _ in range(per):
                 mine.append(one_round(t))
@@ -217,12 +229,16 @@ def interleaved(
             ratios.append(float(np.median(mine)) / float(np.median(got)))
             gets += got
             samples += mine
-        return {
+        out = {
             "round": summarize(samples),
             "raw_get": summarize(gets),
             "round_ratio": float(np.median(ratios)),
             "round_ratios": ratios,
         }
+        if codec_samples:
+            out |= {"codec_round": summarize(codec_samples),
+                    "codec_round_ratio": float(np.median(codec_ratios))}  # fmt: skip
+        return out
     finally:
         stop(echo)
 
@@ -290,6 +306,11 @@ def render(data: dict[str, Any]) -> str:
                 ok = "within" if ratio <= ROUND_TARGET else "ABOVE"
                 lines.append(f"16-mentor round / raw get = {ratio:.2f} ({brain} brains): {ok} "
                              f"the {ROUND_TARGET:g}x target")  # fmt: skip
+            if "codec_round_ratio" in r:
+                lines.append(f"{r['agents']}-mentor round's codec work alone (encode, sign, "
+                             f"decode, verify; no checks, no brains) / raw get = "
+                             f"{r['codec_round_ratio']:.2f} "
+                             f"({r['codec_round']['median_us']:.0f} µs)")  # fmt: skip
             if r["agents"] == 64:
                 ok = "meets" if r["steps_per_s"] >= STEPS_TARGET else "MISSES"
                 lines.append(f"64 active mentors ({brain} brains): {r['steps_per_s']:.0f} "

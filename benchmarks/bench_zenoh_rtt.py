@@ -41,7 +41,18 @@ import numpy as np
 import zenoh
 
 from protocol import codec, keys
-from protocol.messages import Action, StepRequest
+from protocol.messages import (
+    Action,
+    Batch,
+    BatchItem,
+    BatchReply,
+    Offer,
+    OfferReply,
+    Proposals,
+    Reason,
+    Replies,
+    StepRequest,
+)
 from protocol.zconfig import free_tcp_endpoint, open_session, wait_for_tokens, zenoh_config
 
 ECHO: Final = "echo"
@@ -101,6 +112,14 @@ def codec_pong(run: str, k: int) -> str:
     return keys.bench(run, f"cpong{k}")
 
 
+def codec_batch(run: str, k: int) -> str:
+    return keys.bench(run, f"cbatch{k}")
+
+
+def query_bytes(query: zenoh.Query) -> bytes:
+    return b"" if query.payload is None else query.payload.to_bytes()
+
+
 def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """A publisher as the protocol declares them for states and actions."""
     block, reliable = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
@@ -146,6 +165,18 @@ def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> No
             signed_back.put(codec.encode(Action(msg.run_id, msg.game, msg.t, ECHO, 0),
                                          secret=secret))  # fmt: skip
 
+        def on_codec_batch(query: zenoh.Query) -> None:  # a host's codec work, no more
+            with query:
+                batch = codec.decode(query_bytes(query), Batch)
+                items = []
+                for item in batch.items:
+                    p = codec.decode(item.data, Proposals)
+                    out = Replies(p.run_id, p.game, item.agent,
+                                  tuple(OfferReply(o, False, Reason.PRICE_TOO_LOW)
+                                        for o in p.offers))  # fmt: skip
+                    items.append(BatchItem(item.agent, codec.encode(out, secret=secret)))
+                query.reply(query.key_expr, codec.encode(BatchReply(tuple(items))))
+
         times: list[tuple[int, int]] = []
 
         def on_ping_timed(sample: zenoh.Sample) -> None:
@@ -159,6 +190,7 @@ def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> No
             session.declare_queryable(key, on_query),
             session.declare_subscriber(ping(run, k), on_ping if stamps is None else on_ping_timed),
             session.declare_subscriber(codec_ping(run, k), on_codec_ping),
+            session.declare_queryable(codec_batch(run, k), on_codec_batch),
             session.liveliness().declare_token(keys.alive(run, "bench", f"{ECHO}{k}")),
         ):
             # Poll: the OS may deliver SIGTERM to one of Zenoh's threads, and Python runs
@@ -339,6 +371,39 @@ def time_codec_pubsub(session: zenoh.Session, run: str, n: int, warmup: int) -> 
         sub.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
         pub.undeclare()  # type: ignore[no-untyped-call]
     return summarize(samples)
+
+
+def time_codec_round_samples(
+    session: zenoh.Session, run: str, mentors: int, n: int, warmup: int
+) -> list[int]:
+    """Each of ``n`` negotiation rounds' codec work alone (after ``warmup``), in ns: this
+    process encodes one Proposals of one offer per mentor and their Batch and gets echo
+    0's answer, a BatchReply of signed Replies (each decoded and signed there, nothing
+    else), then decodes and verifies every Replies and matches its offer: what a round of
+    ``ZenohHub.propose`` to one host costs in the codec, on a raw get (``bench_market``)."""
+    secret, samples = bench_secret(run), []
+    names = [f"m{i}" for i in range(1, mentors + 1)]
+    with session.declare_querier(
+        codec_batch(run, 0), target=zenoh.QueryTarget.ALL,
+        consolidation=zenoh.ConsolidationMode.NONE, timeout=ROUND_TRIP_TIMEOUT_S,
+    ) as querier:  # fmt: skip
+        for i in range(warmup + n):
+            offers = {m: Offer(f"c{i}-{m}", 0, "observer", m, 39, 39, 120, 0.1, i) for m in names}
+            t0 = time.perf_counter_ns()
+            batch = Batch(tuple(BatchItem(m, codec.encode(Proposals("r", 0, (o,))))
+                                for m, o in offers.items()))  # fmt: skip
+            replies = list(querier.get(payload=codec.encode(batch)))
+            if len(replies) != 1 or replies[0].ok is None:
+                raise RuntimeError(f"codec round {i}: expected one ok reply, got {len(replies)}")
+            got = codec.decode(replies[0].ok.payload.to_bytes(), BatchReply)
+            for item in got.items:
+                r = codec.decode(item.data, Replies, secret=secret)
+                if r.agent != item.agent or r.replies[0].offer != offers[item.agent]:
+                    raise RuntimeError(f"codec round {i}: a wrong reply for {item.agent}")
+            dt = time.perf_counter_ns() - t0
+            if i >= warmup:
+                samples.append(dt)
+    return samples
 
 
 Timer = Callable[[zenoh.Session, str, int, int], dict[str, float]]
