@@ -34,7 +34,7 @@ import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Final, Literal
 
 import numpy as np
 
@@ -1606,6 +1606,9 @@ def draw_routes(ax: Axes, routes: Sequence[Route]) -> list[Any]:
     return handles
 
 
+LEGEND_WRAP: Final = 40  # characters per line of a map legend's entry
+
+
 def map_figure(domain: Domain, routes: Sequence[Route] = ()) -> Figure:
     """A domain's map as a figure of its own, with a legend of what is on it, and the
     observers' learned routes when a results folder recorded them (:func:`learned_routes`)."""
@@ -1616,18 +1619,22 @@ def map_figure(domain: Domain, routes: Sequence[Route] = ()) -> Figure:
     ax = fig.subplots()
     handles = draw_domain(ax, domain)
     handles += draw_routes(ax, routes)
+    for h in handles:  # a long agent or condition name wraps, not squeezes the map away
+        h.set_label(textwrap.fill(str(h.get_label()), LEGEND_WRAP))
     fig.legend(handles=handles, loc="outside right upper", fontsize=7, frameon=False)
-    roles = textwrap.fill(  # many roles: lines as wide as the figure, not one cut off
+    wrap = max(40, int((width - 3.6) * 13))  # lines as wide as the map, not one cut off
+    roles = textwrap.fill(
         ", ".join(
             f"{r.name} knows {', '.join(sorted(r.expert)) or 'nothing'}" for r in domain.role_specs
         ),
-        width=max(40, int((width - 3.6) * 13)),
+        width=wrap,
     )
-    ax.set_title(
+    head = textwrap.fill(
         f"{domain.name}: {rows}×{cols}, failure {domain.failure:g}, step reward "
-        f"{domain.step_reward:+g}, at most {domain.max_steps} steps\n{roles}",
-        fontsize=9,
+        f"{domain.step_reward:+g}, at most {domain.max_steps} steps",
+        width=wrap,
     )
+    ax.set_title(f"{head}\n{roles}", fontsize=9)
     return fig
 
 

@@ -691,7 +691,11 @@ def test_the_map_figure_draws_each_observers_learned_route(tmp_path: Path) -> No
     fig = plot.map_figure(d, routes)
     lines = [a for a in fig.axes[0].get_lines() if a.get_gid() == "route"]
     assert len(lines) == 2 * 10  # one segment per step
-    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    from ail.plot import LEGEND_WRAP  # a long name wraps (it squeezed the map to nothing)
+
+    assert max(len(line) for t in texts for line in t.split("\n")) <= LEGEND_WRAP
+    labels = [t.replace("\n", " ") for t in texts]
     assert "learned route of obs (A, seed 1, after game 1)" in labels
     paths = plot.plot_results(folder)
     assert "routes_map.png" in [p.name for p in paths]
