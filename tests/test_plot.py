@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import statistics
 import struct
@@ -691,11 +692,12 @@ def test_the_map_figure_draws_each_observers_learned_route(tmp_path: Path) -> No
     fig = plot.map_figure(d, routes)
     lines = [a for a in fig.axes[0].get_lines() if a.get_gid() == "route"]
     assert len(lines) == 2 * 10  # one segment per step
-    texts = [t.get_text() for t in fig.legends[0].get_texts()]
-    from ail.plot import LEGEND_WRAP  # a long name wraps (it squeezed the map to nothing)
-
-    assert max(len(line) for t in texts for line in t.split("\n")) <= LEGEND_WRAP
-    labels = [t.replace("\n", " ") for t in texts]
+    labels = [t.get_text().replace("\n", " ") for t in fig.legends[0].get_texts()]  # wrapped
+    # a 64-character name wraps (unwrapped it squeezed the grid to a few pixels)
+    long = dataclasses.replace(routes[0], agent="o" * 64)
+    texts = [t.get_text() for t in plot.map_figure(d, [long]).legends[0].get_texts()]
+    assert any("o" * 30 in t for t in texts)
+    assert max(len(line) for t in texts for line in t.split("\n")) <= plot.LEGEND_WRAP
     assert "learned route of obs (A, seed 1, after game 1)" in labels
     paths = plot.plot_results(folder)
     assert "routes_map.png" in [p.name for p in paths]
