@@ -348,8 +348,15 @@ def private_folder(directory: Path, field: str = "directory") -> Path:
     or by anyone, unless sticky (then nobody else can replace a file of ours); and refused
     if another user could replace it: a folder above it that is another's (root's aside)
     or that others may write, unless sticky (``changeable_by_others``)."""
-    for missing in reversed([p for p in (directory, *directory.parents) if not p.exists()]):
-        missing.mkdir(mode=0o700, exist_ok=True)  # parents too: none group-writable by umask
+    missing = [p for p in (directory, *directory.parents) if not p.exists()]
+    above = directory.parents[len(missing) - 1] if missing else directory.parent
+    if (why := changeable_by_others(above)) is not None:  # before anything is made
+        raise InvalidValueError(
+            "deployment", field, "a folder no other user can replace: every folder above "
+            "it this user's or root's, and writable by no one else unless sticky", why,
+        )  # fmt: skip
+    for p in reversed(missing):
+        p.mkdir(mode=0o700, exist_ok=True)  # parents too: none group-writable by umask
     st = directory.stat()
     if st.st_uid != os.geteuid() or (st.st_mode & 0o022 and not st.st_mode & stat.S_ISVTX):
         raise InvalidValueError(

@@ -250,26 +250,72 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _private_group(gid: int) -> bool:
+    """Whether group ``gid`` is this user's alone (the user private groups of Debian,
+    Ubuntu and Fedora, whose umask 002 makes every new folder group-writable): no member
+    but this user, and no other account's primary group."""
+    import grp
+    import pwd
+
+    try:
+        me = pwd.getpwuid(os.geteuid()).pw_name
+        members = set(grp.getgrgid(gid).gr_mem)
+    except KeyError:  # a uid or gid with no name (a container's): not shown to be alone
+        return False
+    if members - {me}:
+        return False
+    return all(u.pw_gid != gid or u.pw_name == me for u in pwd.getpwall())
+
+
+def _exposed(p: Path, st: os.stat_result) -> str | None:
+    """Why another user could change ``p`` (its stat ``st``), or None."""
+    if st.st_uid not in (os.geteuid(), 0):
+        return f"{p} belongs to uid {st.st_uid}"
+    mode = stat.S_IMODE(st.st_mode)
+    is_dir = stat.S_ISDIR(st.st_mode)
+    if mode & 0o002 and (not is_dir or not mode & stat.S_ISVTX):
+        return f"{p} may be written by any user (mode {mode:o})"
+    group_writes = mode & 0o020 and (not is_dir or not mode & stat.S_ISVTX)
+    if group_writes and not _private_group(st.st_gid):
+        return f"{p} may be written by the members of group {st.st_gid} (mode {mode:o})"
+    return None
+
+
 def changeable_by_others(path: Path) -> str | None:
-    """Why another user could replace or change ``path`` (a file or folder), or None: it,
-    or a folder above it (as given and with its links resolved), belongs to a user other
-    than this one and root, or may be written by its group or by anyone (a folder so
-    writable is safe only with its sticky bit, which keeps others from renaming what is
-    not theirs). An attacker who owns a parent folder can swap a whole folder of secrets
-    or configs for their own, however private the folder itself (attacker review)."""
-    me = os.geteuid()
-    given = Path(os.path.abspath(path))
-    for chain in dict.fromkeys((given, given.resolve())):
-        for p in (chain, *chain.parents):
+    """Why another user could replace or change ``path`` (a file or a folder), or None.
+
+    Every folder the path goes through, as the kernel walks it, must be this user's or
+    root's, writable by no one else (a folder others may write is safe only with its
+    sticky bit, which keeps them from renaming what is not theirs; a group of this user
+    alone counts as no one else), and every symbolic link on the way this user's or
+    root's (another's could be repointed later). Checked for each prefix of the path as
+    given (``..`` and links taken as the kernel takes them) and for every folder above
+    where each prefix really is. A missing part is not a risk here (it is said where the
+    path is used). An attacker who owns a parent folder can swap a whole folder of
+    secrets or configs for their own, however private the folder itself (attacker and
+    code reviews)."""
+    given = path if path.is_absolute() else Path.cwd() / path
+    parts = given.parts
+    seen: set[str] = set()
+    for i in range(1, len(parts) + 1):
+        prefix = Path(*parts[:i])
+        try:
+            link = prefix.lstat()
+        except OSError:
+            return None
+        if stat.S_ISLNK(link.st_mode) and link.st_uid not in (os.geteuid(), 0):
+            return f"{prefix} is a link belonging to uid {link.st_uid}"
+        real = Path(os.path.realpath(prefix))
+        for p in (real, *real.parents):
+            if str(p) in seen:
+                continue
+            seen.add(str(p))
             try:
                 st = p.stat()
             except OSError as err:
                 return f"{p} cannot be read ({err.strerror})"
-            mode = stat.S_IMODE(st.st_mode)
-            if st.st_uid not in (me, 0):
-                return f"{p} belongs to uid {st.st_uid}"
-            if mode & 0o022 and ((p == chain and not p.is_dir()) or not mode & stat.S_ISVTX):
-                return f"{p} may be written by other users (mode {mode:o})"
+            if (why := _exposed(p, st)) is not None:
+                return why
     return None
 
 

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import stat
 from pathlib import Path
+from typing import Final
 
 import acl_probe
 import pytest
@@ -75,21 +77,72 @@ def test_a_folder_other_users_can_write_is_refused(tmp_path: Path, mode: int) ->
     assert list(out.iterdir()) == []
 
 
-@pytest.mark.parametrize("mode", [0o777, 0o770], ids=["anyone", "its_group"])
-def test_a_folder_under_one_other_users_can_write_is_refused(tmp_path: Path, mode: int) -> None:
+NOBODY: Final = 65534  # uid and gid of nobody / nogroup (Debian), another user's
+AS_ROOT = pytest.mark.skipif(os.geteuid() != 0, reason="giving a file to another user needs root")
+
+
+def _refused(directory: Path) -> str:
+    with pytest.raises(InvalidValueError, match="no other user can replace") as err:
+        write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", directory)
+    return str(err.value)
+
+
+def test_a_folder_under_one_anyone_can_write_is_refused_unless_sticky(tmp_path: Path) -> None:
     """Another user who may write a folder above the secrets' can rename the secrets'
     folder away and put their own in its place, configs without logins or access control
-    included (attacker review: a parent owned by ``nobody`` was accepted); with the
-    sticky bit (as /tmp has) they cannot, and a missing parent is made private."""
+    included (attacker review); with the sticky bit (as /tmp has) they cannot; nothing
+    is made under a refused folder, and a missing parent is made private."""
     shared = tmp_path / "shared"
     shared.mkdir()
-    shared.chmod(mode)
-    with pytest.raises(InvalidValueError, match="no other user can replace") as err:
-        write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", shared / "secrets")
-    assert str(shared) in str(err.value) and f"mode {mode:o}" in str(err.value)
-    shared.chmod(mode | stat.S_ISVTX)
+    shared.chmod(0o777)
+    assert f"{shared} may be written by any user (mode 777)" in _refused(shared / "a" / "b")
+    assert list(shared.iterdir()) == []  # nothing made under it
+    shared.chmod(0o1777)
     write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", shared / "new" / "secrets")
     assert stat.S_IMODE((shared / "new").stat().st_mode) == 0o700
+
+
+@AS_ROOT
+def test_a_folder_under_one_another_user_owns_or_whose_group_writes_is_refused(
+    tmp_path: Path,
+) -> None:
+    """A parent owned by ``nobody`` (the attacker review's case), or writable by a group
+    with other members, is refused; writable by this user's own private group (a umask of
+    002 under user private groups makes every new folder so) is not."""
+    owned = tmp_path / "owned"
+    owned.mkdir()
+    os.chown(owned, NOBODY, -1)
+    assert f"{owned} belongs to uid {NOBODY}" in _refused(owned / "secrets")
+    group = tmp_path / "group"
+    group.mkdir()
+    group.chmod(0o770)
+    os.chown(group, -1, NOBODY)  # nogroup: the primary group of nobody, not ours alone
+    assert f"{group} may be written by the members of group {NOBODY}" in _refused(group / "s")
+    own = tmp_path / "own"
+    own.mkdir()
+    own.chmod(0o775)  # root's group 0: root's alone on this machine
+    write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", own / "secrets")
+
+
+@AS_ROOT
+def test_a_link_on_the_way_is_checked_as_the_kernel_walks_it(tmp_path: Path) -> None:
+    """A link another user owns can be repointed later, even in a sticky folder (code
+    review: the check followed it); ``..`` after a link goes where the link went, not
+    back where it was written (it was checked before the link was resolved)."""
+    sticky, mine = tmp_path / "sticky", tmp_path / "mine"
+    sticky.mkdir()
+    sticky.chmod(0o1777)
+    mine.mkdir()
+    (sticky / "evil").symlink_to(mine)
+    os.lchown(sticky / "evil", NOBODY, -1)
+    assert f"{sticky / 'evil'} is a link belonging to uid {NOBODY}" in _refused(
+        sticky / "evil" / "secrets"
+    )
+    theirs = tmp_path / "theirs"
+    (theirs / "inner").mkdir(parents=True)
+    os.chown(theirs, NOBODY, -1)
+    (mine / "link").symlink_to(theirs / "inner")
+    assert f"{theirs} belongs to uid {NOBODY}" in _refused(mine / "link" / ".." / "secrets")
 
 
 def test_a_config_another_user_could_change_is_warned_of(
@@ -105,12 +158,15 @@ def test_a_config_another_user_could_change_is_warned_of(
     assert capsys.readouterr().err == ""
     conf.chmod(0o666)
     config_from_args(ap.parse_args(["--config", str(conf)]))
-    assert f"{conf} may be written by other users (mode 666)" in capsys.readouterr().err
+    assert f"{conf} may be written by any user (mode 666)" in capsys.readouterr().err
     conf.chmod(0o600)
     tmp_path.chmod(0o777)
     config_from_args(ap.parse_args(["--config", str(conf)]))
-    assert f"{tmp_path} may be written by other users" in capsys.readouterr().err
+    assert f"{tmp_path} may be written by any user" in capsys.readouterr().err
     tmp_path.chmod(0o700)
+    with pytest.raises(InvalidValueError):  # a missing file is the error, with no warning
+        config_from_args(ap.parse_args(["--config", str(tmp_path / "missing.json5")]))
+    assert capsys.readouterr().err == ""
 
 
 @pytest.mark.parametrize(
