@@ -46,7 +46,8 @@ __all__ = ["AgentEndpoint", "BrainFactory", "EndpointStats"]
 BrainFactory = Callable[[AgentConfig], Brain]
 """Builds the brain for the settings a Welcome carries (``agent.brain.build_agent``)."""
 
-_CONTROL = (Welcome, GameStart, Proposals, Answers, GameEnd, Settlement, Shutdown)
+CONTROL_TYPES = (Welcome, GameStart, Proposals, Answers, GameEnd, Settlement, Shutdown)
+"""What an agent's control key (and a Batch item for it) may carry, decoded as one union."""
 _IN_GAME = GameStart | Proposals | Answers | GameEnd | Settlement  # of one run and game
 
 
@@ -114,7 +115,7 @@ class AgentEndpoint:
     def control(self, data: bytes) -> bytes:
         """The reply to one control query (raises RemoteProtocolError for a bad one)."""
         try:
-            msg = codec.decode(data, _CONTROL)
+            msg = codec.decode(data, CONTROL_TYPES)
             out = self._dispatch(msg)
         except RemoteProtocolError:
             self.stats.bad_messages += 1

@@ -162,7 +162,7 @@ def measure_size(
 
                 floor = count if shared else None  # the codec's floor, once per size
                 out.update(interleaved(session, endpoint, one_round, rounds, warmup,
-                                       codec_mentors=floor))  # fmt: skip
+                                       codec_mentors=floor, run_id=rid))  # fmt: skip
             msgs = [StepRequest(rid, 0, t, states, tuple(names)) for t in range(warmup + steps)]
             for msg in msgs[:warmup]:
                 hub.step(msg)
@@ -192,6 +192,7 @@ def interleaved(
     warmup: int,
     blocks: int = BLOCKS,
     codec_mentors: int | None = None,
+    run_id: str = "r",
 ) -> dict[str, Any]:
     """Rounds against raw gets in alternating blocks, in the same minute: this machine's
     speed drifts by tens of percent between minutes, so a get timed before every size
@@ -199,7 +200,8 @@ def interleaved(
     (its own key space); each block times ``rounds // blocks`` gets and as many rounds;
     the ratio is the median of the blocks' ratios (as ``bench_step``'s). With
     ``codec_mentors``, each block also times as many rounds' codec work alone for that
-    many mentors (``time_codec_round_samples``): the floor of a round with this codec."""
+    many mentors of run ``run_id`` (``time_codec_round_samples``): the floor of a round
+    with this codec."""
     echo_run = f"bench-echo-{os.getpid()}-{time.monotonic_ns()}"
     echo = start_echo(echo_run, endpoint)
     try:
@@ -219,7 +221,8 @@ def interleaved(
         for _ in range(blocks):
             got = time_get_samples(session, echo_run, per, warmup=20)
             if codec_mentors is not None:
-                floor = time_codec_round_samples(session, echo_run, codec_mentors, per, 20)
+                floor = time_codec_round_samples(session, echo_run, codec_mentors, per, 20,
+                                                 run_id=run_id)  # fmt: skip
                 codec_ratios.append(float(np.median(floor)) / float(np.median(got)))
                 codec_samples += floor
             mine = []

@@ -65,7 +65,7 @@ from benchmarks.bench_zenoh_rtt import (
 )
 from mdp.domain import load_domain
 from protocol import codec
-from protocol.messages import Action, GameStart, Kind, Offer, Proposals, StepRequest
+from protocol.messages import Action, GameStart, Kind, Offer, Proposals, StepRequest, Welcome
 from protocol.zconfig import free_tcp_endpoint, open_session, zenoh_config
 from world_server.node import WorldNode, ZenohHub
 from world_server.wire import Deadlines
@@ -198,6 +198,24 @@ def measure_step(
     return summarize(samples)
 
 
+def first_game(agent: str) -> tuple[GameStart, Welcome]:
+    """The GameStart of fig2b's first run with ``agent`` in the mentor's seat (its start
+    state), and that seat's Welcome: what :func:`seated` plays."""
+    cfg, mentor = fig2b_mentor()
+    domain = load_domain(cfg.domain)
+    rid = run_id(cfg, cfg.conditions[0].name, 1)
+    seat = msgspec.structs.replace(mentor, name=agent, role=mentor.domain_role)
+    welcome = welcomes(cfg, domain, (seat,), rid, 1)[agent]
+    s0 = int(welcome.model.start_states[0])
+    return GameStart(rid, 0, {"observer": OTHER_STATE, agent: s0}), welcome
+
+
+def step_like(agent: str) -> StepRequest:
+    """The first StepRequest of :func:`seated`'s game: the codec floor's message, so that
+    it encodes and decodes exactly what a step does (its run id, states and agents)."""
+    return steps(first_game(agent)[0], agent, 1)[0]
+
+
 def steps(game: GameStart, agent: str, n: int) -> list[StepRequest]:
     """``n`` steps of ``game`` with ``agent`` active in each."""
     return [StepRequest(game.run_id, game.game, t, dict(game.states), (agent,)) for t in range(n)]
@@ -216,13 +234,10 @@ def seated(
     count; the agent is shut down and its process stopped after."""
     run = f"bench-step-{os.getpid()}-{time.monotonic_ns()}"
     endpoint = free_tcp_endpoint()
-    cfg, mentor = fig2b_mentor()
+    cfg, _ = fig2b_mentor()
     domain = load_domain(cfg.domain)
     cond = cfg.conditions[0]
-    rid = run_id(cfg, cond.name, 1)
-    seat = msgspec.structs.replace(mentor, name=agent, role=mentor.domain_role)
-    welcome = welcomes(cfg, domain, (seat,), rid, 1)[agent]
-    s0 = int(welcome.model.start_states[0])
+    game, welcome = first_game(agent)
     with open_session(zenoh_config(listen=[endpoint])) as session:
         node = WorldNode(session, run, {agent: Kind.MENTOR})
         proc = start_agent(agent, run, endpoint, stamps)
@@ -239,7 +254,6 @@ def seated(
             hub.welcome(run_start(cfg, domain, cond, 1), {agent: welcome})
             if hub.stats.missing_replies or hub.stats.bad_replies:
                 raise RuntimeError(f"the agent did not acknowledge its Welcome ({hub.stats})")
-            game = GameStart(rid, 0, {"observer": OTHER_STATE, agent: s0})
             hub.game_start(game)
             yield hub, game, domain.n_cells
         finally:
@@ -255,7 +269,7 @@ def measure_floors(n: int, warmup: int = 200) -> dict[str, dict[str, float]]:
     with echoes(1) as (session, run):
         return {
             "raw_pubsub": time_pubsub(session, run, n, warmup),
-            "codec_pubsub": time_codec_pubsub(session, run, n, warmup),
+            "codec_pubsub": time_codec_pubsub(session, run, n, warmup, step_like(TRIVIAL)),
             "raw_get": time_get(session, run, n, warmup),
         }
 

@@ -24,6 +24,7 @@ Run: ``.venv/bin/python benchmarks/bench_zenoh_rtt.py [--n 2000] [--json]``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import os
@@ -40,6 +41,7 @@ from typing import Any, Final
 import numpy as np
 import zenoh
 
+from agent.endpoint import CONTROL_TYPES
 from protocol import codec, keys
 from protocol.messages import (
     Action,
@@ -116,6 +118,10 @@ def codec_batch(run: str, k: int) -> str:
     return keys.bench(run, f"cbatch{k}")
 
 
+def codec_control(run: str, k: int) -> str:
+    return keys.bench(run, f"ccontrol{k}")
+
+
 def query_bytes(query: zenoh.Query) -> bytes:
     return b"" if query.payload is None else query.payload.to_bytes()
 
@@ -162,20 +168,30 @@ def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> No
 
         def on_codec_ping(sample: zenoh.Sample) -> None:  # a step's codec work, no more
             msg = codec.decode(sample.payload.to_bytes(), StepRequest)
-            signed_back.put(codec.encode(Action(msg.run_id, msg.game, msg.t, ECHO, 0),
+            signed_back.put(codec.encode(Action(msg.run_id, msg.game, msg.t, msg.active[0], 0),
                                          secret=secret))  # fmt: skip
+
+        def signed_replies(agent: str, data: bytes) -> bytes:  # what a mentor's answer costs
+            p = codec.decode(data, CONTROL_TYPES)
+            assert isinstance(p, Proposals)
+            out = Replies(
+                p.run_id,
+                p.game,
+                agent,
+                tuple(OfferReply(o, False, Reason.PRICE_TOO_LOW) for o in p.offers),
+            )
+            return codec.encode(out, secret=secret)
 
         def on_codec_batch(query: zenoh.Query) -> None:  # a host's codec work, no more
             with query:
                 batch = codec.decode(query_bytes(query), Batch)
-                items = []
-                for item in batch.items:
-                    p = codec.decode(item.data, Proposals)
-                    out = Replies(p.run_id, p.game, item.agent,
-                                  tuple(OfferReply(o, False, Reason.PRICE_TOO_LOW)
-                                        for o in p.offers))  # fmt: skip
-                    items.append(BatchItem(item.agent, codec.encode(out, secret=secret)))
-                query.reply(query.key_expr, codec.encode(BatchReply(tuple(items))))
+                items = tuple(BatchItem(i.agent, signed_replies(i.agent, i.data))
+                              for i in batch.items)  # fmt: skip
+                query.reply(query.key_expr, codec.encode(BatchReply(items)))
+
+        def on_codec_proposals(query: zenoh.Query) -> None:  # one agent's, on its own key
+            with query:
+                query.reply(query.key_expr, signed_replies(ECHO, query_bytes(query)))
 
         times: list[tuple[int, int]] = []
 
@@ -191,14 +207,18 @@ def serve(conf: zenoh.Config, run: str, k: int, stamps: str | None = None) -> No
             session.declare_subscriber(ping(run, k), on_ping if stamps is None else on_ping_timed),
             session.declare_subscriber(codec_ping(run, k), on_codec_ping),
             session.declare_queryable(codec_batch(run, k), on_codec_batch),
+            session.declare_queryable(codec_control(run, k), on_codec_proposals),
             session.liveliness().declare_token(keys.alive(run, "bench", f"{ECHO}{k}")),
         ):
             # Poll: the OS may deliver SIGTERM to one of Zenoh's threads, and Python runs
             # the handler only when the main thread next runs bytecode.
             while not stop.wait(SIGNAL_POLL_S):
                 pass
-        back.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
-        signed_back.undeclare()  # type: ignore[no-untyped-call]
+        for pub in (back, signed_back):
+            # a last echo's callback may still hold it ("Already borrowed"): the session's
+            # close undeclares it then (as agent.node's entities)
+            with contextlib.suppress(RuntimeError):
+                pub.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub lacks a hint
     if stamps is not None:
         Path(stamps).write_text(json.dumps(times))
 
@@ -339,11 +359,20 @@ def time_pubsub(
     return summarize(samples)
 
 
-def time_codec_pubsub(session: zenoh.Session, run: str, n: int, warmup: int) -> dict[str, float]:
-    """``n`` round trips of ``codec_pubsub``: this thread encodes a StepRequest and
-    publishes it, echo 0 answers with a signed Action, this process's subscriber callback
-    decodes and verifies it and wakes this thread, as :func:`time_pubsub` does."""
-    req, secret, samples = bench_step_request(), bench_secret(run), []
+def time_codec_pubsub(
+    session: zenoh.Session,
+    run: str,
+    n: int,
+    warmup: int,
+    request: StepRequest | None = None,
+) -> dict[str, float]:
+    """``n`` round trips of ``codec_pubsub``: this thread encodes a StepRequest (of
+    ``request``'s run, game, states and agents, step by step; by default
+    :func:`bench_step_request`) and publishes it, echo 0 answers with an Action signed in
+    the name of its first active agent, this process's subscriber callback decodes and
+    verifies it and wakes this thread, as :func:`time_pubsub` does."""
+    req = request if request is not None else bench_step_request()
+    secret, samples = bench_secret(run), []
     lock, done = threading.Lock(), threading.Event()
     want = [-1]
 
@@ -374,29 +403,35 @@ def time_codec_pubsub(session: zenoh.Session, run: str, n: int, warmup: int) -> 
 
 
 def time_codec_round_samples(
-    session: zenoh.Session, run: str, mentors: int, n: int, warmup: int
+    session: zenoh.Session, run: str, mentors: int, n: int, warmup: int, run_id: str = "r"
 ) -> list[int]:
-    """Each of ``n`` negotiation rounds' codec work alone (after ``warmup``), in ns: this
-    process encodes one Proposals of one offer per mentor and their Batch and gets echo
-    0's answer, a BatchReply of signed Replies (each decoded and signed there, nothing
-    else), then decodes and verifies every Replies and matches its offer: what a round of
-    ``ZenohHub.propose`` to one host costs in the codec, on a raw get (``bench_market``)."""
+    """Each of ``n`` negotiation rounds' codec work alone (after ``warmup``), in ns, as
+    ``ZenohHub.propose`` of one offer per mentor to one host does it (``run_id`` the
+    real round's): this process encodes one Proposals per mentor and, for two or more
+    mentors, their Batch (one mentor is asked on its own key: ``plan_queries``) and gets
+    echo 0's answer, in which each Proposals was decoded as an agent decodes its control
+    messages and each Replies signed (nothing else); then it decodes and verifies every
+    Replies and matches its offer: the floor of a round on a raw get (``bench_market``)."""
     secret, samples = bench_secret(run), []
-    names = [f"m{i}" for i in range(1, mentors + 1)]
+    names = [f"m{i}" for i in range(1, mentors + 1)] if mentors > 1 else [ECHO]
+    key = codec_batch(run, 0) if mentors > 1 else codec_control(run, 0)
     with session.declare_querier(
-        codec_batch(run, 0), target=zenoh.QueryTarget.ALL,
+        key, target=zenoh.QueryTarget.ALL,
         consolidation=zenoh.ConsolidationMode.NONE, timeout=ROUND_TRIP_TIMEOUT_S,
     ) as querier:  # fmt: skip
         for i in range(warmup + n):
             offers = {m: Offer(f"c{i}-{m}", 0, "observer", m, 39, 39, 120, 0.1, i) for m in names}
             t0 = time.perf_counter_ns()
-            batch = Batch(tuple(BatchItem(m, codec.encode(Proposals("r", 0, (o,))))
-                                for m, o in offers.items()))  # fmt: skip
-            replies = list(querier.get(payload=codec.encode(batch)))
+            asks = {m: codec.encode(Proposals(run_id, 0, (o,))) for m, o in offers.items()}
+            payload = (codec.encode(Batch(tuple(BatchItem(m, d) for m, d in asks.items())))
+                       if mentors > 1 else asks[ECHO])  # fmt: skip
+            replies = list(querier.get(payload=payload))
             if len(replies) != 1 or replies[0].ok is None:
                 raise RuntimeError(f"codec round {i}: expected one ok reply, got {len(replies)}")
-            got = codec.decode(replies[0].ok.payload.to_bytes(), BatchReply)
-            for item in got.items:
+            data = replies[0].ok.payload.to_bytes()
+            items = (codec.decode(data, BatchReply).items if mentors > 1
+                     else (BatchItem(ECHO, data),))  # fmt: skip
+            for item in items:
                 r = codec.decode(item.data, Replies, secret=secret)
                 if r.agent != item.agent or r.replies[0].offer != offers[item.agent]:
                     raise RuntimeError(f"codec round {i}: a wrong reply for {item.agent}")
