@@ -261,6 +261,26 @@ class AblationConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw
     agents: dict[str, dict[str, Any]] = {}
 
 
+_AGENT_PATH: Final = re.compile(r"^experiment\.agents\[(\d+)\]\.?(.*)$")
+
+
+def _ablation_error(
+    err: ConfigError, i: int, ab: AblationConfig, out: ExperimentConfig
+) -> ConfigError:
+    """An error of the ablated experiment at what the ablation wrote: an agent it
+    overrides (its own table), else its map (the base experiment resolves)."""
+    m = _AGENT_PATH.match(err.path)
+    if m is not None and (name := out.agents[int(m[1])].name) in ab.agents:
+        rest = f".{m[2]}" if m[2] else ""
+        return ConfigError(f"experiment.ablations[{i}].agents.{name}{rest}", err.message)
+    if not ab.domain:
+        return err
+    message = err.message if err.path == "experiment.domain" else (
+        f"{ab.domain!r} does not fit the experiment: {err.path}: {err.message}"
+    )  # fmt: skip
+    return ConfigError(f"experiment.ablations[{i}].domain", message)
+
+
 class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """An experiment: a domain, agents, conditions, seeds and game counts."""
 
@@ -378,14 +398,10 @@ class ExperimentConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True, 
                      if "kind" in ab.agents.get(a, {}) else None)  # fmt: skip
         if ab.games:
             _check_records(out, f"experiment.ablations[{i}].games")
-        if ab.domain:  # its map is checked with the file, not only when it is run
-            try:
-                resolve(out)
-            except ConfigError as err:  # the ablation's map is the cause, whatever it breaks
-                message = err.message if err.path == "experiment.domain" else (
-                    f"{ab.domain!r} does not fit the experiment: {err.path}: {err.message}"
-                )  # fmt: skip
-                raise ConfigError(f"experiment.ablations[{i}].domain", message) from None
+        try:  # its map and its agents' roles are checked with the file, not when it is run
+            resolve(out)
+        except ConfigError as err:
+            raise _ablation_error(err, i, ab, out) from None
         return out
 
     def agents_for(self, condition: ConditionConfig) -> tuple[AgentConfig, ...]:

@@ -588,6 +588,19 @@ class NotOne:
             "ablations[0].domain",
             "no map file at ",
         ),
+        # an ablation's own override of an agent is named there, with or without its map
+        (
+            'kind = "mentor"\n[[ablations]]\nname = "other"\ndescription = "d"\n'
+            'domain = "maze12"\n[ablations.agents.mentor]\nrole = "ghost"',
+            "ablations[0].agents.mentor.role",
+            "no role 'ghost' in domain 'maze12'",
+        ),
+        (
+            'kind = "mentor"\n[[ablations]]\nname = "other"\ndescription = "d"\n'
+            '[ablations.agents.mentor]\nrole = "ghost"',
+            "ablations[0].agents.mentor.role",
+            "no role 'ghost' in domain 'open10'",
+        ),
         # an ablation's map that lacks the agents' roles is the ablation's error
         (
             'kind = "mentor"\n[[ablations]]\nname = "other"\ndescription = "d"\n'
