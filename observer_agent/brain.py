@@ -65,10 +65,11 @@ def goal_states(model: PublicModel, s: int) -> IntArray:
     nothing, and Eq. 15's relevance, P(s | π_m from s_o)·VOD(s), cannot point elsewhere:
     with the mentor's chain estimated from what was seen, it is 0 at every state the
     mentor has not been seen in yet. So the observer asks to be shown its goal: the cells
-    where entering pays its best reward (from a live state, whatever flag bits it holds)
-    and whose dynamics it does not know a priori (a demonstration teaches nothing about
-    rows it knows). Each comes as the state it would be in on entering that cell from s
-    (``model.lift``: flag bits set as along a mentor's lifted path, so the mentor's
+    where entering pays its best reward (from a live state, whatever flag bits it holds),
+    that it can reach from its start, and whose dynamics it does not know a priori (a
+    demonstration teaches nothing about rows it knows). Each comes as the state it would
+    be in on entering that cell from s (``model.lift``: flag bits set as along a mentor's
+    lifted path, so the mentor's
     demonstrations update exactly that state's VOD posterior). Ascending by cell; empty
     when there is no such cell.
     """
@@ -78,8 +79,11 @@ def goal_states(model: PublicModel, s: int) -> IntArray:
     live_aux = [a for a in range(n_aux) if not model.terminal[a * n : (a + 1) * n].all()]
     # R of entering each cell from a live state with flag bits a: R((a | bit(c))·n + c)
     best = np.max([model.R[(a | model.cell_bit) * n + cells] for a in live_aux], axis=0)
+    # a cell the observer cannot reach is no goal of its (a walled-in treasure)
+    best[~reachable(model.support, model.start_states).reshape(n_aux, n).any(axis=0)] = -np.inf
     known = model.known_rows.reshape(model.n_actions, n_aux, n).all(axis=(0, 1))
-    top = float(best.max())
+    if not np.isfinite(top := float(best.max())):
+        return np.empty(0, dtype=np.int64)
     goal = np.flatnonzero((best >= top - 1e-12 * max(1.0, abs(top))) & ~known)
     return np.array([model.lift(s, int(c)) for c in goal], dtype=np.int64)
 

@@ -96,6 +96,30 @@ grid:
     assert goal_states(model("observer", text), 2).tolist() == [8]
 
 
+def test_a_goal_the_observer_cannot_reach_is_none() -> None:
+    """A terminal worth 9 behind walls is no goal (code review: the walled-in cell of
+    test_scale_free's map was picked); the best reachable one is."""
+    text = """\
+name: walled
+description:
+    A treasure worth 9 walled in, and a terminal worth 3 in reach.
+failure: 0.0
+step_reward: -0.1
+roles:
+    observer  expert=none
+legend:
+    #  wall
+    .  floor
+    H  terminal  reward=3.0
+    X  terminal  reward=9.0
+    O  start     roles=observer
+grid:
+    O.H#X
+"""
+    # cells 0..4 (the wall is cell 3); X is cell 4, unreachable; H is cell 2
+    assert goal_states(model("observer", text), 0).tolist() == [2]
+
+
 def test_settings_refuse_an_unknown_target() -> None:
     with pytest.raises(msgspec.ValidationError, match="Invalid enum value 'nearest'"):
         msgspec.convert({"target": "nearest"}, ObserverSettings)
