@@ -32,8 +32,8 @@ T = TypeVar("T")
 
 INTERNAL_KEYS: Final = frozenset({"ablation"})  # set by the loader, not written in a file
 NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$"  # an experiment's or ablation's: a folder name
-MAX_NAME_LENGTH = 100  # a folder name, and run ids <name>__<condition>__seed<k> within 255 bytes
-ConfigName = Annotated[str, msgspec.Meta(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH)]
+MAX_CONFIG_NAME_LENGTH = 100  # a folder name; run ids <name>__<condition>__seed<k> fit 255 bytes
+ConfigName = Annotated[str, msgspec.Meta(pattern=NAME_PATTERN, max_length=MAX_CONFIG_NAME_LENGTH)]
 MAX_GAMES = 1_000_000  # games per (condition, seed)
 MAX_SEEDS = 1_000_000  # seeds one --seeds may name
 MAX_SEED = 2**63 - 1  # a master seed (an int64 on the wire)

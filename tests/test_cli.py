@@ -435,3 +435,14 @@ def test_an_agent_process_refusing_its_command_line_stops_the_run_at_once() -> N
     finally:
         procs.stop()
     assert procs.world.poll() is not None
+
+
+def test_a_summary_says_which_ablation_was_run(tmp_path: Path) -> None:
+    """summary.json names the ablation (it named the experiment alone: a folder of
+    fig2d@mu0_observer read as fig2d's), and "" for the paper's method."""
+    for label, ablation in (("fig2d@mu0_observer", "mu0_observer"), ("fig2d", "")):
+        out = tmp_path / label
+        code = main(["sim", label, "--seeds", "1", "--games", "1", "--out", str(out), "--quiet"])
+        assert code == 0
+        summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+        assert (summary["experiment"], summary["ablation"]) == ("fig2d", ablation)

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 from conftest import (
     CLI,
     EXIT_TIMEOUT_S,
@@ -245,7 +246,6 @@ def test_a_run_through_ail_router_with_passwords_and_access_control(
     policy, the world is a client like its agents; the run equals ``ail sim``, and the
     listen-only watcher gets every key the world publishes (before, only the states: the
     world's login did not learn of subscribers to the others, so it sent them nowhere)."""
-    import zenoh
 
     from protocol import keys
     from protocol.zconfig import open_session, zenoh_config
@@ -648,3 +648,40 @@ def test_an_agent_that_answers_each_step_just_in_time_costs_a_game_its_budget(
     # 2 s of 0.3 s answers is 7 steps acted; every other step of the 150 a no-op
     assert all(int(r["noops"]) >= MAX_STEPS - int(budget / 0.3) - 1 for r in observer), observer
     assert took < games * (2 * budget + 2.0) + 20.0, took  # 2 x 45 s without the budget
+
+
+def test_an_answer_during_a_blocked_states_put_costs_the_agent_no_time() -> None:
+    """A put of the states blocked by a frozen subscriber (congestion control BLOCK: a
+    watcher's SIGSTOPped process) is not the agents' time: an Action that arrives while
+    it lasts adds 0 to its agent's game budget (it added the whole block: attacker
+    review), one after it the time since the put returned."""
+    from protocol import codec, keys
+    from protocol.messages import Action, Kind, StepRequest
+    from protocol.zconfig import open_session, zenoh_config
+    from world_server.node import ZenohHub
+    from world_server.wire import Seating
+
+    run, secret = f"putat-{os.getpid()}", b"s" * 32
+    seating = Seating({"m": Kind.MENTOR})
+    seating.secrets["m"] = secret
+
+    class Sample:
+        def __init__(self, t: int) -> None:
+            self.key_expr = keys.act(run, "m")
+            self.payload = zenoh.ZBytes(codec.encode(Action(run, 0, t, "m", 1), secret=secret))
+
+    with open_session(zenoh_config()) as session:
+        hub = ZenohHub(session, run, ["m"], seating)
+        real_put = hub._states
+
+        class Blocked:
+            def put(self, data: bytes) -> None:
+                time.sleep(0.3)  # the put blocks ...
+                hub._on_action(Sample(0))  # ... and the answer arrives before it returns
+                real_put.put(data)
+
+        hub._states = Blocked()  # type: ignore[assignment]
+        assert hub._step(b"", StepRequest(run, 0, 0, {"m": 0}, ("m",))) == {"m": 1}
+        assert hub._took["m"] == 0.0
+        hub._states = real_put
+        hub.undeclare()
