@@ -455,7 +455,9 @@ def _distributed(
         return 1, None
     if code not in (0, EXIT_DEGRADED, EXIT_STOPPED):
         print(f"ail {command}: the world exited with code {code}", file=sys.stderr)
-        return (code if code > 0 else EXIT_FAILED), None  # killed by a signal: -N, named
+        # 1 whatever the world's code (named above): 130 or 143 are this process's own
+        # exits when a signal ends it, so a world stopped by one must not pass them on
+        return EXIT_FAILED, None
     summary: dict[str, Any] = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     print(summary_table(summary))
     if code != 0:

@@ -264,6 +264,12 @@ def launch(
             return code
         finally:  # a signal (Terminated) goes on to the caller once every child is stopped
             procs.stop()
+            # a world stopped (SIGSTOP, hung) when this process was signalled is killed by
+            # stop(): its summary still says running (failure review)
+            if procs.world is not None and mark_interrupted(out):
+                print(f"ail run: the world was stopped before its summary said so; "
+                      f"{out}/summary.json now says interrupted", file=sys.stderr,
+                      flush=True)  # fmt: skip
             if secrets is not None:
                 secrets.cleanup()  # after the processes that read it have stopped
 

@@ -206,6 +206,27 @@ def test_a_world_stopped_when_its_launcher_is_killed_does_not_stay_stopped(
     assert status(out) == "interrupted"
 
 
+@pytest.mark.timeout(120)
+def test_a_world_stopped_when_its_launcher_is_terminated_leaves_its_folder_interrupted(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """A world SIGSTOPped when ``ail run`` gets SIGTERM cannot say interrupted: the
+    launcher kills it after its stop timeout, and then says so itself (its folder said
+    running for ever: a failure review), exiting 128 + 15."""
+    out = tmp_path / "out"
+    procs.markers.append(str(out))
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
+    world = world_of(launcher)
+    wait_until(lambda: games_done(out) >= 2, EXIT_TIMEOUT_S * 2, "two finished games")
+    os.kill(world, signal.SIGSTOP)
+    wait_until(lambda: (_stat(world) or ("",))[0] == "T", EXIT_TIMEOUT_S, "the world stopped")
+    os.kill(launcher.pid, signal.SIGTERM)
+    assert launcher.wait() == 128 + signal.SIGTERM
+    assert not alive(world)
+    assert status(out) == "interrupted"
+    assert "now says interrupted" in launcher.stderr()
+
+
 def test_results_are_never_replaced_silently(tmp_path: Path) -> None:
     out = tmp_path / "out"
     flags = ("--seeds", "1", "--games", "3", "--quiet")
@@ -518,3 +539,21 @@ def test_a_tasks_own_connection_error_is_raised_as_it_is_not_as_a_lost_worker() 
 
     with pytest.raises(ConnectionResetError, match="remote service went away"):
         list(local_pool(2)(_a_task_that_loses_its_connection, [object(), object()]))  # type: ignore[list-item]
+
+
+@pytest.mark.timeout(120)
+def test_a_world_ended_by_a_signal_of_its_own_makes_ail_run_exit_1(
+    procs: ProcessGroup, tmp_path: Path
+) -> None:
+    """A world SIGTERMed alone exits 143 with its folder interrupted; ``ail run`` names
+    that code and exits 1, not 143, which is its own exit when it is SIGTERMed (a failure
+    review: a caller could not tell the two apart)."""
+    out = tmp_path / "out"
+    procs.markers.append(str(out))
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
+    world = world_of(launcher)
+    wait_until(lambda: games_done(out) >= 2, EXIT_TIMEOUT_S * 2, "two finished games")
+    os.kill(world, signal.SIGTERM)
+    assert launcher.wait() == 1
+    assert "the world exited with code 143" in launcher.stderr()
+    assert status(out) == "interrupted"
