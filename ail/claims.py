@@ -13,11 +13,14 @@ tables of ``docs/RESULTS.md`` and the README from them.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import math
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -217,3 +220,54 @@ def per_seed_total(res: Results, agent: str, column: str) -> dict[str, list[floa
         for c in conditions_of(res.games)
         if any(r.agent == agent and r.condition == c for r in res.games)
     }
+
+
+def claims_from_file(path: Path) -> Callable[[Results], list[Claim]]:
+    """The ``claims(res) -> list[Claim]`` of a user's own claims file (a ``claims.py`` like
+    a shipped experiment's): loaded only when asked for by name (``ail claims --claims``),
+    never from a path a results folder names, which would run its code."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"ail_user_claims_{abs(hash(path))}", path)
+    if spec is None or spec.loader is None or not path.is_file():
+        raise ValueError(f"--claims {path}: no such Python file")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    fn = getattr(module, "claims", None)
+    if not callable(fn):
+        raise ValueError(f"--claims {path}: defines no function claims(res) -> list[Claim]")
+    return fn  # type: ignore[no-any-return]
+
+
+def add_claims_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``ail claims DIR [--claims FILE]``."""
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "claims", help="check an experiment's claims on a results folder (exit 1 if one fails)"
+    )
+    p.add_argument("results", type=Path, metavar="DIR", help="a results folder")
+    p.add_argument(
+        "--claims", type=Path, default=None, metavar="FILE",
+        help="your own claims file (def claims(res) -> list[Claim], as "
+        "ail/experiments/*/claims.py); default: the shipped experiment's, by its name",
+    )  # fmt: skip
+    return p
+
+
+def cmd_claims(args: argparse.Namespace) -> int:
+    """Each claim's line; 0 if every claim holds, 1 if one does not, 2 if none applies."""
+    from ail.plot import PlotError
+
+    try:
+        res = load_results(args.results)
+        found = claims_from_file(args.claims)(res) if args.claims else claims_of(res)
+    except (PlotError, ValueError) as err:
+        print(f"ail claims: error: {err}", file=sys.stderr)
+        return 2
+    if not found:
+        print(f"ail claims: error: no claims for experiment {res.name!r}: a shipped "
+              "experiment's are found by its name; give your own with --claims FILE",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    for c in found:
+        print(c.line())
+    return 0 if all(c.holds for c in found) else 1

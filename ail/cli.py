@@ -319,10 +319,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--force", action="store_true", help="replace results there that an "
                    "earlier ail demo did not write (its own it replaces anyway)")  # fmt: skip
+    from ail.claims import add_claims_parser
     from ail.plot import add_plot_parser
     from ail.watch import add_watch_parser
 
     add_plot_parser(sub)
+    add_claims_parser(sub)
     add_watch_parser(sub)
     from ail.tournament import add_parser as add_tournament_parser
 
@@ -583,6 +585,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return plot(args)
 
 
+def cmd_claims(args: argparse.Namespace) -> int:
+    from ail.claims import cmd_claims as claims
+
+    return claims(args)
+
+
 def cmd_watch(args: argparse.Namespace) -> int:
     from ail.watch import cmd_watch as watch
 
@@ -671,7 +679,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 COMMANDS = {
     "sim": cmd_sim, "run": cmd_run, "world": cmd_world, "observer": cmd_observer,
     "mentor": cmd_mentor, "demo": cmd_demo, "list": cmd_list, "plot": cmd_plot,
-    "watch": cmd_watch, "acl": cmd_acl, "tournament": cmd_tournament,
+    "claims": cmd_claims, "watch": cmd_watch, "acl": cmd_acl, "tournament": cmd_tournament,
     "router": cmd_router,
 }  # fmt: skip
 

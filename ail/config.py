@@ -602,7 +602,16 @@ def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
             text = p.read_bytes().removeprefix(codecs.BOM_UTF8).decode("utf-8")
         except UnicodeDecodeError as err:
             raise ConfigError(str(p), f"not UTF-8 text (byte {err.start})") from None
-        return parse_experiment(text, source=str(p), base=p.resolve().parent)
+        cfg = parse_experiment(text, source=str(p), base=p.resolve().parent)
+        if cfg.name in REGISTRY.names("experiment"):  # its claims and rows are the shipped one's
+            folder = REGISTRY.entry("experiment", cfg.name).meta.get("folder")
+            if folder is None or p.resolve() != (Path(folder) / "experiment.toml").resolve():
+                raise ConfigError(
+                    "experiment.name", f"{cfg.name!r} is a shipped experiment's name (its "
+                    "claims, figures and report rows would be taken for yours): name yours "
+                    "otherwise",
+                )  # fmt: skip
+        return cfg
     entry = REGISTRY.entry("experiment", str(name_or_path))
     return parse_experiment(
         entry.obj, source=f"experiment {name_or_path}", base=entry.meta.get("folder")

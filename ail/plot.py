@@ -502,9 +502,17 @@ def metric_by_demos(
     sel = [m for m in metrics if m.condition == condition and m.agent == agent]
     demos = {(m.seed, m.game): m.value for m in sel if m.metric == "demos_at_start"}
     per_seed: dict[int, dict[int, float]] = {}
+    skipped = 0
     for m in sorted((m for m in sel if m.metric == metric), key=lambda m: (m.seed, m.game)):
-        x = int(demos.get((m.seed, m.game), m.game))
-        per_seed.setdefault(m.seed, {}).setdefault(x, m.value)
+        n = demos.get((m.seed, m.game), m.game)
+        if not math.isfinite(n):  # an agent's report, not a count: left out, said below
+            skipped += 1
+            continue
+        per_seed.setdefault(m.seed, {}).setdefault(int(n), m.value)
+    if skipped:
+        warnings.warn(PlotWarning(f"{agent} ({condition}): {skipped} game(s) left out of the "
+                                  "figure: their demos_at_start is not a finite number"),
+                      stacklevel=2)  # fmt: skip
     xs = sorted({x for d in per_seed.values() for x in d})
     runs = [[d.get(x, math.nan) for x in xs] for d in per_seed.values()]
     mean, sd = mean_sd(runs)

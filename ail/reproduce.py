@@ -48,11 +48,19 @@ END = "<!-- /claims:{} -->"
 def runs_of(names: list[str]) -> list[str]:
     """Every run to make: each experiment, then its ablations, in the registry's order;
     ``X@A`` names one run."""
-    from ail.config import load_experiment
+    from ail.config import ConfigError, load_experiment
     from mdp.registry import REGISTRY
 
     out: list[str] = []
+    shipped = set(REGISTRY.names("experiment"))
     for name in names or list(REGISTRY.names("experiment")):
+        if name.partition("@")[0] not in shipped:  # before anything is played
+            raise ConfigError(
+                name,
+                f"not a shipped experiment (one of {', '.join(sorted(shipped))}): "
+                "this script reproduces docs/RESULTS.md; for your own experiment use "
+                "`ail sim FILE` and `ail claims RESULTS --claims YOUR_CLAIMS.py`",
+            )
         if "@" in name:
             load_experiment(name)  # an unknown experiment or ablation fails here
             out.append(name)

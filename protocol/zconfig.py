@@ -267,12 +267,39 @@ def _private_group(gid: int) -> bool:
     return all(u.pw_gid != gid or u.pw_name == me for u in pwd.getpwall())
 
 
+_ACL_USER, _ACL_GROUP, _ACL_MASK, _ACL_WRITE = 0x02, 0x08, 0x10, 0x02  # <linux/posix_acl.h>
+
+
+def _acl_writers(p: Path) -> str | None:
+    """Another user or group a POSIX ACL lets write ``p`` (its mode's group bits are then
+    the ACL's mask, not the owning group's: an entry for ``nobody`` read as mode 775,
+    attacker review), or None; none where the file system keeps no ACL."""
+    try:
+        raw = os.getxattr(p, "system.posix_acl_access")
+    except (OSError, AttributeError):  # no ACL, no xattrs, or no os.getxattr (macOS)
+        return None
+    entries = [(int.from_bytes(raw[i : i + 2], "little"), int.from_bytes(raw[i + 2 : i + 4],
+                "little"), int.from_bytes(raw[i + 4 : i + 8], "little"))
+               for i in range(4, len(raw) - 7, 8)]  # fmt: skip
+    mask = next((perm for tag, perm, _ in entries if tag == _ACL_MASK), 0o7)
+    for tag, perm, who in entries:
+        if not perm & mask & _ACL_WRITE:
+            continue
+        if tag == _ACL_USER and who not in (os.geteuid(), 0):
+            return f"{p} may be written by uid {who} (its ACL)"
+        if tag == _ACL_GROUP and not _private_group(who):
+            return f"{p} may be written by the members of group {who} (its ACL)"
+    return None
+
+
 def _exposed(p: Path, st: os.stat_result) -> str | None:
     """Why another user could change ``p`` (its stat ``st``), or None."""
     if st.st_uid not in (os.geteuid(), 0):
         return f"{p} belongs to uid {st.st_uid}"
     mode = stat.S_IMODE(st.st_mode)
     is_dir = stat.S_ISDIR(st.st_mode)
+    if (not is_dir or not mode & stat.S_ISVTX) and (why := _acl_writers(p)) is not None:
+        return why
     if mode & 0o002 and (not is_dir or not mode & stat.S_ISVTX):
         return f"{p} may be written by any user (mode {mode:o})"
     group_writes = mode & 0o020 and (not is_dir or not mode & stat.S_ISVTX)

@@ -311,3 +311,22 @@ def test_ail_acl_writes_a_deployment(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert main(["acl", "fig2b", "--run", "r1", "--listen", "tcp/nowhere", "--out",
                  str(tmp_path / "x")]) == 2  # fmt: skip
     assert "endpoint" in capsys.readouterr().err
+
+
+def test_a_folder_an_acl_lets_another_user_write_is_refused(tmp_path: Path) -> None:
+    """A POSIX ACL entry ``user:nobody:rwx`` shows as mode 775, its group bits the ACL's
+    mask: read as this user's private group, it passed (attacker review), and nobody
+    could swap the secrets' folder."""
+    import struct
+
+    shared = tmp_path / "shared"
+    shared.mkdir(mode=0o755)
+    entries = [(0x01, 7, 0xFFFFFFFF), (0x02, 7, NOBODY), (0x04, 5, 0xFFFFFFFF),
+               (0x10, 7, 0xFFFFFFFF), (0x20, 5, 0xFFFFFFFF)]  # fmt: skip
+    acl = struct.pack("<I", 2) + b"".join(struct.pack("<HHI", *e) for e in entries)
+    try:
+        os.setxattr(shared, "system.posix_acl_access", acl)
+    except OSError as err:
+        pytest.skip(f"this file system keeps no POSIX ACLs: {err}")
+    assert stat.S_IMODE(shared.stat().st_mode) == 0o775
+    assert f"{shared} may be written by uid {NOBODY} (its ACL)" in _refused(shared / "dep")

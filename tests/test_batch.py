@@ -379,7 +379,7 @@ def test_a_querys_replies_are_kept_up_to_a_cap_and_never_block_the_deliverer() -
         return SimpleNamespace(ok=SimpleNamespace(key_expr=f"k/{i}", payload=SimpleNamespace(
             to_bytes=lambda: bytes([i]))), err=None)  # fmt: skip
 
-    r = _Replies(3, time.monotonic() + 30.0)
+    r = _Replies(3, time.monotonic() + 30.0, max_bytes=1 << 20)
     t0 = time.monotonic()
     for i in range(1000):  # a flood: none of it waits
         r._put(reply(i % 256))
@@ -389,9 +389,26 @@ def test_a_querys_replies_are_kept_up_to_a_cap_and_never_block_the_deliverer() -
     r._end()
     assert list(r) == [(True, "k/0", b"\x00"), (True, "k/1", b"\x01"), (True, "k/2", b"\x02")]
     assert r.dropped == 998
-    never = _Replies(3, time.monotonic() + 0.2)  # Zenoh never ends it: the deadline does
+    never = _Replies(3, time.monotonic() + 0.2, 1 << 20)  # Zenoh never ends it: the deadline does
     t0 = time.monotonic()
     assert list(never) == [] and 0.15 < time.monotonic() - t0 < 5.0
+
+
+def test_a_querys_replies_are_kept_up_to_a_byte_budget_too() -> None:
+    """Few but large replies are bounded by their bytes, not only by their count: 39
+    replies of 8 MB to one batch query held the world at 724 MB (attacker review)."""
+    from world_server.node import _Replies
+
+    def reply(n: int) -> Any:
+        data = b"x" * n
+        return SimpleNamespace(ok=SimpleNamespace(key_expr="k", payload=SimpleNamespace(
+            to_bytes=lambda: data)), err=None)  # fmt: skip
+
+    r = _Replies(100, time.monotonic() + 30.0, max_bytes=250)
+    for n in (100, 100, 100, 10):  # the third would pass the budget; nothing after it fits
+        r._put(reply(n))
+    r._end()
+    assert [len(p) for _, _, p in r] == [100, 100] and r.dropped == 2
 
 
 # --------------------------------------------------------------- the world's watchdog

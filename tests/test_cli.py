@@ -446,3 +446,68 @@ def test_a_summary_says_which_ablation_was_run(tmp_path: Path) -> None:
         assert code == 0
         summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
         assert (summary["experiment"], summary["ablation"]) == ("fig2d", ablation)
+
+
+def test_ail_claims_checks_a_shipped_or_a_users_own_claims_and_exits_by_them(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``ail claims DIR``: a shipped experiment's claims by its name; ``--claims FILE``:
+    a user's own (a user's experiment had no way to have claims: a researcher's review);
+    exit 0 when all hold, 1 when one does not, 2 when none applies."""
+    out = tmp_path / "fig2d"
+    assert main(["sim", "fig2d", "--seeds", "1", "--games", "2", "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["claims", str(out)]) == 1  # 2 games, 1 seed: the paper's claims cannot hold
+    assert "[fig2d] DOES NOT HOLD" in capsys.readouterr().out
+    mine = tmp_path / "mine.py"
+    mine.write_text(
+        "from ail.claims import Claim\n"
+        "def claims(res):\n"
+        "    n = len(res.games)\n"
+        "    return [Claim('mine', 'rows were written', n > 0, {'rows': n}),\n"
+        "            Claim('mine', 'more than a million rows', n > 10**6, {'rows': n})]\n",
+        encoding="utf-8",
+    )
+    assert main(["claims", str(out), "--claims", str(mine)]) == 1
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("[mine] holds: rows were written")
+    assert lines[1].startswith("[mine] DOES NOT HOLD: more than a million rows")
+    mine.write_text("def claims(res):\n    return []\n", encoding="utf-8")
+    assert main(["claims", str(out), "--claims", str(mine)]) == 2
+    assert "no claims for experiment 'fig2d'" in capsys.readouterr().err
+    assert main(["claims", str(out), "--claims", str(tmp_path / "missing.py")]) == 2
+
+
+def test_a_users_experiment_may_not_take_a_shipped_experiments_name(tmp_path: Path) -> None:
+    """A user's file named ``market`` took the shipped market's claims and its rows in
+    the report (a researcher's review): refused at its name; the shipped file by its own
+    path still loads."""
+    from ail.config import ConfigError, load_experiment
+    from mdp.registry import REGISTRY
+
+    shipped = Path(REGISTRY.entry("experiment", "market").meta["folder"]) / "experiment.toml"
+    copy = tmp_path / "experiment.toml"
+    copy.write_text(shipped.read_text(encoding="utf-8"), encoding="utf-8")
+    with pytest.raises(ConfigError) as err:
+        load_experiment(copy)
+    assert err.value.path == "experiment.name" and "shipped experiment's name" in err.value.message
+    assert load_experiment(shipped).name == "market"
+    renamed = tmp_path / "mine.toml"
+    renamed.write_text(copy.read_text(encoding="utf-8").replace('name = "market"', 'name = "mine"',
+                                                                1), encoding="utf-8")  # fmt: skip
+    assert load_experiment(renamed).name == "mine"
+
+
+def test_reproduce_refuses_an_experiment_that_is_not_shipped_before_playing_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """It played a user's whole experiment, then failed with a traceback (exit 1)."""
+    from ail.reproduce import main as reproduce
+
+    exp = tmp_path / "mine.toml"
+    exp.write_text('name = "mine"\ndomain = "open10"\ngames = 2\n[[agents]]\nname = "o"\n'
+                   'kind = "observer"\n[[agents]]\nname = "m"\nkind = "mentor"\n',
+                   encoding="utf-8")  # fmt: skip
+    assert reproduce([str(exp), "--out", str(tmp_path / "r")]) == 2
+    assert "not a shipped experiment" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

@@ -178,6 +178,19 @@ def test_metric_by_demos_takes_the_first_game_with_n_demonstrations() -> None:
     assert close(mean2, [4.5, 2.5, 2.0, 0.75])
 
 
+def test_a_demonstration_count_that_is_no_number_is_left_out_with_a_warning() -> None:
+    """An agent reports its own metrics: a ``demos_at_start`` of inf or NaN (an attacker
+    review's observer) made ``ail plot`` fail for the whole run (OverflowError)."""
+    rows = [plot.MetricRow("c", 1, 0, "obs", "demos_at_start", 0.0),
+            plot.MetricRow("c", 1, 0, "obs", "vod", 4.0)]  # fmt: skip
+    for g, bad in ((1, math.inf), (2, math.nan)):
+        rows += [plot.MetricRow("c", 1, g, "obs", "demos_at_start", bad),
+                 plot.MetricRow("c", 1, g, "obs", "vod", 1.0)]  # fmt: skip
+    with pytest.warns(plot.PlotWarning, match="2 game"):
+        x, mean, _ = plot.metric_by_demos(rows, "obs", "vod", "c")
+    assert close(x, [0]) and close(mean, [4.0])
+
+
 def test_settings_of_prefer_the_condition_override(tmp_path: Path) -> None:
     from ail.config import parse_experiment
 

@@ -88,6 +88,10 @@ def plan_queries(
 
 
 MAX_REPLIES_PER_AGENT = 8  # kept of one query's replies, per agent it is for (and 8 more)
+MAX_REPLY_BYTES = codec.MAX_MESSAGE_BYTES + codec.DEFAULT_LIMIT  # a BatchReply's limit
+"""Of one query's replies' payloads, kept per agent it is for (and one more): what its
+agents' answers can legitimately total (a host packs its items into as few replies as
+fit a message's limit)."""
 
 
 class _Replies:
@@ -97,17 +101,20 @@ class _Replies:
     thread delivers every other query's replies too: one agent answering its own query
     a thousand times, while the world read an earlier query's channel, stalled the
     world for ever (attacker review, session 13). Here at most ``cap`` replies are kept
-    (a host's batch may come in several), each reduced at once to what the world reads
-    (ok or error, key, payload); the rest are dropped and counted (``replies_dropped``).
+    (a host's batch may come in several), and at most ``max_bytes`` of their payloads
+    (each up to a message's limit: 39 replies of 8 MB a query held the world at 724 MB,
+    attacker review, session 15), each reduced at once to what the world reads (ok or
+    error, key, payload); the rest are dropped and counted (``replies_dropped``).
     Iterating yields the kept ones as they come, until Zenoh ends the query (its drop)
     or ``deadline`` passes, whichever is first.
     """
 
-    def __init__(self, cap: int, deadline: float) -> None:
+    def __init__(self, cap: int, deadline: float, max_bytes: int) -> None:
         self._cv = threading.Condition()
         self._items: deque[tuple[bool, str, bytes]] = deque()
         self._cap, self._deadline = cap, deadline
         self._kept = 0
+        self._bytes_left = max_bytes
         self.dropped = 0
         self.ended = False
 
@@ -126,6 +133,10 @@ class _Replies:
         elif (err := r.err) is not None:
             item = (False, "", err.payload.to_bytes())
         else:
+            return
+        self._bytes_left -= len(item[2])
+        if self._bytes_left < 0:  # past the query's byte budget: dropped like the count's
+            self.dropped += 1
             return
         with self._cv:
             self._items.append(item)
@@ -373,7 +384,8 @@ class ZenohHub(WireHub):
                 selector, data = keys.batch(self.run, lead), codec.encode(Batch(items))
             else:
                 selector, data = self._control_keys[agents[0]], requests[agents[0]]
-            replies = _Replies(MAX_REPLIES_PER_AGENT * (len(agents) + 1), deadline)
+            replies = _Replies(MAX_REPLIES_PER_AGENT * (len(agents) + 1), deadline,
+                               max_bytes=(len(agents) + 1) * MAX_REPLY_BYTES)  # fmt: skip
             try:
                 self.session.get(
                     selector, replies.handler(), payload=data, target=zenoh.QueryTarget.ALL,
