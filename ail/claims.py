@@ -130,11 +130,13 @@ class Interval:
 
 
 def interval(xs: Sequence[float]) -> Interval:
-    """Mean and 95 % CI; a single value gets an infinitely wide interval."""
-    a = np.asarray([x for x in xs if math.isfinite(x)], dtype=np.float64)
+    """Mean and 95 % CI; a single value gets an infinitely wide interval. A value that is
+    not a finite number makes it all NaN, so that every claim on it fails: it was left
+    out, and a claim held on the seeds that remained (a researcher's review)."""
+    a = np.asarray(list(xs), dtype=np.float64)
     n = int(a.size)
-    if n == 0:
-        return Interval(math.nan, math.nan, math.nan, 0)
+    if n == 0 or not np.isfinite(a).all():
+        return Interval(math.nan, math.nan, math.nan, n)
     m = float(a.mean())
     if n < 2:
         return Interval(m, -math.inf, math.inf, n)

@@ -321,6 +321,29 @@ def test_market_checks(truth: str) -> None:
     assert by_text(cs, "the mentor whose expertise").holds == (m1 > m2)
 
 
+@pytest.mark.parametrize("who", ["m2", "m3"])
+def test_a_nan_in_the_data_fails_a_claim_wherever_it_is(who: str) -> None:
+    """One NaN in another mentor's earnings: the claim held or failed by where the NaN
+    stood (Python's max keeps or drops it by its position; a researcher's review); and
+    a NaN among the seeds of an interval is no interval, not one seed fewer."""
+    import math
+
+    import msgspec
+
+    games: list[GameRow] = []
+    for cond in ("ask_all", "ask_best", "pay_none"):
+        for o in ("o1", "o2"):
+            games += series(cond, o, lambda s, g: 1.0 + noise(s, g), 20)
+        for m, income in (("m1", 0.5), ("m2", 0.3), ("m3", 0.2), ("m4", 0.1)):
+            rows = series(cond, m, lambda s, g: 0.1, 20, kind=Kind.MENTOR)
+            games += [msgspec.structs.replace(
+                r, received=math.nan if (m, cond, r.seed, r.game) == (who, "ask_all", 1, 0)
+                else income + noise(r.seed, r.game)) for r in rows]  # fmt: skip
+    assert not by_text(claims_of(results("market", games)), "the mentor whose expertise").holds
+    assert math.isnan(interval([1.0, math.nan, 3.0]).mean)
+    assert math.isnan(interval([1.0, math.inf, 3.0]).mean)
+
+
 def test_the_generated_domains_claim_needs_a_sign_test_not_a_majority() -> None:
     """11 of 20 is a majority and no evidence of "most" (P(X >= 11) = 431910 / 2^20 for a
     fair coin); 15 of 20 is (21700 / 2^20). The exact tails by hand, with math.comb."""

@@ -95,7 +95,10 @@ def claims(res: Results) -> list[Claim]:
     received = _totals(res, ALL, "received")
     earned = {m: received.get(m, {}) for m in mentors}
     seeds = sorted(earned[best])
-    margin = [earned[best][s] - max(earned[m].get(s, 0.0) for m in others) for s in seeds]
+    # np.max, not max: a NaN anywhere makes the margin NaN (max kept or dropped one by
+    # its position, and a claim passed on a NaN: a researcher's review)
+    margin = [earned[best][s] - float(np.max([earned[m].get(s, 0.0) for m in others]))
+              for s in seeds]  # fmt: skip
     p = one_sample_greater(margin)
     means = {m: float(np.mean(list(e.values()))) if e else math.nan for m, e in earned.items()}
     ranked = ", ".join(f"{m} {means[m]:.0f}" for m in sorted(means, key=lambda m: -means[m]))
