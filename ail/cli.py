@@ -367,6 +367,7 @@ def _load(args: argparse.Namespace) -> ExperimentConfig:
 def summary_table(summary: dict[str, Any]) -> str:
     """Final cumulative net reward (mean ± s.d. over seeds) per condition and agent."""
     rows = [("condition", "agent", "kind", "cum. net reward", "offers", "accepted", "honored")]
+    one_seed = len(summary.get("seeds", ())) == 1  # no spread to show: not "± 0.00"
     for cond, block in summary.get("conditions", {}).items():
         for agent, s in block.items():
             if agent == COMBINED:
@@ -376,7 +377,9 @@ def summary_table(summary: dict[str, Any]) -> str:
                     cond,
                     agent,
                     s["kind"],
-                    f"{s['cum_net_mean']:9.2f} ± {s['cum_net_sd']:.2f}",
+                    f"{s['cum_net_mean']:9.2f} (1 seed)"
+                    if one_seed
+                    else f"{s['cum_net_mean']:9.2f} ± {s['cum_net_sd']:.2f}",
                     str(s["offers"]),
                     str(s["accepted"]),
                     str(s["honored"]),

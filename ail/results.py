@@ -104,10 +104,10 @@ def read_games(path: Path) -> list[GameRow]:
     if header != GAME_COLUMNS:
         missing = [c for c in GAME_COLUMNS if c not in header]
         extra = [c for c in header if c not in GAME_COLUMNS]
-        raise ValueError(
-            f"{path}: missing column(s) {', '.join(missing) or '-'}; "
-            f"unknown column(s) {', '.join(extra) or '-'} (expected {', '.join(GAME_COLUMNS)})"
-        )
+        wrong = [f"missing column(s) {', '.join(missing)}"] if missing else []
+        wrong += [f"unknown column(s) {', '.join(extra)}"] if extra else []
+        wrong = wrong or ["its columns in another order"]
+        raise ValueError(f"{path}: {'; '.join(wrong)} (expected {', '.join(GAME_COLUMNS)})")
     out = []
     for line, r in enumerate(rows[1:], start=2):
         if len(r) != len(GAME_COLUMNS):

@@ -511,3 +511,15 @@ def test_reproduce_refuses_an_experiment_that_is_not_shipped_before_playing_it(
     assert reproduce([str(exp), "--out", str(tmp_path / "r")]) == 2
     assert "not a shipped experiment" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_summary_table_shows_no_spread_for_one_seed() -> None:
+    """One seed has no s.d.: the table said "± 0.00" (a researcher's review)."""
+    from ail.cli import summary_table
+
+    entry = {"kind": "observer", "cum_net_mean": 12.5, "cum_net_sd": 0.0, "offers": 3,
+             "accepted": 1, "honored": 1}  # fmt: skip
+    one = {"status": "complete", "seeds": [1], "conditions": {"c": {"o": entry}}}
+    assert "12.50 (1 seed)" in summary_table(one) and "±" not in summary_table(one)
+    two = {**one, "seeds": [1, 2], "conditions": {"c": {"o": {**entry, "cum_net_sd": 1.25}}}}
+    assert "12.50 ± 1.25" in summary_table(two)
