@@ -161,6 +161,17 @@ def world_of(launcher: Child) -> int:
     return found[0]
 
 
+def playing_world(procs: ProcessGroup, tmp_path: Path) -> tuple[Path, Child, int]:
+    """``ail run fig2b`` into ``tmp_path/out``, two games in: the folder, the launcher, the
+    world's pid."""
+    out = tmp_path / "out"
+    procs.markers.append(str(out))
+    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
+    world = world_of(launcher)
+    wait_until(lambda: games_done(out) >= 2, EXIT_TIMEOUT_S * 2, "two finished games")
+    return out, launcher, world
+
+
 @pytest.mark.timeout(240)
 def test_ail_run_with_its_world_sigkilled_resumes_byte_identical(
     procs: ProcessGroup, tmp_path: Path, run_reference: Path
@@ -190,12 +201,8 @@ def test_a_world_stopped_when_its_launcher_is_killed_does_not_stay_stopped(
     its folder's lock (a reliability review). Each child has a group of its own, which
     the launcher's death orphans: the kernel sends it SIGHUP and SIGCONT, and the world
     ends, its folder saying interrupted."""
-    out = tmp_path / "out"
-    procs.markers.append(str(out))
-    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
-    world = world_of(launcher)
+    out, launcher, world = playing_world(procs, tmp_path)
     assert os.getpgid(world) == world != os.getpgid(launcher.pid)
-    wait_until(lambda: games_done(out) >= 2, EXIT_TIMEOUT_S * 2, "two finished games")
     os.kill(world, signal.SIGSTOP)
     # stopped before the launcher dies: the kernel looks for stopped members of the
     # group it orphans at that moment (a SIGSTOP is delivered when the target next runs)
@@ -213,11 +220,7 @@ def test_a_world_stopped_when_its_launcher_is_terminated_leaves_its_folder_inter
     """A world SIGSTOPped when ``ail run`` gets SIGTERM cannot say interrupted: the
     launcher kills it after its stop timeout, and then says so itself (its folder said
     running for ever: a failure review), exiting 128 + 15."""
-    out = tmp_path / "out"
-    procs.markers.append(str(out))
-    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
-    world = world_of(launcher)
-    wait_until(lambda: games_done(out) >= 2, EXIT_TIMEOUT_S * 2, "two finished games")
+    out, launcher, world = playing_world(procs, tmp_path)
     os.kill(world, signal.SIGSTOP)
     wait_until(lambda: (_stat(world) or ("",))[0] == "T", EXIT_TIMEOUT_S, "the world stopped")
     os.kill(launcher.pid, signal.SIGTERM)
@@ -548,11 +551,7 @@ def test_a_world_ended_by_a_signal_of_its_own_makes_ail_run_exit_1(
     """A world SIGTERMed alone exits 143 with its folder interrupted; ``ail run`` names
     that code and exits 1, not 143, which is its own exit when it is SIGTERMed (a failure
     review: a caller could not tell the two apart)."""
-    out = tmp_path / "out"
-    procs.markers.append(str(out))
-    launcher = procs.start("ail-run", [*CLI, "run", "fig2b", "--out", str(out), *FLAGS])
-    world = world_of(launcher)
-    wait_until(lambda: games_done(out) >= 2, EXIT_TIMEOUT_S * 2, "two finished games")
+    out, launcher, world = playing_world(procs, tmp_path)
     os.kill(world, signal.SIGTERM)
     assert launcher.wait() == 1
     assert "the world exited with code 143" in launcher.stderr()
