@@ -74,48 +74,27 @@ def test_an_expert_everywhere_has_no_goal_to_be_shown() -> None:
     assert goal_states(model("black", text), 1).size == 0
 
 
+def observer_map(legend: str, grid: str) -> str:
+    """A deterministic map of one naive observer role: its legend entries, its grid."""
+    lines = "\n".join(f"    {x}" for x in (*legend.splitlines(), "O  start     roles=observer"))
+    rows = "\n".join(f"    {r}" for r in grid.splitlines())
+    return (f"name: goals\ndescription:\n    Goals.\nfailure: 0.0\nstep_reward: -0.1\n"
+            f"roles:\n    observer  expert=none\nlegend:\n{lines}\ngrid:\n{rows}\n")  # fmt: skip
+
+
 def test_goal_without_flags_is_the_best_terminal() -> None:
-    text = """\
-name: corridor
-description:
-    A terminal worth 1 at each end of a corridor and a better one, worth 3, beside.
-failure: 0.0
-step_reward: -0.1
-roles:
-    observer  expert=none
-legend:
-    .  floor
-    T  terminal  reward=1.0
-    H  terminal  reward=3.0
-    O  start     roles=observer
-grid:
-    T.O.T
-    ...H.
-"""
+    """A terminal worth 1 at each end of a corridor and a better one, worth 3, beside."""
+    text = observer_map(".  floor\nT  terminal  reward=1.0\nH  terminal  reward=3.0",
+                        "T.O.T\n...H.")  # fmt: skip
     # cells: row 0 = 0..4, row 1 = 5..9; H is cell 8
     assert goal_states(model("observer", text), 2).tolist() == [8]
 
 
 def test_a_goal_the_observer_cannot_reach_is_none() -> None:
     """A terminal worth 9 behind walls is no goal (code review: the walled-in cell of
-    test_scale_free's map was picked); the best reachable one is."""
-    text = """\
-name: walled
-description:
-    A treasure worth 9 walled in, and a terminal worth 3 in reach.
-failure: 0.0
-step_reward: -0.1
-roles:
-    observer  expert=none
-legend:
-    #  wall
-    .  floor
-    H  terminal  reward=3.0
-    X  terminal  reward=9.0
-    O  start     roles=observer
-grid:
-    O.H#X
-"""
+    test_scale_free's map was picked); the best reachable one, worth 3, is."""
+    text = observer_map("#  wall\n.  floor\nH  terminal  reward=3.0\nX  terminal  reward=9.0",
+                        "O.H#X")  # fmt: skip
     # cells 0..4 (the wall is cell 3); X is cell 4, unreachable; H is cell 2
     assert goal_states(model("observer", text), 0).tolist() == [2]
 
