@@ -234,6 +234,7 @@ def claims_from_file(path: Path) -> Callable[[Results], list[Claim]]:
     if spec is None or spec.loader is None or not path.is_file():
         raise ValueError(f"--claims {path}: no such Python file")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # importlib's recipe: a dataclass looks its module up
     spec.loader.exec_module(module)
     fn = getattr(module, "claims", None)
     if not callable(fn):
@@ -261,9 +262,15 @@ def cmd_claims(args: argparse.Namespace) -> int:
 
     try:
         res = load_results(args.results)
-        found = claims_from_file(args.claims)(res) if args.claims else claims_of(res)
     except (PlotError, ValueError) as err:
         print(f"ail claims: error: {err}", file=sys.stderr)
+        return 2
+    try:
+        found = claims_from_file(args.claims)(res) if args.claims else claims_of(res)
+    except Exception as err:  # a claims file's own bug, or data it cannot read: not exit 1,
+        # which says a claim does not hold
+        print(f"ail claims: error: the claims could not be computed: "
+              f"{type(err).__name__}: {err}", file=sys.stderr)  # fmt: skip
         return 2
     if not found:
         print(f"ail claims: error: no claims for experiment {res.name!r}: a shipped "

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import ipaddress
 import json
 import os
@@ -250,21 +251,25 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     )
 
 
+@functools.lru_cache(maxsize=64)
 def _private_group(gid: int) -> bool:
-    """Whether group ``gid`` is this user's alone (the user private groups of Debian,
-    Ubuntu and Fedora, whose umask 002 makes every new folder group-writable): no member
-    but this user, and no other account's primary group."""
+    """Whether group ``gid`` is this user's own private group (those of Debian, Ubuntu
+    and Fedora, whose umask 002 makes every new folder group-writable): this user's
+    primary group, named as the user, no member but this user, and no other account's
+    primary group. An empty group is not enough (a code review: ``staff``, ``tty`` or a
+    directory's "Domain Users" list no members, and a process may hold them by a
+    service's or a container's supplementary groups)."""
     import grp
     import pwd
 
     try:
-        me = pwd.getpwuid(os.geteuid()).pw_name
-        members = set(grp.getgrgid(gid).gr_mem)
+        me = pwd.getpwuid(os.geteuid())
+        group = grp.getgrgid(gid)
     except KeyError:  # a uid or gid with no name (a container's): not shown to be alone
         return False
-    if members - {me}:
+    if gid != me.pw_gid or group.gr_name != me.pw_name or set(group.gr_mem) - {me.pw_name}:
         return False
-    return all(u.pw_gid != gid or u.pw_name == me for u in pwd.getpwall())
+    return all(u.pw_gid != gid or u.pw_name == me.pw_name for u in pwd.getpwall())
 
 
 _ACL_USER, _ACL_GROUP, _ACL_MASK, _ACL_WRITE = 0x02, 0x08, 0x10, 0x02  # <linux/posix_acl.h>

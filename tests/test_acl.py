@@ -122,6 +122,17 @@ def test_a_folder_under_one_another_user_owns_or_whose_group_writes_is_refused(
     own.mkdir()
     own.chmod(0o775)  # root's group 0: root's alone on this machine
     write_deployment(RUN, SEATS, "tcp/127.0.0.1:7447", own / "secrets")
+    import grp
+    import pwd
+
+    empty = [g.gr_gid for g in grp.getgrall() if not g.gr_mem and g.gr_gid != 0
+             and all(u.pw_gid != g.gr_gid for u in pwd.getpwall())]  # fmt: skip
+    if empty:  # an empty group not ours (staff, tty): a process may hold it anyway
+        other = tmp_path / "other"
+        other.mkdir()
+        other.chmod(0o775)
+        os.chown(other, -1, empty[0])
+        assert f"members of group {empty[0]}" in _refused(other / "secrets")
 
 
 @AS_ROOT

@@ -8,6 +8,7 @@ the code under test.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -188,6 +189,20 @@ def test_fig2d_checks(truth: str) -> None:
     assert by_text(cs, "policy regret starts near 0").holds == (
         truth not in ("regret_starts_high", "regret_only_falls", "regret_flat")
     )
+
+
+def test_fig2d_leaves_out_a_demonstration_count_that_is_no_number() -> None:
+    """An agent's ``demos_at_start`` of inf raised OverflowError in the claim (as in
+    ``ail plot``, a code review); that game is no point on the curve, and the claims stand."""
+    import dataclasses
+
+    metrics = _fig2d_metrics(lambda n: 10 / (1 + n) ** 2, lambda n: 0.0)
+    metrics = [dataclasses.replace(m, value=math.inf)
+               if (m.seed, m.game, m.metric) == (1, 5, "demos_at_start") else m
+               for m in metrics]  # fmt: skip
+    games = series("demonstrations", "observer", lambda s, g: 0.0, 30)
+    cs = claims_of(results("fig2d", games, metrics=metrics))
+    assert by_text(cs, "Bayesian VOD after 20").holds
 
 
 # -- fig3 ----------------------------------------------------------------------------

@@ -476,6 +476,16 @@ def test_ail_claims_checks_a_shipped_or_a_users_own_claims_and_exits_by_them(
     assert main(["claims", str(out), "--claims", str(mine)]) == 2
     assert "no claims for experiment 'fig2d'" in capsys.readouterr().err
     assert main(["claims", str(out), "--claims", str(tmp_path / "missing.py")]) == 2
+    mine.write_text(  # a dataclass needs its module registered; a bug of its own is exit 2
+        "from __future__ import annotations\nfrom dataclasses import dataclass\n"
+        "from ail.claims import Claim\n@dataclass\nclass Row:\n    y: int = 0\n"
+        "def claims(res):\n    return [Claim('mine', 'a dataclass', Row().y == 0)]\n",
+        encoding="utf-8",
+    )
+    assert main(["claims", str(out), "--claims", str(mine)]) == 0
+    mine.write_text("def claims(res):\n    return 1 / 0\n", encoding="utf-8")
+    assert main(["claims", str(out), "--claims", str(mine)]) == 2
+    assert "ZeroDivisionError" in capsys.readouterr().err
 
 
 def test_a_users_experiment_may_not_take_a_shipped_experiments_name(tmp_path: Path) -> None:

@@ -23,7 +23,9 @@ def by_demos(res: Results, agent: str, metric: str) -> dict[int, dict[int, float
     demos = {(m.seed, m.game): m.value for m in sel if m.metric == "demos_at_start"}
     out: dict[int, dict[int, float]] = {}
     for m in sorted((m for m in sel if m.metric == metric), key=lambda m: (m.seed, m.game)):
-        out.setdefault(m.seed, {}).setdefault(int(demos.get((m.seed, m.game), m.game)), m.value)
+        n = demos.get((m.seed, m.game), m.game)
+        if math.isfinite(n):  # an agent's report that is no count is no x (as ail plot's)
+            out.setdefault(m.seed, {}).setdefault(int(n), m.value)
     return out
 
 
