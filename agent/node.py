@@ -256,7 +256,9 @@ class AgentNode:
                                            "stayed taken (another process holds it)",
                                            held=True)  # fmt: skip
                 raise TimeoutError(
-                    f"no world answered the join of {self.name!r} on run {self.run!r}"
+                    f"no world answered the join of {self.name!r} on run {self.run!r} (is the "
+                    "world up, on this run and endpoint? under access control, a --config "
+                    "whose login is not this agent's is dropped without a word)"
                 )
             self.stop.wait(JOIN_RETRY_S)
 

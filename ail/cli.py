@@ -366,8 +366,10 @@ def _load(args: argparse.Namespace) -> ExperimentConfig:
 
 def summary_table(summary: dict[str, Any]) -> str:
     """Final cumulative net reward (mean ± s.d. over seeds) per condition and agent."""
-    rows = [("condition", "agent", "kind", "cum. net reward", "offers", "accepted", "honored")]
     one_seed = len(summary.get("seeds", ())) == 1  # no spread to show: not "± 0.00"
+    net = "cum. net reward" if one_seed else "cum. net reward (mean ± s.d. over seeds)"
+    rows = [("condition", "agent", "kind", net, "offers", "accepted", "honored", "cheated",
+             "expired")]  # fmt: skip
     for cond, block in summary.get("conditions", {}).items():
         for agent, s in block.items():
             if agent == COMBINED:
@@ -383,6 +385,9 @@ def summary_table(summary: dict[str, Any]) -> str:
                     str(s["offers"]),
                     str(s["accepted"]),
                     str(s["honored"]),
+                    str(s.get("cheated", "-")),
+                    # accepted, never owed: the mentor did not pass the cell (Settled expired)
+                    str(s["accepted"] - s["honored"] - s["cheated"]) if "cheated" in s else "-",
                 )
             )
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
@@ -571,6 +576,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(
         f"\ncumulative net reward, paid observer minus control: {gain:+.2f} (payments subtracted)"
     )
+    full = load_experiment("fig2b").games
+    if args.games < full:  # a first result that looks like a failed reproduction, unless said
+        print(f"  (after {args.games} games: the observer pays for its demonstrations early and "
+              f"earns them back later; the paper's claim is about {full} games over 10 seeds, "
+              "README \"Results\", and `ail sim fig2b` plays it)")  # fmt: skip
     from ail.plot import PlotDependencyError, plot_results
 
     try:

@@ -120,6 +120,19 @@ def test_fig2b_checks(truth: str) -> None:
     assert ends.holds == (truth not in ENDS), ends.line()
 
 
+def test_fig2b_end_states_need_the_50_games_they_are_about() -> None:
+    """30 games cannot show where the last 50 end (a new user's ``ail claims`` said it
+    held on 30): the claim does not hold, and says why."""
+    d = load_domain("maze12")
+    t = _terminals(d)
+    games = series("side_payments", "observer", lambda s, g: 0.3 + noise(s, g), 30,
+                   end_state=lambda s, g: t["high"])  # fmt: skip
+    games += series("control", "observer", lambda s, g: noise(s + 50, g), 30,
+                    end_state=lambda s, g: t["low"])  # fmt: skip
+    ends = by_text(claims_of(results("fig2b", games, domain=d)), "in the last 50 games")
+    assert not ends.holds and "the run has 30 games" in ends.detail
+
+
 # -- fig2c ---------------------------------------------------------------------------
 
 

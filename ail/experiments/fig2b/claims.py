@@ -11,7 +11,7 @@ from ail.claims import (
     significant,
     welch_greater,
 )
-from ail.plot import Results, end_state_shares, observer_of
+from ail.plot import LAST_GAMES, Results, end_state_shares, observer_of
 
 
 def _terminal_kind(res: Results, state: int | None) -> str:
@@ -56,9 +56,13 @@ def claims(res: Results) -> list[Claim]:
             kinds[cond][k] += share
     high = kinds.get("side_payments", {}).get("high", 0.0)
     low = kinds.get("control", {}).get("low", 0.0)
+    played = res.games[-1].game + 1 if res.games else 0
+    short = played < LAST_GAMES  # the claim is about the last 50 of a run: none in a shorter
     out.append(Claim("fig2b", "in the last 50 games the paid observer mostly ends at the high "
-                     "reward, the control at the low one", high > 0.5 and low > 0.5,
+                     "reward, the control at the low one", high > 0.5 and low > 0.5 and not short,
                      {"paid_at_high": high, "control_at_low": low},
+                     detail=f"the run has {played} games, fewer than the {LAST_GAMES} the claim "
+                     "is about" if short else "",
                      measured=f"paid observer at the high terminal in **{high:.0%}** of the last "
                      f"50 games, control at the low one in **{low:.0%}**",
                      rule="both shares > 50 % (ours; the paper shows the end states)"))  # fmt: skip
