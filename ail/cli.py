@@ -686,6 +686,12 @@ def cmd_list(args: argparse.Namespace) -> int:
             for e, p in zip(entries, params, strict=True):
                 table.add_row(e.name, *([p] if any(params) else []), e.description)
         console.print(table)
+        if kind in ("honesty", "trust"):  # not rows: ~240 more, from an optional package
+            also = (f"also axelrod:<Strategy> as {kind}: any of the axelrod package's "
+                    "strategies that does not read its opponent's code (pip install "
+                    "'active-imitation[axelrod]'; e.g. axelrod:TitForTat), and module:Class "
+                    "or file.py:Class of your own (README)")  # fmt: skip
+            console.print(also, markup=False)
     return 0
 
 

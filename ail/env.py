@@ -23,7 +23,6 @@ Install the extra: ``pip install 'active-imitation[env]'``.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -88,16 +87,29 @@ class ParallelWorldEnv(ParallelEnv[str, Obs, int]):  # type: ignore[misc]  # unt
         self.last_game: list[AgentGame] = []  # the records of the last finished game
         self._world: World | None = None
         self._brains: dict[str, Brain] = {}
+        self._spaces: dict[str, tuple[Discrete, Discrete]] = {}
 
     # -- spaces --------------------------------------------------------------------
 
-    @functools.cache  # noqa: B019 (one env, a handful of agents: the same object each time)
     def observation_space(self, agent: str) -> Discrete:
-        return Discrete(self.domain.mdp(self.agent_cfgs[agent].domain_role).n_states)
+        """The same object each time for an agent (kept by the env, not by a cache that
+        would keep every env alive: an ecosystem review)."""
+        if agent not in self._spaces:
+            mdp = self.domain.mdp(self.agent_cfgs[agent].domain_role)
+            self._spaces[agent] = (Discrete(mdp.n_states), Discrete(mdp.n_actions))
+        return self._spaces[agent][0]
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> Discrete:
-        return Discrete(self.domain.mdp(self.agent_cfgs[agent].domain_role).n_actions)
+        self.observation_space(agent)
+        return self._spaces[agent][1]
+
+    def render(self) -> None:
+        """No render modes (``ail watch`` draws a running world, ``ail plot`` a run): a
+        warning and None, as PettingZoo's environments do without a ``render_mode``."""
+        import warnings
+
+        warnings.warn("active_imitation_v0 has no render modes: use `ail watch` or `ail plot`",
+                      stacklevel=2)  # fmt: skip
 
     # -- the loop --------------------------------------------------------------------
 

@@ -38,15 +38,16 @@ DEFAULT_AXELROD = ("axelrod:TitForTat", "axelrod:Grudger", "axelrod:GoByMajority
 
 @dataclass(frozen=True, slots=True)
 class Match:
-    """One (trust, honesty) pair's outcome: means over seeds."""
+    """One (trust, honesty) pair's outcome: means over seeds, each summed over the agents
+    that observe (its contracts) or mentor (its net)."""
 
     trust: str
     honesty: str
     observers: float  # final cumulative net reward, summed over the observing agents
     mentors: float  # the same over the mentoring agents
-    accepted: int
-    honored: int
-    cheated: int
+    accepted: float  # the observing agents' contracts a seed, accepted ...
+    honored: float  # ... honored ...
+    cheated: float  # ... and cheated (once the first observer's, totals over seeds)
 
 
 def condition_name(trust: str, honesty: str) -> str:
@@ -104,9 +105,13 @@ def matches(
             agents = cfg.agents_for(cond)
             obs = sum(block[a.name]["cum_net_mean"] for a in agents if a.kind.observes)
             men = sum(block[a.name]["cum_net_mean"] for a in agents if a.kind.mentors)
-            first = next(a.name for a in agents if a.kind.observes)
-            out.append(Match(t, h, obs, men, block[first]["accepted"], block[first]["honored"],
-                             block[first]["cheated"]))  # fmt: skip
+            observing = [block[a.name] for a in agents if a.kind.observes]
+
+            def per_seed(key: str, observing: list[dict[str, Any]] = observing) -> float:
+                return sum(b[key] / b["seeds"] for b in observing)
+
+            out.append(Match(t, h, obs, men, per_seed("accepted"), per_seed("honored"),
+                             per_seed("cheated")))  # fmt: skip
     return out
 
 
@@ -128,11 +133,11 @@ def table(results: Sequence[Match], trusts: Sequence[str], honesties: Sequence[s
 def write_csv(path: Path, results: Sequence[Match]) -> None:
     with path.open("w", encoding="utf-8", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
-        w.writerow(("trust", "honesty", "observers_net", "mentors_net", "accepted", "honored",
-                    "cheated"))  # fmt: skip
+        w.writerow(("trust", "honesty", "observers_net", "mentors_net", "accepted_per_seed",
+                    "honored_per_seed", "cheated_per_seed"))  # fmt: skip
         for m in results:
-            w.writerow((m.trust, m.honesty, f"{m.observers:.12g}", f"{m.mentors:.12g}",
-                        m.accepted, m.honored, m.cheated))  # fmt: skip
+            counts = (f"{x:.12g}" for x in (m.accepted, m.honored, m.cheated))
+            w.writerow((m.trust, m.honesty, f"{m.observers:.12g}", f"{m.mentors:.12g}", *counts))
 
 
 def heatmap(path: Path, results: Sequence[Match], trusts: Sequence[str],

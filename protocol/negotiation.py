@@ -454,9 +454,15 @@ class AxelrodPlay:
 
     Our histories become its C/D rounds: the player's own moves and its opponent's, one
     pair per round (the caller decides what a round is: ``mentor_agent.trust`` and
-    ``observer_agent.honesty``). A fresh player replays the rounds, then moves; a
+    ``observer_agent.honesty``). A fresh player replays the rounds as an ``axelrod.Match``
+    plays them, asked for its move each round before the round's moves are recorded (the
+    moves recorded are what happened, as axelrod's noise may differ from what it said):
+    a strategy that keeps state between moves (a grudge's count, a cycle's position, a
+    machine's state) builds it as in a match; recording the moves alone left it at its
+    start, so that ForgetfulGrudger played tit-for-tat (an ecosystem review). A
     stochastic one is seeded from the caller's generator first, so a run stays a pure
-    function of its master seed.
+    function of its master seed. A strategy that cannot be replayed so (it raises on a
+    short history) is refused when named.
     """
 
     def __init__(self, strategy: str) -> None:
@@ -478,6 +484,16 @@ class AxelrodPlay:
         self._cls = cls
         self._holder = axelrod.Cooperator  # the opponent: only its history is read
         self._C, self._D = axelrod.Action.C, axelrod.Action.D
+        import numpy as np
+
+        try:  # a strategy that breaks on a replay breaks here, not in a game's middle
+            for own, other in (([True, False, True], [False, True, True]), ([False], [False])):
+                self.cooperates(own, other, np.random.default_rng(0))
+        except Exception as err:  # its own bug, whatever it raises
+            raise InvalidValueError(
+                "axelrod", "strategy", "a strategy that can replay recorded rounds "
+                f"({type(err).__name__}: {err})"[:300], strategy,
+            ) from None  # fmt: skip
 
     def cooperates(self, own: list[bool], other: list[bool], rng: Any) -> bool:
         """Whether the player's next move is C, after rounds ``own[i]`` / ``other[i]``
@@ -489,6 +505,7 @@ class AxelrodPlay:
             player.set_seed(int(rng.integers(2**31 - 1)))
         for mine, theirs in zip(own, other, strict=True):
             m, t = (self._C if mine else self._D), (self._C if theirs else self._D)
+            player.strategy(opponent)  # as in a match: its state moves on with each round
             player.update_history(m, t)
             opponent.update_history(t, m)
         return bool(player.strategy(opponent) == self._C)

@@ -131,3 +131,23 @@ def test_reset_with_a_seed_starts_a_fresh_run() -> None:
     assert env.game == 1
     again, _ = env.reset(seed=5)
     assert env.game == 0 and again == first
+
+
+def test_render_warns_and_a_closed_env_is_not_kept_alive() -> None:
+    """``render`` without render modes warns and returns None (it raised the base class's
+    NotImplementedError); the spaces are the same objects each time, and no cache keeps
+    an env alive once dropped (``functools.cache`` on the methods held every one)."""
+    import gc
+    import weakref
+
+    env = ParallelWorldEnv(load_experiment("fig2b"), seed=1)
+    with pytest.warns(UserWarning, match="no render modes"):
+        assert env.render() is None
+    agent = env.possible_agents[0]
+    assert env.observation_space(agent) is env.observation_space(agent)
+    assert env.action_space(agent) is env.action_space(agent)
+    ref = weakref.ref(env)
+    env.close()
+    del env
+    gc.collect()
+    assert ref() is None

@@ -195,6 +195,30 @@ def test_axelrod_strategies_as_trust_decide_as_defined(
     assert t.will_negotiate(history, np.random.default_rng(0)) is negotiates
 
 
+@pytest.mark.parametrize(
+    "strategy",
+    ["ForgetfulGrudger", "CyclerCCD", "Gradual", "Retaliate", "OnceBitten", "ThueMorse",
+     "ContriteTitForTat", "SecondByYamachi", "TitForTat"],
+)  # fmt: skip
+def test_an_axelrod_strategy_plays_as_in_axelrods_own_match(strategy: str) -> None:
+    """Every move, after the same rounds, is the one axelrod's own ``Match`` plays against
+    a fixed opponent: a strategy with state (a grudge's count, a cycle) builds it only if
+    asked for its move each round (the replay recorded the moves alone: ForgetfulGrudger
+    played tit-for-tat, CyclerCCD always C; ContriteTitForTat raised; an ecosystem review)."""
+    import axelrod as axl
+
+    from protocol.negotiation import AxelrodPlay
+
+    c, d = axl.Action.C, axl.Action.D
+    seq = [c, d, c, c, d, d, c, c, c, d, c, c, c, c, d, c, c, c, c, c, c, c, d, d, d, c]
+    match = axl.Match((getattr(axl, strategy)(), axl.MockPlayer(actions=seq)), turns=len(seq))
+    rounds = match.play()
+    own, other = [a == c for a, _ in rounds], [b == c for _, b in rounds]
+    play = AxelrodPlay(strategy)
+    rng = np.random.default_rng(0)
+    assert [play.cooperates(own[:i], other[:i], rng) for i in range(len(seq))] == own
+
+
 def test_axelrod_as_honesty_and_bad_names() -> None:
     rng = np.random.default_rng(0)
     defector, cooperator = make_honesty("axelrod:Defector"), make_honesty("axelrod:Cooperator")
@@ -230,7 +254,22 @@ def test_tournament_prints_and_writes_every_pair(
         assert float(r["mentors_net"]) == pytest.approx(block["mentor"]["cum_net_mean"])
     # always_cheat against grim_trigger: after the first cheat, no contract again
     grim = next(r for r in rows if (r["trust"], r["honesty"]) == ("grim_trigger", "always_cheat"))
-    assert int(grim["cheated"]) <= 1
+    assert float(grim["cheated_per_seed"]) <= 1
+
+
+def test_a_tournaments_counts_are_per_seed_over_every_observer() -> None:
+    """Its nets were means over seeds summed over the observers, but its counts the first
+    observer's totals over seeds (an ecosystem review): now all per seed, over all."""
+    from ail.tournament import matches, tournament_experiment
+
+    cfg = tournament_experiment(load_experiment("market"), None, ["grim_trigger"], ["honest"])
+    (cond,) = cfg.conditions
+    block = {a.name: {"cum_net_mean": 1.0, "seeds": 2, "accepted": 0, "honored": 0,
+                      "cheated": 0} for a in cfg.agents_for(cond)}  # fmt: skip
+    block["o1"] |= {"accepted": 10, "honored": 8, "cheated": 2}
+    block["o2"] |= {"accepted": 6, "honored": 6, "cheated": 0}
+    (m,) = matches({"conditions": {cond.name: block}}, cfg, ["grim_trigger"], ["honest"])
+    assert (m.accepted, m.honored, m.cheated) == (8.0, 7.0, 1.0)  # (10 + 6) / 2, ...
 
 
 def test_an_agent_process_loads_only_the_plugins_its_operator_named(
