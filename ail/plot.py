@@ -60,6 +60,7 @@ __all__ = [
     "Results",
     "StateRow",
     "add_plot_parser",
+    "by_demos",
     "cmd_plot",
     "combined_cumulative",
     "combined_final",
@@ -490,6 +491,25 @@ def end_state_label(domain: Domain | None, end_state: int | None) -> str:
     return f"{sym}, cell ({r}, {c})"
 
 
+def by_demos(
+    metrics: Sequence[MetricRow], agent: str, metric: str, condition: str
+) -> tuple[dict[int, dict[int, float]], int]:
+    """Per seed, demonstrations seen n -> ``metric`` at the first game with n of them
+    (``demos_at_start``; the game index without it), and how many games were left out
+    because their count is not a finite number (an agent's report, not a count)."""
+    sel = [m for m in metrics if m.condition == condition and m.agent == agent]
+    demos = {(m.seed, m.game): m.value for m in sel if m.metric == "demos_at_start"}
+    per_seed: dict[int, dict[int, float]] = {}
+    skipped = 0
+    for m in sorted((m for m in sel if m.metric == metric), key=lambda m: (m.seed, m.game)):
+        n = demos.get((m.seed, m.game), m.game)
+        if not math.isfinite(n):
+            skipped += 1
+            continue
+        per_seed.setdefault(m.seed, {}).setdefault(int(n), m.value)
+    return per_seed, skipped
+
+
 def metric_by_demos(
     metrics: Sequence[MetricRow], agent: str, metric: str, condition: str
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -499,16 +519,7 @@ def metric_by_demos(
     after exactly n demonstrations); then mean ± s.d. over the seeds that reached n.
     Without a ``demos_at_start`` metric the game index is the x axis. Returns (x, mean, sd).
     """
-    sel = [m for m in metrics if m.condition == condition and m.agent == agent]
-    demos = {(m.seed, m.game): m.value for m in sel if m.metric == "demos_at_start"}
-    per_seed: dict[int, dict[int, float]] = {}
-    skipped = 0
-    for m in sorted((m for m in sel if m.metric == metric), key=lambda m: (m.seed, m.game)):
-        n = demos.get((m.seed, m.game), m.game)
-        if not math.isfinite(n):  # an agent's report, not a count: left out, said below
-            skipped += 1
-            continue
-        per_seed.setdefault(m.seed, {}).setdefault(int(n), m.value)
+    per_seed, skipped = by_demos(metrics, agent, metric, condition)
     if skipped:
         warnings.warn(PlotWarning(f"{agent} ({condition}): {skipped} game(s) left out of the "
                                   "figure: their demos_at_start is not a finite number"),

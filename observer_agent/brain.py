@@ -24,7 +24,7 @@ import numpy as np
 
 from mdp.chain import hitting_probability
 from mdp.learner import ModelLearner, tied_actions
-from mdp.model import FloatArray, IntArray, reachable
+from mdp.model import BoolArray, FloatArray, IntArray, reachable
 from mdp.solve import evaluate_rows, q_values
 from observer_agent.honesty import HonestyStrategy, PaymentContext
 from observer_agent.imitation import (
@@ -57,7 +57,7 @@ from protocol.messages import (
 )
 
 
-def goal_states(model: PublicModel, s: int) -> IntArray:
+def goal_states(model: PublicModel, s: int, live: BoolArray | None = None) -> IntArray:
     """The states an observer at ``s`` may ask to be shown under ``target = "goal"``.
 
     Alg. 1 buys a visit of the observer's own state s. Where s lies in a region the
@@ -80,7 +80,9 @@ def goal_states(model: PublicModel, s: int) -> IntArray:
     # R of entering each cell from a live state with flag bits a: R((a | bit(c))·n + c)
     best = np.max([model.R[(a | model.cell_bit) * n + cells] for a in live_aux], axis=0)
     # a cell the observer cannot reach is no goal of its (a walled-in treasure)
-    best[~reachable(model.support, model.start_states).reshape(n_aux, n).any(axis=0)] = -np.inf
+    if live is None:  # the states it can reach (an observer keeps them: mdp.model.reachable)
+        live = reachable(model.support, model.start_states)
+    best[~live.reshape(n_aux, n).any(axis=0)] = -np.inf
     known = model.known_rows.reshape(model.n_actions, n_aux, n).all(axis=(0, 1))
     if not np.isfinite(top := float(best.max())):
         return np.empty(0, dtype=np.int64)
@@ -111,7 +113,8 @@ class ObserverRole:
         self.chains = {m: MentorChain(model) for m in mentors}
         # the prior and the bisection's tolerances in the domain's reward units (ng_scale),
         # over the states the observer can reach: a walled-in cell's reward values nothing
-        R_live = model.R[reachable(model.support, model.start_states)]
+        self.live = reachable(model.support, model.start_states)
+        R_live = model.R[self.live]
         prior, pricing = settings.prior_for(R_live), settings.pricing_config_for(R_live)
         self.posteriors = {m: StateValuePosteriors(model.n_states, prior) for m in mentors}
         self.books = {m: OfferBook(pricing) for m in mentors}
@@ -177,7 +180,7 @@ class ObserverRole:
             # the state each mentor would be asked to show; Eq. 14 is evaluated there
             targets = dict.fromkeys(present, s)
             if self.settings.target == "goal":
-                goals = goal_states(self.model, s)
+                goals = goal_states(self.model, s, self.live)
                 if goals.size:  # the goal each mentor has demonstrated least (highest VOD)
                     for m in present:
                         vods = self.posteriors[m].vod_exact_all(self.settings.delta, goals)

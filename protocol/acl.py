@@ -342,6 +342,15 @@ def write_exact(path: Path, data: bytes, mode: int) -> Path:
     return path
 
 
+def _irreplaceable(path: Path, field: str) -> None:
+    """Refuse ``path`` if another user could replace it (:func:`changeable_by_others`)."""
+    if (why := changeable_by_others(path)) is not None:
+        raise InvalidValueError(
+            "deployment", field, "a folder no other user can replace: every folder above "
+            "it this user's or root's, and writable by no one else unless sticky", why,
+        )  # fmt: skip
+
+
 def private_folder(directory: Path, field: str = "directory") -> Path:
     """``directory``, made if missing (mode 0700), refused if another user owns it or could
     write it (so could swap the files written there for their own): writable by its group
@@ -350,11 +359,7 @@ def private_folder(directory: Path, field: str = "directory") -> Path:
     or that others may write, unless sticky (``changeable_by_others``)."""
     missing = [p for p in (directory, *directory.parents) if not p.exists()]
     above = directory.parents[len(missing) - 1] if missing else directory.parent
-    if (why := changeable_by_others(above)) is not None:  # before anything is made
-        raise InvalidValueError(
-            "deployment", field, "a folder no other user can replace: every folder above "
-            "it this user's or root's, and writable by no one else unless sticky", why,
-        )  # fmt: skip
+    _irreplaceable(above, field)  # before anything is made
     for p in reversed(missing):
         p.mkdir(mode=0o700, exist_ok=True)  # parents too: none group-writable by umask
     st = directory.stat()
@@ -363,11 +368,7 @@ def private_folder(directory: Path, field: str = "directory") -> Path:
             "deployment", field, "a folder this user owns that other users cannot write",
             f"{directory} (owner uid {st.st_uid}, mode {stat.S_IMODE(st.st_mode):o})",
         )  # fmt: skip
-    if (why := changeable_by_others(directory)) is not None:
-        raise InvalidValueError(
-            "deployment", field, "a folder no other user can replace: every folder above "
-            "it this user's or root's, and writable by no one else unless sticky", why,
-        )  # fmt: skip
+    _irreplaceable(directory, field)
     return directory
 
 

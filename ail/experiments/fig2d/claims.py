@@ -13,20 +13,7 @@ import math
 import numpy as np
 
 from ail.claims import Claim, interval, one_sample_greater, significant
-from ail.plot import Results, observer_of
-
-
-def by_demos(res: Results, agent: str, metric: str) -> dict[int, dict[int, float]]:
-    """Per seed: demonstrations seen n -> the metric at the first game with n of them."""
-    cond = res.games[0].condition
-    sel = [m for m in res.metrics if m.condition == cond and m.agent == agent]
-    demos = {(m.seed, m.game): m.value for m in sel if m.metric == "demos_at_start"}
-    out: dict[int, dict[int, float]] = {}
-    for m in sorted((m for m in sel if m.metric == metric), key=lambda m: (m.seed, m.game)):
-        n = demos.get((m.seed, m.game), m.game)
-        if math.isfinite(n):  # an agent's report that is no count is no x (as ail plot's)
-            out.setdefault(m.seed, {}).setdefault(int(n), m.value)
-    return out
+from ail.plot import Results, by_demos, observer_of
 
 
 def _slope(xs: list[int], ys: list[float]) -> float:
@@ -37,7 +24,9 @@ def _slope(xs: list[int], ys: list[float]) -> float:
 
 def claims(res: Results) -> list[Claim]:
     obs = observer_of(res.games)
-    vod, regret = by_demos(res, obs, "vod_exact"), by_demos(res, obs, "regret")
+    cond = res.games[0].condition
+    vod = by_demos(res.metrics, obs, "vod_exact", cond)[0]
+    regret = by_demos(res.metrics, obs, "regret", cond)[0]
     v1 = interval([d[1] for d in vod.values() if 1 in d])
     v20 = interval([d[20] for d in vod.values() if 20 in d])
     ratio = v20.mean / v1.mean if v1.mean else math.nan
